@@ -1,0 +1,30 @@
+"""proxsmc: proxy-based sliding mode control for second-order nonlinear systems.
+
+Plants ``q'' = f(q, q', t) + b(q, q', t) u + d(t)``, the extended model-based
+PSMC of Ding, Huang & Cao in an exact chattering-free discrete form, Kikuuwe's
+PSMC and the SMC / boundary-layer SMC / PID baselines, and a sampled-data
+simulator whose plant integration is checked against tight-tolerance Radau.
+"""
+
+from .controllers import EPSMC, PID, PSMC, SMC, CONTROLLERS, Controller, SMCBoundaryLayer
+from .disturbances import (CallableDisturbance, ConstantDisturbance, Sensor, SineDisturbance,
+                           StepDisturbance)
+from .laws.controllers import SIGNALS
+from .laws.engine import COLUMNS, METRICS
+from .params import ParameterError, ScenarioError
+from .plants import (PLANTS, PMA, CallablePlant, MagLev, MassSpringDamper, Pendulum, Plant,
+                     UserPlant)
+from .references import REFERENCES, Constant, MinJerk, Multisine, Reference, Samples, Sine, Step
+from .scenario import Scenario, example_names, load_scenario
+from .simulate import SimulationResult, simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "PID", "Controller", "CONTROLLERS",
+    "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant", "UserPlant", "Plant",
+    "PLANTS", "Sine", "Constant", "Step", "Multisine", "MinJerk", "Samples", "Reference",
+    "REFERENCES", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",
+    "CallableDisturbance", "Sensor", "Scenario", "load_scenario", "example_names", "simulate",
+    "SimulationResult", "ParameterError", "ScenarioError", "SIGNALS", "COLUMNS", "METRICS",
+]

@@ -1,0 +1,25 @@
+"""Additive disturbance ``d(t)`` of eq. (1), an acceleration in m/s^2 (rad/s^2 for joints)."""
+
+from __future__ import annotations
+
+import math
+
+from .._jit import jit
+
+NONE, CONSTANT, SINE, STEP = 0, 1, 2, 3
+# vector layout: [type, a0, a1, a2, a3]
+D_TYPE, D_A0, D_A1, D_A2, D_A3 = range(5)
+N_DPARAM = 5
+
+
+@jit
+def disturbance(t, dp):
+    """d(t). constant: a0; sine: a0 sin(2 pi a1 t + a2) + a3; step: a1 before t = a0, a2 after."""
+    kind = dp[D_TYPE]
+    if kind == CONSTANT:
+        return dp[D_A0]
+    if kind == SINE:
+        return dp[D_A0] * math.sin(2.0 * math.pi * dp[D_A1] * t + dp[D_A2]) + dp[D_A3]
+    if kind == STEP:
+        return dp[D_A2] if t >= dp[D_A0] else dp[D_A1]
+    return 0.0

@@ -1,0 +1,201 @@
+"""Plant integration between samples: 3-stage Radau IIA (order 5, L-stable).
+
+The input is held (zero-order hold) over a sample period ``T``, split into
+``n`` equal substeps.  Each substep solves the collocation equations by a
+simplified Newton iteration on the three stage velocities (the stage
+positions follow from ``q' = v``), with a finite-difference Jacobian frozen
+over the substep.  L-stability keeps stiff plants (the PMA with a light load
+has a pole beyond -10^4 1/s) stable at any substep; the order gives 1e-8
+agreement with a tight-tolerance reference at a few substeps.
+
+Plants whose equations switch on the state (the PMA's damping on the sign of
+the velocity) are integrated with their mode frozen over a substep; when the
+mode at the end differs, the switching instant is located by an Illinois
+iteration and the substep is split there, so accuracy does not drop at the
+kink.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .._jit import jit
+from .disturbance import disturbance
+from .plants import mode_of, plant_fb, plant_switch
+
+_S6 = math.sqrt(6.0)
+C1 = (4.0 - _S6) / 10.0
+C2 = (4.0 + _S6) / 10.0
+A11 = (88.0 - 7.0 * _S6) / 360.0
+A12 = (296.0 - 169.0 * _S6) / 1800.0
+A13 = (-2.0 + 3.0 * _S6) / 225.0
+A21 = (296.0 + 169.0 * _S6) / 1800.0
+A22 = (88.0 + 7.0 * _S6) / 360.0
+A23 = (-2.0 - 3.0 * _S6) / 225.0
+A31 = (16.0 - _S6) / 36.0
+A32 = (16.0 + _S6) / 36.0
+A33 = 1.0 / 9.0
+# A @ A, for the Newton matrix I - h jv A - h^2 jq A^2
+B11 = A11 * A11 + A12 * A21 + A13 * A31
+B12 = A11 * A12 + A12 * A22 + A13 * A32
+B13 = A11 * A13 + A12 * A23 + A13 * A33
+B21 = A21 * A11 + A22 * A21 + A23 * A31
+B22 = A21 * A12 + A22 * A22 + A23 * A32
+B23 = A21 * A13 + A22 * A23 + A23 * A33
+B31 = A31 * A11 + A32 * A21 + A33 * A31
+B32 = A31 * A12 + A32 * A22 + A33 * A32
+B33 = A31 * A13 + A32 * A23 + A33 * A33
+
+MAX_NEWTON = 30
+MAX_SWITCHES = 8
+
+
+@jit
+def accel(ptype, pp, q, v, t, mode, u, dp):
+    """Eq. (1): q'' = f + b u + d(t), in a frozen mode."""
+    f, b = plant_fb(ptype, q, v, t, mode, pp)
+    return f + b * u + disturbance(t, dp)
+
+
+@jit
+def radau_step(ptype, pp, q0, v0, t0, h, mode, u, dp):
+    """One Radau IIA substep of length h from (q0, v0); returns (q1, v1, converged)."""
+    a0 = accel(ptype, pp, q0, v0, t0, mode, u, dp)
+    dq = 1.5e-8 * (1.0 + abs(q0))
+    dv = 1.5e-8 * (1.0 + abs(v0))
+    jq = (accel(ptype, pp, q0 + dq, v0, t0, mode, u, dp) - a0) / dq
+    jv = (accel(ptype, pp, q0, v0 + dv, t0, mode, u, dp) - a0) / dv
+    # Newton matrix M = I - h jv A - h^2 jq A^2, inverted once (3x3, adjugate)
+    x = h * jv
+    y = h * h * jq
+    m11 = 1.0 - x * A11 - y * B11
+    m12 = -x * A12 - y * B12
+    m13 = -x * A13 - y * B13
+    m21 = -x * A21 - y * B21
+    m22 = 1.0 - x * A22 - y * B22
+    m23 = -x * A23 - y * B23
+    m31 = -x * A31 - y * B31
+    m32 = -x * A32 - y * B32
+    m33 = 1.0 - x * A33 - y * B33
+    i11 = m22 * m33 - m23 * m32
+    i12 = m13 * m32 - m12 * m33
+    i13 = m12 * m23 - m13 * m22
+    i21 = m23 * m31 - m21 * m33
+    i22 = m11 * m33 - m13 * m31
+    i23 = m13 * m21 - m11 * m23
+    i31 = m21 * m32 - m22 * m31
+    i32 = m12 * m31 - m11 * m32
+    i33 = m11 * m22 - m12 * m21
+    det = m11 * i11 + m12 * i21 + m13 * i31
+    i11 /= det
+    i12 /= det
+    i13 /= det
+    i21 /= det
+    i22 /= det
+    i23 /= det
+    i31 /= det
+    i32 /= det
+    i33 /= det
+    V1 = v0 + C1 * h * a0
+    V2 = v0 + C2 * h * a0
+    V3 = v0 + h * a0
+    t1 = t0 + C1 * h
+    t2 = t0 + C2 * h
+    t3 = t0 + h
+    converged = False
+    prev = math.inf
+    for it in range(MAX_NEWTON):
+        Q1 = q0 + h * (A11 * V1 + A12 * V2 + A13 * V3)
+        Q2 = q0 + h * (A21 * V1 + A22 * V2 + A23 * V3)
+        Q3 = q0 + h * (A31 * V1 + A32 * V2 + A33 * V3)
+        g1 = accel(ptype, pp, Q1, V1, t1, mode, u, dp)
+        g2 = accel(ptype, pp, Q2, V2, t2, mode, u, dp)
+        g3 = accel(ptype, pp, Q3, V3, t3, mode, u, dp)
+        r1 = v0 + h * (A11 * g1 + A12 * g2 + A13 * g3) - V1
+        r2 = v0 + h * (A21 * g1 + A22 * g2 + A23 * g3) - V2
+        r3 = v0 + h * (A31 * g1 + A32 * g2 + A33 * g3) - V3
+        d1 = i11 * r1 + i12 * r2 + i13 * r3
+        d2 = i21 * r1 + i22 * r2 + i23 * r3
+        d3 = i31 * r1 + i32 * r2 + i33 * r3
+        V1 += d1
+        V2 += d2
+        V3 += d3
+        scale = abs(v0) + abs(V3) + h * abs(a0) + 1e-300
+        err = max(abs(d1), abs(d2), abs(d3))
+        if err <= 1e-14 * scale or err == 0.0:
+            converged = True
+            break
+        if not math.isfinite(err):
+            break
+        if it >= 2 and err >= prev and err <= 1e-10 * scale:
+            converged = True  # at the rounding floor: corrections no longer shrink
+            break
+        prev = err
+    # stiffly accurate: the solution is the last stage
+    q1 = q0 + h * (A31 * V1 + A32 * V2 + A33 * V3)
+    return q1, V3, converged
+
+
+@jit
+def advance(ptype, pp, q, v, t, h, u, dp):
+    """Integrate over [t, t + h] with held input u, locating mode switches exactly."""
+    left = h
+    ok = True
+    for _ in range(MAX_SWITCHES):
+        s0 = plant_switch(ptype, q, v, pp)
+        mode = mode_of(s0)
+        q1, v1, conv = radau_step(ptype, pp, q, v, t, left, mode, u, dp)
+        ok = ok and conv
+        s1 = plant_switch(ptype, q1, v1, pp)
+        if mode_of(s1) == mode:
+            return q1, v1, ok
+        if s0 == 0.0:
+            # starting on the switching surface and leaving it: use the other mode
+            q2, v2, conv = radau_step(ptype, pp, q, v, t, left, 1 - mode, u, dp)
+            if mode_of(plant_switch(ptype, q2, v2, pp)) != mode:
+                return q2, v2, ok and conv
+            return q1, v1, ok
+        # Illinois iteration on the fraction th of the remaining step where s = 0
+        lo, glo = 0.0, s0
+        hi, ghi = 1.0, s1
+        qh, vh = q1, v1
+        side = 0
+        for _ in range(60):
+            th = (lo * ghi - hi * glo) / (ghi - glo)
+            if not (lo < th < hi):
+                th = 0.5 * (lo + hi)
+            qt, vt, conv = radau_step(ptype, pp, q, v, t, th * left, mode, u, dp)
+            gt = plant_switch(ptype, qt, vt, pp)
+            if mode_of(gt) == mode:
+                lo, glo = th, gt
+                if side == -1:
+                    ghi *= 0.5
+                side = -1
+            else:
+                hi, ghi = th, gt
+                qh, vh = qt, vt
+                if side == 1:
+                    glo *= 0.5
+                side = 1
+            if (hi - lo) * left <= 1e-15 * (1.0 + abs(t)) or gt == 0.0:
+                break
+        # continue from the far side of the switch, in the new mode
+        q, v = qh, vh
+        t += hi * left
+        left -= hi * left
+        if left <= 0.0:
+            return q, v, ok
+    q1, v1, conv = radau_step(ptype, pp, q, v, t, left, mode_of(plant_switch(ptype, q, v, pp)),
+                              u, dp)
+    return q1, v1, ok and conv
+
+
+@jit
+def hold_interval(ptype, pp, q, v, t, T, nsub, u, dp):
+    """Integrate one sample period T in nsub equal substeps (zero-order hold on u)."""
+    h = T / nsub
+    ok = True
+    for i in range(nsub):
+        q, v, conv = advance(ptype, pp, q, v, t + i * h, h, u, dp)
+        ok = ok and conv
+    return q, v, ok

@@ -1,0 +1,93 @@
+"""Plant equations ``q'' = f(q, q', t) + b(q, q', t) u``, each written once.
+
+A plant law returns ``(f, b)`` at ``(q, v, t)`` in a given *mode*.  Modes
+exist for plants whose equations switch on the state (the PMA switches its
+damping between inflation and deflation on the sign of the contraction
+velocity); :func:`plant_switch` returns the switching function whose sign
+selects the mode, so that the integrator can locate the switch exactly.
+
+Parameter vectors (float64 arrays; layouts fixed by the ``*_P`` index names):
+"""
+
+from __future__ import annotations
+
+import math
+
+from .._jit import jit
+
+PMA, PENDULUM, MAGLEV, MSD = 0, 1, 2, 3
+USER = -1
+
+# PMA, eq. (24)-(26) in the stable form M x'' + B(P) x' + K(P) x = F(P) - M g
+PMA_MASS, PMA_G, PMA_K0, PMA_K1, PMA_F0, PMA_F1, PMA_B0I, PMA_B1I, PMA_B0D, PMA_B1D = range(10)
+# pendulum / single robot joint: q'' = -(g/l) sin q - c q' + u / (m l^2)
+PEN_M, PEN_L, PEN_G, PEN_C = range(4)
+# magnetic levitation, q = air gap below the magnet: q'' = g - (k/m) u / q^2, u = i^2
+MAG_M, MAG_K, MAG_G = range(3)
+# mass-spring-damper: m q'' + c q' + k q = u
+MSD_M, MSD_C, MSD_K = range(3)
+
+
+@jit
+def pma_fb(q, v, mode, p):
+    """Eq. (26): f = (F0 - M g - B0 x' - K0 x)/M, b = (F1 - B1 x' - K1 x)/M.
+
+    ``mode`` 1 (x' >= 0, contracting/inflating) uses B0i, B1i; 0 uses B0d, B1d.
+    """
+    m = p[PMA_MASS]
+    if mode == 1:
+        b0 = p[PMA_B0I]
+        b1 = p[PMA_B1I]
+    else:
+        b0 = p[PMA_B0D]
+        b1 = p[PMA_B1D]
+    f = (p[PMA_F0] - m * p[PMA_G] - b0 * v - p[PMA_K0] * q) / m
+    b = (p[PMA_F1] - b1 * v - p[PMA_K1] * q) / m
+    return f, b
+
+
+@jit
+def pendulum_fb(q, v, p):
+    """q'' = -(g/l) sin q - c q' + u/(m l^2)."""
+    ell = p[PEN_L]
+    return -(p[PEN_G] / ell) * math.sin(q) - p[PEN_C] * v, 1.0 / (p[PEN_M] * ell * ell)
+
+
+@jit
+def maglev_fb(q, v, p):
+    """q'' = g - (k/m) u / q^2 with u = i^2 (b < 0: more current pulls the ball up)."""
+    return p[MAG_G], -p[MAG_K] / (p[MAG_M] * q * q)
+
+
+@jit
+def msd_fb(q, v, p):
+    """q'' = (-k q - c q' + u)/m."""
+    m = p[MSD_M]
+    return (-p[MSD_K] * q - p[MSD_C] * v) / m, 1.0 / m
+
+
+@jit
+def plant_fb(ptype, q, v, t, mode, p):
+    """Registry dispatch: ``(f, b)`` of built-in plant ``ptype``."""
+    if ptype == PMA:
+        return pma_fb(q, v, mode, p)
+    if ptype == PENDULUM:
+        return pendulum_fb(q, v, p)
+    if ptype == MAGLEV:
+        return maglev_fb(q, v, p)
+    if ptype == MSD:
+        return msd_fb(q, v, p)
+    return math.nan, math.nan
+
+
+@jit
+def plant_switch(ptype, q, v, p):
+    """Switching function: its sign (>= 0 -> mode 1) selects the plant's mode."""
+    if ptype == PMA:
+        return v
+    return 1.0
+
+
+@jit
+def mode_of(s):
+    return 1 if s >= 0.0 else 0

@@ -1,0 +1,157 @@
+"""Validated, frozen parameter sets.
+
+Every component of proxsmc (plant, controller, reference, disturbance, sensor)
+declares its parameters once, as fields of a frozen dataclass made with
+:func:`param`.  Each field carries its unit, a one-line description and its
+admissible range; :func:`check_fields` validates an instance once, naming the
+offending parameter.  Scenario files map one-to-one onto these fields.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from typing import Any
+
+__all__ = ["ParameterError", "ScenarioError", "param", "check_fields", "field_specs", "suggest"]
+
+
+class ParameterError(ValueError):
+    """A parameter is missing, of the wrong type, or out of its range."""
+
+
+class ScenarioError(ParameterError):
+    """A scenario file or table is malformed (unknown key, bad type, bad value...)."""
+
+
+def param(
+    unit: str,
+    doc: str,
+    default: Any = dataclasses.MISSING,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    kind: type = float,
+    choices: tuple | None = None,
+):
+    """Declare one parameter field.
+
+    Parameters
+    ----------
+    unit : str
+        SI unit of the value ("m", "kPa", "1/s^2", "-" for dimensionless...).
+    doc : str
+        One-line description.
+    default : optional
+        Default value; omit for a parameter the user must choose consciously.
+    lo, hi : float, optional
+        Admissible closed range; ``lo_open`` makes the lower bound strict.
+    kind : type
+        ``float``, ``int``, ``bool`` or ``str``.
+    choices : tuple, optional
+        Admissible values for a string parameter.
+    """
+    meta = dict(unit=unit, doc=doc, lo=lo, hi=hi, lo_open=lo_open, kind=kind, choices=choices)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def field_specs(cls) -> dict[str, dict]:
+    """Name -> metadata (unit, doc, range, kind, required) of a parameter dataclass."""
+    out = {}
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        meta = dict(f.metadata)
+        meta["required"] = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        meta["default"] = None if meta["required"] else f.default
+        out[f.name] = meta
+    return out
+
+
+def suggest(name: str, options) -> str:
+    """A ' (did you mean 'x'?)' hint, or an empty string."""
+    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def _coerce(where: str, name: str, value: Any, meta: dict) -> Any:
+    kind = meta.get("kind", float)
+    label = f"{where}.{name}" if where else name
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ParameterError(f"{label} must be true or false, got {value!r}")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise ParameterError(f"{label} must be a string, got {value!r}")
+        choices = meta.get("choices")
+        if choices and value not in choices:
+            raise ParameterError(
+                f"{label} must be one of {', '.join(map(str, choices))}; got {value!r}"
+                + suggest(value, choices)
+            )
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        try:
+            import numpy as np
+
+            if isinstance(value, np.integer | np.floating) and not isinstance(value, np.bool_):
+                value = value.item()
+            else:
+                raise TypeError
+        except TypeError:
+            raise ParameterError(f"{label} must be a number, got {value!r}") from None
+    if kind is int:
+        if isinstance(value, float):
+            if not value.is_integer():
+                raise ParameterError(f"{label} must be an integer, got {value!r}")
+            value = int(value)
+    else:
+        value = float(value)
+    if not math.isfinite(value):
+        raise ParameterError(f"{label} must be finite, got {value!r}")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    unit = meta.get("unit", "")
+    if lo is not None:
+        if meta.get("lo_open") and not value > lo:
+            raise ParameterError(f"{label} must be > {lo:g} {unit}, got {value!r}")
+        if not meta.get("lo_open") and not value >= lo:
+            raise ParameterError(f"{label} must be >= {lo:g} {unit}, got {value!r}")
+    if hi is not None and not value <= hi:
+        raise ParameterError(f"{label} must be <= {hi:g} {unit}, got {value!r}")
+    return value
+
+
+def check_fields(obj, where: str = "") -> None:
+    """Validate and normalise (in place, frozen-safe) every declared field of ``obj``."""
+    for f in dataclasses.fields(obj):
+        if not f.metadata or "unit" not in f.metadata:
+            continue
+        value = getattr(obj, f.name)
+        if value is None and f.default is None:
+            continue
+        object.__setattr__(obj, f.name, _coerce(where, f.name, value, f.metadata))
+
+
+def build(cls, values: dict, where: str, extra_ok: tuple = ()):
+    """Instantiate parameter dataclass ``cls`` from a mapping, refusing unknown keys."""
+    specs = field_specs(cls)
+    for key in values:
+        if key not in specs and key not in extra_ok:
+            raise ScenarioError(
+                f"[{where}] unknown key '{key}'" + suggest(key, list(specs) + list(extra_ok))
+                + f"; known keys: {', '.join(specs)}"
+            )
+    missing = [k for k, m in specs.items() if m["required"] and k not in values]
+    if missing:
+        raise ScenarioError(f"[{where}] missing required key '{missing[0]}'"
+                            f" ({specs[missing[0]]['doc']}, {specs[missing[0]]['unit']})")
+    kwargs = {k: v for k, v in values.items() if k in specs}
+    try:
+        return cls(**kwargs)
+    except ScenarioError:
+        raise
+    except ParameterError as exc:
+        raise ScenarioError(f"[{where}] {exc}") from None

@@ -1,0 +1,356 @@
+"""Plants of the class ``q'' = f(q, q', t) + b(q, q', t) u + d(t)`` (eq. 1).
+
+Every built-in plant is a frozen dataclass of validated parameters whose
+equations live once in :mod:`proxsmc.laws.plants`.  A controller's nominal
+model is a plant object too: give it other parameters to study model error.
+
+User-defined plants: :class:`CallablePlant` from two callables ``f(q, v, t)``
+and ``b(q, v, t)``, or a subclass of :class:`UserPlant` defining ``f`` and
+``b``.  They run through the pure-Python path of the simulator (same loop,
+same integrator, not compiled).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .laws import plants as L
+from .laws.integrate import accel as _accel
+from .params import ParameterError, check_fields, param
+
+__all__ = ["Plant", "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant",
+           "UserPlant", "PLANTS", "PMA_PRESETS", "make_plant"]
+
+_NO_DIST = np.zeros(5)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Plant:
+    """Base class. Subclasses declare their parameters with :func:`proxsmc.params.param`.
+
+    Every plant has input limits ``u_min``/``u_max`` (in its input unit) and
+    declares ``units`` (position, input), the expected sign of ``b``
+    (``b_sign``), the default minimum magnitude a controller may divide by
+    (``b_min_default``), and the declared operating range of ``q``.
+    """
+
+    type_name: ClassVar[str] = ""
+    ptype: ClassVar[int] = L.USER
+    layout: ClassVar[tuple[str, ...]] = ()
+    units: ClassVar[dict[str, str]] = {"q": "m", "u": "-"}
+    b_sign: ClassVar[float] = 1.0
+    b_min_default: ClassVar[float] = 1e-9
+    q_range: ClassVar[tuple[float, float]] = (-math.inf, math.inf)
+
+    def __post_init__(self):
+        check_fields(self)
+        if not self.u_min < self.u_max:
+            raise ParameterError(f"u_min must be < u_max, got u_min={self.u_min!r}, "
+                                 f"u_max={self.u_max!r}")
+
+    # -- parameters -----------------------------------------------------------------
+    def to_array(self) -> np.ndarray:
+        """The parameter vector read by the compiled law (layout ``self.layout``)."""
+        return np.array([float(getattr(self, k)) for k in self.layout], dtype=np.float64)
+
+    def replace(self, **changes) -> Plant:
+        """A copy with some parameters changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {"type": self.type_name}
+        for f in dataclasses.fields(self):
+            out[f.name] = getattr(self, f.name)
+        return out
+
+    @property
+    def compiled(self) -> bool:
+        """True when the plant's equations are compiled laws (fast path)."""
+        return self.ptype >= 0
+
+    # -- equations ------------------------------------------------------------------
+    def mode(self, q: float, v: float) -> int:
+        return int(L.mode_of(L.plant_switch(self.ptype, q, v, self.to_array())))
+
+    def fb(self, q: float, v: float, t: float = 0.0) -> tuple[float, float]:
+        """``(f, b)`` at the state ``(q, v)`` [f in q-unit/s^2, b in q-unit/(s^2 u-unit)]."""
+        p = self.to_array()
+        f, b = L.plant_fb(self.ptype, float(q), float(v), float(t), self.mode(q, v), p)
+        return float(f), float(b)
+
+    def accel(self, q: float, v: float, u: float, t: float = 0.0) -> float:
+        """``q'' = f + b u`` (no disturbance)."""
+        f, b = self.fb(q, v, t)
+        return f + b * u
+
+    def spectral_radius(self, q: float, v: float) -> float:
+        """Largest |eigenvalue| of the state Jacobian over the input range and modes [1/s]."""
+        rho = 0.0
+        p = self.to_array()
+        for u in (self.u_min, self.u_max, 0.5 * (self.u_min + self.u_max)):
+            for mode in (0, 1):
+                a0 = self._accel_mode(p, q, v, u, mode)
+                dq = 1e-7 * (1.0 + abs(q))
+                dv = 1e-7 * (1.0 + abs(v))
+                jq = (self._accel_mode(p, q + dq, v, u, mode) - a0) / dq
+                jv = (self._accel_mode(p, q, v + dv, u, mode) - a0) / dv
+                ev = np.linalg.eigvals(np.array([[0.0, 1.0], [jq, jv]]))
+                if np.all(np.isfinite(ev)):
+                    rho = max(rho, float(np.max(np.abs(ev))))
+        return rho
+
+    def _accel_mode(self, p, q, v, u, mode):
+        return _accel(self.ptype, p, q, v, 0.0, mode, u, _NO_DIST)
+
+    def suggest_substeps(self, T: float, q: float, v: float = 0.0) -> int:
+        """Substeps per sample period for the Radau integrator: h * rho <= 0.25, 1..2000."""
+        rho = self.spectral_radius(q, v)
+        return int(min(max(math.ceil(T * rho / 0.25), 1), 2000))
+
+    def check_range(self, q) -> tuple[float, float] | None:
+        """The declared operating range if some of ``q`` leaves it, else None."""
+        lo, hi = self.q_range
+        q = np.asarray(q)
+        if np.any(q < lo) or np.any(q > hi):
+            return lo, hi
+        return None
+
+
+# ---------------------------------------------------------------------------------------
+PMA_PRESETS: dict[str, dict[str, float]] = {
+    # Reynolds et al. 2003 via Lilly & Quesada 2004, converted to SI lengths (REFERENCE 4)
+    "reynolds2003": dict(K0=5710.0, K1=30.7, F0=179.2, F1=1.39, B0i=1010.0, B1i=6.91,
+                         B0d=600.0, B1d=-0.803, u_min=207.0, u_max=621.0),
+}
+
+
+@dataclass(frozen=True, kw_only=True)
+class PMA(Plant):
+    """Pneumatic muscle, Reynolds three-element model, eq. (24)-(26), stable form.
+
+    ``M x'' + B(P) x' + K(P) x = F(P) - M g`` with ``K = K0 + K1 P``,
+    ``F = F0 + F1 P``, ``B = B0i + B1i P`` while ``x' >= 0`` (contracting,
+    inflation) and ``B0d + B1d P`` while ``x' < 0`` (deflation). ``x`` is the
+    contraction in m (0 = fully deflated), the input ``P`` the pressure in kPa.
+    Coefficients have no defaults: take them from a preset
+    (``PMA.from_preset("reynolds2003", mass=10.0)``) or give them all.
+    """
+
+    type_name: ClassVar[str] = "pma"
+    ptype: ClassVar[int] = L.PMA
+    layout: ClassVar[tuple[str, ...]] = ("mass", "g", "K0", "K1", "F0", "F1", "B0i", "B1i",
+                                         "B0d", "B1d")
+    units: ClassVar[dict[str, str]] = {"q": "m", "u": "kPa"}
+    b_sign: ClassVar[float] = 1.0
+    b_min_default: ClassVar[float] = 2e-3
+    q_range: ClassVar[tuple[float, float]] = (0.0, 0.06)
+
+    mass: float = param("kg", "moving (hanging) mass M", lo=0.0, lo_open=True)
+    K0: float = param("N/m", "spring coefficient, constant part")
+    K1: float = param("N/(m kPa)", "spring coefficient, pressure slope")
+    F0: float = param("N", "contractile force, constant part")
+    F1: float = param("N/kPa", "contractile force, pressure slope")
+    B0i: float = param("N s/m", "damping while inflating (x' >= 0), constant part")
+    B1i: float = param("N s/(m kPa)", "damping while inflating, pressure slope")
+    B0d: float = param("N s/m", "damping while deflating (x' < 0), constant part")
+    B1d: float = param("N s/(m kPa)", "damping while deflating, pressure slope")
+    g: float = param("m/s^2", "gravitational acceleration", 9.81, lo=0.0)
+    u_min: float = param("kPa", "lowest pressure", 207.0)
+    u_max: float = param("kPa", "highest pressure", 621.0)
+
+    @classmethod
+    def from_preset(cls, preset: str = "reynolds2003", **overrides) -> PMA:
+        if preset not in PMA_PRESETS:
+            from .params import suggest
+
+            raise ParameterError(f"unknown PMA preset '{preset}'" + suggest(preset, PMA_PRESETS)
+                                 + f"; known: {', '.join(PMA_PRESETS)}")
+        return cls(**{**PMA_PRESETS[preset], **overrides})
+
+    def static_contraction(self, P: float) -> float:
+        """Equilibrium contraction at pressure P [kPa]: x = (F - M g) / K [m]."""
+        return (self.F0 + self.F1 * P - self.mass * self.g) / (self.K0 + self.K1 * P)
+
+    def reachable_band(self) -> tuple[float, float]:
+        """Static contractions at u_min and u_max [m]: where references must stay."""
+        a, b = self.static_contraction(self.u_min), self.static_contraction(self.u_max)
+        return min(a, b), max(a, b)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Pendulum(Plant):
+    """Single robot joint / pendulum: ``q'' = -(g/l) sin q - c q' + u / (m l^2)``.
+
+    ``q`` in rad (0 hanging down), ``u`` the joint torque in N m.
+    """
+
+    type_name: ClassVar[str] = "pendulum"
+    ptype: ClassVar[int] = L.PENDULUM
+    layout: ClassVar[tuple[str, ...]] = ("m", "l", "g", "c")
+    units: ClassVar[dict[str, str]] = {"q": "rad", "u": "N m"}
+    b_min_default: ClassVar[float] = 1e-6
+    q_range: ClassVar[tuple[float, float]] = (-math.pi, math.pi)
+
+    m: float = param("kg", "point mass at the tip", 1.0, lo=0.0, lo_open=True)
+    l: float = param("m", "length", 0.5, lo=0.0, lo_open=True)  # noqa: E741
+    g: float = param("m/s^2", "gravitational acceleration", 9.81, lo=0.0)
+    c: float = param("1/s", "viscous damping per unit inertia", 0.1, lo=0.0)
+    u_min: float = param("N m", "lowest torque", -20.0)
+    u_max: float = param("N m", "highest torque", 20.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class MagLev(Plant):
+    """Magnetic levitation ball below an electromagnet: ``q'' = g - (k/m) u / q^2``.
+
+    ``q`` is the air gap in m (positive downwards), the input ``u = i^2`` the
+    squared coil current in A^2; ``b = -k / (m q^2)`` is negative and depends
+    on the state. Open loop unstable.
+    """
+
+    type_name: ClassVar[str] = "maglev"
+    ptype: ClassVar[int] = L.MAGLEV
+    layout: ClassVar[tuple[str, ...]] = ("m", "k", "g")
+    units: ClassVar[dict[str, str]] = {"q": "m", "u": "A^2"}
+    b_sign: ClassVar[float] = -1.0
+    b_min_default: ClassVar[float] = 0.1
+    q_range: ClassVar[tuple[float, float]] = (0.002, 0.03)
+
+    m: float = param("kg", "ball mass", 0.05, lo=0.0, lo_open=True)
+    k: float = param("N m^2/A^2", "magnetic force constant (F = k i^2 / q^2)", 1e-4,
+                     lo=0.0, lo_open=True)
+    g: float = param("m/s^2", "gravitational acceleration", 9.81, lo=0.0)
+    u_min: float = param("A^2", "lowest squared current", 0.0, lo=0.0)
+    u_max: float = param("A^2", "highest squared current", 4.0, lo=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class MassSpringDamper(Plant):
+    """Linear mass-spring-damper: ``m q'' + c q' + k q = u`` (u a force in N, q in m)."""
+
+    type_name: ClassVar[str] = "msd"
+    ptype: ClassVar[int] = L.MSD
+    layout: ClassVar[tuple[str, ...]] = ("m", "c", "k")
+    units: ClassVar[dict[str, str]] = {"q": "m", "u": "N"}
+    b_min_default: ClassVar[float] = 1e-9
+    q_range: ClassVar[tuple[float, float]] = (-1.0, 1.0)
+
+    m: float = param("kg", "mass", 1.0, lo=0.0, lo_open=True)
+    c: float = param("N s/m", "damping", 2.0, lo=0.0)
+    k: float = param("N/m", "stiffness", 20.0, lo=0.0)
+    u_min: float = param("N", "lowest force", -100.0)
+    u_max: float = param("N", "highest force", 100.0)
+
+
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True, kw_only=True)
+class UserPlant(Plant):
+    """Subclass and define ``f(self, q, v, t)`` and ``b(self, q, v, t)``.
+
+    Give the subclass fields for its parameters with :func:`proxsmc.params.param`
+    and ``u_min``/``u_max``; set the ClassVars ``units``, ``b_sign``,
+    ``b_min_default`` and ``q_range`` as needed.
+    """
+
+    type_name: ClassVar[str] = "user"
+
+    def f(self, q: float, v: float, t: float) -> float:
+        raise NotImplementedError
+
+    def b(self, q: float, v: float, t: float) -> float:
+        raise NotImplementedError
+
+    def to_array(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def mode(self, q, v):
+        return 1
+
+    def fb(self, q, v, t=0.0):
+        return float(self.f(q, v, t)), float(self.b(q, v, t))
+
+    def _accel_mode(self, p, q, v, u, mode):
+        f, b = self.fb(q, v, 0.0)
+        return f + b * u
+
+
+@dataclass(frozen=True, kw_only=True)
+class CallablePlant(UserPlant):
+    """A plant from two callables ``f(q, v, t)`` and ``b(q, v, t)``.
+
+    Parameters
+    ----------
+    f, b : callable
+        ``f`` in q-unit/s^2, ``b`` in q-unit/(s^2 u-unit).
+    u_min, u_max : float
+        Input limits in the plant's input unit.
+    q_unit, u_unit : str
+        Units, for labels and reports.
+    b_sign : float
+        Expected sign of b (+1 or -1) for the model-based controllers' guard.
+    b_min : float
+        Smallest |b| a controller may divide by (input-gain unit).
+    """
+
+    type_name: ClassVar[str] = "callable"
+
+    f_func: Callable = dataclasses.field(default=None)
+    b_func: Callable = dataclasses.field(default=None)
+    u_min: float = param("u", "lowest input")
+    u_max: float = param("u", "highest input")
+    q_unit: str = param("-", "position unit", "m", kind=str)
+    u_unit: str = param("-", "input unit", "-", kind=str)
+    sign: float = param("-", "expected sign of b", 1.0)
+    b_min: float = param("u", "smallest |b| a controller divides by", 1e-9, lo=0.0,
+                         lo_open=True)
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not callable(self.f_func) or not callable(self.b_func):
+            raise ParameterError("CallablePlant needs callables f_func(q, v, t) and b_func(q, v, t)")
+        if self.sign not in (1.0, -1.0):
+            raise ParameterError(f"sign must be +1 or -1, got {self.sign!r}")
+
+    @property
+    def units(self):  # type: ignore[override]
+        return {"q": self.q_unit, "u": self.u_unit}
+
+    @property
+    def b_sign(self):  # type: ignore[override]
+        return self.sign
+
+    @property
+    def b_min_default(self):  # type: ignore[override]
+        return self.b_min
+
+    def f(self, q, v, t):
+        return self.f_func(q, v, t)
+
+    def b(self, q, v, t):
+        return self.b_func(q, v, t)
+
+
+PLANTS: dict[str, type[Plant]] = {c.type_name: c for c in (PMA, Pendulum, MagLev,
+                                                           MassSpringDamper)}
+
+
+def make_plant(type_name: str, **values) -> Plant:
+    """Build a registered plant by its scenario name (``preset`` understood by ``pma``)."""
+    if type_name not in PLANTS:
+        from .params import suggest
+
+        raise ParameterError(f"unknown plant type '{type_name}'" + suggest(type_name, PLANTS)
+                             + f"; known: {', '.join(PLANTS)}")
+    cls = PLANTS[type_name]
+    preset = values.pop("preset", None)
+    if preset is not None:
+        if cls is not PMA:
+            raise ParameterError(f"plant type '{type_name}' has no presets")
+        return PMA.from_preset(preset, **values)
+    return cls(**values)

@@ -1,0 +1,57 @@
+"""The pure-Python path: the very same laws and loop, run uncompiled with user plants.
+
+Compiled kernels cannot call arbitrary Python objects.  For user-defined
+plants (and models) this module clones the law functions of
+:mod:`proxsmc.laws` as plain Python functions that share one namespace, in
+which the plant dispatch also knows the user's plant objects.  Nothing is
+written twice: the clones run the original code objects.
+"""
+
+from __future__ import annotations
+
+import types
+
+from .laws import controllers, disturbance, engine, integrate, plants
+
+_MODULES = (plants, disturbance, integrate, controllers, engine)
+USER_PLANT = plants.USER
+USER_MODEL = plants.USER - 1
+
+
+def python_laws(plant=None, model=None, dist=None) -> dict:
+    """A namespace of pure-Python law functions in which ``USER_PLANT`` / ``USER_MODEL``
+    dispatch to ``plant`` / ``model`` (objects with ``fb(q, v, t)``) and a disturbance
+    vector of type -1 to the callable ``dist(t)``."""
+    ns: dict = {}
+    for mod in _MODULES:
+        ns.update({k: v for k, v in vars(mod).items() if not k.startswith("__")})
+    for name, obj in list(ns.items()):
+        fn = getattr(obj, "py_func", obj)
+        if isinstance(fn, types.FunctionType) and fn.__module__ in {m.__name__ for m in _MODULES}:
+            ns[name] = types.FunctionType(fn.__code__, ns, name, fn.__defaults__, fn.__closure__)
+    builtin_fb = ns["plant_fb"]
+    builtin_switch = ns["plant_switch"]
+    users = {USER_PLANT: plant, USER_MODEL: model}
+
+    def plant_fb(ptype, q, v, t, mode, p):
+        if ptype < 0:
+            return users[ptype].fb(q, v, t)
+        return builtin_fb(ptype, q, v, t, mode, p)
+
+    def plant_switch(ptype, q, v, p):
+        if ptype < 0:
+            return 1.0
+        return builtin_switch(ptype, q, v, p)
+
+    builtin_dist = ns["disturbance"]
+
+    def disturbance(t, dp):
+        if dp[0] < 0:
+            return dist(t)
+        return builtin_dist(t, dp)
+
+    ns["disturbance"] = disturbance
+    ns["plant_fb"] = plant_fb
+    ns["plant_switch"] = plant_switch
+    ns["run_batch"] = ns["_run_batch"]
+    return ns

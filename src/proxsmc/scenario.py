@@ -1,0 +1,266 @@
+"""Scenario files: TOML tables mapped one-to-one onto the components' parameters.
+
+Tables: ``[plant]``, ``[model]`` (optional overrides of ``[plant]`` for the
+controller's nominal model), ``[controller]``, ``[reference]``,
+``[simulation]`` and the optional ``[disturbance]`` and ``[sensor]``.  Keys
+are the parameter names of the classes (``proxsmc.plants``,
+``proxsmc.controllers``...).  Unknown keys, wrong types and impossible values
+are refused with a :class:`ScenarioError` naming the table and key.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from .controllers import CONTROLLERS
+from .disturbances import DISTURBANCES, Sensor
+from .params import ParameterError, ScenarioError, build, suggest
+from .plants import PLANTS, PMA, PMA_PRESETS
+from .references import REFERENCES
+
+__all__ = ["Scenario", "load_scenario", "scenario_from_dict", "example_names", "example_path",
+           "to_toml", "SIMULATION_KEYS"]
+
+TABLES = ("plant", "model", "controller", "reference", "simulation", "disturbance", "sensor")
+REQUIRED = ("plant", "controller", "reference", "simulation")
+# [simulation] keys: name -> (doc, required)
+SIMULATION_KEYS = {
+    "duration": ("simulated time [s], a whole number of sample periods", True),
+    "q0": ("initial position [q-unit] (default: the reference at t = 0)", False),
+    "qdot0": ("initial velocity [q-unit/s] (default 0)", False),
+    "substeps": ("integrator substeps per sample period (default: chosen from the plant)", False),
+    "settle_band": ("settling band, fraction of the step size (default 0.02)", False),
+}
+
+
+def example_names() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    d = resources.files("proxsmc") / "examples"
+    return sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml"))
+
+
+def example_path(name: str) -> Path:
+    p = resources.files("proxsmc") / "examples" / f"{name}.toml"
+    if not p.is_file():
+        raise ScenarioError(f"no scenario file or shipped example named '{name}'"
+                            + suggest(name, example_names())
+                            + f"; shipped examples: {', '.join(example_names())}")
+    return Path(str(p))
+
+
+def _table(doc: dict, name: str) -> dict:
+    t = doc.get(name, {})
+    if not isinstance(t, dict):
+        raise ScenarioError(f"[{name}] must be a table, got {type(t).__name__}")
+    return dict(t)
+
+
+def _type_of(table: dict, where: str, registry: dict, default: str | None = None) -> str:
+    kind = table.pop("type", default)
+    if kind is None:
+        raise ScenarioError(f"[{where}] missing required key 'type' (one of "
+                            f"{', '.join(registry)})")
+    if not isinstance(kind, str):
+        raise ScenarioError(f"[{where}] type must be a string, got {kind!r}")
+    if kind not in registry:
+        raise ScenarioError(f"[{where}] type: unknown '{kind}'" + suggest(kind, registry)
+                            + f"; known: {', '.join(registry)}")
+    return kind
+
+
+def _plant_from(table: dict, where: str):
+    table = dict(table)
+    kind = _type_of(table, where, PLANTS)
+    cls = PLANTS[kind]
+    preset = table.pop("preset", None)
+    if preset is not None:
+        if cls is not PMA:
+            raise ScenarioError(f"[{where}] preset: plant type '{kind}' has no presets")
+        if preset not in PMA_PRESETS:
+            raise ScenarioError(f"[{where}] preset: unknown '{preset}'"
+                                + suggest(str(preset), PMA_PRESETS)
+                                + f"; known: {', '.join(PMA_PRESETS)}")
+        table = {**PMA_PRESETS[preset], **table}
+    return build(cls, table, where)
+
+
+@dataclass
+class Scenario:
+    """A validated scenario: its tables (as given) and the objects built from them."""
+
+    tables: dict[str, dict[str, Any]]
+    source: str = "<dict>"
+    base_dir: Path = field(default_factory=Path.cwd)
+
+    def __post_init__(self):
+        self.tables = copy.deepcopy(self.tables)
+        self.build()
+
+    # -- building ---------------------------------------------------------------
+    def build(self):
+        doc = self.tables
+        for name in doc:
+            if name not in TABLES:
+                raise ScenarioError(f"unknown table [{name}]" + suggest(name, TABLES)
+                                    + f"; known tables: {', '.join(TABLES)}")
+        for name in REQUIRED:
+            if name not in doc:
+                raise ScenarioError(f"missing table [{name}]")
+        plant_t = _table(doc, "plant")
+        self.plant = _plant_from(plant_t, "plant")
+        model_t = _table(doc, "model")
+        if "type" in model_t and model_t["type"] != plant_t.get("type"):
+            self.model = _plant_from(model_t, "model")
+        else:
+            merged = {**plant_t, **{k: v for k, v in model_t.items() if k != "type"}}
+            self.model = _plant_from(merged, "model")
+        ctrl_t = _table(doc, "controller")
+        kind = _type_of(ctrl_t, "controller", CONTROLLERS)
+        self.controller = build(CONTROLLERS[kind], ctrl_t, "controller").with_model(self.model)
+        ref_t = _table(doc, "reference")
+        rkind = _type_of(ref_t, "reference", REFERENCES)
+        if rkind == "csv" and "path" in ref_t and isinstance(ref_t["path"], str):
+            p = Path(ref_t["path"])
+            ref_t["path"] = str(p if p.is_absolute() else self.base_dir / p)
+        self.reference = build(REFERENCES[rkind], ref_t, "reference")
+        dist_t = _table(doc, "disturbance")
+        dkind = _type_of(dist_t, "disturbance", DISTURBANCES, default="none")
+        self.disturbance = build(DISTURBANCES[dkind], dist_t, "disturbance")
+        self.sensor = build(Sensor, _table(doc, "sensor"), "sensor")
+        sim = _table(doc, "simulation")
+        for key in sim:
+            if key not in SIMULATION_KEYS:
+                raise ScenarioError(f"[simulation] unknown key '{key}'"
+                                    + suggest(key, SIMULATION_KEYS)
+                                    + f"; known keys: {', '.join(SIMULATION_KEYS)}")
+        for key, (doc_, required) in SIMULATION_KEYS.items():
+            if required and key not in sim:
+                raise ScenarioError(f"[simulation] missing required key '{key}' ({doc_})")
+        for key, value in sim.items():
+            if key == "substeps":
+                if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                    raise ScenarioError(f"[simulation] substeps must be a positive integer, "
+                                        f"got {value!r}")
+            elif isinstance(value, bool) or not isinstance(value, int | float) or \
+                    not math.isfinite(value):
+                raise ScenarioError(f"[simulation] {key} must be a finite number, got {value!r}")
+        self.simulation = sim
+        try:
+            self._run = self._prepare()
+        except ScenarioError:
+            raise
+        except ParameterError as exc:
+            msg = str(exc)
+            if msg.startswith("simulation."):
+                msg = "[simulation] " + msg[len("simulation."):]
+            raise ScenarioError(msg) from None
+
+    def _prepare(self):
+        from .simulate import prepare
+
+        sim = self.simulation
+        return prepare(self.plant, self.controller, self.reference, duration=sim["duration"],
+                       q0=sim.get("q0"), qdot0=sim.get("qdot0", 0.0),
+                       disturbance=self.disturbance, sensor=self.sensor,
+                       substeps=sim.get("substeps"), settle_band=sim.get("settle_band", 0.02))
+
+    def run(self):
+        """The prepared :class:`proxsmc.simulate.Run`."""
+        return self._run
+
+    # -- editing ----------------------------------------------------------------
+    def with_values(self, values: dict[str, Any]) -> Scenario:
+        """A copy with dotted keys replaced, e.g. ``{"plant.mass": 8.0, "controller.KP": 1e4}``."""
+        tables = copy.deepcopy(self.tables)
+        for dotted, value in values.items():
+            table, _, key = dotted.partition(".")
+            if not key:
+                raise ScenarioError(f"'{dotted}' is not a 'table.key' path")
+            if table not in TABLES:
+                raise ScenarioError(f"unknown table [{table}] in '{dotted}'"
+                                    + suggest(table, TABLES))
+            tables.setdefault(table, {})[key] = value
+        return Scenario(tables, source=self.source, base_dir=self.base_dir)
+
+    def with_controller(self, type_name: str, **gains) -> Scenario:
+        """A copy with another controller (its table replaced by ``type`` + ``gains``)."""
+        tables = copy.deepcopy(self.tables)
+        tables["controller"] = {"type": type_name, **gains}
+        return Scenario(tables, source=self.source, base_dir=self.base_dir)
+
+    def resolved(self) -> dict[str, Any]:
+        """Every table with its defaults filled in (what ``scenario.toml`` records)."""
+        return self._run.to_dict()
+
+    def to_toml(self) -> str:
+        return to_toml(self.resolved())
+
+
+def scenario_from_dict(doc: dict, source: str = "<dict>", base_dir: Path | None = None):
+    if not isinstance(doc, dict):
+        raise ScenarioError(f"a scenario must be a mapping of tables, got {type(doc).__name__}")
+    return Scenario(doc, source=source, base_dir=base_dir or Path.cwd())
+
+
+def load_scenario(path_or_name) -> Scenario:
+    """Load and validate a scenario: a TOML file path, or the name of a shipped example."""
+    if isinstance(path_or_name, Scenario):
+        return path_or_name
+    if isinstance(path_or_name, dict):
+        return scenario_from_dict(path_or_name)
+    p = Path(path_or_name)
+    if not p.is_file():
+        if p.suffix == "" and "/" not in str(path_or_name):
+            p = example_path(str(path_or_name))
+        else:
+            raise ScenarioError(f"no such scenario file: '{path_or_name}'")
+    raw = p.read_bytes()
+    if not raw.strip():
+        raise ScenarioError(f"{p}: the file is empty")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    return scenario_from_dict(doc, source=str(p), base_dir=p.parent)
+
+
+# ---------------------------------------------------------------------------------------
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def to_toml(doc: dict[str, dict[str, Any]]) -> str:
+    """Write a scenario mapping (tables of scalars and lists) as TOML."""
+    lines = []
+    for table, values in doc.items():
+        lines.append(f"[{table}]")
+        for k, v in values.items():
+            if v is None or callable(v):
+                continue
+            lines.append(f"{k} = {_toml_value(v)}")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,266 @@
+"""Sampled-data simulation: ``proxsmc.simulate``.
+
+At ``t_k = k T`` the controller reads the measurement and the reference and
+computes ``u_k``; the actuator saturates it to ``[u_min, u_max]`` and holds
+it until ``t_{k+1}`` while the plant integrates (Radau IIA, see
+:mod:`proxsmc.laws.integrate`).  The result holds every sample ``k = 0..N``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .controllers import Controller
+from .disturbances import Disturbance, NoDisturbance, Sensor
+from .laws import engine as E
+from .params import ParameterError
+from .plants import Plant
+from .references import Reference
+
+__all__ = ["simulate", "SimulationResult", "Run", "prepare", "atomic_write"]
+
+
+def atomic_write(path, write) -> None:
+    """Write a file atomically: ``write(fileobj)`` into a temporary file, then rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+@dataclass
+class SimulationResult:
+    """One simulated run: every signal per sample, the metrics, and what produced it.
+
+    ``result["q"]`` (or ``result.data["q"]``) is a signal; ``result.time`` the
+    sample times; ``result.metrics`` the metrics of :data:`proxsmc.METRICS`;
+    ``result.scenario`` the full resolved scenario (a dict, TOML-ready).
+    """
+
+    data: dict[str, np.ndarray]
+    metrics: dict[str, float]
+    scenario: dict[str, Any] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.data["t"]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.data[name]
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return tuple(self.data)
+
+    def to_pandas(self):
+        import pandas as pd
+
+        return pd.DataFrame(self.data)
+
+    def to_csv(self, path) -> None:
+        """CSV with a header row and one column per signal (atomic write)."""
+        cols = list(self.data)
+        arr = np.column_stack([self.data[c] for c in cols])
+
+        def write(fh):
+            fh.write(",".join(cols) + "\n")
+            np.savetxt(fh, arr, delimiter=",", fmt="%.17g")
+
+        atomic_write(path, write)
+
+    def metrics_json(self) -> str:
+        return json.dumps(_jsonable(self.metrics), indent=2, allow_nan=False)
+
+    def to_json(self, path) -> None:
+        """The whole result (signals, metrics, scenario) as JSON (atomic write)."""
+        doc = {"metrics": self.metrics, "scenario": self.scenario, "units": self.units,
+               "signals": {k: v.tolist() for k, v in self.data.items()}}
+        atomic_write(path, lambda fh: json.dump(_jsonable(doc), fh, allow_nan=False))
+
+    def plot(self, path=None, title: str | None = None):
+        """Position and reference, error, input, proxy (matplotlib); saved if ``path``."""
+        from .plotting import plot_result
+
+        return plot_result(self, path=path, title=title)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, float | np.floating):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+@dataclass
+class Run:
+    """A fully prepared run: the arrays the kernel reads (for simulate, sweep, analysis)."""
+
+    plant: Plant
+    model: Plant
+    controller: Controller
+    reference: Reference
+    disturbance: Disturbance
+    sensor: Sensor
+    duration: float
+    q0: float
+    qdot0: float
+    substeps: int
+    settle_band: float
+    N: int
+
+    @property
+    def T(self) -> float:
+        return self.controller.T
+
+    @property
+    def compiled(self) -> bool:
+        return self.plant.compiled and self.model.compiled and self.disturbance.compiled
+
+    def times(self) -> np.ndarray:
+        return np.arange(self.N + 1) * self.T
+
+    def ref_array(self) -> np.ndarray:
+        qd, qdd, qddd = self.reference.evaluate(self.times())
+        return np.ascontiguousarray(np.stack([qd, qdd, qddd]), dtype=np.float64)
+
+    def metric_params(self) -> np.ndarray:
+        sp = self.reference.setpoint()
+        if sp is None:
+            return np.array([math.nan, 0.0, self.settle_band])
+        return np.array([sp, sp - self.q0, self.settle_band])
+
+    def arrays(self) -> dict[str, Any]:
+        return dict(pp=self.plant.to_array(), mp=self.model.to_array(),
+                    cp=self.controller.to_array(), dp=self.disturbance.to_array(),
+                    ref=self.ref_array(), noise=self.sensor.noise(self.N + 1),
+                    met_par=self.metric_params())
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved scenario: every table with its defaults filled in."""
+        plant = self.plant.to_dict()
+        model = self.model.to_dict()
+        out = {"plant": plant}
+        diff = {k: v for k, v in model.items() if plant.get(k) != v}
+        if diff:
+            out["model"] = diff
+        out["controller"] = self.controller.to_dict()
+        out["reference"] = self.reference.to_dict()
+        out["simulation"] = {"duration": self.duration, "q0": self.q0, "qdot0": self.qdot0,
+                             "substeps": self.substeps, "settle_band": self.settle_band}
+        if not isinstance(self.disturbance, NoDisturbance):
+            out["disturbance"] = self.disturbance.to_dict()
+        out["sensor"] = self.sensor.to_dict()
+        return out
+
+
+def prepare(plant: Plant, controller: Controller, reference: Reference, *, duration: float,
+            q0: float | None = None, qdot0: float = 0.0, disturbance: Disturbance | None = None,
+            sensor: Sensor | None = None, substeps: int | None = None,
+            settle_band: float = 0.02) -> Run:
+    """Validate a run's pieces and resolve defaults (exact model, q0 on the reference...)."""
+    if not isinstance(plant, Plant):
+        raise ParameterError(f"plant must be a Plant, got {type(plant).__name__}")
+    if not isinstance(controller, Controller):
+        raise ParameterError(f"controller must be a Controller, got {type(controller).__name__}")
+    if not isinstance(reference, Reference):
+        raise ParameterError(f"reference must be a Reference, got {type(reference).__name__}")
+    if controller.model is None:
+        controller = controller.with_model(plant)
+    disturbance = disturbance if disturbance is not None else NoDisturbance()
+    sensor = sensor if sensor is not None else Sensor()
+    for name, value in (("duration", duration), ("qdot0", qdot0), ("settle_band", settle_band)):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise ParameterError(f"simulation.{name} must be a finite number, got {value!r}")
+    if duration <= 0:
+        raise ParameterError(f"simulation.duration must be > 0 s, got {duration!r}")
+    if not 0 < settle_band < 1:
+        raise ParameterError(f"simulation.settle_band must be in (0, 1), got {settle_band!r}")
+    T = controller.T
+    N = int(round(duration / T))
+    if N < 1 or abs(N * T - duration) > 1e-9 * duration:
+        raise ParameterError(f"simulation.duration ({duration!r} s) must be a whole number of "
+                             f"sample periods T = {T!r} s")
+    if q0 is None:
+        q0 = float(reference.evaluate(np.array([0.0]))[0][0])
+    if isinstance(q0, bool) or not isinstance(q0, int | float) or not math.isfinite(q0):
+        raise ParameterError(f"simulation.q0 must be a finite number, got {q0!r}")
+    if substeps is None:
+        substeps = plant.suggest_substeps(T, float(q0), float(qdot0))
+    elif isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+        raise ParameterError(f"simulation.substeps must be a positive integer, got {substeps!r}")
+    return Run(plant=plant, model=controller.model, controller=controller, reference=reference,
+               disturbance=disturbance, sensor=sensor, duration=float(duration), q0=float(q0),
+               qdot0=float(qdot0), substeps=int(substeps), settle_band=float(settle_band), N=N)
+
+
+def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Run the kernel of one prepared run; returns (trajectory (N+1, n_col), metrics)."""
+    a = run.arrays()
+    traj = np.empty((run.N + 1 if record else 0, E.N_COL))
+    met = np.empty(E.N_MET)
+    vel = E.VEL_DIFF if run.sensor.velocity == "difference" else E.VEL_TRUE
+    if run.compiled:
+        fn = E.run_one
+        ptype, mtype = run.plant.ptype, run.model.ptype
+    else:
+        from .pyloop import USER_MODEL, USER_PLANT, python_laws
+
+        ns = python_laws(run.plant, run.model, run.disturbance)
+        fn = ns["run_one"]
+        ptype = run.plant.ptype if run.plant.compiled else USER_PLANT
+        mtype = run.model.ptype if run.model.compiled else USER_MODEL
+    fn(ptype, a["pp"], mtype, a["mp"], run.controller.ctype, a["cp"], a["dp"], a["ref"],
+       run.q0, run.qdot0, run.T, run.N, run.substeps, vel, a["noise"], run.plant.u_min,
+       run.plant.u_max, a["met_par"], traj, met)
+    return traj, met
+
+
+def result_from(run: Run, traj: np.ndarray, met: np.ndarray) -> SimulationResult:
+    data = {name: traj[:, i].copy() for i, name in enumerate(E.COLUMNS)}
+    metrics = {name: float(met[i]) for i, name in enumerate(E.METRICS)}
+    units = {"t": "s", "q": run.plant.units["q"], "u": run.plant.units["u"]}
+    return SimulationResult(data=data, metrics=metrics, scenario=run.to_dict(), units=units)
+
+
+def simulate(scenario_or_plant, controller: Controller | None = None,
+             reference: Reference | None = None, **options) -> SimulationResult:
+    """Simulate a scenario (a path, a ready scenario name, or a loaded :class:`Scenario`),
+    or ``simulate(plant, controller, reference, duration=..., q0=..., qdot0=...,
+    disturbance=..., sensor=..., substeps=..., settle_band=...)`` from objects."""
+    if isinstance(scenario_or_plant, Plant):
+        if controller is None or reference is None:
+            raise ParameterError("simulate(plant, controller, reference, duration=...) needs "
+                                 "all three objects")
+        run = prepare(scenario_or_plant, controller, reference, **options)
+    else:
+        from .scenario import Scenario, load_scenario
+
+        sc = scenario_or_plant
+        if not isinstance(sc, Scenario):
+            sc = load_scenario(sc)
+        if controller is not None or reference is not None or options:
+            raise ParameterError("simulate(scenario) takes no other arguments")
+        run = sc.run()
+    traj, met = execute(run, record=True)
+    return result_from(run, traj, met)
