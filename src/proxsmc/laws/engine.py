@@ -171,4 +171,4 @@ def _run_batch(ptype, pp, mtype, mp, ctype, cp, dp, ref, x0, T, N, nsub, vel_mod
                 nsub[i], vel_mode, nz, ulim[i, 0], ulim[i, 1], met_par[i], tr, met[i])
 
 
-run_batch = _run_batch if DISABLED else numba.njit(cache=True, parallel=True)(_run_batch)
+run_batch = jit(_run_batch, parallel=True)

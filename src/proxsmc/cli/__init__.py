@@ -1,0 +1,68 @@
+"""The ``proxsmc`` command line: thin subcommands over the library (no math here).
+
+Each subcommand is a module of this package with ``add_parser(subparsers)``
+and ``run(args) -> int``.  A user error (bad scenario, bad flag value) exits
+with status 2 and one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ..params import ParameterError
+
+# subcommand modules, in the order --help lists them; a missing module is skipped
+SUBCOMMANDS = ("simulate", "compare", "examples", "reproduce", "verify", "sweep", "export_c")
+
+
+class UserError(Exception):
+    """A mistake in how the command was called: exit status 2, one message."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own usage errors: status 2, no traceback
+        self.print_usage(sys.stderr)
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .. import __version__
+
+    parser = _Parser(prog="proxsmc", description=(
+        "Proxy-based sliding mode control (PSMC) of second-order nonlinear systems: "
+        "simulate scenarios, compare controllers, reproduce the paper, verify its theorems."))
+    parser.add_argument("--version", action="version", version=f"proxsmc {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in SUBCOMMANDS:
+        try:
+            mod = importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"{__name__}.{name}":
+                continue
+            raise
+        p = mod.add_parser(sub)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except (ParameterError, UserError) as exc:
+        print(f"proxsmc {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"proxsmc {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
