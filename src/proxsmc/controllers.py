@@ -46,12 +46,18 @@ class Controller:
     b_min: float | None = param("input-gain unit", "smallest |b_hat| divided by "
                                 "(default: the model's b_min_default)", None, lo=0.0,
                                 lo_open=True)
+    on_invalid: str = param("-", "on a refused measurement (non-finite, or outside the "
+                            "model's q_range): 'hold' the last valid output or output "
+                            "'safe' = u_safe", "hold", kind=str, choices=("hold", "safe"))
+    u_safe: float | None = param("u", "the safe input (default: the model's u_min, e.g. the "
+                                 "vented muscle)", None)
 
     def __post_init__(self):
         check_fields(self)
         if self.model is not None and not isinstance(self.model, Plant):
             raise ParameterError(f"model must be a Plant, got {type(self.model).__name__}")
         self._check()
+        self._check_common()
         object.__setattr__(self, "_state", L.new_state())
         object.__setattr__(self, "_sig", L.new_signals())
         object.__setattr__(self, "_ready", False)
@@ -60,6 +66,12 @@ class Controller:
 
     def _check(self):
         """Extra cross-parameter checks of a subclass."""
+
+    def _check_common(self):
+        if self.model is not None and self.u_safe is not None and not (
+                self.model.u_min <= self.u_safe <= self.model.u_max):
+            raise ParameterError(f"u_safe ({self.u_safe!r}) must lie within the model's input "
+                                 f"limits [{self.model.u_min!r}, {self.model.u_max!r}]")
 
     def _bind(self):
         object.__setattr__(self, "_c", self.to_array())
@@ -90,6 +102,9 @@ class Controller:
         c[L.C_BSIGN] = self.model.b_sign
         c[L.C_BMIN] = self.b_min if self.b_min is not None else self.model.b_min_default
         c[L.C_P0] = math.nan
+        c[L.C_QLO], c[L.C_QHI] = self.model.q_range
+        c[L.C_ONINV] = L.ON_INVALID_SAFE if self.on_invalid == "safe" else L.ON_INVALID_HOLD
+        c[L.C_USAFE] = self.u_safe if self.u_safe is not None else self.model.u_min
         for name, idx in self.gains.items():
             c[idx] = float(self._gain_value(name))
         return c

@@ -46,6 +46,7 @@ class Plant:
     units: ClassVar[dict[str, str]] = {"q": "m", "u": "-"}
     b_sign: ClassVar[float] = 1.0
     b_min_default: ClassVar[float] = 1e-9
+    # the declared measurement range of q: a controller refuses positions outside it
     q_range: ClassVar[tuple[float, float]] = (-math.inf, math.inf)
 
     def __post_init__(self):
@@ -195,7 +196,7 @@ class Pendulum(Plant):
     layout: ClassVar[tuple[str, ...]] = ("m", "l", "g", "c")
     units: ClassVar[dict[str, str]] = {"q": "rad", "u": "N m"}
     b_min_default: ClassVar[float] = 1e-6
-    q_range: ClassVar[tuple[float, float]] = (-math.pi, math.pi)
+    q_range: ClassVar[tuple[float, float]] = (-4 * math.pi, 4 * math.pi)
 
     m: float = param("kg", "point mass at the tip", 1.0, lo=0.0, lo_open=True)
     l: float = param("m", "length", 0.5, lo=0.0, lo_open=True)  # noqa: E741
@@ -220,7 +221,7 @@ class MagLev(Plant):
     units: ClassVar[dict[str, str]] = {"q": "m", "u": "A^2"}
     b_sign: ClassVar[float] = -1.0
     b_min_default: ClassVar[float] = 0.1
-    q_range: ClassVar[tuple[float, float]] = (0.002, 0.03)
+    q_range: ClassVar[tuple[float, float]] = (0.0005, 0.05)
 
     m: float = param("kg", "ball mass", 0.05, lo=0.0, lo_open=True)
     k: float = param("N m^2/A^2", "magnetic force constant (F = k i^2 / q^2)", 1e-4,

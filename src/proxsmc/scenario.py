@@ -20,6 +20,7 @@ from typing import Any
 
 from .controllers import CONTROLLERS
 from .disturbances import DISTURBANCES, Sensor
+from .faults import Faults
 from .params import ParameterError, ScenarioError, build, suggest
 from .plants import PLANTS, PMA, PMA_PRESETS
 from .references import REFERENCES
@@ -27,7 +28,8 @@ from .references import REFERENCES
 __all__ = ["Scenario", "load_scenario", "scenario_from_dict", "example_names", "example_path",
            "to_toml", "SIMULATION_KEYS"]
 
-TABLES = ("plant", "model", "controller", "reference", "simulation", "disturbance", "sensor")
+TABLES = ("plant", "model", "controller", "reference", "simulation", "disturbance", "sensor",
+          "faults")
 REQUIRED = ("plant", "controller", "reference", "simulation")
 # [simulation] keys: name -> (doc, required)
 SIMULATION_KEYS = {
@@ -133,6 +135,7 @@ class Scenario:
         dkind = _type_of(dist_t, "disturbance", DISTURBANCES, default="none")
         self.disturbance = build(DISTURBANCES[dkind], dist_t, "disturbance")
         self.sensor = build(Sensor, _table(doc, "sensor"), "sensor")
+        self.faults = Faults.from_table(_table(doc, "faults"), self.plant)
         sim = _table(doc, "simulation")
         for key in sim:
             if key not in SIMULATION_KEYS:
@@ -168,7 +171,8 @@ class Scenario:
         return prepare(self.plant, self.controller, self.reference, duration=sim["duration"],
                        q0=sim.get("q0"), qdot0=sim.get("qdot0", 0.0),
                        disturbance=self.disturbance, sensor=self.sensor,
-                       substeps=sim.get("substeps"), settle_band=sim.get("settle_band", 0.02))
+                       substeps=sim.get("substeps"), settle_band=sim.get("settle_band", 0.02),
+                       faults=self.faults)
 
     def run(self):
         """The prepared :class:`proxsmc.simulate.Run`."""
@@ -250,6 +254,8 @@ def _toml_value(v) -> str:
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 

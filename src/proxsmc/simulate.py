@@ -20,6 +20,7 @@ import numpy as np
 
 from .controllers import Controller
 from .disturbances import Disturbance, NoDisturbance, Sensor
+from .faults import Faults
 from .laws import engine as E
 from .params import ParameterError
 from .plants import Plant
@@ -128,6 +129,7 @@ class Run:
     substeps: int
     settle_band: float
     N: int
+    faults: Faults = field(default_factory=Faults)
 
     @property
     def T(self) -> float:
@@ -151,10 +153,11 @@ class Run:
         return np.array([sp, sp - self.q0, self.settle_band])
 
     def arrays(self) -> dict[str, Any]:
+        noise = self.faults.noise(self.sensor.noise(self.N + 1), self.times())
         return dict(pp=self.plant.to_array(), mp=self.model.to_array(),
                     cp=self.controller.to_array(), dp=self.disturbance.to_array(),
-                    ref=self.ref_array(), noise=self.sensor.noise(self.N + 1),
-                    met_par=self.metric_params())
+                    ref=self.ref_array(), noise=noise, met_par=self.metric_params(),
+                    fp=self.faults.vector(), pp_load=self.faults.load_plant(self.plant).to_array())
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved scenario: every table with its defaults filled in."""
@@ -171,13 +174,15 @@ class Run:
         if not isinstance(self.disturbance, NoDisturbance):
             out["disturbance"] = self.disturbance.to_dict()
         out["sensor"] = self.sensor.to_dict()
+        if self.faults.items or self.faults.load_change:
+            out["faults"] = self.faults.to_dict()
         return out
 
 
 def prepare(plant: Plant, controller: Controller, reference: Reference, *, duration: float,
             q0: float | None = None, qdot0: float = 0.0, disturbance: Disturbance | None = None,
             sensor: Sensor | None = None, substeps: int | None = None,
-            settle_band: float = 0.02) -> Run:
+            settle_band: float = 0.02, faults: Faults | None = None) -> Run:
     """Validate a run's pieces and resolve defaults (exact model, q0 on the reference...)."""
     if not isinstance(plant, Plant):
         raise ParameterError(f"plant must be a Plant, got {type(plant).__name__}")
@@ -209,9 +214,12 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
         substeps = plant.suggest_substeps(T, float(q0), float(qdot0))
     elif isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
         raise ParameterError(f"simulation.substeps must be a positive integer, got {substeps!r}")
+    if faults is not None and not isinstance(faults, Faults):
+        raise ParameterError(f"faults must be a Faults schedule, got {type(faults).__name__}")
     return Run(plant=plant, model=controller.model, controller=controller, reference=reference,
                disturbance=disturbance, sensor=sensor, duration=float(duration), q0=float(q0),
-               qdot0=float(qdot0), substeps=int(substeps), settle_band=float(settle_band), N=N)
+               qdot0=float(qdot0), substeps=int(substeps), settle_band=float(settle_band), N=N,
+               faults=faults if faults is not None else Faults())
 
 
 def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -232,7 +240,7 @@ def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:
         mtype = run.model.ptype if run.model.compiled else USER_MODEL
     fn(ptype, a["pp"], mtype, a["mp"], run.controller.ctype, a["cp"], a["dp"], a["ref"],
        run.q0, run.qdot0, run.T, run.N, run.substeps, vel, a["noise"], run.plant.u_min,
-       run.plant.u_max, a["met_par"], traj, met)
+       run.plant.u_max, a["met_par"], a["fp"], a["pp_load"], traj, met)
     return traj, met
 
 
@@ -247,7 +255,7 @@ def simulate(scenario_or_plant, controller: Controller | None = None,
              reference: Reference | None = None, **options) -> SimulationResult:
     """Simulate a scenario (a path, a ready scenario name, or a loaded :class:`Scenario`),
     or ``simulate(plant, controller, reference, duration=..., q0=..., qdot0=...,
-    disturbance=..., sensor=..., substeps=..., settle_band=...)`` from objects."""
+    disturbance=..., sensor=..., substeps=..., settle_band=..., faults=...)`` from objects."""
     if isinstance(scenario_or_plant, Plant):
         if controller is None or reference is None:
             raise ParameterError("simulate(plant, controller, reference, duration=...) needs "

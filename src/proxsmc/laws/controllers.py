@@ -23,26 +23,29 @@ EPSMC, PSMC, SMC, SMC_BL, PID = 0, 1, 2, 3, 4
 
 # common header
 # C_P0: initial proxy position p_{-1} (NaN: the measured q_0)
-C_T, C_UMIN, C_UMAX, C_BSIGN, C_BMIN, C_P0 = range(6)
+# C_QLO, C_QHI: valid measurement range; C_ONINV: 0 hold last output, 1 output C_USAFE
+C_T, C_UMIN, C_UMAX, C_BSIGN, C_BMIN, C_P0, C_QLO, C_QHI, C_ONINV, C_USAFE = range(10)
+N_HEADER = 10
+ON_INVALID_HOLD, ON_INVALID_SAFE = 0, 1
 # epsmc
-E_KP, E_KD, E_H, E_GAMMA, E_MP = range(6, 11)
+E_KP, E_KD, E_H, E_GAMMA, E_MP = range(N_HEADER, N_HEADER + 5)
 # psmc (Kikuuwe et al. 2010)
-K_KP, K_KI, K_KD, K_H, K_F, K_OUT, K_U0 = range(6, 13)
+K_KP, K_KI, K_KD, K_H, K_F, K_OUT, K_U0 = range(N_HEADER, N_HEADER + 7)
 # smc / smc-bl
-S_H, S_GAMMA, S_PHI = range(6, 9)
+S_H, S_GAMMA, S_PHI = range(N_HEADER, N_HEADER + 3)
 # pid
-P_KP, P_KI, P_KD, P_U0 = range(6, 10)
-N_CPARAM = 13
+P_KP, P_KI, P_KD, P_U0 = range(N_HEADER, N_HEADER + 4)
+N_CPARAM = N_HEADER + 7
 
-# state vector
-ST_P, ST_PDOT, ST_A = range(3)
+# state vector: proxy position, proxy rate, integral, last valid output (NaN: none yet)
+ST_P, ST_PDOT, ST_A, ST_ULAST = range(4)
 N_STATE = 4
 
 # logged signals, in this order
 SIGNALS = ("p", "p_dot", "sigma_p", "sigma_q", "coupling", "u_cmd", "saturated",
-           "b_clamped", "f_hat", "b_hat")
+           "b_clamped", "f_hat", "b_hat", "invalid")
 (SIG_P, SIG_PDOT, SIG_SIGMA_P, SIG_SIGMA_Q, SIG_COUPLING, SIG_UCMD, SIG_SAT, SIG_BCLAMP,
- SIG_FHAT, SIG_BHAT) = range(len(SIGNALS))
+ SIG_FHAT, SIG_BHAT, SIG_INVALID) = range(len(SIGNALS))
 N_SIG = len(SIGNALS)
 
 
@@ -174,9 +177,15 @@ def controller_reset(ctype, q0, v0, c, s):
     for i in range(N_STATE):
         s[i] = 0.0
     p0 = c[C_P0]
-    s[ST_P] = q0 if math.isnan(p0) else p0
-    s[ST_PDOT] = v0
+    if not math.isnan(p0):
+        s[ST_P] = p0
+    elif math.isfinite(q0) and c[C_QLO] <= q0 <= c[C_QHI]:
+        s[ST_P] = q0
+    else:
+        s[ST_P] = math.nan  # no valid first measurement: taken from the first valid one
+    s[ST_PDOT] = v0 if math.isfinite(v0) else 0.0
     s[ST_A] = 0.0
+    s[ST_ULAST] = math.nan
 
 
 @jit
@@ -196,26 +205,62 @@ def controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
 
 
 @jit
+def measurement_valid(t, q, v, qd, qd_d, qd_dd, c):
+    """Finite measurement and reference, position inside the declared range."""
+    return (math.isfinite(q) and math.isfinite(v) and math.isfinite(qd) and math.isfinite(qd_d)
+            and math.isfinite(qd_dd) and c[C_QLO] <= q <= c[C_QHI])
+
+
+@jit
 def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
-    """One sample of a controller: nominal model at the measured state, b guard, law, limits."""
+    """One sample of a controller: measurement guard, nominal model at the measured state,
+    b guard, law, output limits. The output is always finite and inside [u_min, u_max].
+
+    A refused measurement (non-finite, or q outside [C_QLO, C_QHI]) never reaches the law:
+    the state is left untouched and the output is the last valid one (C_ONINV = hold) or
+    C_USAFE (safe); ``sig[SIG_INVALID]`` = 1 flags it.  A law that returns a non-finite
+    value is treated the same way, its state restored.
+    """
     for i in range(N_SIG):
         sig[i] = math.nan
-    mode = mode_of(plant_switch(mtype, q, v, mp))
-    fh, bh_raw = plant_fb(mtype, q, v, t, mode, mp)
-    bh, clamped = guard_b(bh_raw, c[C_BSIGN], c[C_BMIN])
-    u = controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)
-    sig[SIG_UCMD] = u
-    sig[SIG_FHAT] = fh
-    sig[SIG_BHAT] = bh
-    sig[SIG_BCLAMP] = 1.0 if clamped else 0.0
+    sig[SIG_INVALID] = 0.0
+    u = math.nan
+    if measurement_valid(t, q, v, qd, qd_d, qd_dd, c):
+        if math.isnan(s[ST_P]):
+            s[ST_P] = q  # proxy starts at the first valid measurement
+        s0 = s[0]
+        s1 = s[1]
+        s2 = s[2]
+        mode = mode_of(plant_switch(mtype, q, v, mp))
+        fh, bh_raw = plant_fb(mtype, q, v, t, mode, mp)
+        bh, clamped = guard_b(bh_raw, c[C_BSIGN], c[C_BMIN])
+        u = controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)
+        sig[SIG_UCMD] = u
+        sig[SIG_FHAT] = fh
+        sig[SIG_BHAT] = bh
+        sig[SIG_BCLAMP] = 1.0 if clamped else 0.0
+        if not (math.isfinite(u) and math.isfinite(s[0]) and math.isfinite(s[1])
+                and math.isfinite(s[2])):
+            s[0] = s0
+            s[1] = s1
+            s[2] = s2
+            u = math.nan
+    if math.isnan(u):
+        sig[SIG_INVALID] = 1.0
+        if c[C_ONINV] == ON_INVALID_HOLD and not math.isnan(s[ST_ULAST]):
+            u = s[ST_ULAST]
+        else:
+            u = c[C_USAFE]
     sat = 0.0
-    if not (u <= c[C_UMAX]):
-        u = c[C_UMAX] if u > c[C_UMAX] else c[C_UMIN]  # NaN command -> vent to u_min
-        sat = 1.0
-    elif u < c[C_UMIN]:
+    if u >= c[C_UMAX]:
+        sat = 1.0 if u > c[C_UMAX] else 0.0
+        u = c[C_UMAX]
+    elif u <= c[C_UMIN]:
+        sat = 1.0 if u < c[C_UMIN] else 0.0
         u = c[C_UMIN]
-        sat = 1.0
     sig[SIG_SAT] = sat
+    if sig[SIG_INVALID] == 0.0:
+        s[ST_ULAST] = u
     return u
 
 

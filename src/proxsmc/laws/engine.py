@@ -14,23 +14,54 @@ import numpy as np
 import numba
 
 from .._jit import DISABLED, jit
-from .controllers import (N_SIG, N_STATE, SIG_COUPLING, SIG_BCLAMP, SIGNALS, controller_reset,
-                          controller_step)
+from .controllers import (N_SIG, N_STATE, SIG_BCLAMP, SIG_COUPLING, SIG_INVALID, SIGNALS,
+                          controller_reset, controller_step)
 from .disturbance import disturbance
-from .integrate import hold_interval
+from .integrate import hold_interval_lag
 
+# u: the input sent to the actuator (saturated, rate limited) and held over the interval;
+# u_plant: the input the plant sees at t_k (differs from u behind a valve lag);
+# faults: bit mask of the faults active at t_k (see FAULT_BITS)
 BASE_COLUMNS = ("t", "q", "qdot", "u", "qd", "qd_dot", "qd_ddot", "e", "d", "q_meas",
-                "qdot_meas")
+                "qdot_meas", "u_plant", "faults")
 COLUMNS = BASE_COLUMNS + SIGNALS
 N_COL = len(COLUMNS)
 N_BASE = len(BASE_COLUMNS)
 
 METRICS = ("rmse", "max_abs_error", "iae", "tv_u_per_s", "saturated_fraction", "overshoot",
            "settling_time", "peak_coupling", "max_abs_u", "b_clamped_fraction",
-           "integrator_failures", "diverged")
-(M_RMSE, M_MAXE, M_IAE, M_TV, M_SATF, M_OVER, M_SETTLE, M_PEAKC, M_MAXU, M_BCLF, M_FAIL,
+           "invalid_samples", "integrator_failures", "diverged")
+(M_RMSE, M_MAXE, M_IAE, M_TV, M_SATF, M_OVER, M_SETTLE, M_PEAKC, M_MAXU, M_BCLF, M_INV, M_FAIL,
  M_DIV) = range(len(METRICS))
 N_MET = len(METRICS)
+
+# Fault vector: one (start, duration) window per fault kind, then the kinds' parameters.
+# Noise bursts, spikes and dropouts are drawn beforehand into the noise array (additive,
+# NaN for a dropout); their windows are here for the log only.
+FAULT_KINDS = ("noise_burst", "spikes", "dropout", "stuck", "delay", "quantization",
+               "rate_limit", "valve", "load_change")
+FAULT_BITS = {name: 1 << i for i, name in enumerate(FAULT_KINDS)}
+(F_BURST, F_SPIKE, F_DROP, F_STUCK, F_DELAY, F_QUANT, F_RATE, F_VALVE, F_LOAD) = range(9)
+N_FKIND = len(FAULT_KINDS)
+FP_DELAY_N = 2 * N_FKIND  # delay in samples
+FP_QUANT_STEP = FP_DELAY_N + 1  # quantization step of the position measurement
+FP_RATE = FP_DELAY_N + 2  # actuator rate limit, u-unit/s
+FP_VALVE_TAU = FP_DELAY_N + 3  # valve time constant, s
+N_FPARAM = FP_DELAY_N + 4
+MAX_DELAY = 10000
+
+
+def no_faults() -> np.ndarray:
+    """A fault vector with every window empty."""
+    fp = np.zeros(N_FPARAM)
+    fp[0:2 * N_FKIND:2] = np.inf
+    return fp
+
+
+@jit
+def fault_on(fp, kind, t):
+    t0 = fp[2 * kind]
+    return t >= t0 and t < t0 + fp[2 * kind + 1]
 
 # metric parameters: step target, step size (target - q0), settling band (fraction of |step|)
 MP_TARGET, MP_DELTA, MP_BAND = range(3)
@@ -40,21 +71,36 @@ VEL_TRUE, VEL_DIFF = 0, 1
 
 @jit
 def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mode, noise,
-            u_min, u_max, met_par, traj, met):
-    """Simulate k = 0..N; write the trajectory (if traj has N+1 rows) and the metrics."""
+            u_min, u_max, met_par, fp, pp_load, traj, met):
+    """Simulate k = 0..N; write the trajectory (if traj has N+1 rows) and the metrics.
+
+    Measurement chain at t_k: true state + noise (incl. bursts, spikes, NaN dropouts) ->
+    quantization -> stuck sensor -> delay -> velocity (true or backward difference).
+    Actuator chain: controller output -> saturation [u_min, u_max] -> rate limit -> held over
+    the interval, reaching the plant through the valve lag if active. During a load change
+    the plant's parameters are ``pp_load``.
+    """
     record = traj.shape[0] == N + 1
     has_noise = noise.shape[1] == N + 1
     s = np.zeros(N_STATE)
     sig = np.empty(N_SIG)
+    ndelay = int(fp[FP_DELAY_N])
+    nbuf = min(max(ndelay, 0), MAX_DELAY) + 1
+    buf_q = np.zeros(nbuf)
+    buf_v = np.zeros(nbuf)
     q = q0
     v = v0
     qm_prev = 0.0
+    stuck_q = math.nan
+    stuck_v = math.nan
+    u_valve = math.nan
     sse = 0.0
     maxe = 0.0
     iae = 0.0
     tv = 0.0
     nsat = 0
     nbcl = 0
+    ninv = 0
     peakc = 0.0
     maxu = 0.0
     u_prev = 0.0
@@ -70,11 +116,37 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
     nk = 0
     for k in range(N + 1):
         t = k * T
+        mask = 0
+        for kind in range(N_FKIND):
+            if fault_on(fp, kind, t):
+                mask |= 1 << kind
+        # -- measurement chain
         qm = q
         vm = v
         if has_noise:
             qm += noise[0, k]
             vm += noise[1, k]
+        if mask & (1 << F_QUANT) and fp[FP_QUANT_STEP] > 0.0:
+            qm = fp[FP_QUANT_STEP] * math.floor(qm / fp[FP_QUANT_STEP] + 0.5)
+        if mask & (1 << F_STUCK):
+            if math.isnan(stuck_q):
+                stuck_q = qm
+                stuck_v = vm
+            qm = stuck_q
+            vm = stuck_v
+        else:
+            stuck_q = math.nan
+        slot = k % nbuf
+        buf_q[slot] = qm
+        buf_v[slot] = vm
+        if mask & (1 << F_DELAY) and nbuf > 1:
+            old = (k - (nbuf - 1)) % nbuf
+            if k >= nbuf - 1:
+                qm = buf_q[old]
+                vm = buf_v[old]
+            else:
+                qm = buf_q[0]
+                vm = buf_v[0]
         if vel_mode == VEL_DIFF and k > 0:
             vm = (qm - qm_prev) / T
         qm_prev = qm
@@ -83,8 +155,14 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
         qd_dd = ref[2, k]
         if k == 0:
             controller_reset(ctype, qm, vm, cp, s)
+        # -- controller and actuator chain
         uc = controller_step(ctype, t, qm, vm, qd, qd_d, qd_dd, mtype, mp, cp, s, sig)
-        u = min(max(uc, u_min), u_max)  # actuator saturation
+        u = min(max(uc, u_min), u_max)
+        if k > 0 and mask & (1 << F_RATE):
+            du = fp[FP_RATE] * T
+            u = min(max(u, u_prev - du), u_prev + du)
+        if math.isnan(u_valve) or not mask & (1 << F_VALVE):
+            u_valve = u
         if u <= u_min or u >= u_max:
             nsat += 1
         e = qd - q
@@ -101,6 +179,8 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
             peakc = max(peakc, abs(c))
         if sig[SIG_BCLAMP] == 1.0:
             nbcl += 1
+        if sig[SIG_INVALID] == 1.0:
+            ninv += 1
         if is_step:
             over = max(over, sdir * (q - target))
             if abs(q - target) > band:
@@ -118,10 +198,16 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
             row[8] = disturbance(t, dp)
             row[9] = qm
             row[10] = vm
+            row[11] = u_valve
+            row[12] = mask
             for i in range(N_SIG):
                 row[N_BASE + i] = sig[i]
         if k < N:
-            q, v, ok = hold_interval(ptype, pp, q, v, t, T, nsub, u, dp)
+            ppk = pp_load if mask & (1 << F_LOAD) else pp
+            tau = fp[FP_VALVE_TAU] if mask & (1 << F_VALVE) else 0.0
+            q, v, ok = hold_interval_lag(ptype, ppk, q, v, t, T, nsub, u, u_valve, tau, dp)
+            if tau > 0.0:
+                u_valve = u + (u_valve - u) * math.exp(-T / tau)
             if not ok:
                 fails += 1
             if not (math.isfinite(q) and math.isfinite(v)):
@@ -145,6 +231,7 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
     met[M_PEAKC] = peakc
     met[M_MAXU] = maxu
     met[M_BCLF] = nbcl / nk
+    met[M_INV] = ninv
     met[M_FAIL] = fails
     met[M_DIV] = diverged
     if diverged == 1.0:
@@ -155,20 +242,22 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
 
 
 def _run_batch(ptype, pp, mtype, mp, ctype, cp, dp, ref, x0, T, N, nsub, vel_mode, noise,
-               ulim, met_par, traj, met):
+               ulim, met_par, fp, pp_load, traj, met):
     """Run B scenarios (rows of the parameter arrays) in parallel; see run_one.
 
-    ``ref`` and ``noise`` may have a leading size of 1 (shared by every run);
-    ``traj`` has a leading size of B to record trajectories, 0 otherwise.
+    ``ref``, ``noise``, ``fp`` and ``pp_load`` may have a leading size of 1 (shared by every
+    run); ``traj`` has a leading size of B to record trajectories, 0 otherwise.
     """
     B = pp.shape[0]
     record = traj.shape[0] == B
     for i in numba.prange(B):
         r = ref[0] if ref.shape[0] == 1 else ref[i]
         nz = noise[0] if noise.shape[0] == 1 else noise[i]
+        f = fp[0] if fp.shape[0] == 1 else fp[i]
+        pl = pp_load[0] if pp_load.shape[0] == 1 else pp_load[i]
         tr = traj[i] if record else np.empty((0, N_COL))
         run_one(ptype, pp[i], mtype, mp[i], ctype, cp[i], dp[i], r, x0[i, 0], x0[i, 1], T, N,
-                nsub[i], vel_mode, nz, ulim[i, 0], ulim[i, 1], met_par[i], tr, met[i])
+                nsub[i], vel_mode, nz, ulim[i, 0], ulim[i, 1], met_par[i], f, pl, tr, met[i])
 
 
 run_batch = jit(_run_batch, parallel=True)

@@ -58,13 +58,33 @@ def accel(ptype, pp, q, v, t, mode, u, dp):
 
 
 @jit
+def input_at(t, ui):
+    """The plant input over an interval: ``ui = (u_set, u_delta, t_ref, 1/tau)`` gives
+    ``u(t) = u_set + u_delta exp(-(t - t_ref) / tau)`` (first-order valve); u_delta = 0 is
+    the plain zero-order hold."""
+    if ui[1] == 0.0:
+        return ui[0]
+    return ui[0] + ui[1] * math.exp(-(t - ui[2]) * ui[3])
+
+
+@jit
+def _acc(ptype, pp, q, v, t, mode, ui, dp):
+    return accel(ptype, pp, q, v, t, mode, input_at(t, ui), dp)
+
+
+@jit
 def radau_step(ptype, pp, q0, v0, t0, h, mode, u, dp):
-    """One Radau IIA substep of length h from (q0, v0); returns (q1, v1, converged)."""
-    a0 = accel(ptype, pp, q0, v0, t0, mode, u, dp)
+    """One Radau IIA substep of length h from (q0, v0), input u held; (q1, v1, converged)."""
+    return _radau(ptype, pp, q0, v0, t0, h, mode, (u, 0.0, 0.0, 0.0), dp)
+
+
+@jit
+def _radau(ptype, pp, q0, v0, t0, h, mode, u, dp):
+    a0 = _acc(ptype, pp, q0, v0, t0, mode, u, dp)
     dq = 1.5e-8 * (1.0 + abs(q0))
     dv = 1.5e-8 * (1.0 + abs(v0))
-    jq = (accel(ptype, pp, q0 + dq, v0, t0, mode, u, dp) - a0) / dq
-    jv = (accel(ptype, pp, q0, v0 + dv, t0, mode, u, dp) - a0) / dv
+    jq = (_acc(ptype, pp, q0 + dq, v0, t0, mode, u, dp) - a0) / dq
+    jv = (_acc(ptype, pp, q0, v0 + dv, t0, mode, u, dp) - a0) / dv
     # Newton matrix M = I - h jv A - h^2 jq A^2, inverted once (3x3, adjugate)
     x = h * jv
     y = h * h * jq
@@ -108,9 +128,9 @@ def radau_step(ptype, pp, q0, v0, t0, h, mode, u, dp):
         Q1 = q0 + h * (A11 * V1 + A12 * V2 + A13 * V3)
         Q2 = q0 + h * (A21 * V1 + A22 * V2 + A23 * V3)
         Q3 = q0 + h * (A31 * V1 + A32 * V2 + A33 * V3)
-        g1 = accel(ptype, pp, Q1, V1, t1, mode, u, dp)
-        g2 = accel(ptype, pp, Q2, V2, t2, mode, u, dp)
-        g3 = accel(ptype, pp, Q3, V3, t3, mode, u, dp)
+        g1 = _acc(ptype, pp, Q1, V1, t1, mode, u, dp)
+        g2 = _acc(ptype, pp, Q2, V2, t2, mode, u, dp)
+        g3 = _acc(ptype, pp, Q3, V3, t3, mode, u, dp)
         r1 = v0 + h * (A11 * g1 + A12 * g2 + A13 * g3) - V1
         r2 = v0 + h * (A21 * g1 + A22 * g2 + A23 * g3) - V2
         r3 = v0 + h * (A31 * g1 + A32 * g2 + A33 * g3) - V3
@@ -138,20 +158,21 @@ def radau_step(ptype, pp, q0, v0, t0, h, mode, u, dp):
 
 @jit
 def advance(ptype, pp, q, v, t, h, u, dp):
-    """Integrate over [t, t + h] with held input u, locating mode switches exactly."""
+    """Integrate over [t, t + h] with input ``u = (u_set, u_delta, t_ref, 1/tau)`` (see
+    input_at), locating mode switches exactly."""
     left = h
     ok = True
     for _ in range(MAX_SWITCHES):
         s0 = plant_switch(ptype, q, v, pp)
         mode = mode_of(s0)
-        q1, v1, conv = radau_step(ptype, pp, q, v, t, left, mode, u, dp)
+        q1, v1, conv = _radau(ptype, pp, q, v, t, left, mode, u, dp)
         ok = ok and conv
         s1 = plant_switch(ptype, q1, v1, pp)
         if mode_of(s1) == mode:
             return q1, v1, ok
         if s0 == 0.0:
             # starting on the switching surface and leaving it: use the other mode
-            q2, v2, conv = radau_step(ptype, pp, q, v, t, left, 1 - mode, u, dp)
+            q2, v2, conv = _radau(ptype, pp, q, v, t, left, 1 - mode, u, dp)
             if mode_of(plant_switch(ptype, q2, v2, pp)) != mode:
                 return q2, v2, ok and conv
             return q1, v1, ok
@@ -164,7 +185,7 @@ def advance(ptype, pp, q, v, t, h, u, dp):
             th = (lo * ghi - hi * glo) / (ghi - glo)
             if not (lo < th < hi):
                 th = 0.5 * (lo + hi)
-            qt, vt, conv = radau_step(ptype, pp, q, v, t, th * left, mode, u, dp)
+            qt, vt, conv = _radau(ptype, pp, q, v, t, th * left, mode, u, dp)
             gt = plant_switch(ptype, qt, vt, pp)
             if mode_of(gt) == mode:
                 lo, glo = th, gt
@@ -185,7 +206,7 @@ def advance(ptype, pp, q, v, t, h, u, dp):
         left -= hi * left
         if left <= 0.0:
             return q, v, ok
-    q1, v1, conv = radau_step(ptype, pp, q, v, t, left, mode_of(plant_switch(ptype, q, v, pp)),
+    q1, v1, conv = _radau(ptype, pp, q, v, t, left, mode_of(plant_switch(ptype, q, v, pp)),
                               u, dp)
     return q1, v1, ok and conv
 
@@ -193,9 +214,20 @@ def advance(ptype, pp, q, v, t, h, u, dp):
 @jit
 def hold_interval(ptype, pp, q, v, t, T, nsub, u, dp):
     """Integrate one sample period T in nsub equal substeps (zero-order hold on u)."""
+    return hold_interval_lag(ptype, pp, q, v, t, T, nsub, u, u, 0.0, dp)
+
+
+@jit
+def hold_interval_lag(ptype, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
+    """As hold_interval, the input reaching the plant through a first-order lag of time
+    constant tau (0: none) from ``u_start`` towards the held ``u_set``."""
+    if tau > 0.0 and u_start != u_set:
+        ui = (u_set, u_start - u_set, t, 1.0 / tau)
+    else:
+        ui = (u_set, 0.0, t, 0.0)
     h = T / nsub
     ok = True
     for i in range(nsub):
-        q, v, conv = advance(ptype, pp, q, v, t + i * h, h, u, dp)
+        q, v, conv = advance(ptype, pp, q, v, t + i * h, h, ui, dp)
         ok = ok and conv
     return q, v, ok
