@@ -11,7 +11,7 @@ from .disturbances import (CallableDisturbance, ConstantDisturbance, Sensor, Sin
                            StepDisturbance)
 from .laws.controllers import SIGNALS
 from .laws.engine import COLUMNS, METRICS
-from .params import ParameterError, ScenarioError
+from .params import ParameterError, RangeWarning, ScenarioError
 from .plants import (PLANTS, PMA, CallablePlant, MagLev, MassSpringDamper, Pendulum, Plant,
                      UserPlant)
 from .references import REFERENCES, Constant, MinJerk, Multisine, Reference, Samples, Sine, Step
@@ -26,5 +26,5 @@ __all__ = [
     "PLANTS", "Sine", "Constant", "Step", "Multisine", "MinJerk", "Samples", "Reference",
     "REFERENCES", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",
     "CallableDisturbance", "Sensor", "Scenario", "load_scenario", "example_names", "simulate",
-    "SimulationResult", "ParameterError", "ScenarioError", "SIGNALS", "COLUMNS", "METRICS",
+    "SimulationResult", "ParameterError", "ScenarioError", "RangeWarning", "SIGNALS", "COLUMNS", "METRICS",
 ]

@@ -14,7 +14,8 @@ import difflib
 import math
 from typing import Any
 
-__all__ = ["ParameterError", "ScenarioError", "param", "check_fields", "field_specs", "suggest"]
+__all__ = ["ParameterError", "ScenarioError", "RangeWarning", "param", "check_fields",
+           "field_specs", "suggest"]
 
 
 class ParameterError(ValueError):
@@ -23,6 +24,10 @@ class ParameterError(ValueError):
 
 class ScenarioError(ParameterError):
     """A scenario file or table is malformed (unknown key, bad type, bad value...)."""
+
+
+class RangeWarning(UserWarning):
+    """A reference leaves the plant's operating range: it cannot be tracked there."""
 
 
 def param(

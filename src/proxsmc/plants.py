@@ -114,9 +114,13 @@ class Plant:
         rho = self.spectral_radius(q, v)
         return int(min(max(math.ceil(T * rho / 0.25), 1), 2000))
 
+    def operating_range(self) -> tuple[float, float]:
+        """Positions the plant can hold (default: the declared measurement range q_range)."""
+        return self.q_range
+
     def check_range(self, q) -> tuple[float, float] | None:
-        """The declared operating range if some of ``q`` leaves it, else None."""
-        lo, hi = self.q_range
+        """The operating range if some of ``q`` leaves it, else None."""
+        lo, hi = self.operating_range()
         q = np.asarray(q)
         if np.any(q < lo) or np.any(q > hi):
             return lo, hi
@@ -182,6 +186,9 @@ class PMA(Plant):
         """Static contractions at u_min and u_max [m]: where references must stay."""
         a, b = self.static_contraction(self.u_min), self.static_contraction(self.u_max)
         return min(a, b), max(a, b)
+
+    def operating_range(self) -> tuple[float, float]:
+        return self.reachable_band()
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -214,6 +214,17 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
         substeps = plant.suggest_substeps(T, float(q0), float(qdot0))
     elif isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
         raise ParameterError(f"simulation.substeps must be a positive integer, got {substeps!r}")
+    qd = reference.evaluate(np.arange(N + 1) * T)[0]
+    bad = plant.check_range(qd)
+    if bad is not None:
+        import warnings
+
+        from .params import RangeWarning
+
+        unit = plant.units["q"]
+        warnings.warn(f"reference spans [{np.min(qd):.6g}, {np.max(qd):.6g}] {unit}, outside the "
+                      f"plant's operating range [{bad[0]:.6g}, {bad[1]:.6g}] {unit}",
+                      RangeWarning, stacklevel=3)
     if faults is not None and not isinstance(faults, Faults):
         raise ParameterError(f"faults must be a Faults schedule, got {type(faults).__name__}")
     return Run(plant=plant, model=controller.model, controller=controller, reference=reference,

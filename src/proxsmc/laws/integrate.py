@@ -142,14 +142,21 @@ def _radau(ptype, pp, q0, v0, t0, h, mode, u, dp):
         V3 += d3
         scale = abs(v0) + abs(V3) + h * abs(a0) + 1e-300
         err = max(abs(d1), abs(d2), abs(d3))
-        if err <= 1e-14 * scale or err == 0.0:
+        tol = 1e-14 * scale
+        if err <= tol:
             converged = True
             break
         if not math.isfinite(err):
             break
-        if it >= 2 and err >= prev and err <= 1e-10 * scale:
-            converged = True  # at the rounding floor: corrections no longer shrink
-            break
+        if it >= 1:
+            theta = err / prev
+            # contraction estimate (Hairer & Wanner): remaining error ~ theta/(1-theta) err
+            if theta < 1.0 and theta / (1.0 - theta) * err <= tol:
+                converged = True
+                break
+            if it >= 2 and theta >= 1.0 and err <= 1e-10 * scale:
+                converged = True  # at the rounding floor: corrections no longer shrink
+                break
         prev = err
     # stiffly accurate: the solution is the last stage
     q1 = q0 + h * (A31 * V1 + A32 * V2 + A33 * V3)
