@@ -1,0 +1,158 @@
+"""Figures of simulated runs (matplotlib, Agg, imported only when a figure is drawn).
+
+:func:`plot_result` draws one run: position and reference, tracking error,
+input (with the actuator limits when the scenario records them) and, for a
+proxy-based controller, the proxy ``p`` beside the position ``q``.
+:func:`plot_compare` overlays several runs of one scenario, one labelled line
+per controller.  Both return the ``matplotlib.figure.Figure`` (not registered
+with pyplot, so nothing leaks) and save it atomically when given a path.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["plot_result", "plot_compare"]
+
+
+def _figure(n_axes: int, title: str | None):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8.0, 1.9 * n_axes + 0.8), layout="constrained")
+    FigureCanvasAgg(fig)  # the Agg canvas, whatever pyplot's backend is
+    axes = fig.subplots(n_axes, 1, sharex=True, squeeze=False)[:, 0]
+    if title:
+        fig.suptitle(title)
+    return fig, list(axes)
+
+
+def _save(fig, path) -> None:
+    """Save as the format of the suffix (png by default), atomically."""
+    from .io import atomic_write_bytes
+
+    fmt = Path(path).suffix[1:].lower() or "png"
+    atomic_write_bytes(path, lambda fh: fig.savefig(fh, format=fmt, dpi=120))
+
+
+def _units(result) -> tuple[str, str, str]:
+    u = result.units
+    return u.get("t", "s"), u.get("q", "-"), u.get("u", "-")
+
+
+def _has_proxy(result) -> bool:
+    p = result.data.get("p")
+    return p is not None and bool(np.any(np.isfinite(p)))
+
+
+def _limits(result) -> tuple[float, float] | None:
+    plant = result.scenario.get("plant", {}) if result.scenario else {}
+    lo, hi = plant.get("u_min"), plant.get("u_max")
+    if isinstance(lo, int | float) and isinstance(hi, int | float) and \
+            math.isfinite(lo) and math.isfinite(hi):
+        return float(lo), float(hi)
+    return None
+
+
+def _title(result, title):
+    if title is not None:
+        return title
+    sc = result.scenario or {}
+    ctrl = sc.get("controller", {}).get("type")
+    plant = sc.get("plant", {}).get("type")
+    return f"{ctrl} on {plant}" if ctrl and plant else None
+
+
+def plot_result(result, path=None, title: str | None = None):
+    """Stacked axes: position & reference, error, input u, proxy p vs q (proxy controllers).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run to draw (its ``units`` label the axes).
+    path : str or Path, optional
+        Save the figure there (format from the suffix, default png).
+    title : str, optional
+        Figure title (default: "<controller> on <plant>").
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    tu, qu, uu = _units(result)
+    proxy = _has_proxy(result)
+    fig, axes = _figure(4 if proxy else 3, _title(result, title))
+    d = result.data
+    t = d["t"]
+    ax = axes[0]
+    ax.plot(t, d["qd"], "k--", lw=1.0, label="reference $q_d$")
+    ax.plot(t, d["q"], lw=1.2, label="position $q$")
+    ax.set_ylabel(f"position [{qu}]")
+    ax = axes[1]
+    ax.plot(t, d["e"], lw=1.0, color="tab:red", label="error $e = q_d - q$")
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.set_ylabel(f"error [{qu}]")
+    ax = axes[2]
+    ax.plot(t, d["u"], lw=0.8, color="tab:green", label="input $u$")
+    lim = _limits(result)
+    if lim is not None:
+        for i, y in enumerate(lim):
+            ax.axhline(y, color="0.5", ls=":", lw=0.8, label="input limits" if i == 0 else None)
+    ax.set_ylabel(f"input [{uu}]")
+    if proxy:
+        ax = axes[3]
+        ax.plot(t, d["q"], lw=1.2, label="position $q$")
+        ax.plot(t, d["p"], lw=1.0, ls="--", color="tab:purple", label="proxy $p$")
+        ax.set_ylabel(f"proxy [{qu}]")
+    for ax in axes:
+        ax.legend(loc="best", fontsize="small").set_zorder(100)
+        ax.grid(True, lw=0.3)
+    axes[-1].set_xlabel(f"time [{tu}]")
+    if path is not None:
+        _save(fig, path)
+    return fig
+
+
+def plot_compare(results: dict, path=None, title: str | None = None):
+    """Overlay runs of one scenario: position & reference, error, input; one line per run.
+
+    Parameters
+    ----------
+    results : dict[str, SimulationResult]
+        Label (e.g. the controller name) -> run. The reference is drawn from the first.
+    path : str or Path, optional
+        Save the figure there (format from the suffix, default png).
+    title : str, optional
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if not results:
+        raise ValueError("plot_compare needs at least one result")
+    first = next(iter(results.values()))
+    tu, qu, uu = _units(first)
+    fig, axes = _figure(3, title)
+    axes[0].plot(first.time, first["qd"], "k--", lw=1.0, label="reference",
+                 zorder=3 + len(results))
+    n = len(results)
+    for i, (label, r) in enumerate(results.items()):
+        z = 2 + n - i  # the first listed run on top: a chattering input hides nothing under it
+        axes[0].plot(r.time, r["q"], lw=1.0, label=label, zorder=z)
+        axes[1].plot(r.time, r["e"], lw=1.0, label=label, zorder=z)
+        axes[2].plot(r.time, r["u"], lw=0.7, alpha=0.8, label=label, zorder=z)
+    axes[0].set_ylabel(f"position [{qu}]")
+    axes[1].set_ylabel(f"error [{qu}]")
+    axes[2].set_ylabel(f"input [{uu}]")
+    axes[1].axhline(0.0, color="0.6", lw=0.6)
+    for ax in axes:
+        ax.legend(loc="best", fontsize="small").set_zorder(100)
+        ax.grid(True, lw=0.3)
+    axes[-1].set_xlabel(f"time [{tu}]")
+    if path is not None:
+        _save(fig, path)
+    return fig
