@@ -29,7 +29,7 @@ DEFAULT_GAINS: dict[str, dict[str, dict[str, float | str]]] = {
     "pendulum": {
         "epsmc": {"KP": 10000.0, "KD": 200.0, "H": 10.0, "Gamma": 20.0},
         "smc": {"H": 10.0, "Gamma": 20.0},
-        "smc-bl": {"H": 10.0, "Gamma": 20.0, "phi": 0.5},
+        "smc-bl": {"H": 10.0, "Gamma": 20.0, "phi": 0.1},
         "psmc": {"KP": 10000.0, "KI": 20000.0, "KD": 200.0, "H": 0.1, "F": 20.0,
                  "output": "model"},
         "pid": {"KP": 400.0, "KI": 1000.0, "KD": 20.0, "u0": 0.0},  # N m/rad, N m/(rad s)...
@@ -38,7 +38,7 @@ DEFAULT_GAINS: dict[str, dict[str, dict[str, float | str]]] = {
         # no PID: b < 0 and PID gains are >= 0 with u = u0 + KP e + ..., which destabilises
         "epsmc": {"KP": 40000.0, "KD": 400.0, "H": 10.0, "Gamma": 5.0},
         "smc": {"H": 10.0, "Gamma": 5.0},
-        "smc-bl": {"H": 10.0, "Gamma": 5.0, "phi": 0.05},
+        "smc-bl": {"H": 10.0, "Gamma": 5.0, "phi": 0.01},
         "psmc": {"KP": 40000.0, "KI": 100000.0, "KD": 400.0, "H": 0.1, "F": 5.0,
                  "output": "model"},
     },
