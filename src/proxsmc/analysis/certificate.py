@@ -1,0 +1,400 @@
+"""``verify``: the paper's Theorems 1 and 2 checked on trajectories, with numbers.
+
+A scenario is simulated at its sample period ``T`` and at ``T/2, T/4, ...``
+(the *ladder*).  On each run:
+
+- Theorem 1 (d = 0): V of eq. (12)-(15) must not increase between samples,
+  and its finite-difference rate must match eq. (20); the defect is a
+  discretisation error of the sampled-data loop and must vanish as T shrinks;
+- Theorem 2: the storage balance ``V(t_k) - V(0) <= integral_0^{t_k} y d``,
+  ``y = -sigma_q``, at every sample;
+- the discrete controller must converge to the continuous law (11)
+  (:mod:`.continuous`), and along that continuous loop the identity (23) must
+  hold pointwise with the exact rate of V.
+
+The theorems assume the paper's controller, an exact model (f and b known),
+an unsaturated input, exact state measurement and, for Theorem 1, d = 0.
+Where a run breaks an assumption, the check is *not applicable*, with the
+reason; it is never reported as a pass.
+
+Pass criteria and why (all figures relative to the size of the terms):
+
+- ``V non-increasing``: the worst rate of increase of V between samples at the
+  scenario's own T is at most ``TOL_INCREASE`` (1 %) of the peak dissipation
+  rate.  A loop that violates (20) makes V grow at a rate comparable to the
+  terms themselves.
+- ``identity (20)`` / ``(23)``: at the finest T the integrated defect is at most
+  ``TOL_IDENTITY`` (5 %) of the integrated terms, *and* it falls with T at a
+  fitted order of at least ``MIN_ORDER`` (0.5).  The sampled-data loop is
+  first-order consistent with the continuous one (measured order ~1), so a
+  correct loop passes both; a wrong law leaves an O(1) defect that does not fall.
+- ``passivity``: the smallest margin at the finest T is at least ``-tol``, with
+  ``tol`` the a-posteriori discretisation error of that margin, estimated as
+  the change of the margin between the two finest periods (Richardson: for a
+  first-order quantity the error at T/2 is about the change from T to T/2);
+  and the defect of (23) passes as above.
+- ``convergence to (11)``: the largest position difference to the continuous
+  loop falls with T at a fitted order of at least ``MIN_ORDER``.
+- ``continuous identity``: along the continuous loop the pointwise residual of
+  (23) with the exact rate of V is at most ``TOL_POINTWISE`` (1e-9, rounding).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..controllers import EPSMC
+from ..params import ParameterError
+from .continuous import continuous_closed_loop, pointwise_identity
+from .lyapunov import Gains, fit_order, identity_defect, lyapunov_terms, passivity_balance
+
+__all__ = ["verify", "VerifyReport", "Check", "assumptions_of", "PASS", "FAIL", "NA",
+           "TOL_INCREASE", "TOL_IDENTITY", "MIN_ORDER", "TOL_POINTWISE"]
+
+PASS, FAIL, NA = "pass", "fail", "not applicable"
+TOL_INCREASE = 1e-2
+TOL_IDENTITY = 5e-2
+MIN_ORDER = 0.5
+TOL_POINTWISE = 1e-9
+
+# assumption name -> what it says (for the report)
+ASSUMPTIONS = {
+    "controller": "the controller is the paper's extended PSMC (epsmc)",
+    "exact_model": "the nominal model equals the plant (f and b known exactly)",
+    "no_saturation": "the input never saturates (controller or actuator limit)",
+    "b_not_clamped": "b_hat is never clamped (b stays away from zero)",
+    "exact_state": "the controller measures the true state (no noise, no sensor model)",
+    "no_faults": "no fault or actuator dynamics is active (valve lag, delay, ...)",
+    "finite": "the run stays finite",
+    "d_zero": "the disturbance d is zero",
+}
+THEOREM1_NEEDS = ("controller", "exact_model", "no_saturation", "b_not_clamped", "exact_state",
+                  "no_faults", "finite", "d_zero")
+THEOREM2_NEEDS = THEOREM1_NEEDS[:-1]
+CONTINUOUS_NEEDS = ("controller", "exact_state", "no_faults", "finite")
+
+
+@dataclass
+class Check:
+    """One check: its status (pass / fail / not applicable), why, and its figures."""
+
+    name: str
+    title: str
+    status: str
+    reason: str
+    values: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "title": self.title, "status": self.status,
+                "pass": None if self.status == NA else self.status == PASS,
+                "reason": self.reason, "values": self.values}
+
+
+@dataclass
+class VerifyReport:
+    """What ``verify`` found: assumptions per run, the checks, the ladder of periods."""
+
+    scenario: str
+    controller: str
+    periods: list[float]
+    assumptions: dict[str, dict[str, Any]]
+    checks: list[Check]
+    series: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def passed(self) -> bool:
+        """True when every applicable check holds (exit status 0)."""
+        return all(c.status != FAIL for c in self.checks)
+
+    def check(self, name: str) -> Check:
+        for c in self.checks:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"scenario": self.scenario, "controller": self.controller,
+                "periods": self.periods, "pass": self.passed,
+                "assumptions": self.assumptions,
+                "checks": [c.to_dict() for c in self.checks],
+                "tolerances": {"increase": TOL_INCREASE, "identity": TOL_IDENTITY,
+                               "min_order": MIN_ORDER, "pointwise": TOL_POINTWISE}}
+
+    def to_json(self) -> str:
+        return json.dumps(_jsonable(self.to_dict()), indent=2, allow_nan=False)
+
+    def format(self) -> str:
+        """A human-readable summary (one line per assumption and per check)."""
+        lines = [f"scenario {self.scenario}: controller {self.controller}, T = "
+                 + ", ".join(f"{t:g}" for t in self.periods) + " s"]
+        for name, a in self.assumptions.items():
+            mark = "yes" if a["holds"] else "NO "
+            lines.append(f"  [{mark}] {ASSUMPTIONS[name]}" + (f" -- {a['detail']}"
+                                                             if a["detail"] else ""))
+        for c in self.checks:
+            lines.append(f"{c.status.upper():>15}  {c.title}")
+            lines.append(f"{'':>15}  {c.reason}")
+        lines.append("verify: " + ("every applicable check holds" if self.passed
+                                   else "a check FAILED"))
+        return "\n".join(lines)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple | np.ndarray):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+# ---------------------------------------------------------------------------------------
+def _any(data, name) -> int:
+    col = data.get(name)
+    if col is None:
+        return 0
+    col = np.asarray(col, dtype=float)
+    return int(np.count_nonzero(np.nan_to_num(col, nan=0.0)))
+
+
+def assumptions_of(scenario, results) -> dict[str, dict[str, Any]]:
+    """Which assumptions of the theorems hold, over every run of the ladder (with details)."""
+    run = scenario.run()
+    out: dict[str, dict[str, Any]] = {}
+
+    def put(name, holds, detail=""):
+        out[name] = {"holds": bool(holds), "detail": detail}
+
+    c = run.controller
+    put("controller", isinstance(c, EPSMC),
+        "" if isinstance(c, EPSMC) else f"controller is '{c.type_name}'")
+    same = (type(run.plant) is type(run.model)
+            and np.array_equal(run.plant.to_array(), run.model.to_array())
+            and run.plant.compiled and run.model.compiled
+            and (run.plant.u_min, run.plant.u_max) == (run.model.u_min, run.model.u_max))
+    detail = ""
+    if not same:
+        diff = [k for k, v in run.model.to_dict().items() if run.plant.to_dict().get(k) != v]
+        detail = ("model differs from plant in " + ", ".join(diff)) if diff else \
+            "model is not known to equal the plant"
+    load = getattr(getattr(run, "faults", None), "load_change", None)
+    if load is not None:
+        same, detail = False, "a load change alters the plant during the run"
+    put("exact_model", same, detail)
+    n = len(results)
+    totals = {k: sum(_any(r.data, k) for r in results) for k in
+              ("saturated", "b_clamped", "faults", "invalid")}
+    put("no_saturation", totals["saturated"] == 0,
+        f"{totals['saturated']} saturated samples in {n} runs" if totals["saturated"] else "")
+    put("b_not_clamped", totals["b_clamped"] == 0,
+        f"{totals['b_clamped']} clamped samples" if totals["b_clamped"] else "")
+    meas = 0
+    for r in results:
+        d = r.data
+        if "q_meas" in d:
+            meas += int(np.count_nonzero(~((d["q_meas"] == d["q"])
+                                           & (d["qdot_meas"] == d["qdot"]))))
+    put("exact_state", meas == 0,
+        f"{meas} samples where the measured state differs from the true one" if meas else "")
+    lag = 0
+    for r in results:
+        if "u_plant" in r.data:
+            lag += int(np.count_nonzero(r.data["u_plant"] != r.data["u"]))
+    parts = [f"{n_} samples {what}" for n_, what in
+             ((totals["faults"], "with an injected fault"),
+              (totals["invalid"], "with a refused measurement"),
+              (lag, "where the plant's input lags the command")) if n_]
+    put("no_faults", not parts, "; ".join(parts))
+    fin = all(np.all(np.isfinite(r.data["q"])) for r in results)
+    put("finite", fin, "" if fin else "a run diverged")
+    dmax = max(float(np.max(np.abs(r.data["d"]))) for r in results)
+    put("d_zero", dmax == 0.0, f"max |d| = {dmax:.3g}" if dmax else "")
+    return out
+
+
+def _broken(assumptions, needs) -> str:
+    missing = [ASSUMPTIONS[k] for k in needs if not assumptions[k]["holds"]]
+    if not missing:
+        return ""
+    dets = [assumptions[k]["detail"] for k in needs if not assumptions[k]["holds"]
+            and assumptions[k]["detail"]]
+    return ("the certificate does not apply: the theorem assumes that "
+            + "; ".join(missing) + (" (" + "; ".join(dets) + ")" if dets else ""))
+
+
+def _shrinks(values, periods) -> tuple[float, bool]:
+    order = fit_order(periods, values)
+    return order, bool(math.isfinite(order) and order >= MIN_ORDER)
+
+
+def _fmt(x) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:.3g}"
+
+
+def verify(scenario, levels: int = 4, continuous: bool = True,
+           runner: Callable | None = None, keep_series: bool = False) -> VerifyReport:
+    """Check Theorems 1 and 2 on a scenario (a loaded :class:`proxsmc.Scenario`, a path
+    or a shipped example name), at its T and ``levels - 1`` halvings of it.
+
+    ``runner(scenario) -> SimulationResult`` simulates (default :func:`proxsmc.simulate`).
+    ``keep_series`` keeps the per-sample series (V, defect, margin...) in ``report.series``
+    for figures.
+    """
+    from ..scenario import load_scenario
+    from ..simulate import simulate
+
+    if isinstance(levels, bool) or not isinstance(levels, int) or levels < 2:
+        raise ParameterError(f"levels must be an integer >= 2 (T and at least one halving), "
+                             f"got {levels!r}")
+    sc = load_scenario(scenario)
+    runner = runner or simulate
+    run = sc.run()
+    ctrl = run.controller
+    T0 = float(ctrl.T)
+    periods = [T0 / 2**j for j in range(levels)]
+    name = str(getattr(sc, "source", scenario))
+    if not isinstance(ctrl, EPSMC):
+        a = assumptions_of(sc, [runner(sc)])
+        reason = _broken(a, ("controller",))
+        checks = [Check(n, t, NA, reason) for n, t in _TITLES.items()]
+        return VerifyReport(name, ctrl.type_name, periods[:1], a, checks)
+    results = [runner(sc if j == 0 else sc.with_values({"controller.T": T}))
+               for j, T in enumerate(periods)]
+    a = assumptions_of(sc, results)
+    gains = Gains.of(ctrl)
+    terms = [lyapunov_terms(r.data, gains) for r in results]
+    d20 = [identity_defect(tm, with_supply=False) for tm in terms]
+    d23 = [identity_defect(tm, with_supply=True) for tm in terms]
+    bal = [passivity_balance(tm, stride=2**j) for j, tm in enumerate(terms)]
+    checks = [_check_increase(a, periods, d20), _check_identity(a, periods, d20),
+              _check_passivity(a, periods, d23, bal)]
+    series: dict[str, Any] = {}
+    if continuous:
+        checks.extend(_check_continuous(a, run, gains, periods, results, series))
+    if keep_series:
+        series.update(periods=periods, terms=terms, defect20=d20, defect23=d23, balance=bal,
+                      results=results)
+    return VerifyReport(name, ctrl.type_name, periods, a, checks, series)
+
+
+_TITLES = {
+    "theorem1.nonincreasing": "Theorem 1: V of eq. (12)-(15) does not increase",
+    "theorem1.identity": "Theorem 1: V' matches eq. (20)",
+    "theorem2.passivity": "Theorem 2: V(t) - V(0) <= integral of y d (eq. 23)",
+    "continuous.convergence": "the discrete controller converges to the continuous law (11)",
+    "continuous.identity": "eq. (23) holds pointwise along the continuous loop",
+}
+
+
+def _check_increase(a, periods, d20) -> Check:
+    name = "theorem1.nonincreasing"
+    inc = [d["worst_increase"] for d in d20]
+    order = fit_order(periods, inc)
+    values = {"worst_increase": inc, "order": order, "tolerance": TOL_INCREASE}
+    why = _broken(a, THEOREM1_NEEDS)
+    if why:
+        return Check(name, _TITLES[name], NA, why, values)
+    ok = math.isfinite(inc[0]) and inc[0] <= TOL_INCREASE
+    reason = (f"worst rate of increase of V between samples at T = {periods[0]:g} s: "
+              f"{_fmt(inc[0])} of the peak dissipation rate (tolerance {TOL_INCREASE:g}); "
+              f"at T = {periods[-1]:g} s: {_fmt(inc[-1])}; fitted order {_fmt(order)}")
+    return Check(name, _TITLES[name], PASS if ok else FAIL, reason, values)
+
+
+def _check_identity(a, periods, d20) -> Check:
+    name = "theorem1.identity"
+    l1 = [d["residual_l1"] for d in d20]
+    mx = [d["residual_max"] for d in d20]
+    order, shrinks = _shrinks(l1, periods)
+    values = {"residual_l1": l1, "residual_max": mx, "order": order,
+              "order_max": fit_order(periods, mx), "tolerance": TOL_IDENTITY,
+              "min_order": MIN_ORDER}
+    why = _broken(a, THEOREM1_NEEDS)
+    if why:
+        return Check(name, _TITLES[name], NA, why, values)
+    small = math.isfinite(l1[-1]) and l1[-1] <= TOL_IDENTITY
+    reason = (f"defect of (20), integrated, relative to the terms: {_fmt(l1[0])} at "
+              f"T = {periods[0]:g} s, {_fmt(l1[-1])} at T = {periods[-1]:g} s (tolerance "
+              f"{TOL_IDENTITY:g}); fitted order {_fmt(order)} (at least {MIN_ORDER:g})")
+    return Check(name, _TITLES[name], PASS if small and shrinks else FAIL, reason, values)
+
+
+def _check_passivity(a, periods, d23, bal) -> Check:
+    name = "theorem2.passivity"
+    m = [b["min_margin"] for b in bal]
+    fin = [b["final_margin"] for b in bal]
+    l1 = [d["residual_l1"] for d in d23]
+    order, shrinks = _shrinks(l1, periods)
+    tol = abs(m[-1] - m[-2]) if all(math.isfinite(x) for x in m[-2:]) else math.inf
+    values = {"min_margin": m, "final_margin": fin, "margin_tolerance": tol,
+              "residual_l1": l1, "order": order, "tolerance": TOL_IDENTITY}
+    why = _broken(a, THEOREM2_NEEDS)
+    if why:
+        return Check(name, _TITLES[name], NA, why, values)
+    ok = (math.isfinite(m[-1]) and m[-1] >= -tol and math.isfinite(l1[-1])
+          and l1[-1] <= TOL_IDENTITY and shrinks)
+    reason = (f"smallest margin integral(y d) - (V - V0) at the samples of T = {periods[0]:g} s "
+              f"after the first, relative to the terms: "
+              f"{_fmt(m[0])} at T = {periods[0]:g} s, {_fmt(m[-1])} at T = {periods[-1]:g} s "
+              f"(must be >= {-tol:.3g}, its discretisation error); margin at the end "
+              f"{_fmt(fin[-1])}; defect of (23) {_fmt(l1[-1])}, fitted order {_fmt(order)}")
+    return Check(name, _TITLES[name], PASS if ok else FAIL, reason, values)
+
+
+def _check_continuous(a, run, gains, periods, results, series) -> list[Check]:
+    names = ("continuous.convergence", "continuous.identity")
+    why = _broken(a, CONTINUOUS_NEEDS)
+    if not why and gains.m_p != 0.0:
+        why = "the continuous law (11) is for a massless proxy; m_p > 0"
+    if not why and not gains.KD > 0.0:
+        why = "the continuous law (11) divides by K_D; K_D = 0"
+    if why:
+        return [Check(n, _TITLES[n], NA, why) for n in names]
+    t0 = results[0].data["t"]
+    cont = continuous_closed_loop(run, t0)
+    series["continuous"] = cont
+    if not cont.info["ok"]:
+        reason = f"the Radau integration of the continuous loop failed: {cont.message}"
+        return [Check(n, _TITLES[n], FAIL, reason) for n in names]
+    errs_q, errs_p = [], []
+    for j, r in enumerate(results):
+        step = 2**j
+        q = r.data["q"][::step]
+        p = r.data["p"][::step]
+        errs_q.append(float(np.max(np.abs(q - cont.data["q"]))))
+        errs_p.append(float(np.max(np.abs(p - cont.data["p"]))))
+    order, shrinks = _shrinks(errs_q, periods)
+    ok = shrinks and errs_q[-1] < errs_q[0]
+    conv = Check(names[0], _TITLES[names[0]], PASS if ok else FAIL,
+                 f"max |q_T - q_cont| = {_fmt(errs_q[0])} at T = {periods[0]:g} s, "
+                 f"{_fmt(errs_q[-1])} at T = {periods[-1]:g} s (q-unit); fitted order "
+                 f"{_fmt(order)} (at least {MIN_ORDER:g})",
+                 {"max_error_q": errs_q, "max_error_p": errs_p, "order": order,
+                  "order_p": fit_order(periods, errs_p), "nfev": cont.nfev})
+    sat = int(np.count_nonzero(cont.data["saturated"])) + int(
+        np.count_nonzero(cont.data["b_clamped"]))
+    why2 = _broken(a, ("exact_model",))
+    if not why2 and sat:
+        why2 = (f"the certificate does not apply: the continuous loop saturates or clamps "
+                f"b_hat at {sat} of its output times")
+    pw = pointwise_identity(cont, gains)
+    vals = {"residual_max": pw["residual_max"], "tolerance": TOL_POINTWISE}
+    if why2:
+        ident = Check(names[1], _TITLES[names[1]], NA, why2, vals)
+    else:
+        ok2 = math.isfinite(pw["residual_max"]) and pw["residual_max"] <= TOL_POINTWISE
+        ident = Check(names[1], _TITLES[names[1]], PASS if ok2 else FAIL,
+                      f"max |V' - rhs of (23)| along the continuous loop, relative to the "
+                      f"terms: {_fmt(pw['residual_max'])} (tolerance {TOL_POINTWISE:g})", vals)
+    return [conv, ident]
