@@ -1,0 +1,48 @@
+"""``proxsmc export-c``: write a scenario's controller as dependency-free C99."""
+
+from __future__ import annotations
+
+import argparse
+
+from . import UserError
+
+HELP = "write the scenario's controller and nominal model as dependency-free C99"
+DESCRIPTION = """\
+Export the controller of a scenario (epsmc, psmc, smc, smc-bl, pid) with its nominal
+model as C99 without dynamic allocation. It writes
+  DIR/PREFIX.h          the PREFIX_controller struct (par, model, state, sig) and
+                        PREFIX_init, PREFIX_reset(q0, qdot0),
+                        PREFIX_step(t, q, qdot, qd, qd_dot, qd_ddot) -> u
+  DIR/PREFIX.c          the implementation (needs only <math.h>)
+  DIR/PREFIX_harness.c  a main() reading "t,q,qdot,qd,qd_dot,qd_ddot" lines on stdin and
+                        printing u and the signals; --bench N times the step
+Build: cc -std=c99 -O2 DIR/PREFIX.c DIR/PREFIX_harness.c -lm -o PREFIX_harness"""
+EPILOG = """\
+examples:
+  proxsmc export-c pma-tracking --out build/c
+  proxsmc export-c my-scenario.toml --out firmware/ctrl --prefix joint"""
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("export-c", help=HELP, description=DESCRIPTION, epilog=EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help="scenario TOML file, or the name of a shipped example")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="folder to write the files into (created if missing)")
+    p.add_argument("--prefix", default="psmc",
+                   help="C prefix of the types and functions: a lower-case identifier "
+                        "(default psmc)")
+    return p
+
+
+def run(args) -> int:
+    from ..codegen import export_c
+
+    try:
+        paths = export_c(args.scenario, args.out, prefix=args.prefix)
+    except OSError as exc:
+        raise UserError(f"cannot write into '{args.out}': {exc.strerror or exc}") from None
+    for path in paths:
+        print(path)
+    return 0
