@@ -86,7 +86,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="comma-separated controller types, in the order to draw them "
                         f"(default: all with gains for the plant: {','.join(ALL_CONTROLLERS)})")
     p.add_argument("--gains", metavar="CTRL:KEY=VALUE,...", action="append", default=[],
-                   help="override gains of one controller, e.g. 'smc-bl:phi=0.02,Gamma=30' "
+                   help="override gains of one controller, e.g. 'psmc:F=30,KI=0' "
                         "(repeatable; values are TOML numbers, strings may be bare)")
     p.add_argument("--out", metavar="DIR", help="folder for compare.png, metrics.csv and "
                    "metrics.md (created if missing)")
