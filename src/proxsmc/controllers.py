@@ -42,7 +42,7 @@ class Controller:
     is_proxy: ClassVar[bool] = False
 
     T: float = param("s", "sample period", lo=0.0, lo_open=True)
-    model: Plant | None = dataclasses.field(default=None)
+    model: Plant | None = dataclasses.field(default=None, metadata={"internal": True})
     b_min: float | None = param("input-gain unit", "smallest |b_hat| divided by "
                                 "(default: the model's b_min_default)", None, lo=0.0,
                                 lo_open=True)
@@ -241,8 +241,9 @@ class SMCBoundaryLayer(Controller):
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class PID(Controller):
-    """Discrete PID ``u = u0 + KP e + KI sum(T e) + KD (qd' - q')`` with conditional-integration
-    anti-windup at the model's input limits (no model equations used)."""
+    """Discrete PID ``u = u0 + s (KP e + KI sum(T e) + KD (qd' - q'))`` with conditional-
+    integration anti-windup at the model's input limits; ``s`` is the model's ``b_sign``
+    (the input's direction: -1 for the maglev), the only thing PID takes from the model."""
 
     type_name: ClassVar[str] = "pid"
     ctype: ClassVar[int] = L.PID

@@ -90,7 +90,7 @@ class CallableDisturbance(Disturbance):
     """A user function ``d(t)``; runs on the pure-Python path."""
 
     type_name: ClassVar[str] = "callable"
-    func: Callable = dataclasses.field(default=None)
+    func: Callable = dataclasses.field(default=None, metadata={"internal": True})
 
     def __post_init__(self):
         if not callable(self.func):

@@ -142,7 +142,7 @@ def check_fields(obj, where: str = "") -> None:
 
 def build(cls, values: dict, where: str, extra_ok: tuple = ()):
     """Instantiate parameter dataclass ``cls`` from a mapping, refusing unknown keys."""
-    specs = field_specs(cls)
+    specs = {k: m for k, m in field_specs(cls).items() if not m.get("internal")}
     for key in values:
         if key not in specs and key not in extra_ok:
             raise ScenarioError(

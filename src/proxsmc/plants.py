@@ -308,8 +308,8 @@ class CallablePlant(UserPlant):
 
     type_name: ClassVar[str] = "callable"
 
-    f_func: Callable = dataclasses.field(default=None)
-    b_func: Callable = dataclasses.field(default=None)
+    f_func: Callable = dataclasses.field(default=None, metadata={"internal": True})
+    b_func: Callable = dataclasses.field(default=None, metadata={"internal": True})
     u_min: float = param("u", "lowest input")
     u_max: float = param("u", "highest input")
     q_unit: str = param("-", "position unit", "m", kind=str)

@@ -34,6 +34,9 @@ def atomic_write(path, write) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    mask = os.umask(0o022)
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes 0600 files; give the usual permissions
     try:
         with os.fdopen(fd, "w", newline="") as fh:
             write(fh)
@@ -164,9 +167,12 @@ class Run:
         plant = self.plant.to_dict()
         model = self.model.to_dict()
         out = {"plant": plant}
-        diff = {k: v for k, v in model.items() if plant.get(k) != v}
-        if diff:
-            out["model"] = diff
+        if model["type"] != plant["type"]:
+            out["model"] = model  # another plant type: every key, or defaults would creep in
+        else:
+            diff = {k: v for k, v in model.items() if plant.get(k) != v}
+            if diff:
+                out["model"] = diff
         out["controller"] = self.controller.to_dict()
         out["reference"] = self.reference.to_dict()
         out["simulation"] = {"duration": self.duration, "q0": self.q0, "qdot0": self.qdot0,

@@ -149,15 +149,19 @@ def smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, boundary):
 
 @jit
 def pid_law(t, q, v, qd, qd_d, qd_dd, c, s, sig):
-    """Discrete PID, D on measured velocity, conditional-integration anti-windup."""
+    """Discrete PID ``u = u0 + sign(b) (KP e + KI a + KD (qd' - q'))``, D on the measured
+    velocity, conditional-integration anti-windup. sign(b) is the model's expected input
+    direction (negative for the maglev), so the gains stay positive."""
     T = c[C_T]
+    sgn = c[C_BSIGN]
     e = qd - q
     de = qd_d - v
     a_new = s[ST_A] + T * e
-    u = c[P_U0] + c[P_KP] * e + c[P_KI] * a_new + c[P_KD] * de
-    if (u > c[C_UMAX] and e > 0.0) or (u < c[C_UMIN] and e < 0.0):
+    u = c[P_U0] + sgn * (c[P_KP] * e + c[P_KI] * a_new + c[P_KD] * de)
+    push = sgn * e  # > 0: integrating raises u
+    if (u > c[C_UMAX] and push > 0.0) or (u < c[C_UMIN] and push < 0.0):
         # integrating would wind further into the limit: hold the integral
-        u = c[P_U0] + c[P_KP] * e + c[P_KI] * s[ST_A] + c[P_KD] * de
+        u = c[P_U0] + sgn * (c[P_KP] * e + c[P_KI] * s[ST_A] + c[P_KD] * de)
     else:
         s[ST_A] = a_new
     return u

@@ -101,7 +101,7 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
     nsat = 0
     nbcl = 0
     ninv = 0
-    peakc = 0.0
+    peakc = math.nan  # stays NaN for laws without a coupling (smc, smc-bl, pid)
     maxu = 0.0
     u_prev = 0.0
     target = met_par[MP_TARGET]
@@ -176,7 +176,7 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
         maxu = max(maxu, abs(u))
         c = sig[SIG_COUPLING]
         if not math.isnan(c):
-            peakc = max(peakc, abs(c))
+            peakc = abs(c) if math.isnan(peakc) else max(peakc, abs(c))
         if sig[SIG_BCLAMP] == 1.0:
             nbcl += 1
         if sig[SIG_INVALID] == 1.0:
