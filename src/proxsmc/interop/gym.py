@@ -1,0 +1,253 @@
+"""Gymnasium environments (optional extra ``proxsmc[gym]``).
+
+Importing this module registers two environments::
+
+    import gymnasium as gym
+    import proxsmc.interop.gym  # noqa: F401  (registers the ids below)
+
+    env = gym.make("proxsmc/PMATracking-v0")                  # shipped 'pma-tracking'
+    env = gym.make("proxsmc/PendulumTracking-v0", action="residual")
+
+(``gym.make("proxsmc.interop.gym:proxsmc/PMATracking-v0")`` imports it for you.)  Any
+scenario becomes an environment with ``TrackingEnv(scenario, error_scale=...)``.
+
+One step is one sample period ``T`` of the scenario: the action sets the input ``u_k``,
+the actuator saturates it to the plant's ``[u_min, u_max]`` and holds it while the plant
+integrates over ``[t_k, t_k+1]`` with the simulator's own integrator
+(:func:`proxsmc.laws.integrate.hold_interval`).  The episode is the scenario's
+``simulation.duration`` (``N = duration / T`` steps, then ``truncated``).
+
+Action (``action=``)
+    ``"input"``: ``u_k`` itself, a Box ``[u_min, u_max]`` of the plant's input unit.
+    ``"residual"``: a correction added to the scenario's own controller (a PSMC: the
+    baseline ``u_k`` of :meth:`proxsmc.Controller.step`), a Box ``[-residual_limit,
+    residual_limit]`` (default half the input range); action 0 is the scenario's closed loop.
+    The action is in physical units; ``gymnasium.wrappers.RescaleAction(env, -1.0, 1.0)``
+    gives a normalized one.
+
+Observation (float64, 5, unbounded)
+    ``[qd - q_m, qd' - q'_m, qd, qd', qd'']`` at ``t_k``: the measured tracking error and
+    its rate, and the reference with its derivatives (``q_m, q'_m``: the scenario's sensor).
+    Non-finite entries (a diverged state) are reported as 0 on the terminal step.
+
+Reward of step k (after the interval)
+    ``-min((e_{k+1} / error_scale)^2, 1) - effort_weight ((u_k - u_{k-1}) / (u_max - u_min))^2``
+    with the true error ``e = qd - q`` at ``t_{k+1}`` (no effort term at k = 0): in
+    ``[-1 - effort_weight, 0]``.  When the episode terminates early (the position leaves the
+    plant's declared range ``q_range``, or the state is no longer finite) the reward also
+    counts ``-1`` for every step left, so leaving early never pays.
+
+Randomness (seeded by ``reset(seed=...)``): the initial position ``q0 + q0_spread * U(-1,
+1)`` and the sensor noise of the scenario.  With ``q0_spread = 0`` and a noiseless sensor
+an episode is deterministic and reproduces :func:`proxsmc.simulate` exactly (see
+``docs/examples/gym_psmc_policy.py``).  ``info`` holds ``t``, the true ``q, qdot``, the
+measured ``q_meas, qdot_meas``, the applied ``u`` and, in residual mode, ``u_baseline``;
+:meth:`TrackingEnv.trajectory` returns the episode so far as columns named like
+``simulate``'s.
+
+Scenarios with a ``[faults]`` table are refused (the fault chain lives in the simulator's
+loop and is not part of the environment).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from ..laws import integrate as I
+from ..params import ParameterError
+from ..scenario import Scenario, load_scenario
+
+__all__ = ["TrackingEnv", "ENV_IDS", "register_envs", "TRAJECTORY_COLUMNS"]
+
+ENTRY_POINT = "proxsmc.interop.gym:TrackingEnv"
+ENV_SPECS = {
+    "proxsmc/PMATracking-v0": {"scenario": "pma-tracking", "error_scale": 1e-3},
+    "proxsmc/PendulumTracking-v0": {"scenario": "pendulum-tracking", "error_scale": 1e-2},
+}
+ENV_IDS = tuple(ENV_SPECS)
+TRAJECTORY_COLUMNS = ("t", "q", "qdot", "u", "qd", "qd_dot", "qd_ddot", "e", "q_meas",
+                      "qdot_meas")
+_T, _Q, _V, _U, _QD, _QDD, _QDDD, _E, _QM, _VM = range(len(TRAJECTORY_COLUMNS))
+
+
+def _number(name, value, lo=None, lo_open=False):
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ParameterError(f"{name} must be a finite number, got {value!r}")
+    if lo is not None and (value <= lo if lo_open else value < lo):
+        raise ParameterError(f"{name} must be {'>' if lo_open else '>='} {lo}, got {value!r}")
+    return float(value)
+
+
+class TrackingEnv(gymnasium.Env):
+    """A proxsmc scenario as a Gymnasium environment (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : scenario path, shipped example name, Scenario or dict of tables
+        Plant, reference, sample period, initial state, sensor and (residual mode) the
+        baseline controller.
+    error_scale : float
+        Tracking error [q-unit] at which the per-step reward reaches its floor -1.
+    action : {"input", "residual"}
+        What the action is (default ``"input"``).
+    effort_weight : float
+        Weight of the input-change penalty (default 0).
+    residual_limit : float, optional
+        Bound of the residual action [u-unit] (default ``(u_max - u_min) / 2``).
+    q0_spread : float
+        Half-width of the uniform draw around the scenario's ``q0`` [q-unit] (default 0).
+    duration : float, optional
+        Episode length [s] instead of the scenario's ``simulation.duration``.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, scenario, *, error_scale: float, action: str = "input",
+                 effort_weight: float = 0.0, residual_limit: float | None = None,
+                 q0_spread: float = 0.0, duration: float | None = None):
+        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        if duration is not None:
+            sc = sc.with_values({"simulation.duration": _number("duration", duration, 0.0,
+                                                                True)})
+        run = sc.run()
+        if run.faults.items or run.faults.load_change:
+            raise ParameterError("scenarios with a [faults] table cannot be run as a Gym "
+                                 "environment (the fault chain is the simulator's)")
+        if not run.compiled:
+            raise ParameterError("the Gym environment needs built-in plant, model and "
+                                 "disturbance")
+        if action not in ("input", "residual"):
+            raise ParameterError(f"action must be 'input' or 'residual', got {action!r}")
+        self.error_scale = _number("error_scale", error_scale, 0.0, True)
+        self.effort_weight = _number("effort_weight", effort_weight, 0.0)
+        self.q0_spread = _number("q0_spread", q0_spread, 0.0)
+        self.action_mode = action
+        self.scenario = sc
+        self.run = run
+        plant = run.plant
+        self._pp = plant.to_array()
+        self._dp = run.disturbance.to_array()
+        self._ref = run.ref_array()
+        self._u_lo, self._u_hi = float(plant.u_min), float(plant.u_max)
+        self._q_lo, self._q_hi = plant.q_range
+        if action == "input":
+            lo, hi = self._u_lo, self._u_hi
+        else:
+            lim = (0.5 * (self._u_hi - self._u_lo) if residual_limit is None
+                   else _number("residual_limit", residual_limit, 0.0, True))
+            lo, hi = -lim, lim
+        self.action_space = spaces.Box(low=lo, high=hi, shape=(1,), dtype=np.float64)
+        self.observation_space = spaces.Box(low=-np.inf, high=np.inf, shape=(5,),
+                                            dtype=np.float64)
+        self._traj = np.full((run.N + 1, len(TRAJECTORY_COLUMNS)), np.nan)
+        self._k = -1
+        self._done = True
+
+    # -- the loop ----------------------------------------------------------------------
+    def _measure(self, k):
+        """Measurement at t_k: the state plus the sensor's noise, its velocity mode."""
+        q, v = self._q, self._v
+        qm, vm = q, v
+        if self._noise.shape[1] == self.run.N + 1:
+            qm += self._noise[0, k]
+            vm += self._noise[1, k]
+        if self.run.sensor.velocity == "difference" and k > 0:
+            vm = (qm - self._qm_prev) / self.run.T
+        self._qm_prev = qm
+        qd, qd_d, qd_dd = self._ref[:, k]
+        row = self._traj[k]
+        row[[_T, _Q, _V, _QD, _QDD, _QDDD, _E, _QM, _VM]] = (
+            k * self.run.T, q, v, qd, qd_d, qd_dd, qd - q, qm, vm)
+        obs = np.array([qd - qm, qd_d - vm, qd, qd_d, qd_dd], dtype=np.float64)
+        return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+
+    def _baseline(self, k):
+        row = self._traj[k]
+        ctrl = self.run.controller
+        if k == 0:
+            ctrl.reset(row[_QM], row[_VM])
+        return ctrl.step(row[_T], row[_QM], row[_VM], row[_QD], row[_QDD], row[_QDDD])
+
+    def _info(self, k):
+        row = self._traj[k]
+        info = {"t": float(row[_T]), "q": float(row[_Q]), "qdot": float(row[_V]),
+                "q_meas": float(row[_QM]), "qdot_meas": float(row[_VM])}
+        if k > 0:
+            info["u"] = float(self._traj[k - 1, _U])
+        if self.action_mode == "residual" and self._ub is not None:
+            info["u_baseline"] = float(self._ub)
+        return info
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        run = self.run
+        self._q = run.q0
+        if self.q0_spread > 0.0:
+            self._q += self.q0_spread * float(self.np_random.uniform(-1.0, 1.0))
+        self._v = run.qdot0
+        sensor = run.sensor
+        if sensor.noise_q > 0.0 or sensor.noise_qdot > 0.0:
+            sensor = dataclasses.replace(sensor, seed=int(self.np_random.integers(2**62)))
+        self._noise = sensor.noise(run.N + 1)
+        self._traj[:] = np.nan
+        self._k = 0
+        self._done = False
+        self._ub = None
+        obs = self._measure(0)
+        if self.action_mode == "residual":
+            self._ub = self._baseline(0)
+        return obs, self._info(0)
+
+    def step(self, action):
+        if self._k < 0:
+            raise RuntimeError("call reset() before step()")
+        if self._done:
+            raise RuntimeError("the episode is over: call reset()")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (1,) or not math.isfinite(a[0]):
+            raise ValueError(f"the action must be one finite number, got {action!r}")
+        k = self._k
+        run = self.run
+        u = float(a[0]) if self.action_mode == "input" else self._ub + float(a[0])
+        u = min(max(u, self._u_lo), self._u_hi)  # actuator saturation, as in the simulator
+        self._traj[k, _U] = u
+        t = k * run.T
+        self._q, self._v, _ = I.hold_interval(run.plant.ptype, self._pp, self._q, self._v, t,
+                                              run.T, run.substeps, u, self._dp)
+        self._k = k = k + 1
+        obs = self._measure(k)
+        e = self._traj[k, _E]
+        reward = -min((e / self.error_scale) ** 2, 1.0) if math.isfinite(e) else -1.0
+        if k > 1:
+            du = (u - self._traj[k - 2, _U]) / (self._u_hi - self._u_lo)
+            reward -= self.effort_weight * du * du
+        finite = math.isfinite(self._q) and math.isfinite(self._v)
+        terminated = not (finite and self._q_lo <= self._q <= self._q_hi)
+        truncated = not terminated and k == run.N
+        self._done = terminated or truncated
+        if terminated:
+            reward -= run.N - k
+        elif not truncated and self.action_mode == "residual":
+            self._ub = self._baseline(k)
+        return obs, float(reward), terminated, truncated, self._info(k)
+
+    def trajectory(self) -> dict[str, np.ndarray]:
+        """The episode so far: columns :data:`TRAJECTORY_COLUMNS` (``u`` NaN on the last row,
+        whose input is not applied yet)."""
+        n = max(self._k, 0) + 1
+        return {name: self._traj[:n, i].copy() for i, name in enumerate(TRAJECTORY_COLUMNS)}
+
+
+def register_envs() -> None:
+    """Register :data:`ENV_IDS` with Gymnasium (done on import; repeated calls are no-ops)."""
+    for env_id, kwargs in ENV_SPECS.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point=ENTRY_POINT, kwargs=dict(kwargs))
+
+
+register_envs()
