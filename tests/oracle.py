@@ -31,20 +31,21 @@ def radau_replay(plant, result, disturbance=None, rtol=1e-10, atol=1e-12):
     return out
 
 
-def radau_intervals(plant, result, disturbance=None, rtol=1e-10, atol=1e-12):
+def radau_intervals(plant, result, disturbance=None, rtol=1e-10, atol=1e-12, intervals=None):
     """Like :func:`radau_replay`, but each interval restarts from the logged state at t_k.
 
     For open-loop unstable plants (the maglev) a continuous replay diverges from the
     simulation by chaos amplification of rounding; one interval at a time compares the
-    integrator's local result on the same held input instead.
+    integrator's local result on the same held input instead.  ``intervals``: the indices k
+    of the intervals [t_k, t_k+1] to replay (default all); rows not replayed are NaN.
     """
     t = result["t"]
     u = result["u"]
     q, v = result["q"], result["qdot"]
-    out = np.empty((len(t), 2))
+    out = np.full((len(t), 2), np.nan)
     out[0] = q[0], v[0]
     d = disturbance or (lambda s: 0.0)
-    for k in range(len(t) - 1):
+    for k in (range(len(t) - 1) if intervals is None else intervals):
         uk = u[k]
 
         def rhs(s, y, uk=uk):
@@ -184,3 +185,70 @@ def psmc_step(T, KP, KI, KD, H, F, P, A, q, v, qd, qd_dot):
 
     p, f, on = solve_inclusion(tau, sigma, F, q)
     return p, pdot(p), a_of(p), f, on
+
+
+# ---------------------------------------------------------------------------------------
+# Exact solution of a plant whose acceleration is affine in (q, v) within each mode of the
+# velocity sign (the PMA under a held pressure; a linear plant has a single mode).
+
+def affine_coefficients(plant, u, sign, t=0.0):
+    """(a0, aq, av) with q'' = a0 + aq q + av v in the mode of velocity sign ``sign``,
+    read off the plant's own ``fb`` by central differences (exact for affine fields)."""
+    q_ref, dq = 0.03, 0.01
+    v_ref, dv = 0.1 * sign, 0.05 * sign
+
+    def acc(q, v):
+        f, b = plant.fb(q, v, t)
+        return f + b * u
+
+    aq = (acc(q_ref + dq, v_ref) - acc(q_ref - dq, v_ref)) / (2 * dq)
+    av = (acc(q_ref, v_ref + dv) - acc(q_ref, v_ref - dv)) / (2 * dv)
+    return acc(q_ref, v_ref) - aq * q_ref - av * v_ref, aq, av
+
+
+def _flow(coef, y, s):
+    from scipy.linalg import expm
+
+    a0, aq, av = coef
+    m = np.array([[0.0, 1.0, 0.0], [aq, av, a0], [0.0, 0.0, 0.0]])
+    return (expm(m * s) @ np.array([y[0], y[1], 1.0]))[:2]
+
+
+def piecewise_affine_exact(plant, q0, v0, u, T, grid=4000):
+    """Exact state after a time T under the held input u, switching mode where v = 0.
+
+    Within a mode the flow is a matrix exponential; a sign change of v is bracketed on a
+    fine grid and located by brentq, and the flow continues in the other mode.
+    """
+    from scipy.linalg import expm
+    from scipy.optimize import brentq
+
+    y = np.array([q0, v0], dtype=float)
+    left = T
+    for _ in range(20):
+        if y[1] != 0.0:
+            sign = 1.0 if y[1] > 0 else -1.0
+        else:  # on the switching surface: the acceleration says where it goes
+            f, b = plant.fb(y[0], 0.0)
+            sign = 1.0 if f + b * u >= 0 else -1.0
+        coef = affine_coefficients(plant, u, sign)
+        a0, aq, av = coef
+        ds = left / grid
+        step = expm(np.array([[0.0, 1.0, 0.0], [aq, av, a0], [0.0, 0.0, 0.0]]) * ds)
+        z = np.array([y[0], y[1], 1.0])
+        crossed = None
+        for j in range(1, grid + 1):
+            z = step @ z
+            if np.sign(z[1]) == -sign:
+                crossed = j
+                break
+        if crossed is None:
+            return _flow(coef, y, left)
+        lo, hi = (crossed - 1) * ds, crossed * ds
+        s = brentq(lambda x, c=coef, y0=y: _flow(c, y0, x)[1], lo, hi, xtol=1e-18)
+        y = _flow(coef, y, s)
+        y[1] = 0.0
+        left -= s
+        if left <= 0:
+            return y
+    raise RuntimeError("too many mode switches")

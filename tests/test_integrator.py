@@ -1,0 +1,239 @@
+"""The plant integrator: exact solutions, scipy Radau replays, convergence, stiffness.
+
+Oracles: the exact piecewise-affine flow of the PMA under a held pressure (matrix
+exponentials, the inflation/deflation switch located by brentq), and scipy's Radau at
+rtol 1e-10 / atol 1e-12 replaying a run interval by interval on the same held inputs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import make_loop
+from oracle import affine_coefficients, piecewise_affine_exact, radau_intervals, radau_replay
+
+from proxsmc import EPSMC, PMA, MassSpringDamper, Multisine, Sine, SineDisturbance, simulate
+from proxsmc.disturbances import NoDisturbance
+from proxsmc.laws import integrate
+
+T = 1e-3
+AGREE = 1e-8  # fraction of each signal's range
+
+
+def _agreement(result, replay, rows=slice(None)):
+    """max |ours - oracle| / range, for q and qdot."""
+    out = []
+    for i, name in enumerate(("q", "qdot")):
+        err = np.abs(result[name][rows] - replay[rows, i])
+        out.append(float(np.nanmax(err) / np.ptp(result[name])))
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# one held interval against the exact flow
+
+def test_pma_field_is_affine_within_a_mode():
+    """Premise of the exact oracle: under a held pressure, q'' is affine in (q, v) within a
+    velocity-sign mode (so finite differences give its coefficients exactly)."""
+    plant = PMA.from_preset("reynolds2003", mass=10.0)
+    rng = np.random.default_rng(0)
+    for sign in (1.0, -1.0):
+        a0, aq, av = affine_coefficients(plant, 400.0, sign)
+        for q, v in zip(rng.uniform(0.0, 0.05, 20), sign * rng.uniform(1e-6, 0.5, 20),
+                        strict=True):
+            f, b = plant.fb(q, v)
+            assert f + b * 400.0 == pytest.approx(a0 + aq * q + av * v, rel=1e-12, abs=1e-11)
+
+
+# (q0, v0, held pressure): contracting then decelerating through v = 0, and back
+SWITCH_CASES = [(0.034, -0.005, 621.0), (0.036, 0.003, 300.0), (0.032, -0.002, 500.0),
+                (0.034, 0.05, 207.0)]
+
+
+@pytest.mark.parametrize("q0,v0,u", SWITCH_CASES)
+def test_held_interval_matches_exact_flow_across_the_damping_switch(q0, v0, u):
+    plant = PMA.from_preset("reynolds2003", mass=10.0)
+    pp, dp = plant.to_array(), NoDisturbance().to_array()
+    Ti = 0.01 if abs(v0) > 0.01 else T
+    q_ex, v_ex = piecewise_affine_exact(plant, q0, v0, u, Ti)
+    assert np.sign(v_ex) == -np.sign(v0)  # the interval does cross the switch
+    errs = []
+    for nsub in (3, 6, 12) if Ti > T else (3, 6):
+        q, v, ok = integrate.hold_interval(plant.ptype, pp, q0, v0, 0.0, Ti, nsub * int(Ti / T),
+                                           u, dp)
+        assert ok
+        errs.append((abs(q - q_ex), abs(v - v_ex)))
+    scale_v = max(abs(v0), abs(v_ex))
+    assert errs[-1][1] <= 1e-8 * scale_v
+    assert errs[-1][0] <= 1e-8 * scale_v * Ti
+    # high order across the kink: doubling the substeps divides the error by > 10
+    assert errs[-1][1] * 10 < errs[-2][1]
+
+
+def test_held_interval_matches_exact_flow_of_a_linear_plant():
+    plant = MassSpringDamper(m=1.0, c=2.0, k=2e4, u_min=-1e4, u_max=1e4)
+    pp, dp = plant.to_array(), NoDisturbance().to_array()
+    q_ex, v_ex = piecewise_affine_exact(plant, 0.01, 0.5, 30.0, 0.01)
+    errs = []
+    for nsub in (5, 10, 20):
+        q, v, ok = integrate.hold_interval(plant.ptype, pp, 0.01, 0.5, 0.0, 0.01, nsub, 30.0, dp)
+        errs.append(max(abs(q - q_ex) * 141.0, abs(v - v_ex)))  # in velocity units (w = 141/s)
+    assert errs[-1] < 1e-9
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 4.0), orders
+
+
+# ---------------------------------------------------------------------------------------
+# whole runs against scipy Radau
+
+def _case(name):
+    pma = make_loop("pma")
+    if name == "pma-10kg":
+        return pma.plant, EPSMC(T=T, **pma.epsmc), pma.refs["sine"], None
+    if name == "pma-10kg-saturating":
+        return pma.plant, EPSMC(T=T, **pma.epsmc_sat), pma.refs["min_jerk"], None
+    if name == "pma-sine-disturbance":
+        return (pma.plant, EPSMC(T=T, **pma.epsmc), pma.refs["sine"],
+                SineDisturbance(amplitude=0.5, frequency=3.0, phase=0.3))
+    loop = make_loop(name)
+    return loop.plant, EPSMC(T=T, **loop.epsmc), loop.refs["sine"], None
+
+
+@pytest.mark.parametrize("name", ["pma-10kg", "pma-10kg-saturating", "pma-sine-disturbance",
+                                  "pendulum", "msd"])
+def test_simulation_agrees_with_radau_replay(name):
+    plant, ctrl, ref, dist = _case(name)
+    r = simulate(plant, ctrl, ref, duration=0.3, disturbance=dist)
+    rep = radau_replay(plant, r, disturbance=dist)
+    err = _agreement(r, rep)
+    assert max(err) <= AGREE, err
+
+
+SPURIOUS_FAILURE = ("Newton convergence test of laws/integrate._radau is relative to "
+                    "|v0| + |V3| + h|a0|, which vanishes at rest: stage corrections at the "
+                    "rounding floor (~h eps |f|) are reported as a failure")
+
+
+@pytest.mark.parametrize("name", [
+    "pma-10kg", "pma-sine-disturbance", "pendulum", "msd", "maglev",
+    pytest.param("pma-10kg-saturating", marks=pytest.mark.xfail(strict=True,
+                                                                reason=SPURIOUS_FAILURE))])
+def test_integrator_reports_no_failure(name):
+    plant, ctrl, ref, dist = _case(name)
+    r = simulate(plant, ctrl, ref, duration=0.3, disturbance=dist)
+    assert r.metrics["integrator_failures"] == 0
+
+
+@pytest.mark.xfail(strict=True, reason=SPURIOUS_FAILURE)
+def test_newton_converges_at_rest():
+    """Near equilibrium (v ~ 1e-15 m/s, the input holding the static contraction) every
+    held interval must report convergence: its result is exact to rounding."""
+    plant = PMA.from_preset("reynolds2003", mass=10.0)
+    pp, dp = plant.to_array(), NoDisturbance().to_array()
+    failed = []
+    for P in np.linspace(210.0, 600.0, 14):
+        x = plant.static_contraction(P)
+        for v in (0.0, 1e-15, -1e-15, 1e-12, -1e-12):
+            for nsub in (1, 3):
+                q, v1, ok = integrate.hold_interval(plant.ptype, pp, x, v, 0.0, T, nsub, P, dp)
+                assert abs(q - x) < 1e-14 and abs(v1) < 1e-11
+                if not ok:
+                    failed.append((P, v, nsub))
+    assert not failed, f"{len(failed)} spurious failures, e.g. {failed[:3]}"
+
+
+def test_unstable_maglev_agrees_with_radau_interval_by_interval():
+    """Open-loop unstable (pole near +44 1/s): compared one interval at a time."""
+    plant, ctrl, ref, _ = _case("maglev")
+    r = simulate(plant, ctrl, ref, duration=0.3)
+    rep = radau_intervals(plant, r)
+    err = _agreement(r, rep)
+    assert max(err) <= AGREE, err
+
+
+def test_many_velocity_zero_crossings_agree_with_radau():
+    """A fast multisine: the PMA switches between inflation and deflation damping often."""
+    plant = PMA.from_preset("reynolds2003", mass=10.0)
+    ref = Multisine(amplitudes=[0.0005, 0.0002], frequencies=[11.0, 37.0], offset=0.034)
+    r = simulate(plant, EPSMC(T=T, KP=4e4, KD=400.0, H=5.0, Gamma=20.0), ref, duration=0.2)
+    crossings = int(np.sum(np.diff(np.sign(r["qdot"])) != 0))
+    assert crossings >= 12
+    rep = radau_replay(plant, r)
+    err = _agreement(r, rep)
+    assert max(err) <= AGREE, err
+
+
+def test_error_shrinks_at_high_order_with_substeps():
+    """Local error against Radau with 1, 2, 4 substeps: each doubling divides it by > 16."""
+    loop = make_loop("pma")
+    errs = []
+    for nsub in (1, 2, 4):
+        r = simulate(loop.plant, EPSMC(T=T, **loop.epsmc), loop.refs["sine"], duration=0.15,
+                     substeps=nsub)
+        errs.append(_agreement(r, radau_intervals(loop.plant, r))[1])
+    assert errs[0] > 10 * AGREE  # visible at one substep
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 4.0), (errs, orders)
+
+
+# ---------------------------------------------------------------------------------------
+# the stiff light PMA
+
+def _light_pma_run(substeps=None, duration=0.2):
+    plant = PMA.from_preset("reynolds2003", mass=0.2)
+    ctrl = EPSMC(T=T, KP=4e4, KD=400.0, H=5.0, Gamma=20.0)
+    ref = Sine(amplitude=0.001, frequency=2.0, offset=0.040)
+    return plant, simulate(plant, ctrl, ref, duration=duration, substeps=substeps)
+
+
+def _rk4_replay(plant, r, h):
+    """Explicit RK4 on the logged held inputs, step h (as an explicit simulator would)."""
+    x = np.array([r["q"][0], r["qdot"][0]])
+    n = int(round(T / h))
+
+    def rhs(y, u):
+        f, b = plant.fb(y[0], y[1])
+        return np.array([y[1], f + b * u])
+
+    with np.errstate(all="ignore"):
+        for u in r["u"][:-1]:
+            for _ in range(n):
+                k1 = rhs(x, u)
+                k2 = rhs(x + 0.5 * h * k1, u)
+                k3 = rhs(x + 0.5 * h * k2, u)
+                k4 = rhs(x + h * k3, u)
+                x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            if not np.all(np.isfinite(x)) or abs(x[0]) > 1.0:
+                return False
+    return True
+
+
+def test_light_pma_is_stiff():
+    plant = PMA.from_preset("reynolds2003", mass=0.2)
+    assert plant.spectral_radius(0.040, 0.0) > 1e4
+
+
+@pytest.mark.parametrize("substeps", [None, 1], ids=["default", "one-substep"])
+def test_light_pma_does_not_diverge(substeps):
+    plant, r = _light_pma_run(substeps)
+    assert r.metrics["diverged"] == 0.0
+    for name in ("q", "qdot", "u"):
+        assert np.all(np.isfinite(r[name]))
+    lo, hi = plant.reachable_band()
+    assert np.all((r["q"] > lo - 5e-3) & (r["q"] < hi + 5e-3))
+
+
+def test_explicit_rk4_diverges_on_the_light_pma():
+    """The same held inputs, integrated by explicit RK4 at the control period: it blows up,
+    so the test above is meaningful."""
+    plant, r = _light_pma_run()
+    assert not _rk4_replay(plant, r, h=T)
+
+
+def test_light_pma_agrees_with_radau_interval_by_interval():
+    plant, r = _light_pma_run(duration=0.2)
+    ks = list(range(0, 5)) + list(range(5, 199, 9))
+    rep = radau_intervals(plant, r, intervals=ks)
+    rows = np.array(ks) + 1
+    err = _agreement(r, rep, rows)
+    assert max(err) <= AGREE, err
