@@ -13,7 +13,7 @@ ct = pytest.importorskip("control")
 import proxsmc  # noqa: E402
 from proxsmc import ParameterError  # noqa: E402
 from proxsmc.interop import control as pc  # noqa: E402
-from proxsmc.simulate import execute, result_from  # noqa: E402
+from proxsmc.simulate import execute, prepare, result_from  # noqa: E402
 
 STATE_NAMES, from_nlsys, initial_state = pc.STATE_NAMES, pc.from_nlsys, pc.initial_state
 plant_to_nlsys, to_nlsys = pc.plant_to_nlsys, pc.to_nlsys
@@ -208,3 +208,15 @@ def test_from_nlsys_refuses_probes_outside_the_domain():
         from_nlsys(ct.nlsys(upd, None, inputs=1, states=2), u_min=0.0, u_max=4.0)
     assert math.isfinite(from_nlsys(ct.nlsys(upd, None, inputs=1, states=2), u_min=0.0,
                                     u_max=4.0, probes=[(0.01, 0.0)]).fb(0.01, 0.0)[1])
+
+
+def test_user_defined_plant_and_model_close_the_loop_like_simulate():
+    """The pure-Python path: a python-control plant as model and plant, both ends."""
+    plant = from_nlsys(msd_nlsys(), u_min=-100.0, u_max=100.0)
+    ctrl = proxsmc.EPSMC(T=0.001, KP=2500.0, KD=100.0, H=10.0, Gamma=20.0).with_model(plant)
+    ref = proxsmc.Sine(amplitude=0.1, frequency=1.0)
+    run = prepare(plant, ctrl, ref, duration=0.1, q0=0.0, substeps=1)
+    expected = result_from(run, *execute(run))
+    resp = respond(run)
+    for i, name in enumerate(("q", "qdot", "u")):
+        assert worst_rel(resp.outputs[i], expected[name]) <= TOL
