@@ -6,14 +6,19 @@ PSMC and the SMC / boundary-layer SMC / PID baselines, and a sampled-data
 simulator whose plant integration is checked against tight-tolerance Radau.
 """
 
-from .controllers import EPSMC, PID, PSMC, SMC, CONTROLLERS, Controller, SMCBoundaryLayer
-from .disturbances import (CallableDisturbance, ConstantDisturbance, Sensor, SineDisturbance,
-                           StepDisturbance)
+from .batch import sweep
+from .controllers import CONTROLLERS, EPSMC, PID, PSMC, SMC, Controller, SMCBoundaryLayer
+from .disturbances import (
+                           CallableDisturbance,
+                           ConstantDisturbance,
+                           Sensor,
+                           SineDisturbance,
+                           StepDisturbance,
+)
 from .laws.controllers import SIGNALS
 from .laws.engine import COLUMNS, METRICS
 from .params import ParameterError, RangeWarning, ScenarioError
-from .plants import (PLANTS, PMA, CallablePlant, MagLev, MassSpringDamper, Pendulum, Plant,
-                     UserPlant)
+from .plants import PLANTS, PMA, CallablePlant, MagLev, MassSpringDamper, Pendulum, Plant, UserPlant
 from .references import REFERENCES, Constant, MinJerk, Multisine, Reference, Samples, Sine, Step
 from .scenario import Scenario, example_names, load_scenario
 from .simulate import SimulationResult, simulate
@@ -26,5 +31,6 @@ __all__ = [
     "PLANTS", "Sine", "Constant", "Step", "Multisine", "MinJerk", "Samples", "Reference",
     "REFERENCES", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",
     "CallableDisturbance", "Sensor", "Scenario", "load_scenario", "example_names", "simulate",
-    "SimulationResult", "ParameterError", "ScenarioError", "RangeWarning", "SIGNALS", "COLUMNS", "METRICS",
+    "SimulationResult", "sweep", "ParameterError", "ScenarioError", "RangeWarning", "SIGNALS",
+    "COLUMNS", "METRICS",
 ]

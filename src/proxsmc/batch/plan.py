@@ -1,0 +1,166 @@
+"""From varied scenario values to the kernel's arrays, exactly as the scalar path builds them.
+
+The reference way (the *scenario path*) builds, for every run, the scenario with the run's
+values (:func:`scenario_with`) and prepares it, as ``proxsmc.simulate`` would: the
+scenario's own rules apply (the model follows the plant unless ``[model]`` overrides a
+key, default substeps from the plant, ``q0`` from the reference...), and so do its error
+messages.  This costs a few milliseconds a run.
+
+The *column path* is the fast way for keys that only copy their value into parameter
+vectors: probing the scenario at several values of each key shows which vector entries a
+key writes (``plant.mass`` -> the plant's mass and, when ``[model]`` does not set it, the
+model's mass).  It is used only when every varied key is such a copy, at every probe, and
+changes nothing else (no reference, noise, substeps or kernel shape); keys that the
+default substeps depend on (``plant.*``, ``simulation.q0``, ``simulation.qdot0``) qualify
+only when ``[simulation] substeps`` is set.  The tests hold both paths equal.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..params import ScenarioError, suggest
+from ..scenario import TABLES, Scenario
+from .kernel import VECTORS, ArrayCache, Group, group_rows, row_of
+
+__all__ = ["scenario_with", "Plan", "make_plan"]
+
+# tables whose keys the default substeps (plant.suggest_substeps(T, q0, qdot0)) depend on
+_SUBSTEP_KEYS = ("plant.", "simulation.q0", "simulation.qdot0")
+
+
+def _plain(v):
+    return v.item() if isinstance(v, np.generic) else v
+
+
+def scenario_with(scenario: Scenario, values: dict) -> Scenario:
+    """A copy of ``scenario`` with dotted keys set (``plant.mass``, ``faults.valve.tau``...),
+    validated by the scenario itself."""
+    tables = copy.deepcopy(scenario.tables)
+    for dotted, value in values.items():
+        parts = dotted.split(".")
+        if len(parts) < 2 or not all(parts):
+            raise ScenarioError(f"'{dotted}' is not a 'table.key' path")
+        if parts[0] not in TABLES:
+            raise ScenarioError(f"unknown table [{parts[0]}] in '{dotted}'"
+                                + suggest(parts[0], TABLES) + f"; known: {', '.join(TABLES)}")
+        node = tables.setdefault(parts[0], {})
+        for p in parts[1:-1]:
+            nxt = node.setdefault(p, {})
+            if not isinstance(nxt, dict):
+                raise ScenarioError(f"'{dotted}': {p} is a value, not a table")
+            node = nxt
+        node[parts[-1]] = _plain(value)
+    return Scenario(tables, source=scenario.source, base_dir=scenario.base_dir)
+
+
+@dataclass
+class Plan:
+    """How a sweep's varied keys reach the kernel: ``columns`` (key -> flat row positions)
+    for the column path, or None for the scenario path."""
+
+    scenario: Scenario
+    keys: tuple[str, ...]
+    columns: dict[str, np.ndarray] | None
+    base_flat: np.ndarray
+    base_group_row: object
+    reason: str = ""
+    per_run_bytes: int = 0
+
+    @property
+    def fast(self) -> bool:
+        return self.columns is not None
+
+    def groups(self, values: dict[str, np.ndarray], n: int,
+               cache: ArrayCache | None = None) -> list[Group]:
+        """Kernel groups for ``n`` runs with ``values[key][i]`` for run ``i``."""
+        if self.fast:
+            return [self._column_group(values, n)]
+        cache = cache or ArrayCache()
+        rows = []
+        for i in range(n):
+            sc = scenario_with(self.scenario, {k: values[k][i] for k in self.keys})
+            rows.append(row_of(sc.run(), cache))
+        return group_rows(rows)
+
+    def _column_group(self, values, n) -> Group:
+        flat = np.repeat(self.base_flat[None, :], n, axis=0)
+        for key, cols in self.columns.items():
+            col = np.asarray(values[key], dtype=np.float64)
+            flat[:, cols] = col[:, None]
+        base = self.base_group_row
+        vectors = {}
+        start = 0
+        for k in VECTORS:
+            w = len(base.vectors[k])
+            vectors[k] = np.ascontiguousarray(flat[:, start:start + w])
+            start += w
+        return Group(shape=base.shape, index=np.arange(n), vectors=vectors, ref=base.ref[None],
+                     noise=base.noise[None])
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
+
+
+def _probe(scenario, key, values, base, cache) -> tuple[np.ndarray | None, str, int]:
+    """(flat positions the key copies its value into, or None; why not; per-run bytes of
+    the large arrays it changes)."""
+    if "substeps" not in scenario.simulation and key.startswith(_SUBSTEP_KEYS):
+        why = f"{key} changes the default substeps"
+    else:
+        why = ""
+    nbytes = 0
+    base_flat = base.flat()
+    cols: set[int] = set()
+    flats = []
+    for v in values:
+        row = row_of(scenario_with(scenario, {key: v}).run(), cache)
+        if row.shape != base.shape:
+            return None, f"{key} changes the kernel's shape (types, T, N or velocity)", 0
+        if not _same(row.ref, base.ref):
+            nbytes = max(nbytes, row.ref.nbytes)
+            why = why or f"{key} changes the reference"
+        if not _same(row.noise, base.noise):
+            nbytes = max(nbytes, row.noise.nbytes, base.noise.nbytes)
+            why = why or f"{key} changes the measurement noise"
+        val = _plain(v)
+        if isinstance(val, bool) or not isinstance(val, int | float):
+            why = why or f"{key} is not a number"
+        flat = row.flat()
+        cols.update(np.flatnonzero(~((flat == base_flat)
+                                     | (np.isnan(flat) & np.isnan(base_flat)))).tolist())
+        flats.append((flat, val))
+    if why:
+        return None, why, nbytes
+    idx = np.array(sorted(cols), dtype=np.int64)
+    if not idx.size or not all(np.all(f[idx] == float(v)) for f, v in flats):
+        return None, f"{key} does not only copy its value into parameter vectors", 0
+    return idx, "", 0
+
+
+def make_plan(scenario: Scenario, probes: dict[str, list]) -> Plan:
+    """Probe each key at its probe values (valid values, e.g. a distribution's extremes) and
+    choose the column path if every key qualifies (see the module docstring)."""
+    keys = tuple(probes)
+    cache = ArrayCache()
+    base = row_of(scenario.run(), cache)
+    columns: dict[str, np.ndarray] = {}
+    reason = ""
+    per_run = 0
+    for key in keys:
+        idx, why, nbytes = _probe(scenario, key, probes[key], base, cache)
+        per_run += nbytes
+        if idx is None:
+            reason = reason or why
+        else:
+            columns[key] = idx
+    taken = [c for idx in columns.values() for c in idx.tolist()]
+    if not reason and len(taken) != len(set(taken)):
+        reason = "two varied keys write the same parameter"
+    return Plan(scenario=scenario, keys=keys, columns=None if reason else columns,
+                base_flat=base.flat(), base_group_row=base, reason=reason,
+                per_run_bytes=per_run)

@@ -1,0 +1,156 @@
+"""``proxsmc sweep``: a Monte Carlo / grid sweep of one scenario, resumable."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from . import UserError
+from .simulate import output_dir, writing
+
+HELP = "run a scenario over varied parameters (Monte Carlo, grids); resumable"
+DESCRIPTION = """\
+Simulate a scenario many times over varied parameters, side by side on all cores,
+and summarise the metrics.
+
+--vary KEY=KIND:ARGS sets the distribution of one dotted scenario key (repeat it):
+  uniform:LO:HI   normal:MEAN:STD   log-uniform:LO:HI   choice:A,B,C   grid:A,B,C
+Grids combine as a product; for every grid point --samples runs draw the random ones
+(the same draws at every grid point).  The same --seed gives the same numbers.
+
+It writes into DIR
+  runs.parquet    one row per run: run index, the varied values, every metric
+  runs.csv        the same as CSV (with --csv)
+  summary.json    quantiles of every metric, the worst runs with their values
+  histograms.png  the metrics' histograms; scatter.png: metrics against the varied keys
+  trajectories/   with --keep: the chosen runs' trajectories (run-NNNNNN.csv)
+  sweep.json, chunks/   the sweep's identity and its finished chunks
+Ctrl-C stops after the chunk in hand; the same command again resumes, computing only
+what is missing.  A folder holding another sweep is refused."""
+EPILOG = """\
+examples:
+  proxsmc sweep pma-tracking --samples 1000 --vary plant.mass=uniform:8:12 --out runs/mass
+  proxsmc sweep pma-tracking --samples 200 --vary plant.mass=uniform:8:12 \\
+      --vary controller.KP=grid:1e4,2e4,4e4 --seed 0 --out runs/kp --csv --keep worst:3"""
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("sweep", help=HELP, description=DESCRIPTION, epilog=EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help="scenario TOML file, or the name of a shipped example")
+    p.add_argument("--vary", metavar="KEY=KIND:ARGS", action="append", default=[],
+                   help="distribution of a dotted scenario key (repeatable)")
+    p.add_argument("--samples", metavar="N", type=int, default=1,
+                   help="draws of the random distributions per grid point (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="folder for the results (created; rerun to resume)")
+    p.add_argument("--csv", action="store_true", help="also write DIR/runs.csv")
+    p.add_argument("--chunk-size", metavar="N", type=int, default=None,
+                   help="runs per chunk, the unit of resuming (default: from the run length)")
+    p.add_argument("--keep", metavar="RUNS",
+                   help="save the trajectories of these runs: run indices '0,17,42' and/or "
+                        "'worst:K' (the K worst runs by rmse)")
+    p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    return p
+
+
+def _vary(args) -> dict:
+    from ..batch import parse_vary_arg
+
+    if not args.vary:
+        raise UserError("give at least one --vary KEY=KIND:ARGS (e.g. "
+                        "--vary plant.mass=uniform:8:12)")
+    vary = {}
+    for text in args.vary:
+        key, dist = parse_vary_arg(text)
+        if key in vary:
+            raise UserError(f"--vary {key} given twice")
+        vary[key] = dist
+    return vary
+
+
+def _keep(text: str | None, df) -> list[int]:
+    if not text:
+        return []
+    runs: list[int] = []
+    for tok in text.split(","):
+        tok = tok.strip()
+        if tok.startswith("worst"):
+            _, _, k = tok.partition(":")
+            try:
+                n = int(k) if k else 1
+            except ValueError:
+                raise UserError(f"--keep: bad '{tok}' (use worst:K)") from None
+            ranked = df.sort_values("rmse", ascending=False, kind="stable", na_position="last")
+            runs.extend(int(r) for r in ranked["run"].iloc[:n])
+        else:
+            try:
+                r = int(tok)
+            except ValueError:
+                raise UserError(f"--keep: '{tok}' is not a run index or worst:K") from None
+            if not 0 <= r < len(df):
+                raise UserError(f"--keep: run {r} is not in this sweep (0..{len(df) - 1})")
+            runs.append(r)
+    return list(dict.fromkeys(runs))
+
+
+def run(args) -> int:
+    from ..batch import make_spec, run_sweep, summarize
+    from ..scenario import load_scenario
+    from ..simulate import atomic_write
+
+    vary = _vary(args)
+    if args.samples < 1:
+        raise UserError(f"--samples must be >= 1, got {args.samples}")
+    if args.chunk_size is not None and args.chunk_size < 1:
+        raise UserError(f"--chunk-size must be >= 1, got {args.chunk_size}")
+    scenario = load_scenario(args.scenario)
+    spec = make_spec(scenario, vary, samples=args.samples, seed=args.seed,
+                     chunk_size=args.chunk_size)
+    out = output_dir(args.out)
+    try:
+        df = run_sweep(spec, out=out, progress=not args.quiet)
+    except KeyboardInterrupt:
+        from ..batch.store import SweepStore
+
+        n = len(SweepStore(out, spec).done_chunks())
+        print(f"proxsmc sweep: interrupted with {n} of {spec.n_chunks} chunks done in {out}; "
+              "run the same command again to resume", file=sys.stderr)
+        return 130
+    written = ["runs.parquet"]
+    if args.csv:
+        writing(out / "runs.csv",
+                lambda p: atomic_write(p, lambda fh: df.to_csv(fh, index=False,
+                                                               float_format="%.17g")))
+        written.append("runs.csv")
+    extra = {"scenario": scenario.source, "samples": spec.samples, "seed": spec.seed,
+             "vary": {k: d.describe() for k, d in spec.vary.items()}}
+    summary = summarize(df, spec.keys, extra=extra)
+    text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
+    writing(out / "summary.json", lambda p: atomic_write(p, lambda fh: fh.write(text)))
+    written.append("summary.json")
+    if not args.no_figures:
+        from ..batch.figures import plot_histograms, plot_scatter
+
+        title = f"{scenario.source}: {len(df)} runs"
+        writing(out / "histograms.png", lambda p: plot_histograms(df, p, title=title))
+        writing(out / "scatter.png", lambda p: plot_scatter(df, spec.keys, p, title=title))
+        written += ["histograms.png", "scatter.png"]
+    keep = _keep(args.keep, df)
+    if keep:
+        for r, res in spec.trajectories(keep).items():
+            writing(out / "trajectories" / f"run-{r:06d}.csv", res.to_csv)
+        written.append(f"trajectories/ ({len(keep)} runs)")
+    div = summary["diverged"]
+    if div:
+        print(f"warning: {div} of {len(df)} runs diverged (see summary.json, worst)",
+              file=sys.stderr)
+    info = df.attrs.get("sweep", {})
+    reused = len(info.get("reused_chunks", []))
+    resumed = f" ({reused} of {spec.n_chunks} chunks read back)" if reused else ""
+    print(f"{len(df)} runs{resumed}; wrote {', '.join(written)} in {out}")
+    return 0
