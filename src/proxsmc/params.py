@@ -69,7 +69,8 @@ def field_specs(cls) -> dict[str, dict]:
         if not f.init:
             continue
         meta = dict(f.metadata)
-        meta["required"] = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        meta["required"] = (f.default is dataclasses.MISSING
+                            and f.default_factory is dataclasses.MISSING)
         meta["default"] = None if meta["required"] else f.default
         out[f.name] = meta
     return out

@@ -321,7 +321,8 @@ class CallablePlant(UserPlant):
     def __post_init__(self):
         super().__post_init__()
         if not callable(self.f_func) or not callable(self.b_func):
-            raise ParameterError("CallablePlant needs callables f_func(q, v, t) and b_func(q, v, t)")
+            raise ParameterError("CallablePlant needs callables f_func(q, v, t) and "
+                                 "b_func(q, v, t)")
         if self.sign not in (1.0, -1.0):
             raise ParameterError(f"sign must be +1 or -1, got {self.sign!r}")
 

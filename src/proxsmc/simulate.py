@@ -201,7 +201,8 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
     disturbance = disturbance if disturbance is not None else NoDisturbance()
     sensor = sensor if sensor is not None else Sensor()
     for name, value in (("duration", duration), ("qdot0", qdot0), ("settle_band", settle_band)):
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        if (isinstance(value, bool) or not isinstance(value, int | float)
+                or not math.isfinite(value)):
             raise ParameterError(f"simulation.{name} must be a finite number, got {value!r}")
     if duration <= 0:
         raise ParameterError(f"simulation.duration must be > 0 s, got {duration!r}")

@@ -115,7 +115,8 @@ def psmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     h = c[K_H]
     P = s[ST_P]
     a_prev = s[ST_A]
-    # tau = K_P (p-q) + K_I (a_prev + T (p-q)) + K_D ((p-P)/T - v) in F Sgn((qd-p) + H (qd' - (p-P)/T))
+    # tau = K_P (p-q) + K_I (a_prev + T (p-q)) + K_D ((p-P)/T - v)
+    #     in F Sgn((qd-p) + H (qd' - (p-P)/T))
     alpha = kp + ki * T + kd / T
     p0 = (kp * q + ki * T * q - ki * a_prev + kd * P / T + kd * v) / alpha
     pstar = (qd + h * qd_d + h * P / T) / (1.0 + h / T)

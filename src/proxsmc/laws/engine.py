@@ -10,12 +10,20 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import numba
+import numpy as np
 
-from .._jit import DISABLED, jit
-from .controllers import (N_SIG, N_STATE, SIG_BCLAMP, SIG_COUPLING, SIG_INVALID, SIGNALS,
-                          controller_reset, controller_step)
+from .._jit import jit
+from .controllers import (
+    N_SIG,
+    N_STATE,
+    SIG_BCLAMP,
+    SIG_COUPLING,
+    SIG_INVALID,
+    SIGNALS,
+    controller_reset,
+    controller_step,
+)
 from .disturbance import disturbance
 from .integrate import hold_interval_lag
 
@@ -69,6 +77,81 @@ MP_TARGET, MP_DELTA, MP_BAND = range(3)
 VEL_TRUE, VEL_DIFF = 0, 1
 
 
+# metric accumulator layout (running sums of run_one, also used by the Gym environment)
+(A_SSE, A_MAXE, A_IAE, A_TV, A_NSAT, A_NBCL, A_NINV, A_PEAKC, A_MAXU, A_UPREV, A_OVER,
+ A_LASTOUT, A_NK) = range(13)
+N_ACC = 13
+
+
+@jit
+def metrics_start(acc):
+    for i in range(N_ACC):
+        acc[i] = 0.0
+    acc[A_PEAKC] = math.nan  # stays NaN for laws without a coupling (smc, smc-bl, pid)
+    acc[A_LASTOUT] = -1.0
+
+
+@jit
+def metrics_add(acc, k, q, qd, u, sig, u_min, u_max, T, met_par):
+    """Account sample k: true position q, reference qd, applied input u, signals sig."""
+    e = qd - q
+    acc[A_NK] += 1.0
+    acc[A_SSE] += e * e
+    acc[A_MAXE] = max(acc[A_MAXE], abs(e))
+    acc[A_IAE] += abs(e) * T
+    if k > 0:
+        acc[A_TV] += abs(u - acc[A_UPREV])
+    acc[A_UPREV] = u
+    acc[A_MAXU] = max(acc[A_MAXU], abs(u))
+    if u <= u_min or u >= u_max:
+        acc[A_NSAT] += 1.0
+    c = sig[SIG_COUPLING]
+    if not math.isnan(c):
+        acc[A_PEAKC] = abs(c) if math.isnan(acc[A_PEAKC]) else max(acc[A_PEAKC], abs(c))
+    if sig[SIG_BCLAMP] == 1.0:
+        acc[A_NBCL] += 1.0
+    if sig[SIG_INVALID] == 1.0:
+        acc[A_NINV] += 1.0
+    target = met_par[MP_TARGET]
+    delta = met_par[MP_DELTA]
+    if not math.isnan(target) and delta != 0.0:
+        sdir = 1.0 if delta > 0.0 else -1.0
+        acc[A_OVER] = max(acc[A_OVER], sdir * (q - target))
+        if abs(q - target) > met_par[MP_BAND] * abs(delta):
+            acc[A_LASTOUT] = k
+
+
+@jit
+def metrics_finish(acc, N, T, met_par, fails, diverged, met):
+    """The metrics of :data:`METRICS` from the accumulator (N + 1 samples of period T)."""
+    nk = acc[A_NK]
+    met[M_RMSE] = math.sqrt(acc[A_SSE] / nk)
+    met[M_MAXE] = acc[A_MAXE]
+    met[M_IAE] = acc[A_IAE]
+    met[M_TV] = acc[A_TV] / (N * T)
+    met[M_SATF] = acc[A_NSAT] / nk
+    target = met_par[MP_TARGET]
+    delta = met_par[MP_DELTA]
+    if not math.isnan(target) and delta != 0.0:
+        met[M_OVER] = max(acc[A_OVER], 0.0) / abs(delta)
+        last_out = int(acc[A_LASTOUT])
+        met[M_SETTLE] = (last_out + 1) * T if last_out < N else math.nan
+    else:
+        met[M_OVER] = math.nan
+        met[M_SETTLE] = math.nan
+    met[M_PEAKC] = acc[A_PEAKC]
+    met[M_MAXU] = acc[A_MAXU]
+    met[M_BCLF] = acc[A_NBCL] / nk
+    met[M_INV] = acc[A_NINV]
+    met[M_FAIL] = fails
+    met[M_DIV] = diverged
+    if diverged == 1.0:
+        for i in (M_RMSE, M_MAXE, M_IAE, M_TV):
+            met[i] = math.inf
+        met[M_OVER] = math.nan
+        met[M_SETTLE] = math.nan
+
+
 @jit
 def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mode, noise,
             u_min, u_max, met_par, fp, pp_load, traj, met):
@@ -94,26 +177,11 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
     stuck_q = math.nan
     stuck_v = math.nan
     u_valve = math.nan
-    sse = 0.0
-    maxe = 0.0
-    iae = 0.0
-    tv = 0.0
-    nsat = 0
-    nbcl = 0
-    ninv = 0
-    peakc = math.nan  # stays NaN for laws without a coupling (smc, smc-bl, pid)
-    maxu = 0.0
+    acc = np.empty(N_ACC)
+    metrics_start(acc)
     u_prev = 0.0
-    target = met_par[MP_TARGET]
-    delta = met_par[MP_DELTA]
-    band = met_par[MP_BAND] * abs(delta)
-    is_step = not math.isnan(target) and delta != 0.0
-    sdir = 1.0 if delta > 0.0 else -1.0
-    over = 0.0
-    last_out = -1
     fails = 0
     diverged = 0.0
-    nk = 0
     for k in range(N + 1):
         t = k * T
         mask = 0
@@ -163,28 +231,9 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
             u = min(max(u, u_prev - du), u_prev + du)
         if math.isnan(u_valve) or not mask & (1 << F_VALVE):
             u_valve = u
-        if u <= u_min or u >= u_max:
-            nsat += 1
-        e = qd - q
-        nk += 1
-        sse += e * e
-        maxe = max(maxe, abs(e))
-        iae += abs(e) * T
-        if k > 0:
-            tv += abs(u - u_prev)
         u_prev = u
-        maxu = max(maxu, abs(u))
-        c = sig[SIG_COUPLING]
-        if not math.isnan(c):
-            peakc = abs(c) if math.isnan(peakc) else max(peakc, abs(c))
-        if sig[SIG_BCLAMP] == 1.0:
-            nbcl += 1
-        if sig[SIG_INVALID] == 1.0:
-            ninv += 1
-        if is_step:
-            over = max(over, sdir * (q - target))
-            if abs(q - target) > band:
-                last_out = k
+        metrics_add(acc, k, q, qd, u, sig, u_min, u_max, T, met_par)
+        e = qd - q
         if record:
             row = traj[k]
             row[0] = t
@@ -217,28 +266,7 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
                         for i in range(traj.shape[1]):
                             traj[j, i] = math.nan
                 break
-    met[M_RMSE] = math.sqrt(sse / nk)
-    met[M_MAXE] = maxe
-    met[M_IAE] = iae
-    met[M_TV] = tv / (N * T)
-    met[M_SATF] = nsat / nk
-    if is_step:
-        met[M_OVER] = max(over, 0.0) / abs(delta)
-        met[M_SETTLE] = (last_out + 1) * T if last_out < N else math.nan
-    else:
-        met[M_OVER] = math.nan
-        met[M_SETTLE] = math.nan
-    met[M_PEAKC] = peakc
-    met[M_MAXU] = maxu
-    met[M_BCLF] = nbcl / nk
-    met[M_INV] = ninv
-    met[M_FAIL] = fails
-    met[M_DIV] = diverged
-    if diverged == 1.0:
-        for i in (M_RMSE, M_MAXE, M_IAE, M_TV):
-            met[i] = math.inf
-        met[M_OVER] = math.nan
-        met[M_SETTLE] = math.nan
+    metrics_finish(acc, N, T, met_par, fails, diverged, met)
 
 
 def _run_batch(ptype, pp, mtype, mp, ctype, cp, dp, ref, x0, T, N, nsub, vel_mode, noise,
