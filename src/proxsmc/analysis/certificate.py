@@ -283,8 +283,8 @@ def verify(scenario, levels: int = 4, continuous: bool = True,
     if continuous:
         checks.extend(_check_continuous(a, run, gains, periods, results, series))
     if keep_series:
-        series.update(periods=periods, terms=terms, defect20=d20, defect23=d23, balance=bal,
-                      results=results)
+        series.update(periods=periods, gains=gains, terms=terms, defect20=d20, defect23=d23,
+                      balance=bal, results=results)
     return VerifyReport(name, ctrl.type_name, periods, a, checks, series)
 
 

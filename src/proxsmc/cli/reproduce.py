@@ -1,0 +1,81 @@
+"""``proxsmc reproduce``: the paper's experiments in simulation, written up as a report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+HELP = "run the paper's experiments in simulation and write a report (html, md, csv, png)"
+DESCRIPTION = """\
+Run, in simulation, the experiments of the paper and its claims:
+  1. tracking on the PMA model (Sect. 4), printed and tuned gains, EPSMC against SMC;
+  2. safety: recovery from a large error, EPSMC, Kikuuwe's PSMC, SMC, boundary-layer
+     SMC and PID;
+  3. robustness: model load off by -20 % / +20 %, a sinusoidal disturbance;
+  4. Theorems 1 and 2 checked on trajectories (as proxsmc verify).
+Each experiment is a scenario file shipped with proxsmc (reproduce-*.toml, verify-*.toml;
+see 'proxsmc examples'), to rerun and edit with 'proxsmc simulate'.
+
+Writes into DIR: report.html (self-contained, figures embedded), report.md, the PNG
+figures, metrics.csv (one row per experiment, case and controller), verify.json and
+summary.txt. Progress goes to stderr, the summary table to stdout."""
+EPILOG = """\
+examples:
+  proxsmc reproduce
+  proxsmc reproduce --out results/report
+  proxsmc reproduce --quick --out /tmp/check"""
+
+DEFAULT_OUT = "proxsmc-report"
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("reproduce", help=HELP, description=DESCRIPTION, epilog=EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", metavar="DIR", default=DEFAULT_OUT,
+                   help=f"folder for the report (created if missing; default ./{DEFAULT_OUT}/)")
+    p.add_argument("--quick", action="store_true",
+                   help="shortened runs (a smoke test; the numbers differ from a full run)")
+    return p
+
+
+def _out_dir(path: str) -> Path:
+    import os
+
+    from . import UserError
+
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise UserError(f"--out: '{path}' exists and is not a folder") from None
+    except OSError as exc:
+        raise UserError(f"--out: cannot create '{path}': {exc.strerror}") from None
+    if not out.is_dir():
+        raise UserError(f"--out: '{path}' is not a folder")
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise UserError(f"--out: '{path}' is not writable")
+    return out
+
+
+def run(args) -> int:
+    from . import UserError
+
+    out = _out_dir(args.out)
+    t0 = time.perf_counter()
+
+    def progress(line):
+        print(f"{time.perf_counter() - t0:5.1f}s {line}", file=sys.stderr, flush=True)
+
+    from ..reproduce import reproduce
+
+    try:
+        res = reproduce(out, quick=args.quick, progress=progress)
+    except OSError as exc:
+        raise UserError(f"cannot write the report into '{out}': {exc}") from None
+    print(res.summary)
+    print(f"\nreport: {out / 'report.html'} (also report.md, metrics.csv, "
+          f"{sum(1 for f in res.files if f.suffix == '.png')} figures) in "
+          f"{res.elapsed:.1f} s")
+    return 0

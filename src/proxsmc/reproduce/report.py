@@ -1,0 +1,355 @@
+"""The report of ``proxsmc reproduce``: text, tables and summary built from the run's numbers.
+
+Every number printed here is read from the experiments' results (metrics of the
+simulator, metrics derived from the trajectories, verify reports) or computed
+from the scenario files' gains; the sentences are chosen by comparing those
+numbers, never typed in.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from .document import Document
+from .experiments import CONTROLLERS, LABELS, PROXY, ROBUSTNESS_CASES
+
+__all__ = ["mm", "num", "pct", "times", "tracking_section", "safety_section", "robustness_section",
+           "theorems_section", "summary_rows", "summary_text", "SUMMARY_HEADERS"]
+
+# thresholds that choose the words (not results): what counts as overshoot, chatter...
+OVERSHOOT_WORDS = 1e-3  # overshoot above 0.1 % of the step is called an overshoot
+CHATTER_FACTOR = 10.0  # tv_u_per_s 10x the extended PSMC's is called chattering
+SATURATED_WORDS = 1e-3  # pressure at a limit in more than 0.1 % of the samples
+SHORT = {"controller": "extended PSMC", "exact_model": "exact model",
+         "no_saturation": "no input saturation", "b_not_clamped": "b_hat not clamped",
+         "exact_state": "exact state measured", "no_faults": "no faults",
+         "finite": "finite run", "d_zero": "d = 0"}
+
+
+def num(x, digits: int = 3) -> str:
+    """A number with ``digits`` significant digits ('n/a' when not finite)."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    return f"{x:.{digits}g}"
+
+
+def times(x) -> str:
+    """A ratio: two significant digits below 100 (trailing zero kept), whole above."""
+    if x is None or not math.isfinite(x):
+        return "n/a"
+    return f"{x:#.2g}" if abs(x) < 100 else f"{x:.0f}"
+
+
+def mm(x, digits: int = 3) -> str:
+    """A length in m, written in mm."""
+    return num(None if x is None else x * 1e3, digits)
+
+
+def pct(x, digits: int = 3) -> str:
+    """A fraction, written in %."""
+    return num(None if x is None else x * 100.0, digits)
+
+
+def _m(rec, key):
+    return rec.metrics.get(key, math.nan)
+
+
+# -- 1. tracking --------------------------------------------------------------------------
+def tracking_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
+    doc.h(1, "1. Tracking (the paper's Sect. 4, PMA model)")
+    e0 = ex.get("tuned", "epsmc").result.scenario
+    ref, plant = e0["reference"], e0["plant"]
+    lo, hi = ex.info["band"]
+    doc.p(f"Plant: PMA, Reynolds three-element model in the stable form of eq. (24)-(26), "
+          f"load {num(plant['mass'])} kg, pressure {num(plant['u_min'])}-"
+          f"{num(plant['u_max'])} kPa, exact nominal model. Reference: "
+          f"{mm(ref['offset'])} mm +- {mm(ref['amplitude'])} mm at {num(ref['frequency'])} Hz, "
+          f"{_inside(ref, lo, hi)} the static reachable band {mm(lo)}-{mm(hi)} mm; "
+          f"{num(e0['simulation']['duration'])} s at T = {num(ex.info['tuned']['T'] * 1e3)} ms. "
+          f"SMC runs with the same H and Gamma as the extended PSMC (EPSMC).")
+    pr, tu = ex.info["printed"], ex.info["tuned"]
+    ep, sp = ex.get("printed", "epsmc"), ex.get("printed", "smc")
+    fine = ex.get("printed-fine-T", "epsmc")
+    et, st = ex.get("tuned", "epsmc"), ex.get("tuned", "smc")
+    doc.h(2, "Gains as printed")
+    doc.p(f"As printed: K_P = {num(pr['KP'])} 1/s^2, K_D = {num(pr['KD'])} 1/s, "
+          f"H = {num(pr['H'])} 1/s, Gamma = {num(pr['Gamma'])} m/s^2 (the paper's F = "
+          f"{pr['Gamma'] * 1e3:.0f} in mm/s^2). Computed from them: the proxy-to-muscle "
+          f"coupling has damping ratio "
+          f"zeta = (K_D + H) / (2 sqrt(K_P)) = {num(pr['zeta'], 2)} at sqrt(K_P)/(2 pi) = "
+          f"{num(pr['f_coupling_hz'])} Hz, so a ringing decays with time constant "
+          f"2 / (K_D + H) = {num(pr['ring_decay_s'])} s, and the proxy approaches the "
+          f"reference with time constant 1/H = {num(pr['recovery_s'])} s.")
+    doc.p(_printed_words(ep, sp, fine, et, pr))
+    doc.h(2, "Tuned, well-damped gains")
+    doc.p(f"Tuned: K_P = {num(tu['KP'])} 1/s^2 (coupling at {num(tu['f_coupling_hz'])} Hz), "
+          f"K_D = {num(tu['KD'])} 1/s, H = {num(tu['H'])} 1/s, Gamma = {num(tu['Gamma'])} "
+          f"m/s^2: zeta = {num(tu['zeta'])} (critically damped coupling), recovery time "
+          f"constant 1/H = {num(tu['recovery_s'])} s, and Gamma about the acceleration the "
+          f"muscle can add at mid band (see the comments of `reproduce-tracking-tuned.toml`).")
+    doc.p(_tuned_words(et, st))
+    rows = []
+    for case, label in (("printed", "printed"), ("printed-fine-T", "printed, T = 0.1 ms"),
+                        ("tuned", "tuned")):
+        for c in ("epsmc", "smc"):
+            try:
+                r = ex.get(case, c)
+            except KeyError:
+                continue
+            rows.append([label, LABELS[c], mm(_m(r, "rmse")), mm(_m(r, "max_abs_error")),
+                         num(_m(r, "tv_u_per_s")), pct(_m(r, "saturated_fraction")),
+                         num(_m(r, "ring_hz"))])
+    doc.table(["gains", "controller", "RMS error [mm]", "max |e| [mm]",
+               "`tv_u_per_s` [kPa/s]", "pressure at a limit [%]", "error ringing at [Hz]"],
+              rows)
+    for case in ("printed", "tuned"):
+        doc.figure(f"tracking-{case}.png", figures[f"tracking-{case}"],
+                   f"Tracking with the {case} gains: position (as Fig. 5), tracking error of "
+                   f"both (as Fig. 6) and input pressure.")
+
+
+def _inside(ref, lo, hi) -> str:
+    a, b = ref["offset"] - abs(ref["amplitude"]), ref["offset"] + abs(ref["amplitude"])
+    return "inside" if lo <= a and b <= hi else "leaving"
+
+
+def _printed_words(ep, sp, fine, et, pr) -> str:
+    sat, sat_f = _m(ep, "saturated_fraction"), _m(fine, "saturated_fraction")
+    tv, tv_t = _m(ep, "tv_u_per_s"), _m(et, "tv_u_per_s")
+    ring = _m(ep, "ring_hz")
+    words = [f"What the printed gains do in simulation (T = 1 ms): EPSMC's tracking error "
+             f"reaches {mm(_m(ep, 'max_abs_error'))} mm (RMS {mm(_m(ep, 'rmse'))} mm)"]
+    if math.isfinite(ring):
+        near = abs(ring - pr["f_coupling_hz"]) < 0.25 * pr["f_coupling_hz"]
+        words.append(f" and rings at {num(ring)} Hz"
+                     + (f", the lightly damped coupling's frequency ({num(pr['f_coupling_hz'])}"
+                        f" Hz)" if near else ""))
+    if sat > SATURATED_WORDS:
+        words.append(f"; the oscillation drives the pressure into its limits in {pct(sat)} % "
+                     f"of the samples, and the chattering index is {num(tv)} kPa/s, "
+                     f"{times(tv / tv_t)} times the tuned set's")
+    else:
+        words.append(f"; the pressure stays inside its limits and the chattering index is "
+                     f"{num(tv)} kPa/s ({times(tv / tv_t)} times the tuned set's)")
+    words.append(f". With the same gains at T = 0.1 ms the error reaches "
+                 f"{mm(_m(fine, 'max_abs_error'))} mm and the pressure is at a limit in "
+                 f"{pct(sat_f)} % of the samples")
+    if sat > SATURATED_WORDS and sat_f < 0.5 * sat:
+        words.append(": finer sampling shrinks the oscillation, so the 1 ms sampling itself "
+                     "feeds the nearly undamped coupling")
+    s_sat = _m(sp, "saturated_fraction")
+    words.append(f". SMC with H = {num(pr['H'])} and Gamma = {num(pr['Gamma'])} m/s^2 "
+                 + ("switches the pressure between its limits" if s_sat > 0.5 else
+                    "chatters on the pressure")
+                 + f" ({pct(s_sat)} % of the samples at a limit, "
+                 f"{num(_m(sp, 'tv_u_per_s'))} kPa/s) and misses the sine by up to "
+                 f"{mm(_m(sp, 'max_abs_error'))} mm.")
+    return "".join(words)
+
+
+def _tuned_words(et, st) -> str:
+    r_e, r_s = _m(et, "rmse"), _m(st, "rmse")
+    tv_e, tv_s = _m(et, "tv_u_per_s"), _m(st, "tv_u_per_s")
+    better = "smaller" if r_e < r_s else "larger"
+    ratio = r_s / r_e if r_e < r_s else r_e / r_s
+    txt = (f"With the tuned gains EPSMC tracks with RMS error {mm(r_e)} mm (max "
+           f"{mm(_m(et, 'max_abs_error'))} mm) and a chattering index of {num(tv_e)} kPa/s; "
+           f"SMC with the same H and Gamma: RMS {mm(r_s)} mm (max "
+           f"{mm(_m(st, 'max_abs_error'))} mm), {num(tv_s)} kPa/s, pressure at a limit in "
+           f"{pct(_m(st, 'saturated_fraction'))} % of the samples. EPSMC's RMS error is "
+           f"{times(ratio)} times {better}")
+    if tv_s > CHATTER_FACTOR * tv_e:
+        txt += f", and SMC chatters: {times(tv_s / tv_e)} times EPSMC's input variation."
+    else:
+        txt += "."
+    return txt
+
+
+# -- 2. safety ----------------------------------------------------------------------------
+def safety_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
+    doc.h(1, "2. Safety: recovery from a large error")
+    info = ex.info
+    lo, hi = info["reachable"]
+    doc.p(f"The muscle starts at rest at {mm(info['q0'])} mm and the set point is "
+          f"{mm(info['target'])} mm (reachable band {mm(lo)}-{mm(hi)} mm): a "
+          f"{mm(abs(info['target'] - info['q0']))} mm error. Settling time: the last exit "
+          f"from the band of {pct(info['band'])} % of the step. Peak load acceleration: "
+          f"the largest `|q'_(k+1) - q'_k| / T` (times the {num(info['mass'])} kg load, the "
+          f"peak net force).")
+    rows = []
+    for c in CONTROLLERS:
+        r = ex.get("recovery", c)
+        rows.append([LABELS[c], pct(_m(r, "overshoot")), num(_m(r, "peak_coupling")),
+                     num(_m(r, "coupling_bound")), num(_m(r, "coupling_ratio"), 4),
+                     num(_m(r, "settling_time")), num(_m(r, "peak_accel")),
+                     pct(_m(r, "saturated_fraction")), num(_m(r, "tv_u_per_s"))])
+    doc.table(["controller", "overshoot [%]", "peak coupling [m/s^2]", "bound [m/s^2]",
+               "peak / bound", "settling time [s]", "peak load accel. [m/s^2]",
+               "pressure at a limit [%]", "`tv_u_per_s` [kPa/s]"], rows)
+    doc.p(_safety_words(ex))
+    doc.figure("safety.png", figures["safety"],
+               "Large-error recovery: position, coupling over its bound (proxy controllers), "
+               "input pressure.")
+
+
+def _safety_words(ex) -> str:
+    ref = ex.get("recovery", "epsmc")
+    out = []
+    for c in PROXY:
+        r = ex.get("recovery", c)
+        ctrl = r.result.scenario["controller"]
+        tau = 1.0 / ctrl["H"] if c == "epsmc" else ctrl["H"]
+        design = math.log(1.0 / ex.info["band"]) * tau
+        over = _m(r, "overshoot")
+        shape = ("without overshoot" if over <= OVERSHOOT_WORDS
+                 else f"with an overshoot of {pct(over)} %")
+        ratio = _m(r, "coupling_ratio")
+        held = ("never above its bound" if ratio <= 1.0 + 1e-12
+                else "ABOVE its bound")
+        out.append(f"{LABELS[c]} returns {shape}, its coupling {held} (peak "
+                   f"{num(_m(r, 'peak_coupling'), 6)} m/s^2, bound {num(_m(r, 'coupling_bound'))}"
+                   f" m/s^2), and settles in {num(_m(r, 'settling_time'))} s (the sliding "
+                   f"surface's design value ln(1/band) x {num(tau)} s = {num(design)} s)")
+        if _m(r, "saturated_fraction") > 0:
+            out[-1] += (f"; its pressure touches a limit in {pct(_m(r, 'saturated_fraction'))} "
+                        f"% of the samples")
+        out[-1] += "."
+    for c in CONTROLLERS:
+        if c in PROXY:
+            continue
+        r = ex.get("recovery", c)
+        notes = []
+        if _m(r, "overshoot") > OVERSHOOT_WORDS:
+            notes.append(f"overshoots by {pct(_m(r, 'overshoot'))} %")
+        if _m(r, "tv_u_per_s") > CHATTER_FACTOR * _m(ref, "tv_u_per_s"):
+            notes.append(f"chatters ({num(_m(r, 'tv_u_per_s'))} kPa/s, "
+                         f"{times(_m(r, 'tv_u_per_s') / _m(ref, 'tv_u_per_s'))} times EPSMC's)")
+        if not math.isfinite(_m(r, "settling_time")):
+            notes.append(f"does not settle within the run (final error "
+                         f"{mm(_m(r, 'final_abs_error'))} mm)")
+        if _m(r, "saturated_fraction") > SATURATED_WORDS:
+            notes.append(f"holds the pressure at a limit in {pct(_m(r, 'saturated_fraction'))} "
+                         f"% of the samples")
+        pa, pa_ref = _m(r, "peak_accel"), _m(ref, "peak_accel")
+        notes.append(f"drives the load at up to {num(pa)} m/s^2 ({times(pa / pa_ref)} times "
+                     f"EPSMC's {num(pa_ref)} m/s^2)")
+        if _m(r, "overshoot") <= OVERSHOOT_WORDS:
+            notes.append("does not overshoot here")
+        settle = _m(r, "settling_time")
+        if math.isfinite(settle):
+            notes.append(f"settles in {num(settle)} s")
+        out.append(f"{LABELS[c]}: " + ", ".join(notes) + ".")
+    return " ".join(out)
+
+
+# -- 3. robustness ------------------------------------------------------------------------
+def robustness_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
+    doc.h(1, "3. Robustness: model error and disturbance")
+    sc = ex.get("disturbance", "epsmc").result.scenario
+    dist = sc.get("disturbance", {})
+    doc.p(f"The tracking task of experiment 1 with the true load {num(sc['plant']['mass'])} kg; "
+          f"the nominal model's load off by -20 % and +20 %, or an exact model with "
+          f"d(t) = {num(dist.get('amplitude'))} m/s^2 sin(2 pi {num(dist.get('frequency'))} "
+          f"Hz t). Controllers and gains as in experiment 2.")
+    rows = []
+    for case, label in ROBUSTNESS_CASES.items():
+        for c in CONTROLLERS:
+            r = ex.get(case, c)
+            rows.append([label, LABELS[c], mm(_m(r, "rmse")), mm(_m(r, "max_abs_error")),
+                         num(_m(r, "tv_u_per_s")), pct(_m(r, "saturated_fraction"))])
+    doc.table(["case", "controller", "RMS error [mm]", "max |e| [mm]", "`tv_u_per_s` [kPa/s]",
+               "pressure at a limit [%]"], rows)
+    words = []
+    for case, label in ROBUSTNESS_CASES.items():
+        recs = [ex.get(case, c) for c in CONTROLLERS]
+        best = min(recs, key=lambda r: _m(r, "rmse"))
+        worst = max(recs, key=lambda r: _m(r, "rmse"))
+        noisy = max(recs, key=lambda r: _m(r, "tv_u_per_s"))
+        e = ex.get(case, "epsmc")
+        words.append(f"{label}: smallest RMS error {LABELS[best.controller]} "
+                     f"({mm(_m(best, 'rmse'))} mm), largest {LABELS[worst.controller]} "
+                     f"({mm(_m(worst, 'rmse'))} mm), EPSMC {mm(_m(e, 'rmse'))} mm; largest "
+                     f"input variation {LABELS[noisy.controller]} "
+                     f"({num(_m(noisy, 'tv_u_per_s'))} kPa/s, EPSMC {num(_m(e, 'tv_u_per_s'))}).")
+    doc.items(words)
+    doc.figure("robustness.png", figures["robustness"],
+               "RMS tracking error and chattering index per controller and case.")
+
+
+# -- 4. theorems --------------------------------------------------------------------------
+def theorems_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
+    doc.h(1, "4. Theorems 1 and 2 on trajectories (`proxsmc verify`)")
+    doc.p("V of eq. (12)-(15) is evaluated at every sample of the discrete run; its "
+          "finite-difference rate is compared with the trapezoidal mean of the right-hand "
+          "side of eq. (20) (with y d for eq. (23)) over each interval. The difference (the "
+          "defect) is a discretisation error of the sampled loop; it is reported relative "
+          "to the integrated size of the terms, at T and its halvings, with the fitted "
+          "order. The continuous closed loop with the law (11), integrated by scipy's "
+          "Radau, is the limit the discrete controller converges to.")
+    for case, label in (("theorem1", "Theorem 1"), ("theorem2", "Theorem 2"),
+                        ("saturated", "Outside the assumptions")):
+        info = ex.info[case]
+        rep = info["report"]
+        doc.h(2, f"{label}: `{info['scenario']}`")
+        periods = ", ".join(num(T * 1e3) for T in rep.periods)
+        doc.p(f"Sample periods T = {periods} ms. Assumptions: "
+              + "; ".join(f"{SHORT.get(k, k)}: {'yes' if a['holds'] else 'NO'}"
+                          + (f" ({a['detail']})" if a["detail"] else "")
+                          for k, a in rep.assumptions.items()) + ".")
+        doc.table(["check", "status", "figures"],
+                  [[c.title, c.status, c.reason] for c in rep.checks])
+    doc.figure("theorem1-lyapunov.png", figures["theorem1-lyapunov"],
+               "V(t) along the verify-default run at each T, and the terms of eq. (20).")
+    doc.figure("theorem1-identity.png", figures["theorem1-identity"],
+               "Residual of eq. (20): the rate of V against the right-hand side, the defect "
+               "at each T, and how the defect and the distance to the continuous law shrink.")
+    doc.figure("theorem2-passivity.png", figures["theorem2-passivity"],
+               "Passivity balance on verify-disturbance: V(t) - V(0), the integral of y d, "
+               "and the margin at each T.")
+
+
+# -- summary ------------------------------------------------------------------------------
+SUMMARY_HEADERS = ["experiment", "case", "controller", "RMS e [mm]", "max|e| [mm]",
+                   "tv_u [kPa/s]", "overshoot [%]", "coupl./bound", "at limit [%]"]
+
+
+def summary_rows(experiments) -> list[list[str]]:
+    """The summary table: every run of experiments 1-3, one line each; then the checks."""
+    rows = []
+    for ex in experiments:
+        if ex.key == "theorems":
+            continue
+        for r in ex.records:
+            rows.append([ex.key, r.case, r.controller, mm(_m(r, "rmse")),
+                         mm(_m(r, "max_abs_error")), num(_m(r, "tv_u_per_s")),
+                         pct(_m(r, "overshoot")), num(_m(r, "coupling_ratio"), 4),
+                         pct(_m(r, "saturated_fraction"))])
+    return rows
+
+
+def verify_rows(experiments) -> list[list[str]]:
+    rows = []
+    for ex in experiments:
+        if ex.key != "theorems":
+            continue
+        for _case, info in ex.info.items():
+            for c in info["report"].checks:
+                rows.append([info["scenario"], c.name, c.status])
+    return rows
+
+
+def summary_text(experiments) -> str:
+    """Fixed-width summary for the terminal."""
+    def table(headers, rows):
+        widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
+        line = "  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True))
+        body = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+        return "\n".join([line, "-" * len(line), *body])
+
+    return (table(SUMMARY_HEADERS, summary_rows(experiments)) + "\n\n"
+            + table(["scenario", "check", "status"], verify_rows(experiments)))
+
+
+def machine_lines(meta: dict[str, Any]) -> list[str]:
+    return [f"{k}: {v}" for k, v in meta.items()]
