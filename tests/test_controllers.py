@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import make_loop
 
 from proxsmc import (
     EPSMC,
@@ -179,8 +180,6 @@ def test_b_hat_guard_in_closed_loop_from_beyond_the_limit(law):
 
 
 def test_maglev_b_hat_not_clamped_in_normal_operation(ref_name):
-    from conftest import make_loop
-
     loop = make_loop("maglev")
     r = _run(loop, ref_name, EPSMC(T=T, **loop.epsmc))
     assert np.all(r["b_hat"] < 0.0)

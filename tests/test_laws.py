@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from oracle import epsmc_step_massive, epsmc_step_massless, psmc_step
+from oracle import epsmc_step_massive, epsmc_step_massless, psmc_step, solve_inclusion
 
 from proxsmc import EPSMC, PMA, PSMC, MassSpringDamper
 
@@ -323,3 +323,28 @@ def test_brute_force_check_rejects_a_broken_law(broken):
     assert bad_fraction(coupling, c_exp, sc) > 0.2
     with pytest.raises(AssertionError):
         assert_close("p", p, p_exp, sp)
+
+
+def test_brute_force_check_rejects_subtly_broken_laws():
+    """Subtle slips (an explicit integral in PSMC, an explicit spring in the massive proxy)
+    solved exactly, then judged by the same check: a good share of the cases must fail."""
+    c = random_cases(8, N_CASES, "msd")
+    T, KP, KI, KD, H, F = c["T"], c["KP"], c["KI"], c["KD"], 1e-2 * c["H"], c["Gamma"]
+    P, A, q, v = c["P"], c["A"], c["q"], c["v"]
+    p_ok, _, _, tau_ok, _ = psmc_step(T, KP, KI, KD, H, F, P, A, q, v, c["qd"], c["qd_dot"])
+    p_bad, tau_bad, _ = solve_inclusion(
+        lambda p: KP * (p - q) + KI * A + KD * ((p - P) / T - v),  # a_{k-1} instead of a_k
+        lambda p: (c["qd"] - p) + H * (c["qd_dot"] - (p - P) / T), F, q)
+    sp = p_scale(c)
+    st = KP * (sp + np.abs(q)) + KI * (np.abs(A) + T * sp) + KD * (sp / T + np.abs(v)) + F
+    assert bad_fraction(tau_bad, tau_ok, st) > 0.2
+    assert bad_fraction(p_bad, p_ok, sp) > 0.2
+
+    mp, W = c["m_p"], c["W"]
+    p_ok, w_ok, _, _ = epsmc_step_massive(T, KP, KD, c["H"], F, mp, P, W, q, v, c["qd"],
+                                          c["qd_dot"], c["qd_ddot"])
+    w_bad, _, _ = solve_inclusion(
+        lambda w: (mp * (w - W) / T + mp * c["H"] * w + KP * (P - q) + KD * (w - v)
+                   - mp * c["qd_ddot"] - mp * c["H"] * c["qd_dot"]),  # spring at p_{k-1}
+        lambda w: c["qd_dot"] - w + c["H"] * (c["qd"] - P - T * w), F, W)
+    assert bad_fraction(w_bad, w_ok, np.abs(W) + sp / T) > 0.2
