@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -208,10 +209,13 @@ def run_theorems(quick: bool, say: Progress) -> Experiment:
     ex = Experiment("theorems", "Theorems 1 and 2 on trajectories (proxsmc verify)")
     for case, name, levels, cont in VERIFY_RUNS:
         say(f"theorems: verify {name}")
-        sc = load_scenario(name)
-        rep = verify(sc, levels=3 if quick and levels > 3 else levels, continuous=cont,
-                     keep_series=True)
-        ex.info[case] = {"scenario": name, "report": rep}
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            sc = load_scenario(name)  # verify-saturated warns: it leaves the reachable band
+            rep = verify(sc, levels=3 if quick and levels > 3 else levels, continuous=cont,
+                         keep_series=True)
+        notes = list(dict.fromkeys(str(w.message) for w in caught))
+        ex.info[case] = {"scenario": name, "report": rep, "warnings": notes}
         res = rep.series["results"][0]
         ctrl = sc.run().controller
         rec = RunRecord("theorems", case, ctrl.type_name, name, res, _gains(ctrl),

@@ -297,6 +297,8 @@ def theorems_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
               + "; ".join(f"{SHORT.get(k, k)}: {'yes' if a['holds'] else 'NO'}"
                           + (f" ({a['detail']})" if a["detail"] else "")
                           for k, a in rep.assumptions.items()) + ".")
+        for w in info.get("warnings", []):
+            doc.p(f"Scenario warning: {w}.")
         doc.table(["check", "status", "figures"],
                   [[c.title, c.status, c.reason] for c in rep.checks])
     doc.figure("theorem1-lyapunov.png", figures["theorem1-lyapunov"],

@@ -1,0 +1,169 @@
+"""proxsmc reproduce, end to end in quick mode: files, numbers from the runs, figures.
+
+Guards: every file is written and non-empty, the HTML is self-contained; metrics.csv has one
+row per (experiment, case, controller) and its numbers are those of the shipped scenario
+files simulated again; the report and the terminal summary print those numbers (not typed
+in); progress goes to stderr; the figures have the expected axes and legends.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import math
+import re
+
+import matplotlib
+import pytest
+
+import proxsmc
+from proxsmc.cli import main
+from proxsmc.reproduce import figures as F
+from proxsmc.reproduce.experiments import (
+    CONTROLLERS,
+    LABELS,
+    QUICK,
+    ROBUSTNESS_CASES,
+    run_safety,
+    run_theorems,
+    run_tracking,
+)
+from proxsmc.reproduce.report import mm, num
+
+matplotlib.use("Agg")
+PNG = b"\x89PNG\r\n\x1a\n"
+FIGURES = ("tracking-printed", "tracking-tuned", "safety", "robustness", "theorem1-lyapunov",
+           "theorem1-identity", "theorem2-passivity")
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    so, se = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+        rc = main(["reproduce", "--quick", "--out", str(out)])
+    with open(out / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return dict(rc=rc, out=out, stdout=so.getvalue(), stderr=se.getvalue(), rows=rows,
+                md=(out / "report.md").read_text(), html=(out / "report.html").read_text())
+
+
+def test_files_exist_and_are_not_empty(report):
+    assert report["rc"] == 0, report["stderr"]
+    out = report["out"]
+    for name in ("report.html", "report.md", "metrics.csv", "verify.json", "summary.txt"):
+        assert (out / name).stat().st_size > 0, name
+    for name in FIGURES:
+        data = (out / f"{name}.png").read_bytes()
+        assert data[:8] == PNG and len(data) > 10_000, name
+
+
+def test_html_is_self_contained(report):
+    html = report["html"]
+    srcs = re.findall(r'src="([^"]*)"', html)
+    assert len(srcs) == len(FIGURES)
+    assert all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert "<link" not in html and "<script" not in html and "http" not in html
+
+
+def test_metrics_rows_and_columns(report):
+    rows = report["rows"]
+    keys = {(r["experiment"], r["case"], r["controller"]) for r in rows}
+    assert len(keys) == len(rows)
+    for c in CONTROLLERS:
+        assert ("safety", "recovery", c) in keys
+        for case in ROBUSTNESS_CASES:
+            assert ("robustness", case, c) in keys
+    for case in ("printed", "tuned"):
+        assert {("tracking", case, "epsmc"), ("tracking", case, "smc")} <= keys
+    assert sum(r["experiment"] == "theorems" for r in rows) == 3
+    for m in proxsmc.METRICS + ("peak_accel", "coupling_ratio"):
+        assert m in rows[0]
+
+
+def _row(rows, experiment, case, controller):
+    return next(r for r in rows if (r["experiment"], r["case"], r["controller"])
+                == (experiment, case, controller))
+
+
+@pytest.mark.parametrize("controller", ["epsmc", "pid", "smc"])
+def test_csv_numbers_are_the_shipped_scenarios_simulated(report, controller):
+    sc = proxsmc.load_scenario(f"reproduce-safety-{controller}").with_values(
+        {"simulation.duration": QUICK["safety"]})
+    m = proxsmc.simulate(sc).metrics
+    row = _row(report["rows"], "safety", "recovery", controller)
+    for key in ("rmse", "tv_u_per_s", "saturated_fraction", "peak_coupling"):
+        assert float(row[key]) == m[key] or (math.isnan(m[key]) and row[key] == "nan"), key
+
+
+def test_report_and_summary_print_the_runs_numbers(report):
+    md, stdout = report["md"], report["stdout"]
+    for r in report["rows"]:
+        if r["experiment"] == "theorems":
+            continue
+        rmse = mm(float(r["rmse"]))
+        assert rmse in md and rmse in stdout, (r["experiment"], r["case"], r["controller"])
+    pid = _row(report["rows"], "safety", "recovery", "pid")
+    assert num(float(pid["peak_accel"])) in md
+    printed = _row(report["rows"], "tracking", "printed", "epsmc")
+    assert f"{float(printed['saturated_fraction']) * 100:.3g} %" in md
+    assert "What the printed gains do in simulation" in md
+    assert "generated (UTC)" in md and "processor" in md and "run time" in md
+    for status in ("pass", "not applicable"):
+        assert status in stdout
+
+
+def test_progress_on_stderr(report):
+    err = report["stderr"]
+    for i, key in enumerate(("tracking", "safety", "robustness", "theorems"), start=1):
+        assert f"[{i}/4] {key}:" in err
+    assert "[figures 7/7]" in err
+    assert "[1/4]" not in report["stdout"]
+
+
+def _legend(ax):
+    leg = ax.get_legend()
+    return [t.get_text() for t in leg.get_texts()] if leg else []
+
+
+def test_figures_have_axes_and_legends():
+    quiet = lambda line: None  # noqa: E731
+    tr = run_tracking(True, quiet)
+    fig = F.fig_tracking(tr, "printed")
+    a0, a1, a2 = fig.axes
+    assert a0.get_ylabel() == "position q [mm]" and a2.get_xlabel() == "time t [s]"
+    assert a1.get_ylabel().startswith("tracking error") and "pressure" in a2.get_ylabel()
+    assert set(_legend(a0)) == {LABELS["smc"], LABELS["epsmc"], "reference"}
+    assert set(_legend(a1)) == {LABELS["smc"], LABELS["epsmc"]}
+    sa = run_safety(True, quiet)
+    fig = F.fig_safety(sa)
+    a0, a1, a2 = fig.axes
+    assert set(_legend(a0)) == {LABELS[c] for c in CONTROLLERS} | {"set point"}
+    assert set(_legend(a1)) == {LABELS["epsmc"], LABELS["psmc"], "bound (Gamma, F)"}
+    assert a1.get_ylabel() == "coupling / bound [-]"
+    # the coupling curves stay within the bound lines drawn
+    for line in a1.get_lines()[:2]:
+        assert max(abs(y) for y in line.get_ydata()) <= 1.0 + 1e-12
+    th = run_theorems(True, quiet)
+    rep1, rep2 = th.info["theorem1"]["report"], th.info["theorem2"]["report"]
+    fig = F.fig_identity(rep1)
+    assert fig.axes[2].get_xscale() == "log" and fig.axes[2].get_yscale() == "log"
+    assert any("order" in t for t in _legend(fig.axes[2]))
+    assert fig.axes[2].get_xlabel() == "sample period T [ms]"
+    fig = F.fig_lyapunov(rep1)
+    assert fig.axes[0].get_yscale() == "log" and fig.axes[0].get_ylabel() == "V [m^2/s^2]"
+    assert "V, continuous law (11)" in _legend(fig.axes[0])
+    fig = F.fig_passivity(rep2)
+    assert set(_legend(fig.axes[0])) == {"V(t) - V(0)", "integral of y d, y = -sigma_q"}
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
+
+
+def test_out_is_a_file_is_a_usage_error(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["reproduce", "--quick", "--out", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--out" in err
