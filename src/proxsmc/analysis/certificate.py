@@ -381,7 +381,8 @@ def _check_continuous(a, run, gains, periods, results, series) -> list[Check]:
                  f"{_fmt(errs_q[-1])} at T = {periods[-1]:g} s (q-unit); fitted order "
                  f"{_fmt(order)} (at least {MIN_ORDER:g})",
                  {"max_error_q": errs_q, "max_error_p": errs_p, "order": order,
-                  "order_p": fit_order(periods, errs_p), "nfev": cont.nfev})
+                  "order_p": fit_order(periods, errs_p), "nfev": cont.nfev,
+                  "radau_rtol": cont.info["rtol"], "radau_atol": cont.info["atol"]})
     sat = int(np.count_nonzero(cont.data["saturated"])) + int(
         np.count_nonzero(cont.data["b_clamped"]))
     why2 = _broken(a, ("exact_model",))

@@ -35,10 +35,10 @@ def num(x, digits: int = 3) -> str:
 
 
 def times(x) -> str:
-    """A ratio: two significant digits below 100 (trailing zero kept), whole above."""
+    """A ratio: two significant digits below 10 (trailing zero kept), whole above."""
     if x is None or not math.isfinite(x):
         return "n/a"
-    return f"{x:#.2g}" if abs(x) < 100 else f"{x:.0f}"
+    return f"{x:#.2g}" if abs(x) < 9.95 else f"{x:.0f}"
 
 
 def mm(x, digits: int = 3) -> str:
@@ -101,7 +101,8 @@ def tracking_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
                          num(_m(r, "tv_u_per_s")), pct(_m(r, "saturated_fraction")),
                          num(_m(r, "ring_hz"))])
     doc.table(["gains", "controller", "RMS error [mm]", "max |e| [mm]",
-               "`tv_u_per_s` [kPa/s]", "pressure at a limit [%]", "error ringing at [Hz]"],
+               "`tv_u_per_s` [kPa/s]", "pressure at a limit [%]",
+               "strongest error frequency above 3 f_ref [Hz]"],
               rows)
     for case in ("printed", "tuned"):
         doc.figure(f"tracking-{case}.png", figures[f"tracking-{case}"],
