@@ -109,22 +109,14 @@ def test_simulation_agrees_with_radau_replay(name):
     assert max(err) <= AGREE, err
 
 
-SPURIOUS_FAILURE = ("Newton convergence test of laws/integrate._radau is relative to "
-                    "|v0| + |V3| + h|a0|, which vanishes at rest: stage corrections at the "
-                    "rounding floor (~h eps |f|) are reported as a failure")
-
-
 @pytest.mark.parametrize("name", [
-    "pma-10kg", "pma-sine-disturbance", "pendulum", "msd", "maglev",
-    pytest.param("pma-10kg-saturating", marks=pytest.mark.xfail(strict=True,
-                                                                reason=SPURIOUS_FAILURE))])
+    "pma-10kg", "pma-sine-disturbance", "pendulum", "msd", "maglev", "pma-10kg-saturating"])
 def test_integrator_reports_no_failure(name):
     plant, ctrl, ref, dist = _case(name)
     r = simulate(plant, ctrl, ref, duration=0.3, disturbance=dist)
     assert r.metrics["integrator_failures"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason=SPURIOUS_FAILURE)
 def test_newton_converges_at_rest():
     """Near equilibrium (v ~ 1e-15 m/s, the input holding the static contraction) every
     held interval must report convergence: its result is exact to rounding."""

@@ -185,25 +185,32 @@ def test_input_is_held_between_samples():
 # ---------------------------------------------------------------------------------------
 # user-defined plants: the pure-Python path
 
-def _callable_pma(pma):
-    return CallablePlant(f_func=lambda q, v, t: pma.fb(q, v, t)[0],
-                         b_func=lambda q, v, t: pma.fb(q, v, t)[1], u_min=pma.u_min,
-                         u_max=pma.u_max, b_min=pma.b_min_default, q_unit="m", u_unit="kPa")
+def _callable_pma(pma, switching=False):
+    if not switching:
+        return CallablePlant(f_func=lambda q, v, t: pma.fb(q, v, t)[0],
+                             b_func=lambda q, v, t: pma.fb(q, v, t)[1], u_min=pma.u_min,
+                             u_max=pma.u_max, b_min=pma.b_min_default, q_unit="m",
+                             u_unit="kPa")
+    from proxsmc.laws.plants import PMA as PMA_TYPE
+    from proxsmc.laws.plants import plant_fb
+
+    pp = pma.to_array()
+    return CallablePlant(f_func=lambda q, v, t, m: plant_fb(PMA_TYPE, q, v, t, m, pp)[0],
+                         b_func=lambda q, v, t, m: plant_fb(PMA_TYPE, q, v, t, m, pp)[1],
+                         switch_func=lambda q, v: v, u_min=pma.u_min, u_max=pma.u_max,
+                         b_min=pma.b_min_default, q_unit="m", u_unit="kPa")
 
 
-NO_SWITCH = ("a user-defined plant has no switching function: the pure-Python path "
-             "integrates across the PMA's v = 0 damping kink without locating it")
-
-
-@pytest.mark.parametrize("ref", [
-    MinJerk(start=0.032, end=0.036, duration=0.3),
-    Sine(amplitude=0.002, frequency=1.0, offset=0.034, phase=-0.5 * math.pi),
-    pytest.param(Sine(amplitude=0.002, frequency=1.0, offset=0.034),
-                 marks=pytest.mark.xfail(strict=True, reason=NO_SWITCH)),
+@pytest.mark.parametrize("ref,switching", [
+    (MinJerk(start=0.032, end=0.036, duration=0.3), False),
+    (Sine(amplitude=0.002, frequency=1.0, offset=0.034, phase=-0.5 * math.pi), False),
+    (Sine(amplitude=0.002, frequency=1.0, offset=0.034), True),
 ], ids=["min-jerk", "half-sine", "sine-crossing-v0"])
-def test_callable_plant_reproduces_the_builtin_pma(ref):
+def test_callable_plant_reproduces_the_builtin_pma(ref, switching):
+    """A user plant with the PMA's equations (and, where v crosses 0, its switching
+    function) follows the compiled built-in PMA to rounding."""
     pma = PMA.from_preset("reynolds2003", mass=10.0)
-    user = _callable_pma(pma)
+    user = _callable_pma(pma, switching)
     assert not user.compiled
     ctrl = EPSMC(T=T, KP=4e4, KD=400.0, H=5.0, Gamma=20.0)
     a = simulate(pma, ctrl, ref, duration=0.3)

@@ -13,6 +13,7 @@ same integrator, not compiled).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -76,13 +77,16 @@ class Plant:
         return self.ptype >= 0
 
     # -- equations ------------------------------------------------------------------
+    @functools.cached_property
+    def _p(self) -> np.ndarray:
+        return self.to_array()
+
     def mode(self, q: float, v: float) -> int:
-        return int(L.mode_of(L.plant_switch(self.ptype, q, v, self.to_array())))
+        return int(L.mode_of(L.plant_switch(self.ptype, q, v, self._p)))
 
     def fb(self, q: float, v: float, t: float = 0.0) -> tuple[float, float]:
         """``(f, b)`` at the state ``(q, v)`` [f in q-unit/s^2, b in q-unit/(s^2 u-unit)]."""
-        p = self.to_array()
-        f, b = L.plant_fb(self.ptype, float(q), float(v), float(t), self.mode(q, v), p)
+        f, b = L.plant_fb(self.ptype, float(q), float(v), float(t), self.mode(q, v), self._p)
         return float(f), float(b)
 
     def accel(self, q: float, v: float, u: float, t: float = 0.0) -> float:
@@ -110,9 +114,11 @@ class Plant:
         return _accel(self.ptype, p, q, v, 0.0, mode, u, _NO_DIST)
 
     def suggest_substeps(self, T: float, q: float, v: float = 0.0) -> int:
-        """Substeps per sample period for the Radau integrator: h * rho <= 0.25, 1..2000."""
+        """Substeps per sample period for the Radau integrator: h * rho <= 0.15, 1..2000
+        (rho: spectral radius of the state Jacobian over the input range and modes). The
+        error falls as h^5; 0.15 keeps the PMA 5x inside 1e-8 of the signal ranges."""
         rho = self.spectral_radius(q, v)
-        return int(min(max(math.ceil(T * rho / 0.25), 1), 2000))
+        return int(min(max(math.ceil(T * rho / 0.15), 1), 2000))
 
     def operating_range(self) -> tuple[float, float]:
         """Positions the plant can hold (default: the declared measurement range q_range)."""
@@ -264,6 +270,11 @@ class UserPlant(Plant):
     Give the subclass fields for its parameters with :func:`proxsmc.params.param`
     and ``u_min``/``u_max``; set the ClassVars ``units``, ``b_sign``,
     ``b_min_default`` and ``q_range`` as needed.
+
+    Equations that switch on the state (like the PMA's damping on the sign of the
+    velocity): also define ``switch(self, q, v)``, whose sign selects the mode (>= 0:
+    mode 1), and give ``f`` and ``b`` a fourth argument ``mode``; the integrator then
+    keeps the mode frozen over a substep and locates the switching instant exactly.
     """
 
     type_name: ClassVar[str] = "user"
@@ -274,17 +285,31 @@ class UserPlant(Plant):
     def b(self, q: float, v: float, t: float) -> float:
         raise NotImplementedError
 
+    def switch(self, q: float, v: float) -> float:
+        """Switching function (default: none, always mode 1)."""
+        return 1.0
+
+    @property
+    def switches(self) -> bool:
+        return type(self).switch is not UserPlant.switch
+
     def to_array(self) -> np.ndarray:
         return np.zeros(0)
 
     def mode(self, q, v):
-        return 1
+        return 1 if self.switch(q, v) >= 0.0 else 0
 
-    def fb(self, q, v, t=0.0):
+    def fb_mode(self, q, v, t, mode):
+        """``(f, b)`` in a given mode (what the simulation loop calls)."""
+        if self.switches:
+            return float(self.f(q, v, t, mode)), float(self.b(q, v, t, mode))
         return float(self.f(q, v, t)), float(self.b(q, v, t))
 
+    def fb(self, q, v, t=0.0):
+        return self.fb_mode(q, v, t, self.mode(q, v))
+
     def _accel_mode(self, p, q, v, u, mode):
-        f, b = self.fb(q, v, 0.0)
+        f, b = self.fb_mode(q, v, 0.0, mode)
         return f + b * u
 
 
@@ -294,8 +319,12 @@ class CallablePlant(UserPlant):
 
     Parameters
     ----------
-    f, b : callable
-        ``f`` in q-unit/s^2, ``b`` in q-unit/(s^2 u-unit).
+    f_func, b_func : callable
+        ``f(q, v, t)`` in q-unit/s^2, ``b(q, v, t)`` in q-unit/(s^2 u-unit); with a
+        ``switch_func``, ``f(q, v, t, mode)`` and ``b(q, v, t, mode)``.
+    switch_func : callable, optional
+        ``s(q, v)``: its sign selects the mode (>= 0: mode 1), for equations that switch
+        on the state; the integrator locates the switching instants.
     u_min, u_max : float
         Input limits in the plant's input unit.
     q_unit, u_unit : str
@@ -310,6 +339,7 @@ class CallablePlant(UserPlant):
 
     f_func: Callable = dataclasses.field(default=None, metadata={"internal": True})
     b_func: Callable = dataclasses.field(default=None, metadata={"internal": True})
+    switch_func: Callable | None = dataclasses.field(default=None, metadata={"internal": True})
     u_min: float = param("u", "lowest input")
     u_max: float = param("u", "highest input")
     q_unit: str = param("-", "position unit", "m", kind=str)
@@ -338,11 +368,18 @@ class CallablePlant(UserPlant):
     def b_min_default(self):  # type: ignore[override]
         return self.b_min
 
-    def f(self, q, v, t):
-        return self.f_func(q, v, t)
+    @property
+    def switches(self) -> bool:
+        return self.switch_func is not None
 
-    def b(self, q, v, t):
-        return self.b_func(q, v, t)
+    def switch(self, q, v):
+        return 1.0 if self.switch_func is None else float(self.switch_func(q, v))
+
+    def f(self, q, v, t, *mode):
+        return self.f_func(q, v, t, *mode)
+
+    def b(self, q, v, t, *mode):
+        return self.b_func(q, v, t, *mode)
 
 
 PLANTS: dict[str, type[Plant]] = {c.type_name: c for c in (PMA, Pendulum, MagLev,

@@ -35,12 +35,12 @@ def python_laws(plant=None, model=None, dist=None) -> dict:
 
     def plant_fb(ptype, q, v, t, mode, p):
         if ptype < 0:
-            return users[ptype].fb(q, v, t)
+            return users[ptype].fb_mode(q, v, t, mode)
         return builtin_fb(ptype, q, v, t, mode, p)
 
     def plant_switch(ptype, q, v, p):
         if ptype < 0:
-            return 1.0
+            return users[ptype].switch(q, v)
         return builtin_switch(ptype, q, v, p)
 
     builtin_dist = ns["disturbance"]

@@ -75,16 +75,32 @@ def _acc(ptype, pp, q, v, t, mode, ui, dp):
 @jit
 def radau_step(ptype, pp, q0, v0, t0, h, mode, u, dp):
     """One Radau IIA substep of length h from (q0, v0), input u held; (q1, v1, converged)."""
-    return _radau(ptype, pp, q0, v0, t0, h, mode, (u, 0.0, 0.0, 0.0), dp)
+    q1, v1, conv, _ = _radau(ptype, pp, q0, v0, t0, h, mode, (u, 0.0, 0.0, 0.0), dp, NO_JAC)
+    return q1, v1, conv
+
+
+NO_JAC = (0.0, 0.0, -1)
 
 
 @jit
-def _radau(ptype, pp, q0, v0, t0, h, mode, u, dp):
-    a0 = _acc(ptype, pp, q0, v0, t0, mode, u, dp)
-    dq = 1.5e-8 * (1.0 + abs(q0))
-    dv = 1.5e-8 * (1.0 + abs(v0))
-    jq = (_acc(ptype, pp, q0 + dq, v0, t0, mode, u, dp) - a0) / dq
-    jv = (_acc(ptype, pp, q0, v0 + dv, t0, mode, u, dp) - a0) / dv
+def _radau(ptype, pp, q0, v0, t0, h, mode, u, dp, jac):
+    """A Radau substep; ``jac = (jq, jv, mode)`` is a Jacobian to reuse if its mode matches
+    (the simplified Newton iteration converges with any good approximation). Returns
+    (q1, v1, converged, jac)."""
+    f0, b0 = plant_fb(ptype, q0, v0, t0, mode, pp)
+    bu0 = b0 * input_at(t0, u)
+    d0 = disturbance(t0, dp)
+    a0 = f0 + bu0 + d0
+    # rounding floor of the Newton residuals: h times the size of the terms of q''
+    floor = 64.0 * 2.220446049250313e-16 * h * (abs(f0) + abs(bu0) + abs(d0))
+    if jac[2] == mode:
+        jq = jac[0]
+        jv = jac[1]
+    else:
+        dq = 1.5e-8 * (1.0 + abs(q0))
+        dv = 1.5e-8 * (1.0 + abs(v0))
+        jq = (_acc(ptype, pp, q0 + dq, v0, t0, mode, u, dp) - a0) / dq
+        jv = (_acc(ptype, pp, q0, v0 + dv, t0, mode, u, dp) - a0) / dv
     # Newton matrix M = I - h jv A - h^2 jq A^2, inverted once (3x3, adjugate)
     x = h * jv
     y = h * h * jq
@@ -142,7 +158,7 @@ def _radau(ptype, pp, q0, v0, t0, h, mode, u, dp):
         V3 += d3
         scale = abs(v0) + abs(V3) + h * abs(a0) + 1e-300
         err = max(abs(d1), abs(d2), abs(d3))
-        tol = 1e-14 * scale
+        tol = max(1e-14 * scale, floor)
         if err <= tol:
             converged = True
             break
@@ -160,29 +176,30 @@ def _radau(ptype, pp, q0, v0, t0, h, mode, u, dp):
         prev = err
     # stiffly accurate: the solution is the last stage
     q1 = q0 + h * (A31 * V1 + A32 * V2 + A33 * V3)
-    return q1, V3, converged
+    return q1, V3, converged, (jq, jv, mode)
 
 
 @jit
-def advance(ptype, pp, q, v, t, h, u, dp):
+def advance(ptype, pp, q, v, t, h, u, dp, jac):
     """Integrate over [t, t + h] with input ``u = (u_set, u_delta, t_ref, 1/tau)`` (see
-    input_at), locating mode switches exactly."""
+    input_at), locating mode switches exactly; ``jac`` as in _radau. Returns
+    (q, v, ok, jac)."""
     left = h
     ok = True
     for _ in range(MAX_SWITCHES):
         s0 = plant_switch(ptype, q, v, pp)
         mode = mode_of(s0)
-        q1, v1, conv = _radau(ptype, pp, q, v, t, left, mode, u, dp)
+        q1, v1, conv, jac = _radau(ptype, pp, q, v, t, left, mode, u, dp, jac)
         ok = ok and conv
         s1 = plant_switch(ptype, q1, v1, pp)
         if mode_of(s1) == mode:
-            return q1, v1, ok
+            return q1, v1, ok, jac
         if s0 == 0.0:
             # starting on the switching surface and leaving it: use the other mode
-            q2, v2, conv = _radau(ptype, pp, q, v, t, left, 1 - mode, u, dp)
+            q2, v2, conv, jac2 = _radau(ptype, pp, q, v, t, left, 1 - mode, u, dp, NO_JAC)
             if mode_of(plant_switch(ptype, q2, v2, pp)) != mode:
-                return q2, v2, ok and conv
-            return q1, v1, ok
+                return q2, v2, ok and conv, jac2
+            return q1, v1, ok, jac
         # Illinois iteration on the fraction th of the remaining step where s = 0
         lo, glo = 0.0, s0
         hi, ghi = 1.0, s1
@@ -192,7 +209,7 @@ def advance(ptype, pp, q, v, t, h, u, dp):
             th = (lo * ghi - hi * glo) / (ghi - glo)
             if not (lo < th < hi):
                 th = 0.5 * (lo + hi)
-            qt, vt, conv = _radau(ptype, pp, q, v, t, th * left, mode, u, dp)
+            qt, vt, conv, jac = _radau(ptype, pp, q, v, t, th * left, mode, u, dp, jac)
             gt = plant_switch(ptype, qt, vt, pp)
             if mode_of(gt) == mode:
                 lo, glo = th, gt
@@ -212,10 +229,10 @@ def advance(ptype, pp, q, v, t, h, u, dp):
         t += hi * left
         left -= hi * left
         if left <= 0.0:
-            return q, v, ok
-    q1, v1, conv = _radau(ptype, pp, q, v, t, left, mode_of(plant_switch(ptype, q, v, pp)),
-                              u, dp)
-    return q1, v1, ok and conv
+            return q, v, ok, jac
+    q1, v1, conv, jac = _radau(ptype, pp, q, v, t, left,
+                               mode_of(plant_switch(ptype, q, v, pp)), u, dp, jac)
+    return q1, v1, ok and conv, jac
 
 
 @jit
@@ -234,7 +251,8 @@ def hold_interval_lag(ptype, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
         ui = (u_set, 0.0, t, 0.0)
     h = T / nsub
     ok = True
+    jac = NO_JAC  # one Jacobian per interval and mode (it depends on the held input)
     for i in range(nsub):
-        q, v, conv = advance(ptype, pp, q, v, t + i * h, h, ui, dp)
+        q, v, conv, jac = advance(ptype, pp, q, v, t + i * h, h, ui, dp, jac)
         ok = ok and conv
     return q, v, ok
