@@ -180,3 +180,16 @@ def test_cli_usage_errors(capsys):
     assert main(["verify", "--levels", "1"]) == 2
     err = capsys.readouterr().err
     assert "no-such-scenario" in err and "--levels" in err
+
+
+def test_reference_jump_is_not_applicable_smooth_step_is(default):
+    jump = {"type": "step", "initial": 0.033, "final": 0.035, "time": 0.2}
+    smooth = dict(jump, rise_time=0.2)
+    sc = proxsmc.Scenario({**default.tables, "reference": jump})
+    rep = verify(sc, levels=2, continuous=False)
+    for name in THEOREMS:
+        assert rep.check(name).status == NA
+        assert "twice differentiable" in rep.check(name).reason
+    rep = verify(proxsmc.Scenario({**default.tables, "reference": smooth}), levels=3,
+                 continuous=False)
+    assert all(rep.check(n).status == PASS for n in THEOREMS)

@@ -72,10 +72,11 @@ ASSUMPTIONS = {
     "exact_state": "the controller measures the true state (no noise, no sensor model)",
     "no_faults": "no fault or actuator dynamics is active (valve lag, delay, ...)",
     "finite": "the run stays finite",
+    "smooth_reference": "the reference is twice differentiable (no jump in qd or qd')",
     "d_zero": "the disturbance d is zero",
 }
 THEOREM1_NEEDS = ("controller", "exact_model", "no_saturation", "b_not_clamped", "exact_state",
-                  "no_faults", "finite", "d_zero")
+                  "no_faults", "finite", "smooth_reference", "d_zero")
 THEOREM2_NEEDS = THEOREM1_NEEDS[:-1]
 CONTINUOUS_NEEDS = ("controller", "exact_state", "no_faults", "finite")
 
@@ -218,9 +219,33 @@ def assumptions_of(scenario, results) -> dict[str, dict[str, Any]]:
     put("no_faults", not parts, "; ".join(parts))
     fin = all(np.all(np.isfinite(r.data["q"])) for r in results)
     put("finite", fin, "" if fin else "a run diverged")
+    jumps = _reference_jumps(results[0].data)
+    put("smooth_reference", jumps == 0,
+        f"{jumps} sample intervals where qd or qd' jumps" if jumps else "")
     dmax = max(float(np.max(np.abs(r.data["d"]))) for r in results)
     put("d_zero", dmax == 0.0, f"max |d| = {dmax:.3g}" if dmax else "")
     return out
+
+
+def _reference_jumps(data) -> int:
+    """Sample intervals where qd (or qd') changes by more than its derivative explains.
+
+    For a twice-differentiable reference the trapezoid rule gives
+    ``qd_{k+1} - qd_k = T (qd'_k + qd'_{k+1}) / 2`` up to a term of order T^3; a jump of
+    the reference (an ideal step) shows as a mismatch far above ``T^2 max |qd''|``.
+    """
+    t = np.asarray(data["t"], dtype=float)
+    dt = np.diff(t)
+    if dt.size == 0:
+        return 0
+    n = 0
+    for pos, rate in (("qd", "qd_dot"), ("qd_dot", "qd_ddot")):
+        x, v = np.asarray(data[pos], dtype=float), np.asarray(data[rate], dtype=float)
+        mismatch = np.abs(np.diff(x) - dt * 0.5 * (v[1:] + v[:-1]))
+        slope = np.max(np.abs(np.diff(v)) / dt)  # bounds the next derivative
+        tol = dt**2 * slope + 1e-12 * (1.0 + float(np.max(np.abs(x))))
+        n += int(np.count_nonzero(mismatch > tol))
+    return n
 
 
 def _broken(assumptions, needs) -> str:
