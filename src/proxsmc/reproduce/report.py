@@ -24,7 +24,7 @@ SATURATED_WORDS = 1e-3  # pressure at a limit in more than 0.1 % of the samples
 SHORT = {"controller": "extended PSMC", "exact_model": "exact model",
          "no_saturation": "no input saturation", "b_not_clamped": "b_hat not clamped",
          "exact_state": "exact state measured", "no_faults": "no faults",
-         "finite": "finite run", "d_zero": "d = 0"}
+         "finite": "finite run", "smooth_reference": "smooth reference", "d_zero": "d = 0"}
 
 
 def num(x, digits: int = 3) -> str:
