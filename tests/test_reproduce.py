@@ -15,6 +15,7 @@ import math
 import re
 
 import matplotlib
+import numpy as np
 import pytest
 
 import proxsmc
@@ -25,6 +26,7 @@ from proxsmc.reproduce.experiments import (
     LABELS,
     QUICK,
     ROBUSTNESS_CASES,
+    SAFETY_CONTROLLERS,
     run_safety,
     run_theorems,
     run_tracking,
@@ -71,8 +73,9 @@ def test_metrics_rows_and_columns(report):
     rows = report["rows"]
     keys = {(r["experiment"], r["case"], r["controller"]) for r in rows}
     assert len(keys) == len(rows)
-    for c in CONTROLLERS:
+    for c in SAFETY_CONTROLLERS:
         assert ("safety", "recovery", c) in keys
+    for c in CONTROLLERS:
         for case in ROBUSTNESS_CASES:
             assert ("robustness", case, c) in keys
     for case in ("printed", "tuned"):
@@ -95,6 +98,20 @@ def test_csv_numbers_are_the_shipped_scenarios_simulated(report, controller):
     row = _row(report["rows"], "safety", "recovery", controller)
     for key in ("rmse", "tv_u_per_s", "saturated_fraction", "peak_coupling"):
         assert float(row[key]) == m[key] or (math.isnan(m[key]) and row[key] == "nan"), key
+
+
+def test_safety_proxy_family_overdamped_where_plain_pid_winds_up():
+    """The safety claim on the full-length shipped scenarios: the PSMC family returns without
+    overshoot, its coupling at most its bound; the PID without anti-windup overshoots."""
+    for c in ("epsmc", "psmc"):
+        sc = proxsmc.load_scenario(f"reproduce-safety-{c}")
+        r = proxsmc.simulate(sc)
+        bound = sc.run().controller.Gamma if c == "epsmc" else sc.run().controller.F
+        assert r.metrics["overshoot"] <= 1e-3, c
+        assert np.nanmax(np.abs(r["coupling"])) <= bound, c
+        assert math.isfinite(r.metrics["settling_time"]), c
+    windup = proxsmc.simulate(proxsmc.load_scenario("reproduce-safety-pid-windup")).metrics
+    assert windup["overshoot"] > 0.05
 
 
 def test_report_and_summary_print_the_runs_numbers(report):
@@ -139,7 +156,7 @@ def test_figures_have_axes_and_legends():
     sa = run_safety(True, quiet)
     fig = F.fig_safety(sa)
     a0, a1, a2 = fig.axes
-    assert set(_legend(a0)) == {LABELS[c] for c in CONTROLLERS} | {"set point"}
+    assert set(_legend(a0)) == {LABELS[c] for c in SAFETY_CONTROLLERS} | {"set point"}
     assert set(_legend(a1)) == {LABELS["epsmc"], LABELS["psmc"], "bound (Gamma, F)"}
     assert a1.get_ylabel() == "coupling / bound [-]"
     # the coupling curves stay within the bound lines drawn

@@ -247,13 +247,22 @@ class PID(Controller):
 
     type_name: ClassVar[str] = "pid"
     ctype: ClassVar[int] = L.PID
-    gains: ClassVar[dict[str, int]] = {"KP": L.P_KP, "KI": L.P_KI, "KD": L.P_KD, "u0": L.P_U0}
+    gains: ClassVar[dict[str, int]] = {"KP": L.P_KP, "KI": L.P_KI, "KD": L.P_KD, "u0": L.P_U0,
+                                       "anti_windup": L.P_AW}
     uses_model: ClassVar[bool] = False
 
     KP: float = param("u/q-unit", "proportional gain", lo=0.0)
     KI: float = param("u/(q-unit s)", "integral gain", 0.0, lo=0.0)
     KD: float = param("u s/q-unit", "derivative gain", 0.0, lo=0.0)
     u0: float = param("u", "input offset (feed-forward bias)", 0.0)
+    anti_windup: bool = param("-", "hold the integral while the output is at a limit and the "
+                              "error pushes further (false: the plain PID that winds up)",
+                              True, kind=bool)
+
+    def _gain_value(self, name):
+        if name == "anti_windup":
+            return 1.0 if self.anti_windup else 0.0
+        return getattr(self, name)
 
 
 CONTROLLERS: dict[str, type[Controller]] = {c.type_name: c for c in (EPSMC, PSMC, SMC,

@@ -34,7 +34,7 @@ K_KP, K_KI, K_KD, K_H, K_F, K_OUT, K_U0 = range(N_HEADER, N_HEADER + 7)
 # smc / smc-bl
 S_H, S_GAMMA, S_PHI = range(N_HEADER, N_HEADER + 3)
 # pid
-P_KP, P_KI, P_KD, P_U0 = range(N_HEADER, N_HEADER + 4)
+P_KP, P_KI, P_KD, P_U0, P_AW = range(N_HEADER, N_HEADER + 5)
 N_CPARAM = N_HEADER + 7
 
 # state vector: proxy position, proxy rate, integral, last valid output (NaN: none yet)
@@ -151,8 +151,8 @@ def smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, boundary):
 @jit
 def pid_law(t, q, v, qd, qd_d, qd_dd, c, s, sig):
     """Discrete PID ``u = u0 + sign(b) (KP e + KI a + KD (qd' - q'))``, D on the measured
-    velocity, conditional-integration anti-windup. sign(b) is the model's expected input
-    direction (negative for the maglev), so the gains stay positive."""
+    velocity, conditional-integration anti-windup (C P_AW != 0). sign(b) is the model's
+    expected input direction (negative for the maglev), so the gains stay positive."""
     T = c[C_T]
     sgn = c[C_BSIGN]
     e = qd - q
@@ -160,7 +160,7 @@ def pid_law(t, q, v, qd, qd_d, qd_dd, c, s, sig):
     a_new = s[ST_A] + T * e
     u = c[P_U0] + sgn * (c[P_KP] * e + c[P_KI] * a_new + c[P_KD] * de)
     push = sgn * e  # > 0: integrating raises u
-    if (u > c[C_UMAX] and push > 0.0) or (u < c[C_UMIN] and push < 0.0):
+    if c[P_AW] != 0.0 and ((u > c[C_UMAX] and push > 0.0) or (u < c[C_UMIN] and push < 0.0)):
         # integrating would wind further into the limit: hold the integral
         u = c[P_U0] + sgn * (c[P_KP] * e + c[P_KI] * s[ST_A] + c[P_KD] * de)
     else:

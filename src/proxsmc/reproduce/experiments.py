@@ -28,12 +28,14 @@ from ..analysis import verify
 from ..scenario import load_scenario
 from ..simulate import SimulationResult, simulate
 
-__all__ = ["RunRecord", "Experiment", "CONTROLLERS", "LABELS", "run_all", "derived_metrics",
-           "EXPERIMENTS"]
+__all__ = ["RunRecord", "Experiment", "CONTROLLERS", "SAFETY_CONTROLLERS", "LABELS", "run_all",
+           "derived_metrics", "EXPERIMENTS"]
 
 CONTROLLERS = ("epsmc", "psmc", "smc", "smc-bl", "pid")
+# the safety experiment also runs the plain PID without anti-windup: the classic failure
+SAFETY_CONTROLLERS = CONTROLLERS + ("pid-windup",)
 LABELS = {"epsmc": "EPSMC (paper)", "psmc": "PSMC (Kikuuwe)", "smc": "SMC",
-          "smc-bl": "SMC, boundary layer", "pid": "PID"}
+          "smc-bl": "SMC, boundary layer", "pid": "PID", "pid-windup": "PID, no anti-windup"}
 PROXY = ("epsmc", "psmc")
 EXPERIMENTS = ("tracking", "safety", "robustness", "theorems")
 ROBUSTNESS_CASES = {"light-model": "model load -20 % (8 kg)",
@@ -133,10 +135,10 @@ def _shorten(sc, experiment: str, quick: bool):
     return sc
 
 
-def _record(experiment, case, sc, source) -> RunRecord:
+def _record(experiment, case, sc, source, label=None) -> RunRecord:
     res = simulate(sc)
     ctrl = sc.run().controller
-    return RunRecord(experiment, case, ctrl.type_name, source, res, _gains(ctrl),
+    return RunRecord(experiment, case, label or ctrl.type_name, source, res, _gains(ctrl),
                      derived_metrics(res, ctrl))
 
 
@@ -172,11 +174,11 @@ def _controller_tables() -> dict[str, dict]:
 
 def run_safety(quick: bool, say: Progress) -> Experiment:
     ex = Experiment("safety", "Large-error recovery (safety)")
-    for c in CONTROLLERS:
+    for c in SAFETY_CONTROLLERS:
         name = f"reproduce-safety-{c}"
         sc = _shorten(load_scenario(name), "safety", quick)
         say(f"safety: {c}")
-        ex.records.append(_record("safety", "recovery", sc, name))
+        ex.records.append(_record("safety", "recovery", sc, name, label=c))
     run = sc.run()
     ex.info.update(q0=run.q0, target=run.reference.setpoint(), band=run.settle_band,
                    mass=run.plant.mass,

@@ -15,13 +15,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .experiments import CONTROLLERS, LABELS, PROXY, ROBUSTNESS_CASES  # noqa: E402
+from .experiments import CONTROLLERS, LABELS, PROXY, ROBUSTNESS_CASES, SAFETY_CONTROLLERS  # noqa: E402
 
 __all__ = ["fig_tracking", "fig_safety", "fig_robustness", "fig_lyapunov", "fig_identity",
            "fig_passivity", "save"]
 
 MM = 1e3
-COLORS = {"epsmc": "C0", "psmc": "C2", "smc": "C3", "smc-bl": "C1", "pid": "C4"}
+COLORS = {"epsmc": "C0", "psmc": "C2", "smc": "C3", "smc-bl": "C1", "pid": "C4",
+          "pid-windup": "C5"}
 
 
 def envelope(t, y, bins: int = 1500):
@@ -95,7 +96,7 @@ def fig_safety(ex):
     fig, (a0, a1, a2) = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True, layout="constrained")
     first = ex.records[0].result
     _plot(a0, first["t"], first["qd"] * MM, "k--", lw=1.2, label="set point")
-    order = [c for c in CONTROLLERS if c == "smc"] + [c for c in CONTROLLERS if c != "smc"]
+    order = ["smc"] + [c for c in SAFETY_CONTROLLERS if c != "smc"]
     for c in order:  # SMC first and faint: its chattering would hide the others
         r = ex.get("recovery", c)
         t = r.result["t"]

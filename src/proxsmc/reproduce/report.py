@@ -12,7 +12,7 @@ import math
 from typing import Any
 
 from .document import Document
-from .experiments import CONTROLLERS, LABELS, PROXY, ROBUSTNESS_CASES
+from .experiments import CONTROLLERS, LABELS, PROXY, ROBUSTNESS_CASES, SAFETY_CONTROLLERS
 
 __all__ = ["mm", "num", "pct", "times", "tracking_section", "safety_section", "robustness_section",
            "theorems_section", "summary_rows", "summary_text", "SUMMARY_HEADERS"]
@@ -179,7 +179,7 @@ def safety_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
           f"the largest `|q'_(k+1) - q'_k| / T` (times the {num(info['mass'])} kg load, the "
           f"peak net force).")
     rows = []
-    for c in CONTROLLERS:
+    for c in SAFETY_CONTROLLERS:
         r = ex.get("recovery", c)
         rows.append([LABELS[c], pct(_m(r, "overshoot")), num(_m(r, "peak_coupling")),
                      num(_m(r, "coupling_bound")), num(_m(r, "coupling_ratio"), 4),
@@ -216,7 +216,7 @@ def _safety_words(ex) -> str:
             out[-1] += (f"; its pressure touches a limit in {pct(_m(r, 'saturated_fraction'))} "
                         f"% of the samples")
         out[-1] += "."
-    for c in CONTROLLERS:
+    for c in SAFETY_CONTROLLERS:
         if c in PROXY:
             continue
         r = ex.get("recovery", c)

@@ -13,7 +13,7 @@ static double ${P}_pid_law(double t, double q, double v, double qd, double qd_d,
     (void)t;
     (void)qd_dd;
     (void)sig;
-    if ((u > c->u_max && push > 0.0) || (u < c->u_min && push < 0.0)) {
+    if (c->anti_windup != 0.0 && ((u > c->u_max && push > 0.0) || (u < c->u_min && push < 0.0))) {
         /* integrating would wind further into the limit: hold the integral */
         u = c->u0 + sgn * (c->KP * e + c->KI * s->a + c->KD * de);
     } else {
