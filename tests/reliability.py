@@ -113,10 +113,12 @@ class _Plugin:
             outcome = "skipped"
         else:
             return
+        reason = None
         if hasattr(report, "wasxfail"):  # an expected failure: 'skipped' + wasxfail
             outcome = "xpassed" if report.outcome == "passed" else "xfailed"
-        if self.outcomes.get(report.nodeid, "passed") == "passed":
-            self.outcomes[report.nodeid] = outcome
+            reason = report.wasxfail
+        if self.outcomes.get(report.nodeid, {"outcome": "passed"})["outcome"] == "passed":
+            self.outcomes[report.nodeid] = {"outcome": outcome, "reason": reason}
 
     def pytest_sessionfinish(self, session, exitstatus):
         if not FIGURES:

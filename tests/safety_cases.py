@@ -176,8 +176,9 @@ def references(draw, plant, duration):
     point = st.floats(lo, hi)
     if kind == "sine":
         amp = draw(st.floats(0.0, 0.5 * (hi - lo)))
+        mid = 0.5 * (lo + hi)
         return Sine(amplitude=amp, frequency=draw(st.floats(0.0, 5.0)),
-                    offset=draw(st.floats(lo + amp, hi - amp)),
+                    offset=draw(st.floats(min(lo + amp, mid), max(hi - amp, mid))),
                     phase=draw(st.floats(-math.pi, math.pi)))
     if kind == "constant":
         return Constant(value=draw(point))
