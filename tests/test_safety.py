@@ -59,7 +59,7 @@ pytestmark = pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
 def known_bug(case: Case) -> str | None:
     """Cases that hit a bug reported to the lead (each with its own xfail test below)."""
     q0 = case.q0 if case.q0 is not None else float(case.reference.evaluate([0.0])[0][0])
-    if case.plant.type_name == "maglev" and q0 == 0.0:
+    if case.plant.type_name == "maglev" and abs(q0) < 1e-100:  # b = -k/(m q^2) overflows
         return "test_singular_initial_state_does_not_escape"
     return None
 

@@ -263,6 +263,11 @@ def render(doc: dict) -> str:
     if kb:
         L += ["", "Fuzzed inputs that hit a known bug: "
               + ", ".join(f"{why} ({n})" for why, n in kb.most_common()) + "."]
+    big = {name: f.get(name, {}).get("counts", {}).get("skipped_too_big", 0) for name in INPUTS}
+    if any(big.values()):
+        L += ["", "Not tried (a run of more than 1e7 samples: loading one allocates arrays of "
+              "that size, see the known bug `astronomic-N`): "
+              + ", ".join(f"{INPUTS[n]} {v}" for n, v in big.items() if v) + "."]
     rw = f.get("bad_api", {}).get("counts", {}).get("range_warnings", 0)
     if rw:
         L += ["", "A reference leaving the plant's operating range (the PMA: its reachable "
