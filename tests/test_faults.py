@@ -256,10 +256,6 @@ load_change = { start = 0.4, duration = 0.05, mass = 12.0 }
     FIGURES.add("fault_matrix", scenario_file_cases=1)
 
 
-@pytest.mark.xfail(strict=True, reason="fault windows compare t_k < start + duration in "
-                                       "floating point: 0.8 + 0.05 > 850 * 0.001, one sample "
-                                       "too many; fix in laws/engine.py and faults.py, see "
-                                       "report")
 def test_window_covers_duration_over_T_samples():
     """A 50 ms dropout at 1 kHz refuses 50 samples (k = 800..849), not 51."""
     plant, ctrl, ref = pma_loop("epsmc", "hold")

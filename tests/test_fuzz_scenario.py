@@ -265,8 +265,8 @@ BAD = {
     "negative-settle": ({"simulation.settle_band": -0.1}, (), "simulation", "settle_band", ""),
     "zero-substeps": ({"simulation.substeps": 0}, (), "simulation", "substeps", ""),
 }
-# bugs found here: the fix is in the report; each test passes once it is made
-KNOWN_BUGS = {
+# bugs found by these tests and since fixed (regression cases)
+BAD.update({
     "huge-int-gain": ({"controller.KP": 10**400}, (), "controller", "KP", "finite"),
     "huge-int-duration": ({"simulation.duration": 10**400}, (), "simulation", "duration", ""),
     "list-preset": ({"plant.preset": ["reynolds2003"]}, (), "plant", "preset", ""),
@@ -277,23 +277,7 @@ KNOWN_BUGS = {
                      "duration", ""),
     "newline-in-key": ({"plant.ma\nss": 1.0}, (), "plant", None, "unknown key"),
     "non-string-table": ({3: {}}, (), "3", None, "unknown table"),
-}
-BUG_REASONS = {
-    "huge-int-gain": "OverflowError from float(int) in params._coerce",
-    "huge-int-duration": "OverflowError from math.isfinite(int) in Scenario.build",
-    "list-preset": "TypeError: unhashable list in scenario._plant_from",
-    "u-safe-outside-limits": "with_model raises a ParameterError without [controller]",
-    "duration-overflows-N": "OverflowError from int(round(inf)) in simulate.prepare",
-    "astronomic-N": "ValueError from np.arange(N + 1) in simulate.prepare (no cap on N)",
-    "newline-in-key": "a key's control characters are echoed: the message is two lines",
-    "non-string-table": "TypeError from difflib in params.suggest (API only)",
-}
-BUG_RAISES = {"huge-int-gain": OverflowError, "huge-int-duration": OverflowError,
-              "list-preset": TypeError, "u-safe-outside-limits": ParameterError,
-              "duration-overflows-N": OverflowError, "astronomic-N": ValueError,
-              "newline-in-key": AssertionError, "non-string-table": TypeError}
-
-
+})
 @contextlib.contextmanager
 def _counting_escapes(figure: str, allowed: type = ParameterError):
     """Count an exception other than ``allowed`` escaping the block (then re-raise)."""
@@ -335,15 +319,6 @@ def _check_refused(tmp_path, doc, table, key, words, figure="bad_scenarios"):
 def test_bad_scenario_is_refused_naming_table_and_key(tmp_path, case):
     changes, drop, table, key, words = BAD[case]
     _check_refused(tmp_path, variant(changes, drop), table, key, words)
-
-
-@pytest.mark.parametrize("case", [
-    pytest.param(c, marks=pytest.mark.xfail(strict=True, reason=BUG_REASONS[c],
-                                            raises=BUG_RAISES[c]))
-    for c in KNOWN_BUGS])
-def test_known_bad_scenario_bugs(tmp_path, case):
-    changes, drop, table, key, words = KNOWN_BUGS[case]
-    _check_refused(tmp_path, variant(changes, drop), table, key, words, "known_bug_scenarios")
 
 
 def test_good_base_loads_and_runs(tmp_path):
@@ -472,7 +447,8 @@ BAD_API = {
         "psmc", KP=1.0), "missing required key"),
     "simulate-extra": (lambda: simulate("pma-tracking", duration=1.0), "no other arguments"),
 }
-KNOWN_API_BUGS = {
+# bugs found by these tests and since fixed (regression cases)
+BAD_API.update({
     "unknown-gain-keyword": (lambda: _epsmc(Kp=1.0), "did you mean 'KP'"),
     "missing-gain-keyword": (lambda: EPSMC(T=1e-3, KP=1.0, KD=1.0, H=1.0), "Gamma"),
     "unknown-plant-keyword": (lambda: PMA.from_preset("reynolds2003", mas=10.0),
@@ -481,24 +457,7 @@ KNOWN_API_BUGS = {
     "disturbance-not-disturbance": (lambda: _sim(disturbance=1.0), "disturbance"),
     "step-with-none": (lambda: _ready().step(0.0, None, 0.0, 0.03), "q"),
     "step-with-string": (lambda: _ready().step(0.0, "0.03", 0.0, 0.03), "q"),
-}
-API_BUG_REASONS = {
-    "unknown-gain-keyword": "dataclass __init__ raises TypeError (no suggestion)",
-    "missing-gain-keyword": "dataclass __init__ raises TypeError",
-    "unknown-plant-keyword": "dataclass __init__ raises TypeError (no suggestion)",
-    "sensor-not-sensor": "prepare does not check the sensor's type: AttributeError",
-    "disturbance-not-disturbance": "prepare does not check the disturbance's type",
-    "step-with-none": "numba TypingError escapes Controller.step",
-    "step-with-string": "numba TypingError escapes Controller.step",
-}
-
-
-API_BUG_RAISES = {"unknown-gain-keyword": TypeError, "missing-gain-keyword": TypeError,
-                  "unknown-plant-keyword": TypeError, "sensor-not-sensor": AttributeError,
-                  "disturbance-not-disturbance": AttributeError,
-                  "step-with-none": Exception, "step-with-string": Exception}
-
-
+})
 def _ready():
     c = _epsmc(model=_pma())
     c.reset(0.03, 0.0)
@@ -513,18 +472,6 @@ def test_bad_api_argument_is_refused(case):
         call()
     FIGURES.add("bad_api", refused=1)
     assert isinstance(info.value, ValueError)
-    assert words in str(info.value), str(info.value)
-
-
-@pytest.mark.parametrize("case", [
-    pytest.param(c, marks=pytest.mark.xfail(strict=True, reason=API_BUG_REASONS[c],
-                                            raises=API_BUG_RAISES[c]))
-    for c in KNOWN_API_BUGS])
-def test_known_bad_api_bugs(case):
-    call, words = KNOWN_API_BUGS[case]
-    FIGURES.add("known_bug_api", cases=1)
-    with pytest.raises(ParameterError) as info:
-        call()
     assert words in str(info.value), str(info.value)
 
 
@@ -560,19 +507,8 @@ def _too_big(doc) -> bool:
         return False
 
 
-# (file, function) where an escape is raised -> the known bug (each has an xfail test above)
-KNOWN_ESCAPES = {
-    ("params.py", "_coerce", OverflowError): "huge int (params._coerce)",
-    ("scenario.py", "build", OverflowError): "huge int ([simulation] check)",
-    ("references.py", "_check", OverflowError): "huge int (Multisine._check)",
-    ("simulate.py", "prepare", OverflowError): "duration / T overflows",
-    ("simulate.py", "prepare", ValueError): "no cap on N",
-    ("simulate.py", "prepare", MemoryError): "no cap on N",
-    ("scenario.py", "_plant_from", TypeError): "unhashable preset",
-    ("params.py", "suggest", TypeError): "non-string name",
-    ("controllers.py", "_check_common", ParameterError): "u_safe not a ScenarioError",
-    ("plants.py", "spectral_radius", np.linalg.LinAlgError): "eigvals of a non-finite Jacobian",
-}
+# (file, function, exception) of a known, unfixed escape -> its description
+KNOWN_ESCAPES: dict = {}  # all fixed; any escape now fails the fuzz tests
 
 
 def _known_bug(exc: BaseException) -> str | None:

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import given
 from hypothesis import strategies as st
 from reliability import FIGURES, examples, reliability_session  # noqa: F401
 from safety_cases import (
@@ -56,18 +56,7 @@ pytestmark = pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
 
 
 
-def known_bug(case: Case) -> str | None:
-    """Cases that hit a bug reported to the lead (each with its own xfail test below)."""
-    q0 = case.q0 if case.q0 is not None else float(case.reference.evaluate([0.0])[0][0])
-    if case.plant.type_name == "maglev" and abs(q0) < 1e-100:  # b = -k/(m q^2) overflows
-        return "test_singular_initial_state_does_not_escape"
-    return None
-
-
 def _simulate_checked(figure: str, case: Case):
-    if known_bug(case):
-        FIGURES.add(figure, excluded_known_bug=1)
-        assume(False)
     try:
         res = simulate(case.plant, case.controller, case.reference, **case.options())
     except Exception:
@@ -96,9 +85,6 @@ def test_batch_runs_keep_every_guard(data, plant_kind, ctrl_kind, T, N, velocity
     """Several random runs (shared plant type, law, T, N) through ``run_batch``: the guards
     hold in each, and each run equals its single-run simulation bit for bit."""
     batch = [data.draw(cases(plant_kind, ctrl_kind, T, N, velocity)) for _ in range(B)]
-    if any(known_bug(c) for c in batch):
-        FIGURES.add("batch", excluded_known_bug=1)
-        assume(False)
     try:
         runs = [prepare(c.plant, c.controller, c.reference, **c.options()) for c in batch]
         arrays = [r.arrays() for r in runs]
@@ -351,10 +337,7 @@ def test_user_plant_python_path_keeps_every_guard(data):
     _simulate_checked("python_path", case)
 
 
-# -- bugs found here, reported with their fix ----------------------------------------------
-@pytest.mark.xfail(strict=True, raises=np.linalg.LinAlgError,
-                   reason="Plant.spectral_radius calls eigvals on a non-finite Jacobian "
-                          "(maglev at q = 0): fix in src/proxsmc/plants.py, see report")
+# -- bugs found here and since fixed (regression tests) -------------------------------------
 def test_singular_initial_state_does_not_escape():
     """A maglev run starting at the magnet (q0 = 0, where b = -k/(m q^2) is infinite) must
     run (and report ``diverged``) or be refused with a ParameterError, not raise
@@ -369,9 +352,6 @@ def test_singular_initial_state_does_not_escape():
     assert np.all(np.isfinite(res["u"][np.isfinite(res["t"])]))
 
 
-@pytest.mark.xfail(strict=True, reason="controller_step sets p from q before saving the state "
-                                       "it restores: fix in src/proxsmc/laws/controllers.py, "
-                                       "see report")
 def test_refused_law_output_leaves_fresh_state_untouched():
     """No valid sample yet (proxy unset), then a valid position whose law output overflows
     (velocity 1e308): the sample is refused, so the state must stay as it was (the proxy

@@ -18,21 +18,24 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from .laws import controllers as L
-from .params import ParameterError, check_fields, param
+from .params import Checked, ParameterError, check_fields, param
 from .plants import Plant
 
 __all__ = ["Controller", "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "PID", "CONTROLLERS",
            "make_controller"]
 
+_STEP_ARGS = ("t", "q", "qdot", "qd", "qd_dot", "qd_ddot")
+
 
 @dataclass(frozen=True, kw_only=True, eq=False)
-class Controller:
+class Controller(metaclass=Checked):
     """Base: sample period, nominal model, b guard. Subclasses add gains."""
 
     type_name: ClassVar[str] = ""
@@ -134,6 +137,15 @@ class Controller:
         """One sample: measurement and reference at ``t`` -> input ``u``."""
         if not self._ready:
             raise RuntimeError(f"{self.type_name}: call reset(q0, qdot0) before step()")
+        F = float
+        if not (type(t) is F and type(q) is F and type(qdot) is F and type(qd) is F
+                and type(qd_dot) is F and type(qd_ddot) is F):  # fast path: all floats
+            args = (t, q, qdot, qd, qd_dot, qd_ddot)
+            for name, x in zip(_STEP_ARGS, args, strict=True):
+                if isinstance(x, bool) or not isinstance(x, numbers.Real):
+                    raise ParameterError(f"{self.type_name}.step: {name} must be a real "
+                                         f"number, got {x!r}")
+            t, q, qdot, qd, qd_dot, qd_ddot = (float(x) for x in args)
         if self._mtype < 0:
             step = self._pylaws["controller_step"]
         else:

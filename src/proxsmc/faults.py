@@ -53,7 +53,9 @@ class _Window:
         return math.inf if self.duration is None else self.duration
 
     def mask(self, t: np.ndarray) -> np.ndarray:
-        return (t >= self.start) & (t < self.start + self.span)
+        """Samples inside the window (same rule as ``engine.fault_on``)."""
+        tol = 1e-9 * (t[1] - t[0]) if len(t) > 1 else 0.0
+        return (t >= self.start - tol) & (t < self.start + self.span - tol)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import sys
 from typing import Any
 
 __all__ = ["ParameterError", "ScenarioError", "RangeWarning", "param", "check_fields",
@@ -21,6 +22,11 @@ __all__ = ["ParameterError", "ScenarioError", "RangeWarning", "param", "check_fi
 class ParameterError(ValueError):
     """A parameter is missing, of the wrong type, or out of its range."""
 
+    def __init__(self, message="", *args):
+        # one line, whatever a user's key names contain (newline, escape sequences...)
+        text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(message))
+        super().__init__(text, *args)
+
 
 class ScenarioError(ParameterError):
     """A scenario file or table is malformed (unknown key, bad type, bad value...)."""
@@ -28,6 +34,27 @@ class ScenarioError(ParameterError):
 
 class RangeWarning(UserWarning):
     """A reference leaves the plant's operating range: it cannot be tracked there."""
+
+
+class Checked(type):
+    """Metaclass of the parameter dataclasses: unknown or missing keyword arguments raise
+    a ParameterError naming them (with a "did you mean"), not a TypeError."""
+
+    def __call__(cls, *args, **kwargs):
+        if dataclasses.is_dataclass(cls) and not args:
+            fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+            for key in kwargs:
+                if key not in fields:
+                    raise ParameterError(f"{cls.__name__}: unknown parameter '{key}'"
+                                         + suggest(key, fields)
+                                         + f"; known: {', '.join(fields)}")
+            missing = [k for k, f in fields.items() if k not in kwargs
+                       and f.default is dataclasses.MISSING
+                       and f.default_factory is dataclasses.MISSING]
+            if missing:
+                raise ParameterError(f"{cls.__name__}: missing required parameter "
+                                     f"'{missing[0]}'")
+        return super().__call__(*args, **kwargs)
 
 
 def param(
@@ -77,9 +104,19 @@ def field_specs(cls) -> dict[str, dict]:
 
 
 def suggest(name: str, options) -> str:
-    """A ' (did you mean 'x'?)' hint, or an empty string."""
-    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+    """A ' (did you mean 'x'?)' hint, or an empty string (case-insensitive match)."""
+    lower = {str(o).lower(): str(o) for o in options}
+    close = difflib.get_close_matches(str(name).lower(), list(lower), n=1, cutoff=0.6)
+    return f" (did you mean '{lower[close[0]]}'?)" if close else ""
+
+
+def finite_number(value) -> bool:
+    """An int or float (not bool) that is finite as a float (huge ints are not)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    if isinstance(value, int):
+        return abs(value) <= sys.float_info.max
+    return math.isfinite(value)
 
 
 def _coerce(where: str, name: str, value: Any, meta: dict) -> Any:
@@ -114,9 +151,12 @@ def _coerce(where: str, name: str, value: Any, meta: dict) -> Any:
             if not value.is_integer():
                 raise ParameterError(f"{label} must be an integer, got {value!r}")
             value = int(value)
+    elif abs(value) > sys.float_info.max:
+        raise ParameterError(f"{label} must be finite, got an integer of "
+                             f"{len(str(abs(value)))} digits")
     else:
         value = float(value)
-    if not math.isfinite(value):
+    if not finite_number(value):
         raise ParameterError(f"{label} must be finite, got {value!r}")
     lo, hi = meta.get("lo"), meta.get("hi")
     unit = meta.get("unit", "")

@@ -23,7 +23,7 @@ import numpy as np
 
 from .laws import plants as L
 from .laws.integrate import accel as _accel
-from .params import ParameterError, check_fields, param
+from .params import Checked, ParameterError, check_fields, param
 
 __all__ = ["Plant", "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant",
            "UserPlant", "PLANTS", "PMA_PRESETS", "make_plant"]
@@ -32,7 +32,7 @@ _NO_DIST = np.zeros(5)
 
 
 @dataclass(frozen=True, kw_only=True)
-class Plant:
+class Plant(metaclass=Checked):
     """Base class. Subclasses declare their parameters with :func:`proxsmc.params.param`.
 
     Every plant has input limits ``u_min``/``u_max`` (in its input unit) and
@@ -105,6 +105,8 @@ class Plant:
                 dv = 1e-7 * (1.0 + abs(v))
                 jq = (self._accel_mode(p, q + dq, v, u, mode) - a0) / dq
                 jv = (self._accel_mode(p, q, v + dv, u, mode) - a0) / dv
+                if not (math.isfinite(jq) and math.isfinite(jv)):
+                    continue  # singular state (maglev at q = 0): no finite Jacobian
                 ev = np.linalg.eigvals(np.array([[0.0, 1.0], [jq, jv]]))
                 if np.all(np.isfinite(ev)):
                     rho = max(rho, float(np.max(np.abs(ev))))

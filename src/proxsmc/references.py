@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .params import ParameterError, check_fields, param
+from .params import ParameterError, check_fields, finite_number, param
 
 __all__ = ["Reference", "Sine", "Constant", "Step", "Multisine", "MinJerk", "Samples",
            "REFERENCES", "make_reference"]
@@ -150,7 +150,7 @@ class Multisine(Reference):
         for name in ("amplitudes", "frequencies", "phases"):
             v = getattr(self, name)
             if not isinstance(v, list | tuple | np.ndarray) or not all(
-                    isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+                    finite_number(x)
                     for x in v):
                 raise ParameterError(f"{name} must be a list of finite numbers, got {v!r}")
             object.__setattr__(self, name, tuple(float(x) for x in v))

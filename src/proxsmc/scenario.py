@@ -21,7 +21,7 @@ from typing import Any
 from .controllers import CONTROLLERS
 from .disturbances import DISTURBANCES, Sensor
 from .faults import Faults
-from .params import ParameterError, ScenarioError, build, suggest
+from .params import ParameterError, ScenarioError, build, finite_number, suggest
 from .plants import PLANTS, PMA, PMA_PRESETS
 from .references import REFERENCES
 
@@ -81,6 +81,8 @@ def _plant_from(table: dict, where: str):
     kind = _type_of(table, where, PLANTS)
     cls = PLANTS[kind]
     preset = table.pop("preset", None)
+    if preset is not None and not isinstance(preset, str):
+        raise ScenarioError(f"[{where}] preset must be a string, got {preset!r}")
     if preset is not None:
         if cls is not PMA:
             raise ScenarioError(f"[{where}] preset: plant type '{kind}' has no presets")
@@ -124,7 +126,11 @@ class Scenario:
             self.model = _plant_from(merged, "model")
         ctrl_t = _table(doc, "controller")
         kind = _type_of(ctrl_t, "controller", CONTROLLERS)
-        self.controller = build(CONTROLLERS[kind], ctrl_t, "controller").with_model(self.model)
+        ctrl = build(CONTROLLERS[kind], ctrl_t, "controller")
+        try:
+            self.controller = ctrl.with_model(self.model)
+        except ParameterError as exc:  # checks against the model (u_safe within its limits)
+            raise ScenarioError(f"[controller] {exc}") from None
         ref_t = _table(doc, "reference")
         rkind = _type_of(ref_t, "reference", REFERENCES)
         if rkind == "csv" and "path" in ref_t and isinstance(ref_t["path"], str):
@@ -150,8 +156,7 @@ class Scenario:
                 if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                     raise ScenarioError(f"[simulation] substeps must be a positive integer, "
                                         f"got {value!r}")
-            elif isinstance(value, bool) or not isinstance(value, int | float) or \
-                    not math.isfinite(value):
+            elif not finite_number(value):
                 raise ScenarioError(f"[simulation] {key} must be a finite number, got {value!r}")
         self.simulation = sim
         try:

@@ -22,7 +22,7 @@ from .controllers import Controller
 from .disturbances import Disturbance, NoDisturbance, Sensor
 from .faults import Faults
 from .laws import engine as E
-from .params import ParameterError
+from .params import ParameterError, finite_number
 from .plants import Plant
 from .references import Reference
 
@@ -185,6 +185,9 @@ class Run:
         return out
 
 
+MAX_SAMPLES = 10**8  # samples per run: beyond, the arrays of one run do not fit in memory
+
+
 def prepare(plant: Plant, controller: Controller, reference: Reference, *, duration: float,
             q0: float | None = None, qdot0: float = 0.0, disturbance: Disturbance | None = None,
             sensor: Sensor | None = None, substeps: int | None = None,
@@ -200,22 +203,30 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
         controller = controller.with_model(plant)
     disturbance = disturbance if disturbance is not None else NoDisturbance()
     sensor = sensor if sensor is not None else Sensor()
+    if not isinstance(disturbance, Disturbance):
+        raise ParameterError(f"disturbance must be a Disturbance, got "
+                             f"{type(disturbance).__name__}")
+    if not isinstance(sensor, Sensor):
+        raise ParameterError(f"sensor must be a Sensor, got {type(sensor).__name__}")
     for name, value in (("duration", duration), ("qdot0", qdot0), ("settle_band", settle_band)):
-        if (isinstance(value, bool) or not isinstance(value, int | float)
-                or not math.isfinite(value)):
+        if not finite_number(value):
             raise ParameterError(f"simulation.{name} must be a finite number, got {value!r}")
     if duration <= 0:
         raise ParameterError(f"simulation.duration must be > 0 s, got {duration!r}")
     if not 0 < settle_band < 1:
         raise ParameterError(f"simulation.settle_band must be in (0, 1), got {settle_band!r}")
     T = controller.T
-    N = int(round(duration / T))
+    ratio = duration / T
+    if not math.isfinite(ratio) or ratio > MAX_SAMPLES:
+        raise ParameterError(f"simulation.duration ({duration!r} s) is {ratio:.3g} sample "
+                             f"periods T = {T!r} s; a run has at most {MAX_SAMPLES:.0e}")
+    N = int(round(ratio))
     if N < 1 or abs(N * T - duration) > 1e-9 * duration:
         raise ParameterError(f"simulation.duration ({duration!r} s) must be a whole number of "
                              f"sample periods T = {T!r} s")
     if q0 is None:
         q0 = float(reference.evaluate(np.array([0.0]))[0][0])
-    if isinstance(q0, bool) or not isinstance(q0, int | float) or not math.isfinite(q0):
+    if not finite_number(q0):
         raise ParameterError(f"simulation.q0 must be a finite number, got {q0!r}")
     if substeps is None:
         substeps = plant.suggest_substeps(T, float(q0), float(qdot0))

@@ -231,11 +231,11 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
     sig[SIG_INVALID] = 0.0
     u = math.nan
     if measurement_valid(t, q, v, qd, qd_d, qd_dd, c):
-        if math.isnan(s[ST_P]):
-            s[ST_P] = q  # proxy starts at the first valid measurement
         s0 = s[0]
         s1 = s[1]
         s2 = s[2]
+        if math.isnan(s[ST_P]):
+            s[ST_P] = q  # proxy starts at the first valid measurement
         mode = mode_of(plant_switch(mtype, q, v, mp))
         fh, bh_raw = plant_fb(mtype, q, v, t, mode, mp)
         bh, clamped = guard_b(bh_raw, c[C_BSIGN], c[C_BMIN])
@@ -245,7 +245,7 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
         sig[SIG_BHAT] = bh
         sig[SIG_BCLAMP] = 1.0 if clamped else 0.0
         if not (math.isfinite(u) and math.isfinite(s[0]) and math.isfinite(s[1])
-                and math.isfinite(s[2])):
+                and math.isfinite(s[2])):  # (s0 may be NaN: the proxy not started yet)
             s[0] = s0
             s[1] = s1
             s[2] = s2

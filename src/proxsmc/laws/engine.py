@@ -67,9 +67,11 @@ def no_faults() -> np.ndarray:
 
 
 @jit
-def fault_on(fp, kind, t):
+def fault_on(fp, kind, t, T):
+    """Sample time t inside the window [start, start + duration) (to 1e-9 T: float sums)."""
     t0 = fp[2 * kind]
-    return t >= t0 and t < t0 + fp[2 * kind + 1]
+    tol = 1e-9 * T
+    return t >= t0 - tol and t < t0 + fp[2 * kind + 1] - tol
 
 # metric parameters: step target, step size (target - q0), settling band (fraction of |step|)
 MP_TARGET, MP_DELTA, MP_BAND = range(3)
@@ -186,7 +188,7 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
         t = k * T
         mask = 0
         for kind in range(N_FKIND):
-            if fault_on(fp, kind, t):
+            if fault_on(fp, kind, t, T):
                 mask |= 1 << kind
         # -- measurement chain
         qm = q
