@@ -142,6 +142,21 @@ def test_same_rows_as_the_local_sweep_whatever_the_chunks(executor, scenario):
     pd.testing.assert_frame_equal(table, local, check_exact=True)
 
 
+def test_a_running_scheduler_by_its_address(executor, scenario):
+    """tcp://HOST:PORT: a second client on the cluster's scheduler, as on a real cluster."""
+    from proxsmc.batch.distributed import dask_executor
+
+    address = executor.client.scheduler.address
+    assert parse_scheduler(address) == ("address", address)
+    with dask_executor(address) as ex:
+        assert ex.client is not executor.client and ex.workers() == 2
+        assert ex.describe().startswith(f"dask: scheduler {address}, 2 workers")
+        spec = make_spec(scenario, VARY, samples=30, seed=4, chunk_size=8)
+        table, _, _ = _collect(ex, spec)
+    pd.testing.assert_frame_equal(table, sweep(scenario, VARY, samples=30, seed=4),
+                                  check_exact=True)
+
+
 def test_only_the_chunks_asked_for(executor, scenario):
     spec = make_spec(scenario, VARY, samples=40, seed=1, chunk_size=8)
     table, seen, _ = _collect(executor, spec, todo=[4, 1])
@@ -179,13 +194,14 @@ def test_the_worker_task_counts_its_warnings_and_checks_the_laws():
     payload, laws = pickle.dumps(spec), os.path.basename(_jit.CACHE_DIR)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        c, df, tally = _chunk_task(payload, f"test-{os.getpid()}", laws, 1, 6, 12)
+        c, df, tally = _chunk_task(1, 6, 12, payload=payload, token=f"test-{os.getpid()}",
+                                   laws=laws)
     assert not caught, [str(w.message) for w in caught]
     assert c == 1 and tally.seen
     want = run_chunk(spec, 6, 12, tally=WarningTally())
     pd.testing.assert_frame_equal(df, want, check_exact=True)
     with pytest.raises(ParameterError, match="other proxsmc laws"):
-        _chunk_task(payload, "t", "numba-0000000000000000", 0, 0, 6)
+        _chunk_task(0, 0, 6, payload=payload, token="t", laws="numba-0000000000000000")
 
 
 def _proxsmc_tasks(dask_scheduler):

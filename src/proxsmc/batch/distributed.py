@@ -128,12 +128,15 @@ class DaskExecutor:
 
     def describe(self) -> str:
         n = self.workers()
-        link = getattr(self.client, "dashboard_link", None)
+        try:
+            link = self.client.dashboard_link
+        except Exception:  # noqa: BLE001 - a scheduler without the service
+            link = None
         dash = f"; dashboard {link}" if link else "; no dashboard"
         if link and self.local and importlib.util.find_spec("bokeh") is None:
             dash += " (install bokeh>=3.1 to see it)"
         wait = " (no workers yet: the chunks wait for one)" if n == 0 else ""
-        return (f"dask: scheduler {self.client.scheduler.address}, {n} workers"
+        return (f"dask: scheduler {self.client.scheduler.address}, {_workers(n)}"
                 f"{wait}{dash}")
 
     def progress(self, total: int, done: int = 0, stream=None) -> Progress:
@@ -152,13 +155,15 @@ class DaskExecutor:
         token = hashlib.sha256(payload).hexdigest()[:12]
         laws = os.path.basename(_jit.CACHE_DIR)
         name = f"proxsmc-chunk-{token}-{uuid.uuid4().hex[:8]}"
+        todo = [int(c) for c in todo]
         futures = {}
         try:
-            for c in todo:
-                start, stop = spec.chunk_bounds(c)
-                futures[c] = self.client.submit(_chunk_task, payload, token, laws, c, start,
-                                                stop, key=(name, int(c)))
-            for fut in as_completed(list(futures.values())):
+            bounds = [spec.chunk_bounds(c) for c in todo]
+            submitted = self.client.map(_chunk_task, todo, [b[0] for b in bounds],
+                                        [b[1] for b in bounds], key=[(name, c) for c in todo],
+                                        payload=payload, token=token, laws=laws)
+            futures = dict(zip(todo, submitted, strict=True))
+            for fut in as_completed(submitted):
                 c, df, worker_tally = _result(fut)
                 start, stop = spec.chunk_bounds(c)
                 if len(df) != stop - start or df["run"].iloc[0] != start:
@@ -199,13 +204,17 @@ def _result(fut):
         raise
 
 
+def _workers(n: int) -> str:
+    return f"{n} worker" + ("" if n == 1 else "s")
+
+
 class _ClusterProgress(Progress):
     def __init__(self, total, done, stream=None, executor=None):
         super().__init__(total, done, stream=stream)
         self.executor = executor
 
     def line(self, now=None) -> str:
-        return super().line(now) + f"{self.executor.workers()} workers  "
+        return super().line(now) + f"{_workers(self.executor.workers())}  "
 
 
 # -- on the workers ---------------------------------------------------------------------
@@ -213,8 +222,10 @@ _SPECS: dict[str, SweepSpec] = {}  # unpickled specs of this process, by payload
 _LOCK = threading.Lock()  # one kernel call at a time: it uses all the process's threads
 
 
-def _chunk_task(payload: bytes, token: str, laws: str, c: int, start: int, stop: int):
-    """Runs ``start .. stop-1`` on a worker: ``(c, DataFrame, WarningTally)``."""
+def _chunk_task(c: int, start: int, stop: int, *, payload: bytes, token: str, laws: str):
+    """Runs ``start .. stop-1`` (chunk ``c``) on a worker: ``(c, DataFrame, WarningTally)``.
+    ``payload`` is the pickled spec (``token`` its hash), ``laws`` the client's law sources
+    (the compile cache folder's name)."""
     mine = os.path.basename(_jit.CACHE_DIR)
     if mine != laws:
         raise ParameterError(f"scheduler: a Dask worker runs other proxsmc laws ({mine}) "
