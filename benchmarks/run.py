@@ -46,11 +46,11 @@ BEGIN = "<!-- BEGIN proxsmc benchmarks (benchmarks/run.py) -->"
 END = "<!-- END proxsmc benchmarks -->"
 
 PROFILES = {
-    "full": dict(batch_runs=20000, rounds=4, kernel_runs=2000, sim_reps=9, pc_reps=2,
+    "full": dict(batch_runs=20000, rounds=10, sim_reps=9, pc_reps=2,
                  loop_reps=3, step_reps=3, runs_grid=[1, 10, 100, 1000, 10**4, 10**5, 10**6],
                  runs_duration=0.1, dur_grid=[0.5, 1.0, 2.0, 5.0, 10.0, 20.0], dur_runs=256,
                  first_start=True),
-    "quick": dict(batch_runs=1000, rounds=2, kernel_runs=500, sim_reps=3, pc_reps=1,
+    "quick": dict(batch_runs=1000, rounds=2, sim_reps=3, pc_reps=1,
                   loop_reps=1, step_reps=1, runs_grid=[1, 10, 100, 1000, 10**4],
                   runs_duration=0.1, dur_grid=[0.5, 1.0, 2.0, 5.0], dur_runs=128,
                   first_start=False),
@@ -105,6 +105,9 @@ def _worst(out, df, names) -> float:
 
 
 def bench_batch(p) -> dict:
+    """Rounds of: the sweep, the yardstick on its runs; the kernel alone on a quarter of
+    them and the yardstick on those; a sweep with fixed substeps and the yardstick on it.
+    Every kind is timed in every round, so all see the same machine load."""
     import yardstick as Y
 
     import proxsmc
@@ -113,68 +116,61 @@ def bench_batch(p) -> dict:
     from proxsmc.batch.plan import scenario_with
 
     sc = batch_scenario()
+    fixed = scenario_with(sc, {"simulation.substeps": FIXED_SUBSTEPS})
     run = sc.run()
     per = p["batch_runs"] // p["rounds"]
+    sub = max(per // 4, 1)
     # warm up both (compile or load the caches)
     small = proxsmc.sweep(batch_scenario(0.05), BATCH_VARY, samples=4, seed=99)
     Y.run(**yard_inputs(batch_scenario(0.05), small))
-    t_px, t_y, worst = 0.0, 0.0, 0.0
+    t = dict(sweep=0.0, yard=0.0, kernel=0.0, ykernel=0.0, fixed=0.0, yfixed=0.0)
+    worst = 0.0
     loads = [load()]
     nsub_all = []
+
+    def timed(key, fn):
+        a = time.perf_counter()
+        out = fn()
+        t[key] += time.perf_counter() - a
+        return out
+
     for r in range(p["rounds"]):
-        t = time.perf_counter()
-        df = proxsmc.sweep(sc, BATCH_VARY, samples=per, seed=r)
-        t_px += time.perf_counter() - t
+        df = timed("sweep", lambda r=r: proxsmc.sweep(sc, BATCH_VARY, samples=per, seed=r))
         yi = yard_inputs(sc, df)
         nsub_all.append(yi["nsub"])
-        t = time.perf_counter()
-        out = Y.run(**yi)
-        t_y += time.perf_counter() - t
+        out = timed("yard", lambda yi=yi: Y.run(**yi))
         worst = max(worst, _worst(out, df, Y.OUT_NAMES))
+        # the kernel alone, arrays prepared beforehand, on the first `sub` runs
+        spec = make_spec(sc, BATCH_VARY, samples=per, seed=r)
+        groups = spec.get_plan().groups(spec.values(0, sub), sub)
+        timed("kernel", lambda groups=groups: [run_group(g) for g in groups])
+        ys = {k: (v[:sub] if k in ("masses", "dists", "nsub") else v) for k, v in yi.items()}
+        timed("ykernel", lambda ys=ys: Y.run(**ys))
+        # substeps fixed: the column path
+        dff = timed("fixed", lambda r=r: proxsmc.sweep(fixed, BATCH_VARY, samples=sub,
+                                                       seed=100 + r))
+        yf = dict(yi, masses=dff["plant.mass"].to_numpy(),
+                  dists=dff["disturbance.value"].to_numpy(),
+                  nsub=np.full(len(dff), FIXED_SUBSTEPS))
+        out = timed("yfixed", lambda yf=yf: Y.run(**yf))
+        worst = max(worst, _worst(out, dff, Y.OUT_NAMES))
         loads.append(load())
-        log(f"  batch round {r}: proxsmc {t_px:.1f} s, yardstick {t_y:.1f} s so far")
-    # with [simulation] substeps fixed, the column path: sweep against the yardstick
-    fixed = scenario_with(sc, {"simulation.substeps": FIXED_SUBSTEPS})
-    t_fpx, t_fy = 0.0, 0.0
-    nf = p["kernel_runs"]
-    for r in range(2):
-        t = time.perf_counter()
-        df = proxsmc.sweep(fixed, BATCH_VARY, samples=nf // 2, seed=100 + r)
-        t_fpx += time.perf_counter() - t
-        yi = dict(yard_inputs(sc, df.iloc[:0]), masses=df["plant.mass"].to_numpy(),
-                  dists=df["disturbance.value"].to_numpy(),
-                  nsub=np.full(len(df), FIXED_SUBSTEPS))
-        t = time.perf_counter()
-        out = Y.run(**yi)
-        t_fy += time.perf_counter() - t
-        worst = max(worst, _worst(out, df, Y.OUT_NAMES))
-    fixed_path = make_spec(fixed, BATCH_VARY, samples=2).get_plan().fast
-    # the kernel alone (arrays prepared beforehand), on the first kernel_runs of a round
-    n = p["kernel_runs"]
-    spec = make_spec(sc, BATCH_VARY, samples=n, seed=0)
-    groups = spec.get_plan().groups(spec.values(0, n), n)
-    t = time.perf_counter()
-    for g in groups:
-        run_group(g)
-    t_kernel = time.perf_counter() - t
-    yi = yard_inputs(sc, proxsmc.sweep(sc, BATCH_VARY, samples=n, seed=0))
-    t = time.perf_counter()
-    Y.run(**yi)
-    t_ykernel = time.perf_counter() - t
+        log(f"  batch round {r}: " + ", ".join(f"{k} {v:.1f} s" for k, v in t.items()))
+    plan = make_spec(sc, BATCH_VARY, samples=2).get_plan()
     runs = per * p["rounds"]
-    steps = runs * run.N
     nsub = np.concatenate(nsub_all)
-    return dict(runs=runs, steps=steps, t_sweep=t_px, t_yard=t_y, ratio=t_y / t_px,
-                sweep_runs_s=runs / t_px, yard_runs_s=runs / t_y, sweep_steps_s=steps / t_px,
-                yard_steps_s=steps / t_y, worst_rel=worst, loads=loads,
-                kernel_runs=n, t_kernel=t_kernel, t_ykernel=t_ykernel,
-                kernel_ratio=t_ykernel / t_kernel, nsub_counts={int(k): int(v) for k, v in
-                                                                zip(*np.unique(nsub,
-                                                                               return_counts=True),
-                                                                    strict=True)},
-                column_path=spec.get_plan().fast, path_reason=spec.get_plan().reason,
-                fixed_runs=nf // 2 * 2, t_fixed=t_fpx, t_fixed_yard=t_fy,
-                fixed_ratio=t_fy / t_fpx, fixed_column_path=fixed_path)
+    counts = dict(zip(*np.unique(nsub, return_counts=True), strict=True))
+    return dict(runs=runs, steps=runs * run.N, t_sweep=t["sweep"], t_yard=t["yard"],
+                ratio=t["yard"] / t["sweep"], sweep_runs_s=runs / t["sweep"],
+                yard_runs_s=runs / t["yard"], sweep_steps_s=runs * run.N / t["sweep"],
+                yard_steps_s=runs * run.N / t["yard"], worst_rel=worst, loads=loads,
+                kernel_runs=sub * p["rounds"], t_kernel=t["kernel"], t_ykernel=t["ykernel"],
+                kernel_ratio=t["ykernel"] / t["kernel"],
+                nsub_counts={int(k): int(v) for k, v in counts.items()},
+                column_path=plan.fast, path_reason=plan.reason,
+                fixed_runs=sub * p["rounds"], t_fixed=t["fixed"], t_fixed_yard=t["yfixed"],
+                fixed_ratio=t["yfixed"] / t["fixed"],
+                fixed_column_path=make_spec(fixed, BATCH_VARY, samples=2).get_plan().fast)
 
 
 # -- 2. one simulation ----------------------------------------------------------------------
@@ -459,7 +455,9 @@ def render(res: dict, profile: str) -> str:
         L += ["### 1. Batch throughput (metrics only)", "",
               f"{b['runs']} runs varying `plant.mass` uniform 8..12 kg and a constant "
               f"disturbance `disturbance.value` uniform -2..2 m/s^2, in {res['profile']['rounds']}"
-              " interleaved rounds (proxsmc, then the yardstick on the same runs). "
+              " interleaved rounds (in each: the sweep, the yardstick on its runs, the kernel "
+              "alone and the yardstick on a quarter of them, a sweep with fixed substeps and the "
+              "yardstick on it; times are summed over the rounds). "
               f"Substeps per run: {ns}. The yardstick (`benchmarks/yardstick.py`) is a "
               "hand-written numba kernel for exactly this plant, controller and integrator, "
               "batch loop innermost, structure of arrays; it reproduces proxsmc's metrics "

@@ -473,3 +473,15 @@ def test_batch_kernel_is_cached_on_disk():
         pytest.skip("JIT disabled")
     sweep(_short("pma-tracking", 0.05), {"controller.KP": ("grid", [2e4, 3e4])})
     assert any(Path(_jit.CACHE_DIR).rglob("engine._run_batch-*.nbi"))
+
+
+def test_warnings_of_many_runs_are_counted_once():
+    """A RangeWarning raised while building many runs is reported once, with its count."""
+    sc = _short("pma-tracking", 1.6, **{"simulation.substeps": 2})
+    vary = {"plant.mass": ("uniform", 8.0, 12.0), "sensor.seed": ("grid", [0, 1])}
+    with pytest.warns(proxsmc.RangeWarning) as record:
+        sweep(sc, vary, samples=20, seed=0, chunk_size=10)
+    counted = [str(w.message) for w in record if str(w.message).startswith("in ")]
+    assert len(counted) == 1, [str(w.message) for w in record]
+    n = int(counted[0].split()[1])
+    assert 0 < n < 40 and counted[0].split()[3] == "40"

@@ -17,8 +17,9 @@ only when ``[simulation] substeps`` is set.  The tests hold both paths equal.
 
 from __future__ import annotations
 
-import copy
-from dataclasses import dataclass
+import warnings
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from ..params import ScenarioError, suggest
 from ..scenario import TABLES, Scenario
 from .kernel import VECTORS, ArrayCache, Group, group_rows, row_of
 
-__all__ = ["scenario_with", "Plan", "make_plan"]
+__all__ = ["scenario_with", "Plan", "make_plan", "WarningTally", "collect_warnings"]
 
 # tables whose keys the default substeps (plant.suggest_substeps(T, q0, qdot0)) depend on
 _SUBSTEP_KEYS = ("plant.", "simulation.q0", "simulation.qdot0")
@@ -39,7 +40,8 @@ def _plain(v):
 def scenario_with(scenario: Scenario, values: dict) -> Scenario:
     """A copy of ``scenario`` with dotted keys set (``plant.mass``, ``faults.valve.tau``...),
     validated by the scenario itself."""
-    tables = copy.deepcopy(scenario.tables)
+    tables = dict(scenario.tables)  # copied along the edited paths only: Scenario copies all
+    copied: set[int] = set()
     for dotted, value in values.items():
         parts = dotted.split(".")
         if len(parts) < 2 or not all(parts):
@@ -47,14 +49,48 @@ def scenario_with(scenario: Scenario, values: dict) -> Scenario:
         if parts[0] not in TABLES:
             raise ScenarioError(f"unknown table [{parts[0]}] in '{dotted}'"
                                 + suggest(parts[0], TABLES) + f"; known: {', '.join(TABLES)}")
-        node = tables.setdefault(parts[0], {})
-        for p in parts[1:-1]:
-            nxt = node.setdefault(p, {})
+        node = tables
+        for p in parts[:-1]:
+            nxt = node.get(p, {})
             if not isinstance(nxt, dict):
                 raise ScenarioError(f"'{dotted}': {p} is a value, not a table")
+            if id(nxt) not in copied:
+                nxt = dict(nxt)
+                copied.add(id(nxt))
+                node[p] = nxt
             node = nxt
         node[parts[-1]] = _plain(value)
     return Scenario(tables, source=scenario.source, base_dir=scenario.base_dir)
+
+
+@dataclass
+class WarningTally:
+    """Warnings raised while building runs (e.g. RangeWarning), counted instead of repeated:
+    ``{category: [count, first run, first message]}``."""
+
+    seen: dict = field(default_factory=dict)
+
+    def add(self, run: int, caught) -> None:
+        for w in caught:
+            entry = self.seen.setdefault(w.category, [0, run, str(w.message)])
+            entry[0] += 1
+
+    def merge(self, other: WarningTally) -> None:
+        for cat, (n, run, msg) in other.seen.items():
+            entry = self.seen.setdefault(cat, [0, run, msg])
+            entry[0] += n
+
+    def emit(self, total: int, stacklevel: int = 3) -> None:
+        for cat, (n, run, msg) in self.seen.items():
+            warnings.warn(f"in {n} of {total} runs, e.g. run {run}: {msg}", cat,
+                          stacklevel=stacklevel)
+
+
+@contextmanager
+def collect_warnings():
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield caught
 
 
 @dataclass
@@ -74,15 +110,22 @@ class Plan:
     def fast(self) -> bool:
         return self.columns is not None
 
-    def groups(self, values: dict[str, np.ndarray], n: int,
-               cache: ArrayCache | None = None) -> list[Group]:
-        """Kernel groups for ``n`` runs with ``values[key][i]`` for run ``i``."""
+    def groups(self, values: dict[str, np.ndarray], n: int, cache: ArrayCache | None = None,
+               tally: WarningTally | None = None, first: int = 0) -> list[Group]:
+        """Kernel groups for ``n`` runs with ``values[key][i]`` for run ``i``; warnings of
+        the scenario path go to ``tally`` (run numbers counted from ``first``)."""
         if self.fast:
             return [self._column_group(values, n)]
         cache = cache or ArrayCache()
         rows = []
         for i in range(n):
-            sc = scenario_with(self.scenario, {k: values[k][i] for k in self.keys})
+            with collect_warnings() as caught:
+                sc = scenario_with(self.scenario, {k: values[k][i] for k in self.keys})
+            if tally is not None:
+                tally.add(first + i, caught)
+            elif caught:
+                for w in caught:
+                    warnings.warn(w.message, w.category, stacklevel=2)
             rows.append(row_of(sc.run(), cache))
         return group_rows(rows)
 

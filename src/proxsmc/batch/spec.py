@@ -13,6 +13,7 @@ import itertools
 import json
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,7 @@ from ..params import ParameterError, ScenarioError
 from ..scenario import Scenario, load_scenario, to_toml
 from .distributions import Distribution, parse_distribution
 from .kernel import run_group, simulate_runs
-from .plan import Plan, make_plan, scenario_with
+from .plan import Plan, WarningTally, collect_warnings, make_plan, scenario_with
 
 __all__ = ["SweepSpec", "make_spec", "run_chunk", "CHUNK_WORK", "MAX_CHUNK", "MIN_CHUNK"]
 
@@ -200,8 +201,13 @@ def make_spec(scenario, vary: dict, samples: int = 1, seed: int = 0,
     if seed >= 2**63:
         raise ParameterError(f"seed must be < 2**63, got {seed}")
     spec = SweepSpec(scenario=sc, vary=dists, samples=samples, seed=seed)
-    _validate(spec)
-    plan = spec.get_plan()
+    with collect_warnings() as caught:
+        _validate(spec)
+        plan = spec.get_plan()
+    tally = WarningTally()
+    tally.add(-1, caught)
+    for cat, (_, _, msg) in tally.seen.items():
+        warnings.warn(f"at some of the varied values: {msg}", cat, stacklevel=2)
     if chunk_size is None:
         chunk_size = _default_chunk(sc, plan)
     spec.chunk_size = _check_int("chunk_size", chunk_size, 1)
@@ -235,16 +241,22 @@ def _default_chunk(sc: Scenario, plan: Plan) -> int:
     return int(min(max(size, MIN_CHUNK), MAX_CHUNK))
 
 
-def run_chunk(spec: SweepSpec, start: int, stop: int):
+def run_chunk(spec: SweepSpec, start: int, stop: int, tally: WarningTally | None = None):
     """Runs ``start .. stop-1`` of a sweep (metrics only): a DataFrame with the run index,
     the varied values and every metric of :data:`proxsmc.METRICS`.  A pure function of
-    its arguments."""
+    its arguments.  Warnings raised building the runs are counted into ``tally`` if given,
+    else raised once per category for the chunk."""
     import pandas as pd
 
     values = spec.values(start, stop)
     n = stop - start
     met = np.empty((n, E.N_MET))
-    for g in spec.get_plan().groups(values, n):
+    own = tally is None
+    tally = WarningTally() if own else tally
+    groups = spec.get_plan().groups(values, n, tally=tally, first=start)
+    if own:
+        tally.emit(n)
+    for g in groups:
         m, _ = run_group(g, record=False)
         met[g.index] = m
     cols: dict[str, Any] = {"run": np.arange(start, stop, dtype=np.int64)}

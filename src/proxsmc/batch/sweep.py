@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+from .plan import WarningTally
 from .progress import Progress, graceful_interrupt
 from .spec import SweepSpec, make_spec, run_chunk
 from .store import SweepStore
@@ -64,13 +65,14 @@ def run_sweep(spec: SweepSpec, out=None, progress=False):
     runs_done = sum(spec.chunk_bounds(c)[1] - spec.chunk_bounds(c)[0] for c in done)
     report = _reporter(progress, spec.n_runs, runs_done)
     frames: dict[int, object] = {}
+    tally = WarningTally()
     t0 = time.perf_counter()
     with graceful_interrupt() as flag:
         if report is not None:
             report(runs_done, spec.n_runs)
         for c in todo:
             start, stop = spec.chunk_bounds(c)
-            df = run_chunk(spec, start, stop)
+            df = run_chunk(spec, start, stop, tally=tally)
             if store is not None:
                 store.write_chunk(c, df)
             else:
@@ -81,6 +83,7 @@ def run_sweep(spec: SweepSpec, out=None, progress=False):
             if flag["stop"]:
                 raise KeyboardInterrupt
     elapsed = time.perf_counter() - t0
+    tally.emit(sum(spec.chunk_bounds(c)[1] - spec.chunk_bounds(c)[0] for c in todo))
     if store is not None:
         result = store.merge()
     else:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 
 from . import UserError
 from .simulate import output_dir, writing
@@ -98,6 +99,11 @@ def _keep(text: str | None, df) -> list[int]:
     return list(dict.fromkeys(runs))
 
 
+def _print_warnings(caught) -> None:
+    for w in caught:
+        print(f"warning: {w.category.__name__}: {w.message}", file=sys.stderr)
+
+
 def run(args) -> int:
     from ..batch import make_spec, run_sweep, summarize
     from ..scenario import load_scenario
@@ -108,12 +114,18 @@ def run(args) -> int:
         raise UserError(f"--samples must be >= 1, got {args.samples}")
     if args.chunk_size is not None and args.chunk_size < 1:
         raise UserError(f"--chunk-size must be >= 1, got {args.chunk_size}")
-    scenario = load_scenario(args.scenario)
-    spec = make_spec(scenario, vary, samples=args.samples, seed=args.seed,
-                     chunk_size=args.chunk_size)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        scenario = load_scenario(args.scenario)
+        spec = make_spec(scenario, vary, samples=args.samples, seed=args.seed,
+                         chunk_size=args.chunk_size)
+    _print_warnings(caught)
     out = output_dir(args.out)
     try:
-        df = run_sweep(spec, out=out, progress=not args.quiet)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            df = run_sweep(spec, out=out, progress=not args.quiet)
+        _print_warnings(caught)
     except KeyboardInterrupt:
         from ..batch.store import SweepStore
 
