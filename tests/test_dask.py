@@ -220,17 +220,19 @@ def test_closing_cancels_the_chunks_not_yet_yielded(executor, scenario):
     assert executor.client.run_on_scheduler(_proxsmc_tasks) == 0
 
 
-def _kill_a_busy_worker(client) -> tuple[str, int]:
-    """SIGKILL the process of a worker that is running a chunk now: (address, pid)."""
+def _kill_a_busy_worker(client) -> tuple[str, int, list]:
+    """SIGKILL the process of a worker that is running chunks now: (address, pid, the keys
+    of the chunks it was running)."""
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline:
-        busy = [w for w, keys in client.processing().items()
-                if any("proxsmc-chunk" in str(k) for k in keys)]
+        busy = {w: [k for k in keys if "proxsmc-chunk" in str(k)]
+                for w, keys in client.processing().items()}
+        busy = {w: keys for w, keys in busy.items() if keys}
         if busy:
-            pids = client.run(os.getpid, workers=[busy[0]])
-            pid = pids[busy[0]]
+            addr, keys = next(iter(busy.items()))
+            pid = client.run(os.getpid, workers=[addr])[addr]
             os.kill(pid, signal.SIGKILL)
-            return busy[0], pid
+            return addr, pid, keys
         time.sleep(0.01)
     raise AssertionError("no worker was running a chunk")
 
@@ -238,15 +240,23 @@ def _kill_a_busy_worker(client) -> tuple[str, int]:
 def test_a_killed_worker_loses_no_rows(executor, scenario):
     """Kill a worker process mid-sweep: its chunks are recomputed on the other worker (and
     on its restarted replacement); every run arrives exactly once, equal to the local run."""
+    from distributed import get_task_stream
+
     spec = make_spec(scenario, VARY, samples=600, seed=11, chunk_size=6)
     victim = {}
 
     def on_chunk(c):
         if not victim:
-            victim["address"], victim["pid"] = _kill_a_busy_worker(executor.client)
+            victim["address"], victim["pid"], victim["keys"] = \
+                _kill_a_busy_worker(executor.client)
 
-    table, seen, _ = _collect(executor, spec, on_chunk=on_chunk)
-    assert victim
+    with get_task_stream(executor.client) as stream:
+        table, seen, _ = _collect(executor, spec, on_chunk=on_chunk)
+    assert victim["keys"]
+    ran_on = {tuple(t["key"]) if isinstance(t["key"], list) else t["key"]: t["worker"]
+              for t in stream.data if "proxsmc-chunk" in str(t["key"])}
+    for key in victim["keys"]:  # what it was running was finished by another worker
+        assert ran_on[key] != victim["address"], (key, ran_on.get(key))
     assert sorted(seen) == list(range(spec.n_chunks)) and len(seen) == spec.n_chunks
     _complete(table, 600)
     local = sweep(scenario, VARY, samples=600, seed=11)
@@ -268,7 +278,7 @@ def test_run_sweep_streams_to_disk_survives_a_kill_and_resumes(executor, scenari
         files = len(list((out / "chunks").glob("chunk-*.parquet")))
         assert files * spec.chunk_size >= done  # each chunk is on disk before it counts
         if done and "pid" not in state:
-            state["addr"], state["pid"] = _kill_a_busy_worker(executor.client)
+            state["addr"], state["pid"], _ = _kill_a_busy_worker(executor.client)
         if done >= 20 * spec.chunk_size:
             raise KeyboardInterrupt
 
