@@ -66,6 +66,25 @@ def load() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
+def cpu_times() -> list[int]:
+    """The machine's CPU time counters (user, nice, system, idle, iowait, irq, softirq,
+    steal) from /proc/stat, or [] where there is none."""
+    try:
+        with open("/proc/stat") as fh:
+            return [int(x) for x in fh.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return []
+
+
+def steal_share(a: list[int], b: list[int]) -> float:
+    """Share of the CPU time between two cpu_times() readings taken by the hypervisor for
+    other machines (steal): the cores this benchmark did not get."""
+    if not a or not b:
+        return float("nan")
+    d = [y - x for x, y in zip(a, b, strict=True)]
+    return d[7] / sum(d) if sum(d) else float("nan")
+
+
 # -- scenarios ----------------------------------------------------------------------------
 def batch_scenario(duration=None):
     """pma-tracking with a constant disturbance table (its value is what we vary)."""
@@ -430,6 +449,11 @@ def _fmt_load(loads) -> str:
     return " -> ".join(f"{x[0]:.2f}" for x in loads)
 
 
+def _pct(part: dict) -> str:
+    x = part.get("steal", float("nan"))
+    return "-" if x != x else f"{100 * x:.0f} %"
+
+
 def _si(x: float) -> str:
     for unit, f in (("G", 1e9), ("M", 1e6), ("k", 1e3)):
         if abs(x) >= f:
@@ -488,7 +512,7 @@ def render(res: dict, profile: str) -> str:
               f"Arrays built through the "
               f"{'column' if b['column_path'] else 'scenario'} path"
               + (f" ({b['path_reason']})" if b["path_reason"] else "") + f". Load: "
-              f"{_fmt_load(b['loads'])}.", ""]
+              f"{_fmt_load(b['loads'])}; CPU steal {_pct(b)}.", ""]
     s = res.get("simulate")
     if s:
         L += ["### 2. One simulation", "",
@@ -511,7 +535,7 @@ def render(res: dict, profile: str) -> str:
               "`simulate` at least 100 times faster than python-control: "
               + (f"**{s['pc_ratio']:.0f}x** ({'met' if s['pc_ratio'] >= 100 else 'missed'})"
                  if "t_pc" in s else "python-control not installed")
-              + f". Load: {_fmt_load(s['loads'])}.", ""]
+              + f". Load: {_fmt_load(s['loads'])}; CPU steal {_pct(s)}.", ""]
     st = res.get("step")
     if st:
         L += ["### 3. `controller.step` from Python", "",
@@ -522,7 +546,7 @@ def render(res: dict, profile: str) -> str:
               f"| **{st['median_us']:.2f} us** | {st['p90_us']:.2f} us | {st['p99_us']:.2f} us |"
               f" {st['loop_mean_us']:.2f} us |", "",
               f"Target: median under 3 us: {'met' if st['median_us'] < 3 else 'missed'}. "
-              f"Load: {_fmt_load(st['loads'])}.", ""]
+              f"Load: {_fmt_load(st['loads'])}; CPU steal {_pct(st)}.", ""]
     sc = res.get("scaling")
     if sc:
         L += ["### 4. Scaling", "",
@@ -548,7 +572,7 @@ def render(res: dict, profile: str) -> str:
             L.append(f"| {d['duration']:g} s | {d['seconds']:.3g} s | "
                      f"{d['seconds'] / d['runs'] / d['duration'] * 1e3:.3g} ms | {dm:.1f} MiB |"
                      f" {_fmt_load(d['loads'])} |")
-        L.append("")
+        L += [f"CPU steal during the scaling runs: {_pct(sc)}.", ""]
     fs = res.get("first_start")
     if fs:
         f, s2 = fs["first"], fs["second"]
@@ -600,8 +624,10 @@ def main(argv=None) -> int:
             log(f"{part} ...")
             fn = {"batch": bench_batch, "simulate": bench_simulate, "step": bench_step,
                   "scaling": bench_scaling}.get(part)
+            c0 = cpu_times()
             try:
                 res[part] = fn(p) if fn else bench_first_start()
+                res[part]["steal"] = steal_share(c0, cpu_times())
             except Exception as exc:  # noqa: BLE001 - report the other parts anyway
                 log(f"{part} failed: {exc!r}")
                 res.setdefault("failed", {})[part] = repr(exc)

@@ -52,8 +52,13 @@ def sweep(scenario, vary: dict, samples: int = 1, seed: int = 0, *, out=None,
     return run_sweep(spec, out=out, progress=progress)
 
 
-def run_sweep(spec: SweepSpec, out=None, progress=False):
-    """Run a prepared :class:`SweepSpec` (see :func:`sweep`)."""
+def run_sweep(spec: SweepSpec, out=None, progress=False, executor=None):
+    """Run a prepared :class:`SweepSpec` (see :func:`sweep`).
+
+    ``executor``: None computes the chunks here, in order; otherwise an object whose
+    ``chunks(spec, todo, tally)`` yields ``(chunk, DataFrame)`` in any order (closing the
+    generator cancels the rest) and whose ``progress(total, done)`` makes the progress
+    line, e.g. :func:`proxsmc.batch.distributed.dask_executor`.  The table is the same."""
     import pandas as pd
 
     store = SweepStore(out, spec) if out is not None else None
@@ -63,25 +68,29 @@ def run_sweep(spec: SweepSpec, out=None, progress=False):
         done = store.done_chunks()
     todo = [c for c in range(spec.n_chunks) if c not in done]
     runs_done = sum(spec.chunk_bounds(c)[1] - spec.chunk_bounds(c)[0] for c in done)
-    report = _reporter(progress, spec.n_runs, runs_done)
+    report = _reporter(progress, spec.n_runs, runs_done, executor)
     frames: dict[int, object] = {}
     tally = WarningTally()
     t0 = time.perf_counter()
     with graceful_interrupt() as flag:
         if report is not None:
             report(runs_done, spec.n_runs)
-        for c in todo:
-            start, stop = spec.chunk_bounds(c)
-            df = run_chunk(spec, start, stop, tally=tally)
-            if store is not None:
-                store.write_chunk(c, df)
-            else:
-                frames[c] = df
-            runs_done += stop - start
-            if report is not None:
-                report(runs_done, spec.n_runs)
-            if flag["stop"]:
-                raise KeyboardInterrupt
+        chunks = _local_chunks(spec, todo, tally) if executor is None else \
+            executor.chunks(spec, todo, tally)
+        try:
+            for c, df in chunks:
+                start, stop = spec.chunk_bounds(c)
+                if store is not None:
+                    store.write_chunk(c, df)
+                else:
+                    frames[c] = df
+                runs_done += stop - start
+                if report is not None:
+                    report(runs_done, spec.n_runs)
+                if flag["stop"]:
+                    raise KeyboardInterrupt
+        finally:
+            chunks.close()
     elapsed = time.perf_counter() - t0
     tally.emit(sum(spec.chunk_bounds(c)[1] - spec.chunk_bounds(c)[0] for c in todo))
     if store is not None:
@@ -95,9 +104,15 @@ def run_sweep(spec: SweepSpec, out=None, progress=False):
     return result
 
 
-def _reporter(progress, total, done):
+def _local_chunks(spec, todo, tally):
+    for c in todo:
+        start, stop = spec.chunk_bounds(c)
+        yield c, run_chunk(spec, start, stop, tally=tally)
+
+
+def _reporter(progress, total, done, executor=None):
     if progress is True:
-        return Progress(total, done)
+        return Progress(total, done) if executor is None else executor.progress(total, done)
     if callable(progress):
         return progress
     return None

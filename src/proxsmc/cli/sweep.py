@@ -54,6 +54,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--keep", metavar="RUNS",
                    help="save the trajectories of these runs: run indices '0,17,42' and/or "
                         "'worst:K' (the K worst runs by rmse)")
+    p.add_argument("--scheduler", metavar="SCHED",
+                   help="compute the chunks on Dask: tcp://HOST:PORT (a running scheduler) "
+                        "or local:N (N local worker processes); needs proxsmc[dask]")
     p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     return p
@@ -110,6 +113,10 @@ def run(args) -> int:
     from ..simulate import atomic_write
 
     vary = _vary(args)
+    if args.scheduler is not None:
+        from ..batch.distributed import check_scheduler
+
+        check_scheduler(args.scheduler)
     if args.samples < 1:
         raise UserError(f"--samples must be >= 1, got {args.samples}")
     if args.chunk_size is not None and args.chunk_size < 1:
@@ -124,7 +131,13 @@ def run(args) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            df = run_sweep(spec, out=out, progress=not args.quiet)
+            if args.scheduler is None:
+                df = run_sweep(spec, out=out, progress=not args.quiet)
+            else:
+                from ..batch.distributed import dask_executor
+
+                with dask_executor(args.scheduler, announce=sys.stderr) as ex:
+                    df = run_sweep(spec, out=out, progress=not args.quiet, executor=ex)
         _print_warnings(caught)
     except KeyboardInterrupt:
         from ..batch.store import SweepStore
