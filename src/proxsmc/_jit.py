@@ -40,13 +40,17 @@ if not DISABLED:
     numba.config.CACHE_DIR = CACHE_DIR
 
 
-def jit(func=None, *, parallel: bool = False):
-    """Compile ``func`` with numba (nopython, cached; no fastmath: exact IEEE results)."""
+def jit(func=None, *, parallel: bool = False, inline: bool = False):
+    """Compile ``func`` with numba (nopython, cached; no fastmath: exact IEEE results).
+
+    ``inline=True`` inlines the function into its callers at numba's level (for the small
+    laws called in the integrator's inner loop: their calls then cost nothing)."""
 
     def wrap(f):
         if DISABLED:
             return f
-        return numba.njit(cache=True, parallel=parallel, error_model="numpy")(f)
+        return numba.njit(cache=True, parallel=parallel, error_model="numpy",
+                          inline="always" if inline else "never")(f)
 
     return wrap(func) if func is not None else wrap
 

@@ -49,7 +49,7 @@ SIGNALS = ("p", "p_dot", "sigma_p", "sigma_q", "coupling", "u_cmd", "saturated",
 N_SIG = len(SIGNALS)
 
 
-@jit
+@jit(inline=True)
 def implicit_sgn_solve(x0, xstar, alpha, bound):
     """Unique solution of ``alpha (x - x0) in bound * Sgn(xstar - x)``, alpha > 0.
 
@@ -69,7 +69,7 @@ def implicit_sgn_solve(x0, xstar, alpha, bound):
     return xstar, min(max(force, -bound), bound)
 
 
-@jit
+@jit(inline=True)
 def epsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     """Extended model-based PSMC, eq. (2)-(7), backward Euler, exact closed form."""
     T = c[C_T]
@@ -105,7 +105,7 @@ def epsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     return (coupling - fh - h * v + h * qd_d + qd_dd) / bh  # eq. (6)
 
 
-@jit
+@jit(inline=True)
 def psmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     """Kikuuwe's PSMC: PID coupling, massless proxy, backward Euler, closed form."""
     T = c[C_T]
@@ -135,7 +135,7 @@ def psmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     return c[K_U0] + tau  # force-input plant
 
 
-@jit
+@jit(inline=True)
 def smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, boundary):
     """Model-based SMC; ``boundary`` uses sat(sigma_q / phi) instead of sgn(sigma_q)."""
     h = c[S_H]
@@ -148,7 +148,7 @@ def smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, boundary):
     return (qd_dd - fh + h * (qd_d - v) + c[S_GAMMA] * sw) / bh
 
 
-@jit
+@jit(inline=True)
 def pid_law(t, q, v, qd, qd_d, qd_dd, c, s, sig):
     """Discrete PID ``u = u0 + sign(b) (KP e + KI a + KD (qd' - q'))``, D on the measured
     velocity, conditional-integration anti-windup (C P_AW != 0). sign(b) is the model's
@@ -168,7 +168,7 @@ def pid_law(t, q, v, qd, qd_d, qd_dd, c, s, sig):
     return u
 
 
-@jit
+@jit(inline=True)
 def guard_b(bh, bsign, bmin):
     """Clamp ``b_hat`` to sign ``bsign`` and magnitude >= ``bmin``; returns (b, clamped)."""
     if bsign * bh >= bmin:
@@ -193,7 +193,7 @@ def controller_reset(ctype, q0, v0, c, s):
     s[ST_ULAST] = math.nan
 
 
-@jit
+@jit(inline=True)
 def controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     """Registry dispatch of the control laws (no limits, no model evaluation)."""
     if ctype == EPSMC:
@@ -209,7 +209,7 @@ def controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     return math.nan
 
 
-@jit
+@jit(inline=True)
 def measurement_valid(t, q, v, qd, qd_d, qd_dd, c):
     """Finite measurement and reference, position inside the declared range."""
     return (math.isfinite(q) and math.isfinite(v) and math.isfinite(qd) and math.isfinite(qd_d)

@@ -12,7 +12,7 @@ D_TYPE, D_A0, D_A1, D_A2, D_A3 = range(5)
 N_DPARAM = 5
 
 
-@jit
+@jit(inline=True)
 def disturbance(t, dp):
     """d(t). constant: a0; sine: a0 sin(2 pi a1 t + a2) + a3; step: a1 before t = a0, a2 after."""
     kind = dp[D_TYPE]

@@ -66,7 +66,7 @@ def no_faults() -> np.ndarray:
     return fp
 
 
-@jit
+@jit(inline=True)
 def fault_on(fp, kind, t, T):
     """Sample time t inside the window [start, start + duration) (to 1e-9 T: float sums)."""
     t0 = fp[2 * kind]
@@ -93,7 +93,7 @@ def metrics_start(acc):
     acc[A_LASTOUT] = -1.0
 
 
-@jit
+@jit(inline=True)
 def metrics_add(acc, k, q, qd, u, sig, u_min, u_max, T, met_par):
     """Account sample k: true position q, reference qd, applied input u, signals sig."""
     e = qd - q

@@ -50,14 +50,14 @@ MAX_NEWTON = 30
 MAX_SWITCHES = 8
 
 
-@jit
+@jit(inline=True)
 def accel(ptype, pp, q, v, t, mode, u, dp):
     """Eq. (1): q'' = f + b u + d(t), in a frozen mode."""
     f, b = plant_fb(ptype, q, v, t, mode, pp)
     return f + b * u + disturbance(t, dp)
 
 
-@jit
+@jit(inline=True)
 def input_at(t, ui):
     """The plant input over an interval: ``ui = (u_set, u_delta, t_ref, 1/tau)`` gives
     ``u(t) = u_set + u_delta exp(-(t - t_ref) / tau)`` (first-order valve); u_delta = 0 is
@@ -67,7 +67,7 @@ def input_at(t, ui):
     return ui[0] + ui[1] * math.exp(-(t - ui[2]) * ui[3])
 
 
-@jit
+@jit(inline=True)
 def _acc(ptype, pp, q, v, t, mode, ui, dp):
     return accel(ptype, pp, q, v, t, mode, input_at(t, ui), dp)
 

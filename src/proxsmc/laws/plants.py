@@ -28,7 +28,7 @@ MAG_M, MAG_K, MAG_G = range(3)
 MSD_M, MSD_C, MSD_K = range(3)
 
 
-@jit
+@jit(inline=True)
 def pma_fb(q, v, mode, p):
     """Eq. (26): f = (F0 - M g - B0 x' - K0 x)/M, b = (F1 - B1 x' - K1 x)/M.
 
@@ -46,27 +46,27 @@ def pma_fb(q, v, mode, p):
     return f, b
 
 
-@jit
+@jit(inline=True)
 def pendulum_fb(q, v, p):
     """q'' = -(g/l) sin q - c q' + u/(m l^2)."""
     ell = p[PEN_L]
     return -(p[PEN_G] / ell) * math.sin(q) - p[PEN_C] * v, 1.0 / (p[PEN_M] * ell * ell)
 
 
-@jit
+@jit(inline=True)
 def maglev_fb(q, v, p):
     """q'' = g - (k/m) u / q^2 with u = i^2 (b < 0: more current pulls the ball up)."""
     return p[MAG_G], -p[MAG_K] / (p[MAG_M] * q * q)
 
 
-@jit
+@jit(inline=True)
 def msd_fb(q, v, p):
     """q'' = (-k q - c q' + u)/m."""
     m = p[MSD_M]
     return (-p[MSD_K] * q - p[MSD_C] * v) / m, 1.0 / m
 
 
-@jit
+@jit(inline=True)
 def plant_fb(ptype, q, v, t, mode, p):
     """Registry dispatch: ``(f, b)`` of built-in plant ``ptype``."""
     if ptype == PMA:
@@ -80,7 +80,7 @@ def plant_fb(ptype, q, v, t, mode, p):
     return math.nan, math.nan
 
 
-@jit
+@jit(inline=True)
 def plant_switch(ptype, q, v, p):
     """Switching function: its sign (>= 0 -> mode 1) selects the plant's mode."""
     if ptype == PMA:
@@ -88,6 +88,6 @@ def plant_switch(ptype, q, v, p):
     return 1.0
 
 
-@jit
+@jit(inline=True)
 def mode_of(s):
     return 1 if s >= 0.0 else 0
