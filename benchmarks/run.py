@@ -469,12 +469,15 @@ def render(res: dict, profile: str) -> str:
          f"{m['numba']}, numpy {m['numpy']}, python-control {m['control']}; {m['date']}; "
          f"profile `{profile}` of `python benchmarks/run.py`. The machine is shared: the "
          "1-minute load average is given before -> after each measurement (2 cores: a load "
-         "above 2 means the runs were sharing the cores with other work).", "",
+         "above 2 means the runs were sharing the cores with other work), and the CPU "
+         "steal of each part: the share of the cores' time that the hypervisor gave to other "
+         "machines of the host (from /proc/stat).", "",
          "Closed loop: `pma-tracking` (PMA, Reynolds preset, 10 kg load, nominal model 8 kg, "
          "`epsmc`, sine reference), 10 s at T = 1 ms (10 000 control steps), Radau IIA with "
          "the substeps the plant asks for.", ""]
     b = res.get("batch")
     if b:
+        prep = b["t_sweep"] / b["runs"] - b["t_kernel"] / b["kernel_runs"]
         ns = ", ".join(f"{v} runs at {k}" for k, v in sorted(b["nsub_counts"].items()))
         L += ["### 1. Batch throughput (metrics only)", "",
               f"{b['runs']} runs varying `plant.mass` uniform 8..12 kg and a constant "
@@ -512,7 +515,16 @@ def render(res: dict, profile: str) -> str:
               f"Arrays built through the "
               f"{'column' if b['column_path'] else 'scenario'} path"
               + (f" ({b['path_reason']})" if b["path_reason"] else "") + f". Load: "
-              f"{_fmt_load(b['loads'])}; CPU steal {_pct(b)}.", ""]
+              f"{_fmt_load(b['loads'])}; CPU steal {_pct(b)}.", "",
+              f"Where the time goes: the kernel alone runs at {b['kernel_ratio']:.2f} of the "
+              "yardstick; building every run through its scenario (validation, default "
+              "substeps from the plant's spectral radius, the reference's range check) adds "
+              f"{prep * 1e3:.1f} ms of wall time a run here, "
+              f"{100 * prep * b['runs'] / b['t_sweep']:.0f} % of the sweep. The kernel is "
+              "the generic one of every plant, model, controller and fault (type dispatch in "
+              "each right-hand side evaluation, parameters read "
+              "from vectors, the measurement and fault chain, every metric and signal); the "
+              "yardstick has the constants in registers and nothing else to do.", ""]
     s = res.get("simulate")
     if s:
         L += ["### 2. One simulation", "",
@@ -531,7 +543,9 @@ def render(res: dict, profile: str) -> str:
               f"q {s['loop_q_rel']:.1e}, u {s['loop_u_rel']:.1e} |", "",
               "Trajectory differences are max |a - b| / max |b| over the run. python-control's "
               "loop calls proxsmc's own compiled law and integrator per step "
-              "(`proxsmc.interop.control`), so the time is its simulation machinery. Target: "
+              "(`proxsmc.interop.control`), so the time is its simulation machinery; "
+              f"`simulate`'s own time is {100 * s['t_exec'] / s['t_sim']:.0f} % its kernel. "
+              "Target: "
               "`simulate` at least 100 times faster than python-control: "
               + (f"**{s['pc_ratio']:.0f}x** ({'met' if s['pc_ratio'] >= 100 else 'missed'})"
                  if "t_pc" in s else "python-control not installed")
@@ -572,7 +586,7 @@ def render(res: dict, profile: str) -> str:
             L.append(f"| {d['duration']:g} s | {d['seconds']:.3g} s | "
                      f"{d['seconds'] / d['runs'] / d['duration'] * 1e3:.3g} ms | {dm:.1f} MiB |"
                      f" {_fmt_load(d['loads'])} |")
-        L += [f"CPU steal during the scaling runs: {_pct(sc)}.", ""]
+        L += ["", f"CPU steal during the scaling runs: {_pct(sc)}.", ""]
     fs = res.get("first_start")
     if fs:
         f, s2 = fs["first"], fs["second"]
@@ -608,7 +622,15 @@ def main(argv=None) -> int:
     ap.add_argument("--markdown", default=str(ROOT / "BENCHMARKS.md"),
                     help="file to write the tables into (default BENCHMARKS.md)")
     ap.add_argument("--json", help="also write the raw results here")
+    ap.add_argument("--render", metavar="JSON",
+                    help="measure nothing: write the tables of a saved --json file")
     args = ap.parse_args(argv)
+    if args.render:
+        res = json.loads(Path(args.render).read_text())
+        profile = "quick" if res["profile"]["batch_runs"] < PROFILES["full"]["batch_runs"] \
+            else "full"
+        write_markdown(Path(args.markdown), render(res, profile))
+        return 0
     import warnings
 
     warnings.simplefilter("ignore")

@@ -430,7 +430,9 @@ def test_cli_ctrl_c_then_resume(scen_file, tmp_path):
     finishes the sweep, reading the finished chunks back, and equals an unbroken run."""
     out = tmp_path / "o"
     scen = tmp_path / "tiny.toml"
-    scen.write_text(_short("pma-tracking", 0.05, **{"simulation.substeps": 2}).to_toml())
+    # default substeps: every run is built through the scenario (a few ms), so the 50 chunks
+    # take long enough (> 1 s after the second) for the signal to arrive mid-sweep
+    scen.write_text(_short("pma-tracking", 0.2).to_toml())
     argv = [sys.executable, "-c", "import sys; from proxsmc.cli import main; sys.exit(main())",
             "sweep", str(scen), "--samples", "800", "--vary", "plant.mass=uniform:8:12",
             "--chunk-size", "16", "--out", str(out), "--no-figures"]
@@ -441,7 +443,7 @@ def test_cli_ctrl_c_then_resume(scen_file, tmp_path):
     while time.monotonic() < deadline and proc.poll() is None:
         if len(list((out / "chunks").glob("*.parquet"))) >= 2:
             break
-        time.sleep(0.05)
+        time.sleep(0.01)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
