@@ -14,7 +14,8 @@ __all__ = ["sweep", "run_sweep", "sweep_trajectories"]
 
 
 def sweep(scenario, vary: dict, samples: int = 1, seed: int = 0, *, out=None,
-          chunk_size: int | None = None, progress: bool | Callable[[int, int], None] = False):
+          chunk_size: int | None = None, progress: bool | Callable[[int, int], None] = False,
+          executor=None):
     """Simulate a scenario over varied parameters: a DataFrame with one row per run.
 
     Parameters
@@ -40,6 +41,9 @@ def sweep(scenario, vary: dict, samples: int = 1, seed: int = 0, *, out=None,
     progress : bool or callable
         True: a progress line on stderr; a callable gets ``(runs_done, runs_total)`` after
         every chunk (it may raise KeyboardInterrupt to stop; finished chunks are kept).
+    executor : optional
+        Where the chunks are computed (see :func:`run_sweep`), e.g. the executor of
+        ``with proxsmc.batch.distributed.dask_executor("local:2") as ex``.  Same rows.
 
     Returns
     -------
@@ -49,7 +53,7 @@ def sweep(scenario, vary: dict, samples: int = 1, seed: int = 0, *, out=None,
         says which chunks were computed and which were read back from ``out``.
     """
     spec = make_spec(scenario, vary, samples=samples, seed=seed, chunk_size=chunk_size)
-    return run_sweep(spec, out=out, progress=progress)
+    return run_sweep(spec, out=out, progress=progress, executor=executor)
 
 
 def run_sweep(spec: SweepSpec, out=None, progress=False, executor=None):

@@ -28,12 +28,18 @@ It writes into DIR
   trajectories/   with --keep: the chosen runs' trajectories (run-NNNNNN.csv)
   sweep.json, chunks/   the sweep's identity and its finished chunks
 Ctrl-C stops after the chunk in hand; the same command again resumes, computing only
-what is missing.  A folder holding another sweep is refused."""
+what is missing.  A folder holding another sweep is refused.
+
+--scheduler sends the chunks to Dask workers (pip install 'proxsmc[dask]'): local:N
+starts N local worker processes, tcp://HOST:PORT uses a running scheduler.  The rows
+are the same as without it; a worker lost mid-sweep only costs its chunks again."""
 EPILOG = """\
 examples:
   proxsmc sweep pma-tracking --samples 1000 --vary plant.mass=uniform:8:12 --out runs/mass
   proxsmc sweep pma-tracking --samples 200 --vary plant.mass=uniform:8:12 \\
-      --vary controller.KP=grid:1e4,2e4,4e4 --seed 0 --out runs/kp --csv --keep worst:3"""
+      --vary controller.KP=grid:1e4,2e4,4e4 --seed 0 --out runs/kp --csv --keep worst:3
+  proxsmc sweep pma-tracking --samples 100000 --vary plant.mass=uniform:8:12 \\
+      --out runs/big --scheduler tcp://10.0.0.5:8786"""
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -136,7 +142,8 @@ def run(args) -> int:
             else:
                 from ..batch.distributed import dask_executor
 
-                with dask_executor(args.scheduler, announce=sys.stderr) as ex:
+                with dask_executor(args.scheduler,
+                                   announce=None if args.quiet else sys.stderr) as ex:
                     df = run_sweep(spec, out=out, progress=not args.quiet, executor=ex)
         _print_warnings(caught)
     except KeyboardInterrupt:
