@@ -179,10 +179,13 @@ def render(doc: dict) -> str:
          "- tests: " + ", ".join(f"{n} {k}" for k, n in sorted(tally.items()))
          + f"; pytest exit status {doc['exitstatus']}", ""]
     if ok:
+        xfailed = [k for k, o in outcomes.items() if o.get("outcome") == "xfailed"]
+        tail = (", apart from the known bugs listed at the end (expected-failure tests)"
+                if xfailed else "")
         L += ["**Verdict: no run produced a non-finite or out-of-range output, a guard "
               "violation or an escaped exception; every bad input was refused with a "
-              "`ScenarioError`/`ParameterError` (CLI: exit status 2, one line), apart from "
-              "the known bugs listed at the end (expected-failure tests).**", ""]
+              "`ScenarioError`/`ParameterError` (CLI: exit status 2, one line)"
+              + tail + ".**", ""]
     else:
         L += ["**Verdict: THIS RUN FAILED.**", ""]
         L += [f"- violation `{k}`: {v}" for k, v in bad.items()]
@@ -254,7 +257,7 @@ def render(doc: dict) -> str:
         known = c.get("known_bug", 0)
         if name in known_cases:  # separate expected-failure cases, not among 'tried'
             kc = f.get(known_cases[name], {}).get("counts", {}).get("cases", 0)
-            known = f"{kc} more (xfail)"
+            known = f"{kc} more (xfail)" if kc else 0
         L.append(f"| {label} | {tried:,} | {refused:,} | {c.get('loaded', 0):,} | {cli_n} | "
                  f"{c.get('escaped_exceptions', 0):,} | {known} |")
     kb = Counter()
