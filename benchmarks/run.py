@@ -517,9 +517,12 @@ def render(res: dict, profile: str) -> str:
               + (f" ({b['path_reason']})" if b["path_reason"] else "") + f". Load: "
               f"{_fmt_load(b['loads'])}; CPU steal {_pct(b)}.", "",
               f"Where the time goes: the kernel alone runs at {b['kernel_ratio']:.2f} of the "
-              "yardstick; building every run through its scenario (validation, default "
-              "substeps from the plant's spectral radius, the reference's range check) adds "
-              f"{prep * 1e3:.1f} ms of wall time a run here, "
+              "yardstick; "
+              + ("computing every run's default substeps from its plant (its spectral radius) "
+                 "and writing the parameter columns adds " if b["column_path"] else
+                 "building every run through its scenario (validation, default substeps from "
+                 "the plant's spectral radius, the reference's range check) adds ")
+              + f"{prep * 1e3:.1f} ms of wall time a run here, "
               f"{100 * prep * b['runs'] / b['t_sweep']:.0f} % of the sweep. The kernel is "
               "the generic one of every plant, model, controller and fault (type dispatch in "
               "each right-hand side evaluation, parameters read "

@@ -75,6 +75,9 @@ CASES = {
     "pendulum-psmc-model": ("pendulum-tracking", 0.5, {"controller": "psmc"},
                             {"model.m": ("normal", 1.3, 0.1),
                              "controller.KI": ("choice", [0.0, 1000.0, 5000.0])}),
+    "pendulum-epsmc-length": ("pendulum-tracking", 0.5, {},
+                              {"plant.l": ("uniform", 0.3, 0.7),
+                               "controller.Gamma": ("uniform", 10.0, 30.0)}),
     "maglev-epsmc-q0": ("maglev-regulation", 0.4, {},
                         {"simulation.q0": ("uniform", 0.011, 0.013),
                          "controller.KD": ("uniform", 300.0, 500.0)}),
@@ -120,9 +123,9 @@ def test_batch_rows_equal_scalar_simulate(name):
 
 
 def test_which_keys_take_the_column_path():
-    expect = {"pma-epsmc-mass-dist": False, "pma-step-smc-gains": True,
-              "pendulum-psmc-model": True, "maglev-epsmc-q0": False, "msd-smcbl-ref": False,
-              "msd-pid-faults": False}
+    expect = {"pma-epsmc-mass-dist": True, "pma-step-smc-gains": True,
+              "pendulum-psmc-model": True, "pendulum-epsmc-length": True,
+              "maglev-epsmc-q0": False, "msd-smcbl-ref": False, "msd-pid-faults": False}
     for name, fast in expect.items():
         sc, vary = _case(name)
         plan = make_spec(sc, vary, samples=2).get_plan()
@@ -167,17 +170,25 @@ def test_column_path_equals_scenario_path_and_scalar():
     assert _rel(bad["rmse"], fast["rmse"]) > 1e-3
 
 
+@pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
 def test_substeps_follow_the_plant_per_run():
-    """Without [simulation] substeps every run gets the plant's own default substeps."""
+    """Without [simulation] substeps every run gets the plant's own default substeps, on
+    both paths; a column path that kept the scenario's substeps would not be exact."""
     sc = _short("pma-tracking", 0.1)
-    vary = {"plant.mass": ("grid", [8.0, 12.0])}
+    vary = {"plant.mass": ("grid", [3.0, 8.0, 12.0])}
     spec = make_spec(sc, vary)
-    assert not spec.get_plan().fast
-    nsub = [scenario_with(sc, {"plant.mass": m}).run().substeps for m in (8.0, 12.0)]
-    assert nsub[0] != nsub[1]
-    (g,) = spec.get_plan().groups(spec.values(0, 2), 2)
-    assert g.vectors["nsub"][:, 0].tolist() == nsub
-    _check_rows_against_scalar(sc, run_chunk(spec, 0, 2), ["plant.mass"])
+    plan = spec.get_plan()
+    assert plan.fast and plan.substep_keys == ("plant.mass",)
+    nsub = [scenario_with(sc, {"plant.mass": m}).run().substeps for m in (3.0, 8.0, 12.0)]
+    assert len(set(nsub)) == 3
+    for p in (plan, dataclasses.replace(plan, columns=None)):
+        (g,) = p.groups(spec.values(0, 3), 3)
+        assert g.vectors["nsub"][:, 0].tolist() == nsub
+    df = run_chunk(spec, 0, 3)
+    _check_rows_against_scalar(sc, df, ["plant.mass"])
+    spec.plan = dataclasses.replace(plan, substep_keys=())
+    bad = run_chunk(spec, 0, 3)
+    assert _rel(bad["rmse"], df["rmse"]) > 0.0
 
 
 def test_recorded_trajectories_equal_scalar():

@@ -10,9 +10,11 @@ The *column path* is the fast way for keys that only copy their value into param
 vectors: probing the scenario at several values of each key shows which vector entries a
 key writes (``plant.mass`` -> the plant's mass and, when ``[model]`` does not set it, the
 model's mass).  It is used only when every varied key is such a copy, at every probe, and
-changes nothing else (no reference, noise, substeps or kernel shape); keys that the
-default substeps depend on (``plant.*``, ``simulation.q0``, ``simulation.qdot0``) qualify
-only when ``[simulation] substeps`` is set.  The tests hold both paths equal.
+changes nothing else (no reference, noise or kernel shape).  Without ``[simulation]
+substeps`` a run takes its plant's own default substeps: for ``plant.*`` keys the column
+path computes them per run from the plant (``plant.suggest_substeps``, what ``prepare``
+does), after checking at every probe that the scenario gives the same; ``simulation.q0``
+and ``simulation.qdot0`` then take the scenario path.  The tests hold both paths equal.
 """
 
 from __future__ import annotations
@@ -31,6 +33,22 @@ __all__ = ["scenario_with", "Plan", "make_plan", "WarningTally", "collect_warnin
 
 # tables whose keys the default substeps (plant.suggest_substeps(T, q0, qdot0)) depend on
 _SUBSTEP_KEYS = ("plant.", "simulation.q0", "simulation.qdot0")
+
+
+def _offset(row, name: str) -> int:
+    """Position of vector ``name`` in the flattened row."""
+    start = 0
+    for k in VECTORS:
+        if k == name:
+            return start
+        start += len(row.vectors[k])
+    raise KeyError(name)
+
+
+def _default_substeps(run, plant_values: dict) -> int:
+    """The substeps ``prepare`` gives a run whose plant differs by ``plant_values``: those of
+    the plant itself (checked against the scenario at the probe values, see _probe)."""
+    return run.plant.replace(**plant_values).suggest_substeps(run.T, run.q0, run.qdot0)
 
 
 def _plain(v):
@@ -105,6 +123,9 @@ class Plan:
     base_group_row: object
     reason: str = ""
     per_run_bytes: int = 0
+    # plant keys whose runs take the plant's own default substeps (no [simulation] substeps)
+    substep_keys: tuple[str, ...] = ()
+    base_run: object = None
 
     @property
     def fast(self) -> bool:
@@ -135,6 +156,16 @@ class Plan:
             col = np.asarray(values[key], dtype=np.float64)
             flat[:, cols] = col[:, None]
         base = self.base_group_row
+        if self.substep_keys:
+            at = _offset(base, "nsub")
+            seen: dict[tuple, int] = {}
+            for i in range(n):
+                pv = tuple(_plain(values[k][i]) for k in self.substep_keys)
+                if pv not in seen:
+                    fields = {k.split(".", 1)[1]: v for k, v in
+                              zip(self.substep_keys, pv, strict=True)}
+                    seen[pv] = _default_substeps(self.base_run, fields)
+                flat[i, at] = seen[pv]
         vectors = {}
         start = 0
         for k in VECTORS:
@@ -149,13 +180,17 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
 
 
-def _probe(scenario, key, values, base, cache) -> tuple[np.ndarray | None, str, int]:
+def _probe(scenario, key, values, base, cache) -> tuple[np.ndarray | None, str, int, bool]:
     """(flat positions the key copies its value into, or None; why not; per-run bytes of
-    the large arrays it changes)."""
+    the large arrays it changes; whether its runs take the plant's default substeps)."""
+    why = ""
+    own_substeps = False
     if "substeps" not in scenario.simulation and key.startswith(_SUBSTEP_KEYS):
-        why = f"{key} changes the default substeps"
-    else:
-        why = ""
+        if key.startswith("plant.") and key.count(".") == 1:
+            own_substeps = True  # checked at every probe below
+        else:
+            why = f"{key} changes the default substeps"
+    nsub_at = _offset(base, "nsub")
     nbytes = 0
     base_flat = base.flat()
     cols: set[int] = set()
@@ -163,7 +198,7 @@ def _probe(scenario, key, values, base, cache) -> tuple[np.ndarray | None, str, 
     for v in values:
         row = row_of(scenario_with(scenario, {key: v}).run(), cache)
         if row.shape != base.shape:
-            return None, f"{key} changes the kernel's shape (types, T, N or velocity)", 0
+            return None, f"{key} changes the kernel's shape (types, T, N or velocity)", 0, False
         if not _same(row.ref, base.ref):
             nbytes = max(nbytes, row.ref.nbytes)
             why = why or f"{key} changes the reference"
@@ -174,15 +209,21 @@ def _probe(scenario, key, values, base, cache) -> tuple[np.ndarray | None, str, 
         if isinstance(val, bool) or not isinstance(val, int | float):
             why = why or f"{key} is not a number"
         flat = row.flat()
+        if own_substeps and not why:
+            base_run = scenario.run()
+            if flat[nsub_at] != _default_substeps(base_run, {key.split(".", 1)[1]: val}):
+                why = f"{key}: the run's substeps are not the plant's own default"
+            flat = flat.copy()
+            flat[nsub_at] = base_flat[nsub_at]  # computed per run, not copied
         cols.update(np.flatnonzero(~((flat == base_flat)
                                      | (np.isnan(flat) & np.isnan(base_flat)))).tolist())
         flats.append((flat, val))
     if why:
-        return None, why, nbytes
+        return None, why, nbytes, False
     idx = np.array(sorted(cols), dtype=np.int64)
     if not idx.size or not all(np.all(f[idx] == float(v)) for f, v in flats):
-        return None, f"{key} does not only copy its value into parameter vectors", 0
-    return idx, "", 0
+        return None, f"{key} does not only copy its value into parameter vectors", 0, False
+    return idx, "", 0, own_substeps
 
 
 def make_plan(scenario: Scenario, probes: dict[str, list]) -> Plan:
@@ -192,18 +233,22 @@ def make_plan(scenario: Scenario, probes: dict[str, list]) -> Plan:
     cache = ArrayCache()
     base = row_of(scenario.run(), cache)
     columns: dict[str, np.ndarray] = {}
+    substep_keys = []
     reason = ""
     per_run = 0
     for key in keys:
-        idx, why, nbytes = _probe(scenario, key, probes[key], base, cache)
+        idx, why, nbytes, own = _probe(scenario, key, probes[key], base, cache)
         per_run += nbytes
         if idx is None:
             reason = reason or why
         else:
             columns[key] = idx
+            if own:
+                substep_keys.append(key)
     taken = [c for idx in columns.values() for c in idx.tolist()]
     if not reason and len(taken) != len(set(taken)):
         reason = "two varied keys write the same parameter"
     return Plan(scenario=scenario, keys=keys, columns=None if reason else columns,
                 base_flat=base.flat(), base_group_row=base, reason=reason,
-                per_run_bytes=per_run)
+                per_run_bytes=per_run, substep_keys=tuple(substep_keys),
+                base_run=scenario.run())
