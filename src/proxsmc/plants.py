@@ -107,9 +107,7 @@ class Plant(metaclass=Checked):
                 jv = (self._accel_mode(p, q, v + dv, u, mode) - a0) / dv
                 if not (math.isfinite(jq) and math.isfinite(jv)):
                     continue  # singular state (maglev at q = 0): no finite Jacobian
-                ev = np.linalg.eigvals(np.array([[0.0, 1.0], [jq, jv]]))
-                if np.all(np.isfinite(ev)):
-                    rho = max(rho, float(np.max(np.abs(ev))))
+                rho = max(rho, _radius_2x2(jq, jv))
         return rho
 
     def _accel_mode(self, p, q, v, u, mode):
@@ -133,6 +131,15 @@ class Plant(metaclass=Checked):
         if np.any(q < lo) or np.any(q > hi):
             return lo, hi
         return None
+
+
+def _radius_2x2(jq: float, jv: float) -> float:
+    """Spectral radius of [[0, 1], [jq, jv]]: the roots of l^2 - jv l - jq = 0."""
+    disc = jv * jv + 4.0 * jq
+    if disc >= 0.0:
+        r = math.sqrt(disc)
+        return 0.5 * max(abs(jv + r), abs(jv - r))
+    return math.sqrt(-jq)  # complex pair: |l|^2 = l l* = -jq
 
 
 # ---------------------------------------------------------------------------------------

@@ -146,6 +146,7 @@ class Run:
         return np.arange(self.N + 1) * self.T
 
     def ref_array(self) -> np.ndarray:
+        """(3, N+1): qd, qd', qd'' on the sample grid (not kept: a sweep holds many runs)."""
         qd, qdd, qddd = self.reference.evaluate(self.times())
         return np.ascontiguousarray(np.stack([qd, qdd, qddd]), dtype=np.float64)
 

@@ -196,7 +196,7 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
         if has_noise:
             qm += noise[0, k]
             vm += noise[1, k]
-        if mask & (1 << F_QUANT) and fp[FP_QUANT_STEP] > 0.0:
+        if mask & (1 << F_QUANT) and fp[FP_QUANT_STEP] > 0.0 and math.isfinite(qm):
             qm = fp[FP_QUANT_STEP] * math.floor(qm / fp[FP_QUANT_STEP] + 0.5)
         if mask & (1 << F_STUCK):
             if math.isnan(stuck_q):
