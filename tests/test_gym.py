@@ -174,3 +174,17 @@ def test_bad_arguments_are_refused():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="finite"):
         env.step(np.array([np.nan]))
+
+
+def test_example_psmc_policy_gets_the_metrics_of_simulate():
+    """docs/examples/gym_psmc_policy.py: a PSMC policy through the env reproduces
+    simulate's trajectory and, through the simulator's metric code, its metrics (exit 0)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "examples" / "gym_psmc_policy.py"
+    spec = importlib.util.spec_from_file_location("gym_psmc_policy", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--duration", "0.5"]) == 0
+    assert mod.main(["--env", "proxsmc/PendulumTracking-v0", "--duration", "0.5"]) == 0

@@ -275,3 +275,18 @@ def test_user_plant_subclass_simulates_correctly():
     rep = radau_replay(plant, r)
     for i, name in enumerate(("q", "qdot")):
         assert np.max(np.abs(rep[:, i] - r[name])) <= 1e-8 * np.ptp(r[name])
+
+
+@pytest.mark.parametrize("name", ["pma-tracking", "pma-step", "maglev-regulation"])
+def test_metrics_of_a_recorded_trajectory_equal_the_loops(name):
+    """metrics_of (the Gym example's path) accumulates exactly what the loop does."""
+    from proxsmc import load_scenario
+    from proxsmc.simulate import metrics_of
+
+    sc = load_scenario(name).with_values({"simulation.duration": 1.0})
+    r = simulate(sc)
+    m = metrics_of(sc.run(), r.data)
+    for key, value in r.metrics.items():
+        assert m[key] == value or (math.isnan(m[key]) and math.isnan(value)), key
+    broken = dict(r.data, u=r.data["u"] * (1 + 1e-9))
+    assert metrics_of(sc.run(), broken)["tv_u_per_s"] != r.metrics["tv_u_per_s"]

@@ -22,11 +22,12 @@ from .controllers import Controller
 from .disturbances import Disturbance, NoDisturbance, Sensor
 from .faults import Faults
 from .laws import engine as E
+from .laws.controllers import SIGNALS
 from .params import ParameterError, finite_number
 from .plants import Plant
 from .references import Reference
 
-__all__ = ["simulate", "SimulationResult", "Run", "prepare", "atomic_write"]
+__all__ = ["simulate", "SimulationResult", "Run", "prepare", "atomic_write", "metrics_of"]
 
 
 def atomic_write(path, write) -> None:
@@ -272,6 +273,26 @@ def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:
        run.q0, run.qdot0, run.T, run.N, run.substeps, vel, a["noise"], run.plant.u_min,
        run.plant.u_max, a["met_par"], a["fp"], a["pp_load"], traj, met)
     return traj, met
+
+
+def metrics_of(run: Run, data: dict[str, np.ndarray]) -> dict[str, float]:
+    """The metrics of a trajectory recorded elsewhere (a Gym rollout, a measured run) for
+    ``run``'s reference and limits: ``data`` holds ``q``, ``qd``, ``u`` and the controller
+    signals (:data:`proxsmc.SIGNALS`; missing ones count as NaN), k = 0..N."""
+    n = len(data["q"])
+    sig = np.full((n, len(SIGNALS)), np.nan)
+    for i, name in enumerate(SIGNALS):
+        if name in data:
+            sig[:, i] = data[name]
+    for name in ("b_clamped", "invalid"):
+        if name not in data:
+            sig[:, SIGNALS.index(name)] = 0.0
+    met = np.empty(E.N_MET)
+    f = np.ascontiguousarray
+    E.trajectory_metrics(f(data["q"], dtype=float), f(data["qd"], dtype=float),
+                         f(data["u"], dtype=float), sig, run.T, run.plant.u_min,
+                         run.plant.u_max, run.metric_params(), met)
+    return {name: float(met[i]) for i, name in enumerate(E.METRICS)}
 
 
 def result_from(run: Run, traj: np.ndarray, met: np.ndarray) -> SimulationResult:

@@ -155,6 +155,18 @@ def metrics_finish(acc, N, T, met_par, fails, diverged, met):
 
 
 @jit
+def trajectory_metrics(q, qd, u, sig, T, u_min, u_max, met_par, met):
+    """The metrics of a recorded run (arrays over k = 0..N, ``sig`` of shape (N+1, N_SIG)),
+    accumulated exactly as :func:`run_one` does (no integrator failures, not diverged)."""
+    acc = np.empty(N_ACC)
+    metrics_start(acc)
+    N = q.shape[0] - 1
+    for k in range(N + 1):
+        metrics_add(acc, k, q[k], qd[k], u[k], sig[k], u_min, u_max, T, met_par)
+    metrics_finish(acc, N, T, met_par, 0, 0.0, met)
+
+
+@jit
 def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mode, noise,
             u_min, u_max, met_par, fp, pp_load, traj, met):
     """Simulate k = 0..N; write the trajectory (if traj has N+1 rows) and the metrics.
