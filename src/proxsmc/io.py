@@ -20,9 +20,7 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 import re
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +30,7 @@ import numpy as np
 
 from .params import ParameterError, suggest
 from .scenario import to_toml
-from .simulate import SimulationResult
+from .simulate import SimulationResult, atomic_write
 
 __all__ = ["FORMATS", "SUFFIXES", "DataFormatError", "MeasuredTrajectory", "write_trajectory",
            "write_csv", "write_npz", "write_mat", "write_json", "load_measured",
@@ -44,25 +42,8 @@ class DataFormatError(ParameterError):
 
 
 def atomic_write_bytes(path, write: Callable[[BinaryIO], None]) -> None:
-    """Binary twin of :func:`proxsmc.simulate.atomic_write`: ``write(fh)`` then rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file usual permissions
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
+    """Binary :func:`proxsmc.simulate.atomic_write`: ``write(fh)`` then rename."""
+    atomic_write(path, write, binary=True)
 
 
 # -- writers ------------------------------------------------------------------------------

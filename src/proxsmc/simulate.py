@@ -30,8 +30,10 @@ from .references import Reference
 __all__ = ["simulate", "SimulationResult", "Run", "prepare", "atomic_write", "metrics_of"]
 
 
-def atomic_write(path, write) -> None:
-    """Write a file atomically: ``write(fileobj)`` into a temporary file, then rename."""
+def atomic_write(path, write, binary: bool = False) -> None:
+    """Write a file atomically: ``write(fileobj)`` into a temporary file in the same folder,
+    then rename it over ``path`` (a crash or Ctrl-C leaves the old file or none, never half
+    a file). ``binary`` opens the temporary file in binary mode."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -39,7 +41,7 @@ def atomic_write(path, write) -> None:
     os.umask(mask)
     os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes 0600 files; give the usual permissions
     try:
-        with os.fdopen(fd, "w", newline="") as fh:
+        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")) as fh:
             write(fh)
         os.replace(tmp, path)
     except BaseException:
