@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 HELP = "run the paper's experiments in simulation and write a report (html, md, csv, png)"
 DESCRIPTION = """\
@@ -40,29 +39,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _out_dir(path: str) -> Path:
-    import os
-
-    from . import UserError
-
-    out = Path(path)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise UserError(f"--out: '{path}' exists and is not a folder") from None
-    except OSError as exc:
-        raise UserError(f"--out: cannot create '{path}': {exc.strerror}") from None
-    if not out.is_dir():
-        raise UserError(f"--out: '{path}' is not a folder")
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise UserError(f"--out: '{path}' is not writable")
-    return out
-
-
 def run(args) -> int:
     from . import UserError
+    from .simulate import output_dir
 
-    out = _out_dir(args.out)
+    out = output_dir(args.out)
     t0 = time.perf_counter()
 
     def progress(line):
