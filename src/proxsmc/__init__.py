@@ -22,6 +22,7 @@ from .plants import PLANTS, PMA, CallablePlant, MagLev, MassSpringDamper, Pendul
 from .references import REFERENCES, Constant, MinJerk, Multisine, Reference, Samples, Sine, Step
 from .scenario import Scenario, example_names, load_scenario
 from .simulate import SimulationResult, simulate
+from .tuning import suggest_gains, tune
 
 __version__ = "0.1.0"
 
@@ -32,5 +33,5 @@ __all__ = [
     "REFERENCES", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",
     "CallableDisturbance", "Sensor", "Scenario", "load_scenario", "example_names", "simulate",
     "SimulationResult", "sweep", "ParameterError", "ScenarioError", "RangeWarning", "SIGNALS",
-    "COLUMNS", "METRICS",
+    "COLUMNS", "METRICS", "tune", "suggest_gains",
 ]

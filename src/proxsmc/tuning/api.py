@@ -1,0 +1,360 @@
+"""``proxsmc.tune``: robust multi-objective gain tuning over an uncertain set."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..batch.distributions import parse_distribution
+from ..batch.plan import scenario_with
+from ..laws.engine import METRICS
+from ..params import ParameterError
+from ..scenario import Scenario, load_scenario
+from .evaluate import Evaluator
+from .guidelines import Suggestion, suggest_gains
+from .objectives import Target, check_constraints, parse_constraint, parse_objective
+from .space import Space, make_space
+from .study import complete_trials, feasible, open_study, optimize
+
+__all__ = ["tune", "TuneResult", "scenario_labels", "BIG"]
+
+BIG = 1e300  # what the sampler sees for an infinite or undefined objective
+
+
+def scenario_labels(scenarios) -> dict[str, Scenario]:
+    """``{label: Scenario}`` from one scenario, a list of them or a dict of labels."""
+    if isinstance(scenarios, dict) and not all(isinstance(v, dict) for v in scenarios.values()):
+        items = list(scenarios.items())
+    else:
+        if isinstance(scenarios, str | Path | Scenario | dict):
+            scenarios = [scenarios]
+        items = []
+        for s in scenarios:
+            sc = load_scenario(s)
+            items.append((Path(sc.source).stem if sc.source != "<dict>" else "scenario", sc))
+    out: dict[str, Scenario] = {}
+    for i, (label, s) in enumerate(items, start=1):
+        label = str(label) if str(label) not in out else f"{label}-{i}"
+        out[label] = load_scenario(s)
+    if not out:
+        raise ParameterError("tune: give at least one scenario")
+    return out
+
+
+def _value_at(sc: Scenario, key: str):
+    node: Any = sc.resolved()
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return math.nan
+        node = node[part]
+    return node
+
+
+@dataclass
+class Point:
+    """A candidate and what the study's targets say about it."""
+
+    params: dict[str, float]
+    objectives: list[float]
+    constraints: dict[str, float]
+    violations: list[float]
+    trial: int | None = None
+
+    @property
+    def feasible(self) -> bool:
+        return all(v <= 0.0 for v in self.violations)
+
+    def to_dict(self, objectives: list[Target]) -> dict:
+        return {"trial": self.trial, "params": self.params, "feasible": self.feasible,
+                "objectives": {t.label: v for t, v in zip(objectives, self.objectives,
+                                                          strict=True)},
+                "constraints": self.constraints}
+
+
+@dataclass
+class TuneResult:
+    """What :func:`tune` found.
+
+    ``study`` is the Optuna study; ``trials`` a DataFrame (one row per finished trial: its
+    values, objectives, constraints, pooled mean and max of every metric, ``feasible``,
+    ``pareto``); ``pareto`` the feasible non-dominated trials; ``chosen`` the chosen point
+    (None when no trial is feasible); ``tuned`` the first scenario with the chosen values
+    (``tuned_scenarios`` every scenario); ``start`` and ``original`` the guideline's starting
+    point and the scenario's own values, evaluated the same way."""
+
+    study: Any
+    trials: Any
+    pareto: Any
+    chosen: Point | None
+    tuned: Scenario | None
+    tuned_scenarios: dict[str, Scenario]
+    start: Point
+    original: Point
+    objectives: list[Target]
+    constraints: list[Target]
+    space: Space
+    suggestion: Suggestion | None
+    evaluator: Evaluator
+    config: dict
+    elapsed: float
+    new_trials: int = 0
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def feasible(self) -> bool:
+        return self.chosen is not None
+
+    def runs(self, params: dict | None = None) -> dict:
+        """Per-run metrics ``{scenario: DataFrame}`` at ``params`` (default: the chosen)."""
+        if params is None:
+            if self.chosen is None:
+                raise ParameterError("tune: no feasible trial, nothing was chosen")
+            params = self.chosen.params
+        return self.evaluator({**self.space.held, **params})
+
+    def summary(self) -> dict:
+        objs = self.objectives
+        done = len(self.trials)
+        return {
+            "config": self.config, "trials": done,
+            "feasible_trials": int(self.trials["feasible"].sum()) if done else 0,
+            "seconds": self.elapsed, "new_trials": self.new_trials,
+            "seconds_per_new_trial": self.elapsed / self.new_trials if self.new_trials
+            else None,
+            "chosen": self.chosen.to_dict(objs) if self.chosen else None,
+            "start": self.start.to_dict(objs), "original": self.original.to_dict(objs),
+            "pareto": [{"trial": int(r["trial"]),
+                        "params": {k: float(r[k]) for k in self.space.keys},
+                        "objectives": {t.label: float(r[t.label]) for t in objs}}
+                       for _, r in self.pareto.iterrows()],
+            "guideline": self.suggestion.to_dict() if self.suggestion else None,
+            "warnings": self.warnings,
+        }
+
+
+def _targets(objectives, constraints, labels):
+    if isinstance(objectives, str):
+        objectives = [objectives]
+    if isinstance(constraints, str):
+        constraints = [constraints]
+    objs = [o if isinstance(o, Target) else parse_objective(o, labels) for o in objectives]
+    if not objs:
+        raise ParameterError("tune: give at least one objective, e.g. rmse:q95")
+    cons = [c if isinstance(c, Target) else parse_constraint(c, labels) for c in constraints]
+    check_constraints(cons)
+    seen = [t.label for t in objs]
+    if len(set(seen)) != len(seen):
+        raise ParameterError(f"tune: an objective is given twice ({', '.join(seen)})")
+    return objs, cons
+
+
+def _point(tables, objs, cons, params, trial=None) -> Point:
+    cv = {c.text: c.value(tables) for c in cons}
+    return Point(params=dict(params), objectives=[t.value(tables) for t in objs],
+                 constraints=cv, violations=[c.violation(cv[c.text]) for c in cons],
+                 trial=trial)
+
+
+def _check_defined(tables, objs, cons) -> None:
+    for t in objs + cons:
+        if math.isnan(t.value(tables)):
+            where = f"scenario {t.scenario}" if t.scenario else "any scenario"
+            raise ParameterError(f"tune: {t.label} is undefined (NaN) on every run of {where}"
+                                 f" (e.g. overshoot of a sine reference); choose another "
+                                 f"metric or add a scenario where it applies")
+
+
+def _pooled(tables) -> dict[str, float]:
+    import numpy as np
+
+    out = {}
+    for m in METRICS:
+        x = np.concatenate([df[m].to_numpy(dtype=np.float64) for df in tables.values()])
+        x = x[~np.isnan(x)]
+        out[f"{m}:mean"] = float(x.mean()) if x.size else math.nan
+        out[f"{m}:max"] = float(x.max()) if x.size else math.nan
+    return out
+
+
+def tune(scenario, params: dict | None = None, vary: dict | None = None,
+         objectives=("rmse:mean",), constraints=(), trials: int = 100, seed: int = 0,
+         samples: int = 1, *, storage=None, sampler: str = "tpe", default_params: bool = True,
+         pick: str | None = None, progress=False) -> TuneResult:
+    """Tune a scenario's gains against objectives and constraints over an uncertain set.
+
+    Parameters
+    ----------
+    scenario : str, Path, Scenario, list or dict
+        The scenario (a file, a shipped example's name, a loaded one) or several (a list,
+        or ``{label: scenario}``); every scenario is run with the same tuned values.
+    params : dict, optional
+        Dotted key -> search range, in the sweep's syntax (``"log-uniform:1e3:1e6"`` or
+        ``("uniform", 1, 10)``); adds to or overrides the guideline's ranges of the
+        controller's gains (:func:`proxsmc.tuning.suggest_gains`).
+    vary : dict, optional
+        The uncertain set, as for :func:`proxsmc.sweep` (``{"plant.mass": ("uniform", 10,
+        11)}``); drawn once under ``seed``: every trial runs on the same draws.
+    objectives : list of str
+        ``METRIC:STAT[@SCENARIO]`` to minimize, e.g. ``["rmse:q95", "tv_u_per_s:mean"]``.
+    constraints : list of str
+        ``METRIC:STAT[@SCENARIO]<=VALUE`` (or ``>=``), e.g. ``"saturated_fraction:max<=0"``.
+    trials : int
+        Finished trials the study should hold (a stored study continues up to this many).
+    seed : int
+        Seed of the uncertain set and of the sampler: the same seed, the same trials.
+    samples : int
+        Draws of the uncertain set (runs per scenario and trial).
+    storage : path, optional
+        SQLite file of the study (resumable); None keeps it in memory.
+    sampler : {"tpe", "nsga2", "random"}
+        Optuna's multi-objective TPE (default), NSGA-II, or random search.
+    default_params : bool
+        False: tune only the keys of ``params``.
+    pick : str, optional
+        The chosen point: ``objective:K`` (best K-th objective among the feasible trials,
+        default ``objective:1``) or ``trial:N``.
+    progress : bool or callable
+        True: a progress line on stderr; a callable gets ``(done, feasible, best)``.
+
+    Returns
+    -------
+    TuneResult
+    """
+    from .study import ProgressLine
+
+    t0 = time.perf_counter()
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise ParameterError(f"trials must be an integer >= 1, got {trials!r}")
+    scenarios = scenario_labels(scenario)
+    first = next(iter(scenarios.values()))
+    suggestion = suggest_gains(first) if default_params else None
+    space = make_space(suggestion, params, defaults=default_params)
+    for sc in scenarios.values():
+        space.validate(sc)
+    vary = {k: parse_distribution(d, k) for k, d in (vary or {}).items()}
+    both = sorted(set(vary) & set(space.keys))
+    if both:
+        raise ParameterError(f"tune: {', '.join(both)} is both tuned (--param) and uncertain "
+                             "(--vary)")
+    objs, cons = _targets(objectives, constraints, list(scenarios))
+    evaluator = Evaluator(scenarios, vary, samples=samples, seed=seed)
+    start_params = space.clip({**(suggestion.start if suggestion else {}),
+                               **{k: _mid(d) for k, d in space.dists.items()
+                                  if not suggestion or k not in suggestion.start}})
+    start_tables = evaluator({**space.held, **start_params})
+    _check_defined(start_tables, objs, cons)
+    start = _point(start_tables, objs, cons, start_params)
+    orig_params = {k: _value_at(first, k) for k in space.keys}
+    original = _point(evaluator(dict(orig_params)), objs, cons, orig_params)
+    config = {"scenarios": {lab: _digest(sc) for lab, sc in scenarios.items()},
+              **space.to_json(), "vary": {k: d.to_json() for k, d in vary.items()},
+              "samples": samples, "seed": seed, "objectives": [t.label for t in objs],
+              "constraints": [c.text for c in cons], "sampler": sampler}
+    study, _ = open_study(storage, config, len(objs), sampler, seed)
+    before = len(complete_trials(study))
+
+    def objective(trial):
+        values = space.sample(trial)
+        tables = evaluator(values)
+        p = _point(tables, objs, cons, {k: values[k] for k in space.keys})
+        trial.set_user_attr("objectives", p.objectives)
+        trial.set_user_attr("constraints", p.constraints)
+        trial.set_user_attr("violations", p.violations)
+        trial.set_user_attr("metrics", _pooled(tables))
+        for c, v in zip(cons, p.violations, strict=True):
+            trial.set_constraint(c.text, min(v, BIG))
+        return [BIG if math.isnan(v) else min(v, BIG) for v in p.objectives]
+
+    report = progress if callable(progress) else (
+        ProgressLine(trials, before, objs[0].label) if progress else None)
+    optimize(study, objective, trials, progress=report, enqueue=[start_params])
+    result = _result(study, space, objs, cons, scenarios, suggestion, evaluator, config,
+                     start, original, pick, time.perf_counter() - t0,
+                     len(complete_trials(study)) - before)
+    evaluator.emit_warnings()
+    return result
+
+
+def _mid(d):
+    if d.kind == "uniform":
+        return 0.5 * (d.args[0] + d.args[1])
+    if d.kind == "log-uniform":
+        return math.sqrt(d.args[0] * d.args[1])
+    return d.values[0]
+
+
+def _digest(sc: Scenario) -> str:
+    import hashlib
+
+    return hashlib.sha256(sc.to_toml().encode()).hexdigest()
+
+
+def _trials_frame(study, space, objs, cons):
+    import pandas as pd
+
+    rows = []
+    pareto = {t.number for t in study.best_trials}
+    for t in complete_trials(study):
+        row = {"trial": t.number, **{k: t.params[k] for k in space.keys}}
+        row.update({o.label: v for o, v in zip(objs, t.user_attrs["objectives"], strict=True)})
+        for c in cons:
+            row.setdefault(c.label, t.user_attrs["constraints"][c.text])
+        for k, v in t.user_attrs["metrics"].items():
+            row.setdefault(k, v)
+        row["feasible"] = feasible(t)
+        row["pareto"] = t.number in pareto and feasible(t)
+        row["duration_s"] = t.duration.total_seconds() if t.duration else math.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _choose(df, objs, pick: str | None):
+    pick = pick or "objective:1"
+    kind, _, arg = pick.partition(":")
+    try:
+        n = int(arg)
+    except ValueError:
+        n = None
+    if kind == "trial" and n is not None:
+        hit = df[df["trial"] == n]
+        if hit.empty:
+            raise ParameterError(f"pick: the study has no finished trial {n}")
+        if not bool(hit["feasible"].iat[0]):
+            raise ParameterError(f"pick: trial {n} violates the constraints")
+        return hit.iloc[0]
+    if kind == "objective" and n is not None and 1 <= n <= len(objs):
+        ok = df[df["feasible"]]
+        if ok.empty:
+            return None
+        order = [objs[n - 1].label] + [o.label for o in objs if o is not objs[n - 1]]
+        return ok.sort_values(order + ["trial"], kind="stable").iloc[0]
+    raise ParameterError(f"pick: expected objective:K (K = 1..{len(objs)}) or trial:N, "
+                         f"got {pick!r}")
+
+
+def _result(study, space, objs, cons, scenarios, suggestion, evaluator, config, start,
+            original, pick, elapsed, new) -> TuneResult:
+    df = _trials_frame(study, space, objs, cons)
+    row = _choose(df, objs, pick) if len(df) else None
+    chosen = tuned = None
+    tuned_all = {}
+    if row is not None:
+        t = study.trials[int(row["trial"])]
+        chosen = Point(params={k: t.params[k] for k in space.keys},
+                       objectives=list(t.user_attrs["objectives"]),
+                       constraints=dict(t.user_attrs["constraints"]),
+                       violations=list(t.user_attrs["violations"]), trial=t.number)
+        values = {**space.held, **chosen.params}
+        tuned_all = {lab: scenario_with(sc, values) for lab, sc in scenarios.items()}
+        tuned = next(iter(tuned_all.values()))
+    pareto = df[df["pareto"]].sort_values(objs[0].label) if len(df) else df
+    warns = [f"{cat.__name__}: {msg} ({n}x)" for (cat, msg), n in evaluator.warned.items()]
+    return TuneResult(study=study, trials=df, pareto=pareto, chosen=chosen, tuned=tuned,
+                      tuned_scenarios=tuned_all, start=start, original=original,
+                      objectives=objs, constraints=cons, space=space, suggestion=suggestion,
+                      evaluator=evaluator, config=json.loads(json.dumps(config)),
+                      elapsed=elapsed, new_trials=new, warnings=warns)

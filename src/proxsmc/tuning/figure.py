@@ -1,0 +1,66 @@
+"""``pareto.png``: the trials in the plane of the first two objectives."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["plot_pareto"]
+
+
+def _log_ok(values) -> bool:
+    v = np.asarray([x for x in values if math.isfinite(x)])
+    return bool(v.size) and bool(np.all(v > 0)) and v.max() / v.min() > 20.0
+
+
+def plot_pareto(result, path, title: str | None = None):
+    """Feasible and infeasible trials, the Pareto front, and the chosen point, the starting
+    point and the scenario's original values marked.  With one objective: the objective
+    against the trial number."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    df, objs = result.trials, result.objectives
+    fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=100)
+    ok = df["feasible"].to_numpy(bool) if len(df) else np.zeros(0, bool)
+    two = len(objs) >= 2
+    xs = df[objs[0].label].to_numpy(float) if two else df["trial"].to_numpy(float)
+    ys = df[objs[1].label if two else objs[0].label].to_numpy(float)
+    ax.scatter(xs[~ok], ys[~ok], s=12, c="0.75", label="trial, infeasible")
+    ax.scatter(xs[ok], ys[ok], s=14, c="tab:blue", alpha=0.6, label="trial, feasible")
+    if two and len(result.pareto):
+        p = result.pareto.sort_values(objs[0].label)
+        ax.plot(p[objs[0].label], p[objs[1].label], "-o", c="tab:orange", ms=4,
+                label="Pareto front")
+
+    def mark(point, style, label):
+        if point is None:
+            return
+        x = point.objectives[0] if two else (point.trial if point.trial is not None else -1)
+        y = point.objectives[1] if two else point.objectives[0]
+        if math.isfinite(x) and math.isfinite(y):
+            ax.plot([x], [y], style, ms=11, mec="k", label=label)
+
+    mark(result.original, "ks", "scenario's own values")
+    mark(result.start, "g^", "starting point (guideline)")
+    mark(result.chosen, "r*", f"chosen (trial {result.chosen.trial})" if result.chosen else "")
+    allx = list(xs) + ([result.original.objectives[0], result.start.objectives[0]] if two else [])
+    ally = list(ys) + ([result.original.objectives[1], result.start.objectives[1]] if two
+                       else [result.original.objectives[0], result.start.objectives[0]])
+    if two and _log_ok(allx):
+        ax.set_xscale("log")
+    if _log_ok(ally):
+        ax.set_yscale("log")
+    ax.set_xlabel(objs[0].label if two else "trial")
+    ax.set_ylabel(objs[1].label if two else objs[0].label)
+    cons = ", ".join(c.text for c in result.constraints) or "none"
+    ax.set_title(title or f"{len(df)} trials; constraints: {cons}", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

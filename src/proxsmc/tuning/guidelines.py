@@ -1,0 +1,217 @@
+"""Theory-derived starting gains and search ranges for every controller type.
+
+Everything is computed from what a designer knows before tuning: the sample period
+``T``, the nominal model (its input gain ``b_hat`` and input limits) and the reference.
+The rules (sources in ``docs/tuning.md``):
+
+- coupling bandwidth ``w_c``: a tenth of the Nyquist frequency, ``w_c T = pi / 10``
+  (Astrom & Wittenmark, *Computer-Controlled Systems*: ``w_c h`` about 0.15-0.5);
+  searched over ``w_c T`` in ``[pi/50, pi/4]``;
+- extended PSMC: damping ratio 1, ``(K_D + H)^2 = 4 K_P`` (the error dynamics
+  ``e'' + (K_D + H) e' + K_P e = 0`` when the proxy slides on the reference);
+  Kikuuwe's PSMC and PID: a triple pole at ``-w_c`` (``K_D = 3 w_c``, ``K_P = 3 w_c^2``,
+  ``K_I = w_c^3``);
+- ``H`` (slope of the sliding surface, 1/s) twice the reference's RMS frequency
+  ``w_ref = sqrt(mean(qd'^2) / var(qd))`` (at least one cycle per run): the error decays
+  faster than the reference moves, far below ``w_c`` (overdamped slow recovery);
+  Kikuuwe's ``H`` is a time constant, ``1 / (2 w_ref)``;
+- ``Gamma`` (and Kikuuwe's ``F``): the acceleration the model can add at mid input,
+  ``|b_hat(q_op, 0)| (u_max - u_min) / 2`` at the reference's mean position ``q_op``;
+- PID gains (input units) are the acceleration gains divided by ``|b_hat(q_op, 0)|``;
+  the boundary layer ``phi = Gamma / w_c`` (the layer's linear gain at ``w_c``).
+
+A gain ``g(w_c)`` is searched log-uniformly over ``[g(w_c,lo) / 2, 2 g(w_c,hi)]``;
+``H``, ``Gamma``, ``F`` and ``phi`` over a factor 10 either side of their start (``H`` of
+the extended PSMC over ``[w_ref / 5, 10 w_ref]``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..batch.distributions import Distribution
+from ..params import ParameterError
+from ..scenario import load_scenario
+
+__all__ = ["Basis", "Suggestion", "suggest_gains", "RULES", "WC_START", "WC_RANGE"]
+
+WC_START = math.pi / 10.0  # w_c T at the start
+WC_RANGE = (math.pi / 50.0, math.pi / 4.0)  # w_c T searched
+
+
+@dataclass(frozen=True)
+class Basis:
+    """What the rules are computed from (SI units of the plant)."""
+
+    T: float  # sample period [s]
+    w_nyquist: float  # pi / T [rad/s]
+    w_c: float  # starting coupling bandwidth [rad/s]
+    w_lo: float  # searched bandwidths [rad/s]
+    w_hi: float
+    w_ref: float  # the reference's RMS frequency [rad/s]
+    q_op: float  # operating position: the reference's mean [q-unit]
+    b_op: float  # |b_hat(q_op, 0)| of the nominal model [q-unit/(s^2 u-unit)]
+    u_half: float  # (u_max - u_min) / 2 [u-unit]
+
+    @property
+    def accel(self) -> float:
+        """The acceleration the model can add at mid input [q-unit/s^2]."""
+        return self.b_op * self.u_half
+
+    def to_dict(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__} | {"accel": self.accel}
+
+
+@dataclass(frozen=True)
+class Suggestion:
+    """Starting values and search ranges of a controller's gains (dotted scenario keys)."""
+
+    controller: str
+    start: dict[str, float]
+    ranges: dict[str, Distribution]
+    rules: dict[str, str]
+    basis: Basis
+    held: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"controller": self.controller, "basis": self.basis.to_dict(),
+                "start": dict(self.start),
+                "ranges": {k: d.describe() for k, d in self.ranges.items()},
+                "rules": dict(self.rules), "held": dict(self.held)}
+
+    def to_text(self) -> str:
+        b = self.basis
+        lines = [f"controller {self.controller}: T = {b.T:g} s, Nyquist {b.w_nyquist:.4g} rad/s, "
+                 f"coupling bandwidth w_c = {b.w_c:.4g} rad/s (searched {b.w_lo:.4g}-"
+                 f"{b.w_hi:.4g}), reference w_ref = {b.w_ref:.4g} rad/s, |b_hat| = "
+                 f"{b.b_op:.4g} at q = {b.q_op:.4g}, acceleration at mid input {b.accel:.4g}",
+                 f"{'key':<20} {'start':>12}  {'search range':<36} rule"]
+        for k, v in self.start.items():
+            lines.append(f"{k:<20} {v:>12.5g}  {self.ranges[k].describe():<36} {self.rules[k]}")
+        for k, v in self.held.items():
+            lines.append(f"{k:<20} {v:>12.5g}  {'(held)':<36} not tuned unless --param names it")
+        return "\n".join(lines)
+
+
+def _w_ref(run) -> float:
+    ref = run.ref_array()
+    qd, qdd = ref[0], ref[1]
+    var = float(np.var(qd))
+    w = math.sqrt(float(np.mean(qdd ** 2)) / var) if var > 0 else 0.0
+    return max(w, 2.0 * math.pi / (run.N * run.T))
+
+
+def basis_of(scenario) -> Basis:
+    """The quantities the rules use, from a scenario (its model, T and reference)."""
+    sc = load_scenario(scenario)
+    run = sc.run()
+    T = float(run.T)
+    q_op = float(np.mean(run.ref_array()[0]))
+    _, b = run.model.fb(q_op, 0.0, 0.0)
+    b_op = abs(b)
+    if not (math.isfinite(b_op) and b_op > 0):
+        raise ParameterError(f"tune: the nominal model's input gain b_hat is {b!r} at the "
+                             f"reference's mean position q = {q_op:g}: no guideline; give every "
+                             "tuned range with --param")
+    u_half = 0.5 * (run.model.u_max - run.model.u_min)
+    if not math.isfinite(u_half):
+        raise ParameterError("tune: the nominal model's input limits are not finite: no "
+                             "guideline for Gamma; give its range with --param")
+    wn = math.pi / T
+    return Basis(T=T, w_nyquist=wn, w_c=WC_START / T, w_lo=WC_RANGE[0] / T,
+                 w_hi=WC_RANGE[1] / T, w_ref=_w_ref(run), q_op=q_op, b_op=b_op, u_half=u_half)
+
+
+# -- one rule per gain: (start, lo, hi, text) ------------------------------------------------
+def _band(g: Callable[[float], float], b: Basis, text: str):
+    """A coupling gain g(w_c): start g(w_c), range [g(w_lo) / 2, 2 g(w_hi)]."""
+    return g(b.w_c), 0.5 * g(b.w_lo), 2.0 * g(b.w_hi), text
+
+
+def _decade(start: float, text: str):
+    return start, start / 10.0, start * 10.0, text
+
+
+def _h_slope(b: Basis) -> float:
+    return min(2.0 * b.w_ref, b.w_c / 10.0)
+
+
+def _epsmc(b: Basis) -> dict:
+    h = _h_slope(b)
+    return {
+        "KP": _band(lambda w: w * w, b, "K_P = w_c^2 (coupling bandwidth pi/(10 T))"),
+        "KD": (2.0 * b.w_c - h, b.w_lo, 4.0 * b.w_hi,
+               "K_D = 2 sqrt(K_P) - H (damping ratio (K_D + H) / (2 sqrt(K_P)) = 1)"),
+        "H": (h, b.w_ref / 5.0, 10.0 * b.w_ref, "H = 2 w_ref (reference RMS frequency)"),
+        "Gamma": _decade(b.accel, "Gamma = |b_hat| (u_max - u_min) / 2 (model at mid input)"),
+    }
+
+
+def _psmc(b: Basis, force: bool) -> dict:
+    s = 1.0 / b.b_op if force else 1.0
+    unit = " / |b_hat|" if force else ""
+    return {
+        "KP": _band(lambda w: 3.0 * w * w * s, b, f"K_P = 3 w_c^2{unit} (triple pole at -w_c)"),
+        "KI": _band(lambda w: w ** 3 * s, b, f"K_I = w_c^3{unit} (triple pole at -w_c)"),
+        "KD": _band(lambda w: 3.0 * w * s, b, f"K_D = 3 w_c{unit} (triple pole at -w_c)"),
+        "H": _decade(1.0 / _h_slope(b), "H = 1 / (2 w_ref): time constant of the recovery"),
+        "F": _decade(b.u_half if force else b.accel,
+                     "F = (u_max - u_min) / 2 (force output)" if force else
+                     "F = |b_hat| (u_max - u_min) / 2 (model at mid input)"),
+    }
+
+
+def _smc(b: Basis) -> dict:
+    return {"H": (_h_slope(b), b.w_ref / 5.0, b.w_hi,
+                  "H = 2 w_ref (reference RMS frequency), up to the coupling range"),
+            "Gamma": _decade(b.accel, "Gamma = |b_hat| (u_max - u_min) / 2")}
+
+
+def _smc_bl(b: Basis) -> dict:
+    out = _smc(b)
+    out["phi"] = _decade(b.accel / b.w_c, "phi = Gamma / w_c (linear gain of the layer w_c)")
+    return out
+
+
+def _pid(b: Basis) -> dict:
+    s = 1.0 / b.b_op
+    return {
+        "KP": _band(lambda w: 3.0 * w * w * s, b, "K_P = 3 w_c^2 / |b_hat| (triple pole)"),
+        "KI": _band(lambda w: w ** 3 * s, b, "K_I = w_c^3 / |b_hat| (triple pole)"),
+        "KD": _band(lambda w: 3.0 * w * s, b, "K_D = 3 w_c / |b_hat| (triple pole)"),
+    }
+
+
+RULES: dict[str, Callable] = {
+    "epsmc": lambda b, c: _epsmc(b),
+    "psmc": lambda b, c: _psmc(b, force=getattr(c, "output", "model") == "force"),
+    "smc": lambda b, c: _smc(b),
+    "smc-bl": lambda b, c: _smc_bl(b),
+    "pid": lambda b, c: _pid(b),
+}
+HELD = {"epsmc": {"m_p": 0.0}}
+
+
+def suggest_gains(scenario) -> Suggestion:
+    """The guideline for the scenario's controller: start values and log-uniform ranges of
+    its gains as dotted keys (``controller.KP``...), with the rule of each."""
+    sc = load_scenario(scenario)
+    ctrl = sc.run().controller
+    kind = ctrl.type_name
+    if kind not in RULES:
+        raise ParameterError(f"tune: no guideline for controller type '{kind}' (known: "
+                             f"{', '.join(RULES)}); give the tuned ranges with --param")
+    b = basis_of(sc)
+    start, ranges, rules = {}, {}, {}
+    for name, (v, lo, hi, text) in RULES[kind](b, ctrl).items():
+        key = f"controller.{name}"
+        start[key] = float(v)
+        ranges[key] = Distribution("log-uniform", (float(lo), float(hi)))
+        rules[key] = text
+    held = {f"controller.{k}": v for k, v in HELD.get(kind, {}).items()}
+    return Suggestion(controller=kind, start=start, ranges=ranges, rules=rules, basis=b,
+                      held=held)

@@ -1,0 +1,255 @@
+"""proxsmc tune: guideline formulas, objectives, the study (resume, seed, constraints), the
+files it writes (tuned.toml reproducing the study's numbers) and the refused inputs."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+
+import numpy as np
+import pandas as pd
+import pytest
+
+pytest.importorskip("optuna")
+
+from proxsmc import load_scenario, simulate, tune  # noqa: E402
+from proxsmc.cli import main  # noqa: E402
+from proxsmc.params import ParameterError  # noqa: E402
+from proxsmc.scenario import to_toml  # noqa: E402
+from proxsmc.tuning import suggest_gains  # noqa: E402
+from proxsmc.tuning.guidelines import RULES  # noqa: E402
+from proxsmc.tuning.objectives import (  # noqa: E402
+    aggregate,
+    check_constraints,
+    parse_constraint,
+    parse_objective,
+)
+
+VARY = {"plant.mass": "uniform:10:11"}
+OBJ = ["rmse:q95", "tv_u_per_s:mean"]
+
+
+@pytest.fixture(scope="module")
+def short():
+    """pma-tracking (model 8 kg, true load 10 kg), 0.4 s: a trial is a few ms."""
+    return load_scenario("pma-tracking").with_values({"simulation.duration": 0.4})
+
+
+@pytest.fixture
+def short_file(short, tmp_path):
+    p = tmp_path / "short.toml"
+    p.write_text(to_toml(short.tables))
+    return p
+
+
+# -- guidelines ------------------------------------------------------------------------------
+def test_epsmc_guideline_formulas():
+    """PMA, model 8 kg, T = 1 ms, sine 34 +- 3 mm at 0.5 Hz: each value from its formula,
+    with the model's b typed from the Reynolds coefficients (not from the library)."""
+    s = suggest_gains("pma-tracking")
+    T, x, M = 1e-3, 0.034, 8.0
+    b = (1.39 - 30.7 * x) / M  # eq. (26) at rest, N/kPa and N/(m kPa) over kg
+    kp, kd = s.start["controller.KP"], s.start["controller.KD"]
+    h, gamma = s.start["controller.H"], s.start["controller.Gamma"]
+    assert s.basis.b_op == pytest.approx(b, rel=1e-12)
+    assert math.sqrt(kp) * T == pytest.approx(math.pi / 10, rel=1e-12)  # Nyquist / 10
+    assert (kd + h) / (2 * math.sqrt(kp)) == pytest.approx(1.0, rel=1e-12)  # critical
+    assert h == pytest.approx(2 * 2 * math.pi * 0.5, rel=1e-3)  # twice the sine's w
+    assert gamma == pytest.approx(b * (621.0 - 207.0) / 2, rel=1e-12)
+    assert s.held == {"controller.m_p": 0.0}
+    for k, v in s.start.items():
+        lo, hi = s.ranges[k].args
+        assert lo < v < hi, k
+
+
+def test_psmc_and_pid_triple_pole():
+    """Kikuuwe's PSMC (model output) and PID: s^3 + K_D s^2 + K_P s + K_I has a triple root
+    at -w_c (PID after multiplying the gains by |b_hat|)."""
+    for name, scale in (("reproduce-safety-psmc", 1.0), ("reproduce-safety-pid", None)):
+        s = suggest_gains(name)
+        k = scale or s.basis.b_op
+        poly = [1.0, k * s.start["controller.KD"], k * s.start["controller.KP"],
+                k * s.start["controller.KI"]]
+        roots = np.roots(poly)
+        assert np.allclose(roots, -s.basis.w_c, rtol=1e-3), (name, roots)
+
+
+@pytest.mark.parametrize("kind", sorted(RULES))
+def test_every_controller_has_a_guideline(kind):
+    sc = load_scenario(f"reproduce-safety-{kind}")
+    s = suggest_gains(sc)
+    assert s.controller == kind and s.start
+    gains = type(sc.run().controller).gains
+    for k, v in s.start.items():
+        assert k.split(".")[1] in gains
+        lo, hi = s.ranges[k].args
+        assert 0 < lo < v < hi
+    sc.with_values(s.start)  # the starting point is a valid scenario
+
+
+# -- objectives ------------------------------------------------------------------------------
+def test_aggregate_statistics():
+    x = np.array([3.0, 1.0, np.nan, 2.0, 10.0])
+    fin = x[~np.isnan(x)]
+    assert aggregate(x, "rmse", "q95") == pytest.approx(np.quantile(fin, 0.95))
+    assert aggregate(x, "rmse", "median") == 2.5
+    assert aggregate(x, "rmse", "max") == 10.0 and aggregate(x, "rmse", "min") == 1.0
+    assert aggregate(np.array([1.0, np.inf]), "rmse", "mean") == math.inf
+    assert aggregate(np.array([1.0, np.nan]), "settling_time", "max") == math.inf  # unsettled
+    assert math.isnan(aggregate(np.array([np.nan]), "overshoot", "max"))
+
+
+def test_constraint_parsing_and_infeasible_sets():
+    c = parse_constraint("saturated_fraction:max<=0.01")
+    assert (c.metric, c.stat, c.op, c.bound) == ("saturated_fraction", "max", "<=", 0.01)
+    assert c.violation(0.02) == pytest.approx(0.01) and c.violation(0.0) < 0
+    assert parse_objective("rmse:q99.5@a", ["a"]).label == "rmse:q99.5@a"
+    for bad in (["rmse:max<=-1"], ["saturated_fraction:mean>=2"],
+                ["rmse:max<=1", "rmse:max>=2"]):
+        with pytest.raises(ParameterError, match="cannot be met"):
+            check_constraints([parse_constraint(t) for t in bad])
+    check_constraints([parse_constraint("rmse:max<=2"), parse_constraint("rmse:max>=1")])
+    for text, word in (("rmse:q101", "statistic"), ("rmse:avg", "statistic"),
+                       ("rmse:max<=x", "not a number"), ("rmse", "expected")):
+        with pytest.raises(ParameterError, match=word):
+            parse_constraint(text)
+
+
+# -- the study -------------------------------------------------------------------------------
+def _params(study):
+    return [tuple(sorted(t.params.items())) for t in study.trials if t.state.name == "COMPLETE"]
+
+
+def test_same_seed_same_trials_and_common_draws(short):
+    a = tune(short, vary=VARY, samples=3, objectives=OBJ, trials=4, seed=3)
+    b = tune(short, vary=VARY, samples=3, objectives=OBJ, trials=4, seed=3)
+    c = tune(short, vary=VARY, samples=3, objectives=OBJ, trials=4, seed=4)
+    assert _params(a.study) == _params(b.study) and _params(a.study) != _params(c.study)
+    pd.testing.assert_frame_equal(a.trials.drop(columns="duration_s"),
+                                  b.trials.drop(columns="duration_s"))
+    # every trial ran on the same loads: the chosen point's runs use the set's draws
+    runs = a.runs()["short" if "short" in a.runs() else next(iter(a.runs()))]
+    assert np.array_equal(runs["plant.mass"].to_numpy(), a.evaluator.draws()["plant.mass"])
+    assert a.start.params == pytest.approx(a.study.trials[0].params)  # enqueued first
+
+
+def test_interrupted_study_resumes_without_repeating(short, tmp_path):
+    """A real SIGINT after the second trial stops the study (KeyboardInterrupt); the same
+    call resumes from the SQLite file: the two trials are kept, none is repeated."""
+    db = tmp_path / "study.db"
+    kw = dict(vary=VARY, samples=2, objectives=OBJ, seed=0, storage=db)
+
+    def ctrl_c(done, feasible, best):
+        if done == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        tune(short, trials=6, progress=ctrl_c, **kw)
+    first = tune(short, trials=2, **kw)  # already there: nothing new
+    assert first.new_trials == 0 and len(first.trials) == 2
+    kept = _params(first.study)
+    res = tune(short, trials=6, **kw)
+    assert res.new_trials == 4 and len(res.trials) == 6
+    got = _params(res.study)
+    assert got[:2] == kept and len(set(got)) == 6
+
+
+def test_chosen_point_respects_constraints(short):
+    """The bound sits between the trials' values: the chosen point is the best rmse among the
+    trials that meet it (checked on the chosen point's own runs), and not the overall best."""
+    free = tune(short, vary=VARY, samples=3, objectives=OBJ, trials=12, seed=1)
+    tv = free.trials["tv_u_per_s:mean"]
+    bound = float(np.median(tv))
+    res = tune(short, vary=VARY, samples=3, objectives=OBJ, trials=12, seed=1,
+               constraints=[f"tv_u_per_s:mean<={bound!r}", "saturated_fraction:max<=0"])
+    df = res.trials
+    ok = df[(df["tv_u_per_s:mean"] <= bound) & (df["saturated_fraction:max"] <= 0)]
+    assert not ok.empty and (~df["feasible"]).any()
+    assert res.chosen.trial == int(ok.sort_values("rmse:q95").iloc[0]["trial"])
+    runs = next(iter(res.runs().values()))
+    assert runs["tv_u_per_s"].mean() <= bound and runs["saturated_fraction"].max() == 0
+    assert res.chosen.objectives[0] == pytest.approx(np.quantile(runs["rmse"], 0.95), rel=1e-12)
+    assert set(res.pareto["trial"]) <= set(ok["trial"])
+
+
+def test_cli_writes_files_and_tuned_toml_reproduces(short_file, tmp_path, capsys):
+    """tuned.toml rerun through simulate at every load of the set gives the study's
+    per-run metrics (rtol 1e-9) and its aggregated objectives."""
+    out = tmp_path / "out"
+    rc = main(["tune", str(short_file), "--vary", "plant.mass=uniform:10:11", "--samples", "3",
+               "--objective", "rmse:q95", "--objective", "tv_u_per_s:mean",
+               "--constraint", "saturated_fraction:max<=0", "--trials", "5", "--out", str(out),
+               "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    for f in ("tuned.toml", "trials.parquet", "chosen_runs.parquet", "pareto.png",
+              "summary.json", "study.db"):
+        assert (out / f).is_file(), f
+    summary = json.loads((out / "summary.json").read_text())
+    runs = pd.read_parquet(out / "chosen_runs.parquet")
+    tuned = load_scenario(out / "tuned.toml")
+    for k, v in summary["chosen"]["params"].items():
+        assert tuned.tables[k.split(".")[0]][k.split(".")[1]] == v
+    sims = [simulate(tuned.with_values({"plant.mass": float(m)})).metrics
+            for m in runs["plant.mass"]]
+    for name in ("rmse", "tv_u_per_s", "max_abs_error", "saturated_fraction", "peak_coupling"):
+        np.testing.assert_allclose([s[name] for s in sims], runs[name], rtol=1e-9, atol=0)
+    rmse = [s["rmse"] for s in sims]
+    assert summary["chosen"]["objectives"]["rmse:q95"] == pytest.approx(
+        np.quantile(rmse, 0.95), rel=1e-9)
+    trials = pd.read_parquet(out / "trials.parquet")
+    assert len(trials) == 5 and {"controller.KP", "rmse:q95", "feasible"} <= set(trials)
+    # the same command again: nothing new, same choice
+    rc = main(["tune", str(short_file), "--vary", "plant.mass=uniform:10:11", "--samples", "3",
+               "--objective", "rmse:q95", "--objective", "tv_u_per_s:mean",
+               "--constraint", "saturated_fraction:max<=0", "--trials", "5", "--out", str(out),
+               "--quiet", "--no-figure"])
+    assert rc == 0 and "0 new" in capsys.readouterr().out
+
+
+def test_no_feasible_trial(short_file, tmp_path, capsys):
+    out = tmp_path / "none"
+    rc = main(["tune", str(short_file), "--objective", "rmse:max", "--constraint",
+               "rmse:max<=1e-12", "--trials", "3", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "none of the 3 trials meets the constraints" in err
+    assert not (out / "tuned.toml").exists() and (out / "summary.json").is_file()
+    assert json.loads((out / "summary.json").read_text())["chosen"] is None
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--param", "controller.KPP=uniform:1:2"], ["KPP", "unknown key"]),
+    (["--param", "controller.KP=uniform:5:5"], ["param controller.KP", "lo < hi"]),
+    (["--param", "controller.KP=normal:5:1"], ["controller.KP", "search range"]),
+    (["--objective", "rmsee:q95"], ["rmsee", "unknown metric"]),
+    (["--objective", "rmse:q200"], ["q200", "statistic"]),
+    (["--objective", "overshoot:max"], ["overshoot:max", "undefined"]),
+    (["--constraint", "saturated_fraction:max<=-0.1"], ["saturated_fraction", "cannot be met"]),
+    (["--vary", "controller.KP=uniform:1e4:2e4"], ["controller.KP", "both tuned"]),
+    (["--samples", "4"], ["samples", "uncertain set"]),
+    (["--objective", "rmse:q95@nope"], ["nope", "no scenario"]),
+])
+def test_bad_inputs_exit_2(short_file, tmp_path, capsys, extra, words):
+    rc = main(["tune", str(short_file), "--trials", "2", "--out", str(tmp_path / "o"),
+               "--quiet", *extra])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "Traceback" not in err and all(w in err for w in words), err
+
+
+def test_study_of_another_scenario_refused(short, short_file, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["tune", str(short_file), "--trials", "2", "--out", str(out), "--quiet"]) == 0
+    other = tmp_path / "other.toml"
+    other.write_text(to_toml(short.with_values({"reference.frequency": 0.25}).tables))
+    capsys.readouterr()
+    rc = main(["tune", str(other), "--trials", "2", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "another configuration" in err and "scenarios" in err
+
+
+def test_suggest_cli(capsys):
+    assert main(["tune", "--suggest", "pma-tracking", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["controller"] == "epsmc" and "controller.KP" in d["ranges"]
