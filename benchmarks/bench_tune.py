@@ -3,7 +3,8 @@
 Run from the repository root::
 
     python benchmarks/bench_tune.py --out runs/bench-tune            # target 1
-    python benchmarks/bench_tune.py --out runs/bench-noise --noise 2e-6 --trials 150
+    python benchmarks/bench_tune.py --out runs/bench-noise --noise 3e-7 --trials 150 \
+        --max-saturated 0.01
 
 1. ``benchmarks/tune-pma-printed.toml`` (pma-tracking, model 8 kg, the paper's printed
    gains) tuned over true loads uniform 10-11 kg: the shipped tuned set of pma-tracking
@@ -56,6 +57,10 @@ def _shipped(scenario: Path, samples: int, seed: int):
     return ev(SHIPPED)["s"]
 
 
+def _sat(point) -> float:
+    return next(v for k, v in point["constraints"].items() if k.startswith("saturated"))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True)
@@ -63,6 +68,8 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--noise", type=float, default=0.0)
+    ap.add_argument("--max-saturated", type=float, default=0.0,
+                    help="bound on saturated_fraction:max (default 0: no sample at a limit)")
     args = ap.parse_args(argv)
     from proxsmc.cli import main as cli
 
@@ -75,8 +82,8 @@ def main(argv=None) -> int:
                        else scenario),
            "--vary", VARY, "--samples", str(args.samples), "--seed", str(args.seed),
            "--objective", "rmse:q95", "--objective", "tv_u_per_s:mean",
-           "--constraint", "saturated_fraction:max<=0", "--trials", str(args.trials),
-           "--out", str(out)]
+           "--constraint", f"saturated_fraction:max<={args.max_saturated:g}",
+           "--trials", str(args.trials), "--out", str(out)]
     if not args.noise:
         cmd[-4:-4] = ["--constraint", f"tv_u_per_s:mean<={1.1 * tv:.6g}"]
     load0, t0 = os.getloadavg()[0], time.perf_counter()
@@ -103,10 +110,10 @@ def main(argv=None) -> int:
         o = s["original"]["objectives"]
         print(f"| printed gains (scenario's own) | {o['rmse:q95']:.4g} | "
               f"{o['tv_u_per_s:mean']:.4g} | "
-              f"{s['original']['constraints']['saturated_fraction:max<=0']:.3g} |")
+              f"{_sat(s['original']):.3g} |")
         st = s["start"]["objectives"]
         print(f"| guideline start | {st['rmse:q95']:.4g} | {st['tv_u_per_s:mean']:.4g} | "
-              f"{s['start']['constraints']['saturated_fraction:max<=0']:.3g} |")
+              f"{_sat(s['start']):.3g} |")
         print(f"| shipped tuned set | {q95:.4g} | {tv:.4g} | "
               f"{ref['saturated_fraction'].max():.3g} |")
         print(f"| proxsmc tune | {cq:.4g} | {ct:.4g} | {runs['saturated_fraction'].max():.3g} |")

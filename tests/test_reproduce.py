@@ -37,6 +37,12 @@ matplotlib.use("Agg")
 PNG = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("tracking-printed", "tracking-tuned", "safety", "robustness", "theorem1-lyapunov",
            "theorem1-identity", "theorem2-passivity")
+try:
+    import optuna  # noqa: F401
+
+    FIGURES += ("tuning-pareto",)  # experiment 5, proxsmc tune, needs optuna
+except ModuleNotFoundError:
+    pass
 
 
 @pytest.fixture(scope="module")
@@ -133,10 +139,12 @@ def test_report_and_summary_print_the_runs_numbers(report):
 
 def test_progress_on_stderr(report):
     err = report["stderr"]
-    for i, key in enumerate(("tracking", "safety", "robustness", "theorems"), start=1):
-        assert f"[{i}/4] {key}:" in err
+    keys = ("tracking", "safety", "robustness", "theorems") + (
+        ("tuning",) if "tuning-pareto" in FIGURES else ())
+    for i, key in enumerate(keys, start=1):
+        assert f"[{i}/{len(keys)}] {key}:" in err
     assert "[figures 7/7]" in err
-    assert "[1/4]" not in report["stdout"]
+    assert f"[1/{len(keys)}]" not in report["stdout"]
 
 
 def _legend(ax):

@@ -253,3 +253,25 @@ def test_suggest_cli(capsys):
     assert main(["tune", "--suggest", "pma-tracking", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["controller"] == "epsmc" and "controller.KP" in d["ranges"]
+
+
+def test_reproduce_tuning_experiment():
+    """Experiment 5 of proxsmc reproduce: the tuned gains' rows are those gains simulated on
+    the shortened cases, and on the study's cases they meet the study's constraints."""
+    from proxsmc.reproduce.experiments import QUICK
+    from proxsmc.reproduce.tuning import CASES, LABEL, STUDY_CASES, run_tuning
+
+    ex = run_tuning(quick=True, say=lambda line: None, trials=12)
+    res = ex.info["result"]
+    assert res.chosen is not None and len(res.trials) == 12
+    labels = {r.controller for r in ex.records}
+    assert labels == {"printed", "hand-tuned", LABEL}
+    for case in CASES:
+        sc = load_scenario(CASES[case]).with_values({"simulation.duration": QUICK["robustness"],
+                                                     **res.chosen.params})
+        got = ex.get(case, LABEL).metrics
+        want = simulate(sc).metrics
+        assert got["rmse"] == want["rmse"] and got["tv_u_per_s"] == want["tv_u_per_s"], case
+        if case in STUDY_CASES:
+            assert got["saturated_fraction"] == 0.0
+            assert got["tv_u_per_s"] <= ex.info["tv_bound"]

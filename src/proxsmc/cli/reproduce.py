@@ -13,7 +13,9 @@ Run, in simulation, the experiments of the paper and its claims:
   2. safety: recovery from a large error, EPSMC, Kikuuwe's PSMC, SMC, boundary-layer
      SMC and PID;
   3. robustness: model load off by -20 % / +20 %, a sinusoidal disturbance;
-  4. Theorems 1 and 2 checked on trajectories (as proxsmc verify).
+  4. Theorems 1 and 2 checked on trajectories (as proxsmc verify);
+  5. the paper's scenario tuned by proxsmc tune over the model-error cases of 3, next to
+     the printed and the hand-tuned gains (needs proxsmc[tune]; --tune-trials N).
 Each experiment is a scenario file shipped with proxsmc (reproduce-*.toml, verify-*.toml;
 see 'proxsmc examples'), to rerun and edit with 'proxsmc simulate'.
 
@@ -36,6 +38,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help=f"folder for the report (created if missing; default ./{DEFAULT_OUT}/)")
     p.add_argument("--quick", action="store_true",
                    help="shortened runs (a smoke test; the numbers differ from a full run)")
+    p.add_argument("--tune-trials", metavar="N", type=int, default=None,
+                   help="trials of the tuning experiment (default 40, 12 with --quick; 0 "
+                        "leaves it out)")
     return p
 
 
@@ -43,6 +48,8 @@ def run(args) -> int:
     from . import UserError
     from .simulate import output_dir
 
+    if args.tune_trials is not None and args.tune_trials < 0:
+        raise UserError(f"--tune-trials must be >= 0, got {args.tune_trials}")
     out = output_dir(args.out)
     t0 = time.perf_counter()
 
@@ -52,7 +59,7 @@ def run(args) -> int:
     from ..reproduce import reproduce
 
     try:
-        res = reproduce(out, quick=args.quick, progress=progress)
+        res = reproduce(out, quick=args.quick, progress=progress, tune_trials=args.tune_trials)
     except OSError as exc:
         raise UserError(f"cannot write the report into '{out}': {exc}") from None
     print(res.summary)

@@ -120,14 +120,23 @@ def _figures(experiments, out: Path, say) -> dict[str, bytes]:
     for i, (name, make) in enumerate(todo.items(), start=1):
         say(f"[figures {i}/{len(todo)}] {name}.png")
         png[name] = F.save(make(), out / f"{name}.png")
+    if "tuning" in ex and len(ex["tuning"].info["result"].trials):
+        from ..tuning.figure import plot_pareto
+
+        say("[figures] tuning-pareto.png")
+        path = plot_pareto(ex["tuning"].info["result"], out / "tuning-pareto.png",
+                           title="proxsmc tune: printed gains tuned over model load -20 %, +20 %")
+        png["tuning-pareto"] = path.read_bytes()
     return png
 
 
-def reproduce(out="proxsmc-report", quick: bool = False, progress=None) -> ReproduceResult:
+def reproduce(out="proxsmc-report", quick: bool = False, progress=None,
+              tune_trials: int | None = None) -> ReproduceResult:
     """Run every experiment and write the report into ``out`` (created if missing).
 
     ``quick`` shortens the runs (the test suite); ``progress(line)`` receives progress
-    lines.
+    lines; ``tune_trials`` is the trial budget of the tuning experiment (0 leaves it out,
+    None its default: :data:`proxsmc.reproduce.tuning.TRIALS`).
     """
     from . import report as R
     from .document import Document
@@ -137,7 +146,7 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None) -> Repro
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     meta = _meta(quick)
-    experiments = run_all(quick=quick, progress=say)
+    experiments = run_all(quick=quick, progress=say, tune_trials=tune_trials)
     png = _figures(experiments, out, say)
     ex = {e.key: e for e in experiments}
     elapsed = time.perf_counter() - t0
@@ -155,6 +164,10 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None) -> Repro
     R.safety_section(doc, ex["safety"], png)
     R.robustness_section(doc, ex["robustness"], png)
     R.theorems_section(doc, ex["theorems"], png)
+    if "tuning" in ex:
+        from .tuning import tuning_section
+
+        tuning_section(doc, ex["tuning"], png)
     doc.h(1, "Files")
     doc.items([f"`{f}`" for f in FILES] + [f"`{n}.png`" for n in png])
     summary = R.summary_text(experiments)

@@ -1,4 +1,4 @@
-"""The four experiments of ``proxsmc reproduce``, each built from shipped scenario files.
+"""The experiments of ``proxsmc reproduce``, each built from shipped scenario files.
 
 1. tracking (Sect. 4 of the paper): ``reproduce-tracking-printed`` /
    ``reproduce-tracking-tuned``, the extended PSMC against SMC with the same
@@ -8,7 +8,9 @@
 3. robustness: ``reproduce-robustness-*`` (model off by -20 % / +20 % load, a
    sinusoidal disturbance), with each controller of experiment 2;
 4. Theorems 1 and 2: :func:`proxsmc.analysis.verify` on ``verify-default``,
-   ``verify-disturbance`` and ``verify-saturated``.
+   ``verify-disturbance`` and ``verify-saturated``;
+5. tuning: the paper's scenario tuned by ``proxsmc tune`` (:mod:`.tuning`; needs Optuna,
+   left out without it).
 
 Everything reported comes out of these runs; nothing here holds a result.
 """
@@ -37,7 +39,7 @@ SAFETY_CONTROLLERS = CONTROLLERS + ("pid-windup",)
 LABELS = {"epsmc": "EPSMC (paper)", "psmc": "PSMC (Kikuuwe)", "smc": "SMC",
           "smc-bl": "SMC, boundary layer", "pid": "PID", "pid-windup": "PID, no anti-windup"}
 PROXY = ("epsmc", "psmc")
-EXPERIMENTS = ("tracking", "safety", "robustness", "theorems")
+EXPERIMENTS = ("tracking", "safety", "robustness", "theorems", "tuning")
 ROBUSTNESS_CASES = {"light-model": "model load -20 % (8 kg)",
                     "heavy-model": "model load +20 % (12 kg)",
                     "disturbance": "disturbance d(t), exact model"}
@@ -247,21 +249,35 @@ def _verify_figures(rep) -> dict[str, Any]:
     return out
 
 
+def run_tuning(quick: bool, say: Progress, trials: int | None = None) -> Experiment:
+    from .tuning import run_tuning as run
+
+    return run(quick, say, trials)
+
+
 RUNNERS = {"tracking": run_tracking, "safety": run_safety, "robustness": run_robustness,
-           "theorems": run_theorems}
+           "theorems": run_theorems, "tuning": run_tuning}
 
 
-def run_all(quick: bool = False, progress: Progress | None = None) -> list[Experiment]:
-    """Run the four experiments in order; ``progress(line)`` is told what runs next."""
+def run_all(quick: bool = False, progress: Progress | None = None,
+            tune_trials: int | None = None) -> list[Experiment]:
+    """Run the experiments in order; ``progress(line)`` is told what runs next.
+    ``tune_trials``: the trial budget of the tuning experiment (0 leaves it out; None: its
+    default)."""
     out = []
-    n = len(EXPERIMENTS)
-    for i, key in enumerate(EXPERIMENTS, start=1):
+    import importlib.util
+
+    skip_tuning = tune_trials == 0 or importlib.util.find_spec("optuna") is None
+    keys = [k for k in EXPERIMENTS if k != "tuning" or not skip_tuning]
+    n = len(keys)
+    for i, key in enumerate(keys, start=1):
         def say(msg, i=i):
             if progress:
                 progress(f"[{i}/{n}] {msg}...")
 
         t0 = time.perf_counter()
-        ex = RUNNERS[key](quick, say)
+        extra = {"trials": tune_trials} if key == "tuning" else {}
+        ex = RUNNERS[key](quick, say, **extra)
         ex.elapsed = time.perf_counter() - t0
         out.append(ex)
     return out
