@@ -275,3 +275,33 @@ def test_reproduce_tuning_experiment():
         if case in STUDY_CASES:
             assert got["saturated_fraction"] == 0.0
             assert got["tv_u_per_s"] <= ex.info["tv_bound"]
+
+
+def test_tracking_and_recovery_tuned_together(short):
+    """Two scenarios with the same tuned values: a target with @ uses one scenario's runs,
+    a pooled one leaves out the NaN overshoot of the sine (so it is the step's)."""
+    rec = load_scenario("reproduce-safety-epsmc").with_values({"simulation.duration": 0.5})
+    res = tune([short, rec], vary=VARY, samples=2, trials=5, seed=0,
+               objectives=["rmse:mean@pma-tracking", "tv_u_per_s:max"],
+               constraints=["overshoot:max<=0.5", "saturated_fraction:max@pma-tracking<=0"])
+    runs = res.runs()
+    assert set(runs) == {"pma-tracking", "reproduce-safety-epsmc"}
+    assert runs["pma-tracking"]["overshoot"].isna().all()
+    c = res.chosen
+    assert c.objectives[0] == pytest.approx(runs["pma-tracking"]["rmse"].mean(), rel=1e-12)
+    tv = np.concatenate([df["tv_u_per_s"].to_numpy() for df in runs.values()])
+    assert c.objectives[1] == pytest.approx(tv.max(), rel=1e-12)
+    assert c.constraints["overshoot:max<=0.5"] == pytest.approx(
+        runs["reproduce-safety-epsmc"]["overshoot"].max(), rel=1e-12)
+    assert set(res.tuned_scenarios) == set(runs)
+
+
+def test_pick(short):
+    kw = dict(vary=VARY, samples=2, objectives=OBJ, trials=6, seed=2)
+    res = tune(short, pick="objective:2", **kw)
+    assert res.chosen.objectives[1] == res.trials["tv_u_per_s:mean"].min()
+    res = tune(short, pick="trial:3", **kw)
+    assert res.chosen.trial == 3
+    for bad in ("trial:99", "objective:3", "best"):
+        with pytest.raises(ParameterError, match="pick"):
+            tune(short, pick=bad, **kw)

@@ -241,6 +241,7 @@ def tune(scenario, params: dict | None = None, vary: dict | None = None,
         raise ParameterError(f"tune: {', '.join(both)} is both tuned (--param) and uncertain "
                              "(--vary)")
     objs, cons = _targets(objectives, constraints, list(scenarios))
+    _pick_form(pick, len(objs))
     evaluator = Evaluator(scenarios, vary, samples=samples, seed=seed)
     start_params = space.clip({**(suggestion.start if suggestion else {}),
                                **{k: _mid(d) for k, d in space.dists.items()
@@ -312,28 +313,33 @@ def _trials_frame(study, space, objs, cons):
     return pd.DataFrame(rows)
 
 
-def _choose(df, objs, pick: str | None):
-    pick = pick or "objective:1"
-    kind, _, arg = pick.partition(":")
+def _pick_form(pick: str | None, n_obj: int) -> tuple[str, int]:
+    """``(kind, number)`` of a pick, or ParameterError naming the accepted forms."""
+    kind, _, arg = (pick or "objective:1").partition(":")
     try:
         n = int(arg)
     except ValueError:
-        n = None
-    if kind == "trial" and n is not None:
+        n = -1
+    if (kind == "trial" and n >= 0) or (kind == "objective" and 1 <= n <= n_obj):
+        return kind, n
+    raise ParameterError(f"pick: expected objective:K (K = 1..{n_obj}) or trial:N, "
+                         f"got {pick!r}")
+
+
+def _choose(df, objs, pick: str | None):
+    kind, n = _pick_form(pick, len(objs))
+    if kind == "trial":
         hit = df[df["trial"] == n]
         if hit.empty:
             raise ParameterError(f"pick: the study has no finished trial {n}")
         if not bool(hit["feasible"].iat[0]):
             raise ParameterError(f"pick: trial {n} violates the constraints")
         return hit.iloc[0]
-    if kind == "objective" and n is not None and 1 <= n <= len(objs):
-        ok = df[df["feasible"]]
-        if ok.empty:
-            return None
-        order = [objs[n - 1].label] + [o.label for o in objs if o is not objs[n - 1]]
-        return ok.sort_values(order + ["trial"], kind="stable").iloc[0]
-    raise ParameterError(f"pick: expected objective:K (K = 1..{len(objs)}) or trial:N, "
-                         f"got {pick!r}")
+    ok = df[df["feasible"]]
+    if ok.empty:
+        return None
+    order = [objs[n - 1].label] + [o.label for o in objs if o is not objs[n - 1]]
+    return ok.sort_values(order + ["trial"], kind="stable").iloc[0]
 
 
 def _result(study, space, objs, cons, scenarios, suggestion, evaluator, config, start,

@@ -77,7 +77,10 @@ def open_study(storage: Path | None, config: dict, n_objectives: int, sampler: s
     configuration; returns ``(study, fresh)``."""
     optuna = _optuna()
     text = json.dumps(config, sort_keys=True, default=str)
-    url = None if storage is None else f"sqlite:///{Path(storage).resolve()}"
+    url = None
+    if storage is not None:
+        Path(storage).parent.mkdir(parents=True, exist_ok=True)
+        url = f"sqlite:///{Path(storage).resolve()}"
     directions = ["minimize"] * n_objectives
     if url is not None and Path(storage).exists():
         names = [s.study_name for s in optuna.get_all_study_summaries(url)]
