@@ -305,3 +305,35 @@ def test_pick(short):
     for bad in ("trial:99", "objective:3", "best"):
         with pytest.raises(ParameterError, match="pick"):
             tune(short, pick=bad, **kw)
+
+
+def test_cli_ctrl_c_then_same_command_resumes(short_file, tmp_path):
+    """The real thing: SIGINT to a running `proxsmc tune` -> exit 130 with a message; the
+    same command then finishes the study, keeping the finished trials."""
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-c", "import sys; from proxsmc.cli import main; sys.exit(main())",
+           "tune", str(short_file), "--vary",
+           "plant.mass=uniform:10:11", "--samples", "2", "--trials", "400", "--out", str(out),
+           "--no-figure"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    line = p.stderr.readline()
+    assert line.startswith("tune: 1/400"), line
+    time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "run the same command again to resume" in err and "Traceback" not in err
+    import optuna
+
+    study = optuna.load_study(study_name="proxsmc-tune", storage=f"sqlite:///{out / 'study.db'}")
+    done = [t for t in study.trials if t.state.name == "COMPLETE"]
+    assert 1 <= len(done) < 400
+    cmd[cmd.index("400")] = str(len(done) + 2)
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert f"{len(done) + 2} trials" in r.stdout and "2 new" in r.stdout
