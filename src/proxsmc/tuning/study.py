@@ -7,8 +7,8 @@ configuration is refused.  The trial budget is not part of the identity: the sam
 with more trials continues the study.  Finished trials are never recomputed.  A Ctrl-C between
 trials stops after the trial in hand; one that lands in a trial's batch call (the sweep
 stops there) abandons that trial, which Optuna marks failed and which is not counted.  A
-resumed study continues with the sampler seeded from (seed, trials so far): no earlier
-trial is repeated, and resuming at the same point gives the same trials.
+resumed study continues with the sampler seeded from (seed, trials so far), so that it
+does not draw the first trials' values again.
 """
 
 from __future__ import annotations
