@@ -125,7 +125,8 @@ def _figures(experiments, out: Path, say) -> dict[str, bytes]:
 
         say("[figures] tuning-pareto.png")
         path = plot_pareto(ex["tuning"].info["result"], out / "tuning-pareto.png",
-                           title="proxsmc tune: printed gains tuned over model load -20 %, +20 %")
+                           title="proxsmc tune: printed gains tuned over model load -20 %, +20 %",
+                           original="printed gains")
         png["tuning-pareto"] = path.read_bytes()
     return png
 

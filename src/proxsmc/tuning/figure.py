@@ -14,17 +14,16 @@ def _log_ok(values) -> bool:
     return bool(v.size) and bool(np.all(v > 0)) and v.max() / v.min() > 20.0
 
 
-def plot_pareto(result, path, title: str | None = None):
+def plot_pareto(result, path, title: str | None = None,
+                original: str = "scenario's own values"):
     """Feasible and infeasible trials, the Pareto front, and the chosen point, the starting
-    point and the scenario's original values marked.  With one objective: the objective
-    against the trial number."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    point and the scenario's original values (``original``) marked.  With one objective:
+    the objective against the trial number.  Drawn without pyplot (no backend change)."""
+    from matplotlib.figure import Figure
 
     df, objs = result.trials, result.objectives
-    fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=100)
+    fig = Figure(figsize=(6.4, 4.6), dpi=100)
+    ax = fig.subplots()
     ok = df["feasible"].to_numpy(bool) if len(df) else np.zeros(0, bool)
     two = len(objs) >= 2
     xs = df[objs[0].label].to_numpy(float) if two else df["trial"].to_numpy(float)
@@ -44,7 +43,7 @@ def plot_pareto(result, path, title: str | None = None):
         if math.isfinite(x) and math.isfinite(y):
             ax.plot([x], [y], style, ms=11, mec="k", label=label)
 
-    mark(result.original, "ks", "scenario's own values")
+    mark(result.original, "ks", original)
     mark(result.start, "g^", "starting point (guideline)")
     mark(result.chosen, "r*", f"chosen (trial {result.chosen.trial})" if result.chosen else "")
     allx = list(xs) + ([result.original.objectives[0], result.start.objectives[0]] if two else [])
@@ -62,5 +61,4 @@ def plot_pareto(result, path, title: str | None = None):
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
     return path
