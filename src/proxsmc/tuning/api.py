@@ -229,6 +229,39 @@ def tune(scenario, params: dict | None = None, vary: dict | None = None,
     t0 = time.perf_counter()
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ParameterError(f"trials must be an integer >= 1, got {trials!r}")
+    pb = _problem(scenario, params, vary, objectives, constraints, samples, seed,
+                  default_params)
+    _pick_form(pick, len(pb.objs))
+    start, original = _endpoints(pb)
+    config = {"scenarios": {lab: _digest(sc) for lab, sc in pb.scenarios.items()},
+              **pb.space.to_json(), "vary": {k: d.to_json() for k, d in pb.vary.items()},
+              "samples": samples, "seed": seed, "objectives": [t.label for t in pb.objs],
+              "constraints": [c.text for c in pb.cons], "sampler": sampler}
+    study, _ = open_study(storage, config, len(pb.objs), sampler, seed)
+    before = len(complete_trials(study))
+    report = progress if callable(progress) else (
+        ProgressLine(trials, before, pb.objs[0].label) if progress else None)
+    optimize(study, _objective(pb), trials, progress=report, enqueue=[start.params])
+    result = _result(study, pb, config, start, original, pick, time.perf_counter() - t0,
+                     len(complete_trials(study)) - before)
+    pb.evaluator.emit_warnings()
+    return result
+
+
+@dataclass
+class _Problem:
+    scenarios: dict[str, Scenario]
+    suggestion: Suggestion | None
+    space: Space
+    vary: dict
+    objs: list[Target]
+    cons: list[Target]
+    evaluator: Evaluator
+
+
+def _problem(scenario, params, vary, objectives, constraints, samples, seed,
+             default_params) -> _Problem:
+    """Everything a study needs, validated: scenarios, ranges, uncertain set, targets."""
     scenarios = scenario_labels(scenario)
     first = next(iter(scenarios.values()))
     suggestion = suggest_gains(first) if default_params else None
@@ -241,43 +274,40 @@ def tune(scenario, params: dict | None = None, vary: dict | None = None,
         raise ParameterError(f"tune: {', '.join(both)} is both tuned (--param) and uncertain "
                              "(--vary)")
     objs, cons = _targets(objectives, constraints, list(scenarios))
-    _pick_form(pick, len(objs))
     evaluator = Evaluator(scenarios, vary, samples=samples, seed=seed)
-    start_params = space.clip({**(suggestion.start if suggestion else {}),
-                               **{k: _mid(d) for k, d in space.dists.items()
-                                  if not suggestion or k not in suggestion.start}})
-    start_tables = evaluator({**space.held, **start_params})
-    _check_defined(start_tables, objs, cons)
-    start = _point(start_tables, objs, cons, start_params)
-    orig_params = {k: _value_at(first, k) for k in space.keys}
-    original = _point(evaluator(dict(orig_params)), objs, cons, orig_params)
-    config = {"scenarios": {lab: _digest(sc) for lab, sc in scenarios.items()},
-              **space.to_json(), "vary": {k: d.to_json() for k, d in vary.items()},
-              "samples": samples, "seed": seed, "objectives": [t.label for t in objs],
-              "constraints": [c.text for c in cons], "sampler": sampler}
-    study, _ = open_study(storage, config, len(objs), sampler, seed)
-    before = len(complete_trials(study))
+    return _Problem(scenarios, suggestion, space, vary, objs, cons, evaluator)
 
+
+def _endpoints(pb: _Problem) -> tuple[Point, Point]:
+    """The guideline's starting point (clipped into the ranges; the middle of a range the
+    guideline does not give) and the first scenario's own values, evaluated."""
+    given = pb.suggestion.start if pb.suggestion else {}
+    start_params = pb.space.clip({k: given[k] if k in given else _mid(d)
+                                  for k, d in pb.space.dists.items()})
+    tables = pb.evaluator({**pb.space.held, **start_params})
+    _check_defined(tables, pb.objs, pb.cons)
+    start = _point(tables, pb.objs, pb.cons, start_params)
+    first = next(iter(pb.scenarios.values()))
+    orig = {k: _value_at(first, k) for k in pb.space.keys}
+    return start, _point(pb.evaluator(dict(orig)), pb.objs, pb.cons, orig)
+
+
+def _objective(pb: _Problem):
+    """Optuna's objective: the trial's values over the uncertain set -> objective values;
+    constraints, their violations and the pooled metrics stored on the trial."""
     def objective(trial):
-        values = space.sample(trial)
-        tables = evaluator(values)
-        p = _point(tables, objs, cons, {k: values[k] for k in space.keys})
+        values = pb.space.sample(trial)
+        tables = pb.evaluator(values)
+        p = _point(tables, pb.objs, pb.cons, {k: values[k] for k in pb.space.keys})
         trial.set_user_attr("objectives", p.objectives)
         trial.set_user_attr("constraints", p.constraints)
         trial.set_user_attr("violations", p.violations)
         trial.set_user_attr("metrics", _pooled(tables))
-        for c, v in zip(cons, p.violations, strict=True):
+        for c, v in zip(pb.cons, p.violations, strict=True):
             trial.set_constraint(c.text, min(v, BIG))
         return [BIG if math.isnan(v) else min(v, BIG) for v in p.objectives]
 
-    report = progress if callable(progress) else (
-        ProgressLine(trials, before, objs[0].label) if progress else None)
-    optimize(study, objective, trials, progress=report, enqueue=[start_params])
-    result = _result(study, space, objs, cons, scenarios, suggestion, evaluator, config,
-                     start, original, pick, time.perf_counter() - t0,
-                     len(complete_trials(study)) - before)
-    evaluator.emit_warnings()
-    return result
+    return objective
 
 
 def _mid(d):
@@ -342,8 +372,8 @@ def _choose(df, objs, pick: str | None):
     return ok.sort_values(order + ["trial"], kind="stable").iloc[0]
 
 
-def _result(study, space, objs, cons, scenarios, suggestion, evaluator, config, start,
-            original, pick, elapsed, new) -> TuneResult:
+def _result(study, pb: _Problem, config, start, original, pick, elapsed, new) -> TuneResult:
+    space, objs, cons, scenarios = pb.space, pb.objs, pb.cons, pb.scenarios
     df = _trials_frame(study, space, objs, cons)
     row = _choose(df, objs, pick) if len(df) else None
     chosen = tuned = None
@@ -358,9 +388,10 @@ def _result(study, space, objs, cons, scenarios, suggestion, evaluator, config, 
         tuned_all = {lab: scenario_with(sc, values) for lab, sc in scenarios.items()}
         tuned = next(iter(tuned_all.values()))
     pareto = df[df["pareto"]].sort_values(objs[0].label) if len(df) else df
-    warns = [f"{cat.__name__}: {msg} ({n}x)" for (cat, msg), n in evaluator.warned.items()]
+    warns = [f"{cat.__name__}: {msg} ({n}x)" for (cat, msg), n in pb.evaluator.warned.items()]
     return TuneResult(study=study, trials=df, pareto=pareto, chosen=chosen, tuned=tuned,
                       tuned_scenarios=tuned_all, start=start, original=original,
-                      objectives=objs, constraints=cons, space=space, suggestion=suggestion,
-                      evaluator=evaluator, config=json.loads(json.dumps(config)),
+                      objectives=objs, constraints=cons, space=space,
+                      suggestion=pb.suggestion, evaluator=pb.evaluator,
+                      config=json.loads(json.dumps(config)),
                       elapsed=elapsed, new_trials=new, warnings=warns)
