@@ -321,11 +321,17 @@ def test_cli_ctrl_c_then_same_command_resumes(short_file, tmp_path):
            "--no-figure"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     p = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
-    line = p.stderr.readline()
-    assert line.startswith("tune: 1/400"), line
+    before = []
+    for _ in range(50):  # warnings may come first; the progress line comes after trial 1
+        line = p.stderr.readline()
+        before.append(line)
+        if line.startswith("tune: ") or not line:
+            break
+    assert line.startswith("tune: 1/400"), "".join(before)
     time.sleep(0.5)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
+    err = "".join(before) + err
     assert p.returncode == 130, err
     assert "run the same command again to resume" in err and "Traceback" not in err
     import optuna
@@ -336,4 +342,41 @@ def test_cli_ctrl_c_then_same_command_resumes(short_file, tmp_path):
     cmd[cmd.index("400")] = str(len(done) + 2)
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert f"{len(done) + 2} trials" in r.stdout and "2 new" in r.stdout
+    assert f"{len(done) + 2} trials" in r.stdout and "2 new" in r.stdout, r.stdout + r.stderr
+
+
+def test_ctrl_c_inside_a_trials_batch_call(short, tmp_path, monkeypatch):
+    """A SIGINT that lands in the sweep of trial 2 abandons that trial (failed, not counted,
+    no traceback printed); the same call resumes to the full count of finished trials."""
+    import proxsmc.tuning.evaluate as ev
+
+    real, calls = ev.run_sweep, []
+
+    def interrupted(spec, **kw):
+        calls.append(1)
+        kill = len(calls) == 5  # start, original, trials 0 and 1, then trial 2's sweep
+
+        def progress(done, total):
+            if kill and done == 0:
+                os.kill(os.getpid(), signal.SIGINT)  # inside the sweep's own handler
+        return real(spec, progress=progress)
+
+    import logging
+
+    logged = []
+    catcher = logging.Handler()
+    catcher.emit = logged.append
+    logging.getLogger("optuna").addHandler(catcher)
+    monkeypatch.setattr(ev, "run_sweep", interrupted)
+    kw = dict(vary=VARY, samples=2, objectives=OBJ, seed=0, storage=tmp_path / "s.db")
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            tune(short, trials=5, **kw)
+    finally:
+        logging.getLogger("optuna").removeHandler(catcher)
+    assert not [r for r in logged if r.exc_info], "optuna logged the interrupt's traceback"
+    monkeypatch.setattr(ev, "run_sweep", real)
+    res = tune(short, trials=5, **kw)
+    states = [t.state.name for t in res.study.trials]
+    assert states[:3] == ["COMPLETE", "COMPLETE", "FAIL"] and states.count("COMPLETE") == 5
+    assert res.new_trials == 3 and len(res.trials) == 5

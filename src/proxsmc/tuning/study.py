@@ -37,7 +37,9 @@ def _optuna():
         import optuna
     except ModuleNotFoundError:  # pragma: no cover - depends on the install
         raise ParameterError("tune needs Optuna: pip install 'proxsmc[tune]'") from None
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    # ERROR: a trial abandoned by Ctrl-C is not logged with its traceback (an error in a
+    # trial is raised to the caller anyway: the study runs with catch=())
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
     return optuna
 
 
