@@ -89,11 +89,13 @@ class Suggestion:
                  f"coupling bandwidth w_c = {b.w_c:.4g} rad/s (searched {b.w_lo:.4g}-"
                  f"{b.w_hi:.4g}), reference w_ref = {b.w_ref:.4g} rad/s, |b_hat| = "
                  f"{b.b_op:.4g} at q = {b.q_op:.4g}, acceleration at mid input {b.accel:.4g}",
-                 f"{'key':<20} {'start':>12}  {'search range':<36} rule"]
+                 f"{'key':<20} {'start':>12}  {'search range':<28} rule"]
         for k, v in self.start.items():
-            lines.append(f"{k:<20} {v:>12.5g}  {self.ranges[k].describe():<36} {self.rules[k]}")
+            d = self.ranges[k]
+            rng = f"{d.kind}:{d.args[0]:.4g}:{d.args[1]:.4g}"
+            lines.append(f"{k:<20} {v:>12.5g}  {rng:<28} {self.rules[k]}")
         for k, v in self.held.items():
-            lines.append(f"{k:<20} {v:>12.5g}  {'(held)':<36} not tuned unless --param names it")
+            lines.append(f"{k:<20} {v:>12.5g}  {'(held)':<28} not tuned unless --param names it")
         return "\n".join(lines)
 
 
