@@ -2,7 +2,9 @@
 
 Tables: ``[plant]``, ``[model]`` (optional overrides of ``[plant]`` for the
 controller's nominal model), ``[controller]``, ``[reference]``,
-``[simulation]`` and the optional ``[disturbance]`` and ``[sensor]``.  Keys
+``[simulation]`` and the optional ``[disturbance]`` and ``[sensor]``; or, for an
+open-loop run, ``[input]`` in place of ``[controller]`` and ``[reference]``
+(:mod:`proxsmc.openloop`).  Keys
 are the parameter names of the classes (``proxsmc.plants``,
 ``proxsmc.controllers``...).  Unknown keys, wrong types and impossible values
 are refused with a :class:`ScenarioError` naming the table and key.
@@ -29,7 +31,7 @@ __all__ = ["Scenario", "load_scenario", "scenario_from_dict", "example_names", "
            "to_toml", "SIMULATION_KEYS"]
 
 TABLES = ("plant", "model", "controller", "reference", "simulation", "disturbance", "sensor",
-          "faults")
+          "faults", "input")
 REQUIRED = ("plant", "controller", "reference", "simulation")
 # [simulation] keys: name -> (doc, required)
 SIMULATION_KEYS = {
@@ -109,6 +111,11 @@ class Scenario:
     # -- building ---------------------------------------------------------------
     def build(self):
         doc = self.tables
+        if "input" in doc:  # open loop: an input file instead of controller and reference
+            from .openloop import build_open_loop
+
+            self._run = build_open_loop(self)
+            return
         for name in doc:
             if name not in TABLES:
                 raise ScenarioError(f"unknown table [{name}]" + suggest(name, TABLES)

@@ -323,5 +323,7 @@ def simulate(scenario_or_plant, controller: Controller | None = None,
         if controller is not None or reference is not None or options:
             raise ParameterError("simulate(scenario) takes no other arguments")
         run = sc.run()
+        if getattr(run, "open_loop", False):  # an [input] file drives the plant
+            return run.simulate()
     traj, met = execute(run, record=True)
     return result_from(run, traj, met)

@@ -14,7 +14,8 @@ import sys
 from ..params import ParameterError
 
 # subcommand modules, in the order --help lists them; a missing module is skipped
-SUBCOMMANDS = ("simulate", "compare", "examples", "reproduce", "verify", "sweep", "export_c")
+SUBCOMMANDS = ("simulate", "compare", "examples", "reproduce", "verify", "sweep", "export_c",
+               "identify")
 
 
 class UserError(Exception):

@@ -153,5 +153,5 @@ def run(args) -> int:
 
 
 def _title(scenario) -> str:
-    ctrl = scenario.controller.type_name
+    ctrl = scenario.controller.type_name if scenario.controller is not None else "open loop"
     return f"{Path(scenario.source).stem}: {ctrl} on {scenario.plant.type_name}"
