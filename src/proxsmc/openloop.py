@@ -245,7 +245,7 @@ def _run(sc, sim, inp, T, u) -> OpenLoopRun:
     for key in sim:
         if key not in SIM_KEYS:
             raise ScenarioError(f"[simulation] unknown key '{key}'" + suggest(key, SIM_KEYS)
-                                + f"; known keys for an open-loop scenario: "
+                                + "; known keys for an open-loop scenario: "
                                 + ", ".join(SIM_KEYS))
     for key, value in sim.items():
         ok = (isinstance(value, int) and not isinstance(value, bool) and value >= 1) \
