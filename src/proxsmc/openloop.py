@@ -196,7 +196,7 @@ def _read_input(table: dict, base_dir: Path):
     T = (t[-1] - t[0]) / (len(t) - 1)
     if not T > 0 or np.max(np.abs(np.diff(t) - T)) > 1e-6 * T:
         raise ScenarioError(f"[input] file: '{path}': the sample period must be constant")
-    return float(T), u
+    return float(T), u, p
 
 
 def build_open_loop(sc) -> OpenLoopRun:
@@ -215,7 +215,8 @@ def build_open_loop(sc) -> OpenLoopRun:
     sc.plant = sc.model = _plant_from(_table(doc, "plant"), "plant")
     sc.controller = sc.reference = None
     inp = _table(doc, "input")
-    T, u = _read_input(inp, sc.base_dir)
+    T, u, path = _read_input(inp, sc.base_dir)
+    inp["file"] = str(path.resolve())  # the resolved scenario loads from anywhere
     if np.any(u < sc.plant.u_min) or np.any(u > sc.plant.u_max):
         raise ScenarioError(f"[input] the input leaves the plant's limits [{sc.plant.u_min}, "
                             f"{sc.plant.u_max}] (min {u.min()!r}, max {u.max()!r})")
