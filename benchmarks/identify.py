@@ -28,8 +28,8 @@ import time
 import numpy as np
 
 from proxsmc import PMA, load_scenario, simulate
-from proxsmc.identify import design_excitation, experiment_from_arrays, identify
-from proxsmc.identify.model import Model
+from proxsmc.identification import design_excitation, experiment_from_arrays, identify
+from proxsmc.identification.model import Model
 
 NAMES = ("K0", "K1", "F0", "F1", "B0i", "B1i", "B0d", "B1d")
 SPRING_FORCE = ("K0", "K1", "F0", "F1")

@@ -25,6 +25,16 @@ from .simulate import SimulationResult, simulate
 
 __version__ = "0.1.0"
 
+_LAZY = {"identify", "design_excitation", "FitResult"}  # proxsmc.identification: scipy-heavy
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        from . import identification
+
+        return getattr(identification, name)
+    raise AttributeError(f"module 'proxsmc' has no attribute '{name}'")
+
 __all__ = [
     "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "PID", "Controller", "CONTROLLERS",
     "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant", "UserPlant", "Plant",
@@ -32,5 +42,5 @@ __all__ = [
     "REFERENCES", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",
     "CallableDisturbance", "Sensor", "Scenario", "load_scenario", "example_names", "simulate",
     "SimulationResult", "sweep", "ParameterError", "ScenarioError", "RangeWarning", "SIGNALS",
-    "COLUMNS", "METRICS",
+    "COLUMNS", "METRICS", "identify", "design_excitation", "FitResult",
 ]

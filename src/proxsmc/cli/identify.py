@@ -47,6 +47,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="a known parameter value, not fitted (repeatable; comma lists too)")
     p.add_argument("--free", metavar="A,B,...", help="parameters to fit (default: the "
                    "plant's model coefficients, e.g. the PMA's eight)")
+    p.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
+                   help="starting value of a free parameter (repeatable)")
     p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
                    help="bounds of a free parameter (default: start +- 2x its magnitude)")
     p.add_argument("--validate", action="append", default=[], metavar="VAL.csv",
@@ -92,7 +94,7 @@ def _float(text, flag):
 
 
 def _design(args) -> int:
-    from ..identify import design_excitation, write_excitation
+    from ..identification import design_excitation, write_excitation
 
     if args.data:
         raise UserError("--design writes an excitation and takes no DATA files")
@@ -108,12 +110,13 @@ def _design(args) -> int:
 def run(args) -> int:
     if args.design:
         return _design(args)
-    from ..identify import identify
+    from ..identification import identify
     from .simulate import output_dir
 
     if not args.data:
         raise UserError("give at least one DATA.csv record (or --design TYPE)")
     fix = {k: _float(v, f"--fix {k}") for k, v in _pairs(args.fix, "--fix").items()}
+    start = {k: _float(v, f"--start {k}") for k, v in _pairs(args.start, "--start").items()}
     bounds = {}
     for k, v in _pairs(args.bounds, "--bounds").items():
         lo, colon, hi = v.partition(":")
@@ -122,7 +125,7 @@ def run(args) -> int:
         bounds[k] = (_float(lo, f"--bounds {k}"), _float(hi, f"--bounds {k}"))
     if args.max_evaluations < 1:
         raise UserError(f"--max-evaluations must be >= 1, got {args.max_evaluations}")
-    res = identify(args.data, args.plant, preset=args.preset, fix=fix, free=args.free,
+    res = identify(args.data, args.plant, preset=args.preset, fix=fix, free=args.free, start=start,
                    validate=args.validate, bounds=bounds, loss=args.loss,
                    max_nfev=args.max_evaluations, q_column=args.q_column)
     print(res.summary())
@@ -133,7 +136,7 @@ def run(args) -> int:
     if args.json:
         import json
 
-        from ..identify.result import _clean
+        from ..identification.result import _clean
 
         print(json.dumps(_clean(res.to_dict()), indent=2, allow_nan=False))
     out = output_dir(args.out)

@@ -3,7 +3,7 @@
 The plant equations and the integrator are those of the closed loop
 (:func:`proxsmc.laws.integrate.hold_interval`); nothing is restated here.  Used
 by ``proxsmc simulate`` for scenarios with an ``[input]`` table and by the
-output-error fit of :mod:`proxsmc.identify` (one run, or many parameter
+output-error fit of :mod:`proxsmc.identification` (one run, or many parameter
 vectors side by side for a finite-difference Jacobian).
 
 An optional first-order valve lag (time constant ``tau``) between the held

@@ -1,4 +1,4 @@
-"""``proxsmc.identify``: grey-box fit of a plant's parameters to measured records."""
+"""``proxsmc.identify`` (the function): grey-box fit of a plant's parameters to measured records."""
 
 from __future__ import annotations
 
@@ -58,7 +58,7 @@ def _records(data, q_column="q") -> list[Experiment]:
 
 
 def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None = None,
-             free=None, validate=(), x0=None, bounds: dict | None = None,
+             free=None, start: dict | None = None, validate=(), x0=None, bounds: dict | None = None,
              loss: str = "linear", max_nfev: int | None = 60, equation_error_first=True,
              q_column: str = "q") -> FitResult:
     """Fit the free parameters of a plant to measured records by output error.
@@ -75,7 +75,10 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
     fix : dict, optional
         Values of parameters that are known (``{"mass": 10.0}``), not fitted.
     free : sequence of str, optional
-        Parameters to fit (default: :data:`proxsmc.identify.model.DEFAULT_FREE`).
+        Parameters to fit (default: :data:`proxsmc.identification.model.DEFAULT_FREE`).
+    start : dict, optional
+        Starting values of free parameters (``{"mass": 9.0}``) where the plant or preset
+        gives none or another.
     validate : path, Experiment, or a list of them
         Validation records: simulated with the fitted model (initial state estimated),
         fit percentage reported.
@@ -102,11 +105,17 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
     t_start = time.perf_counter()
     fix = dict(fix or {})
     free = _free_list(free)
-    start_plant = build_plant(plant, preset, fix)
-    for name in fix:
-        if free is not None and name in free:
-            raise IdentificationError(f"'{name}' is both fixed (--fix) and free (--free)")
+    start = dict(start or {})
+    start_plant = build_plant(plant, preset, {**fix, **start})
     model = Model(start_plant, free)
+    for name in fix:
+        if name in model.free:
+            raise IdentificationError(f"'{name}' is both fixed (--fix) and free (--free); "
+                                      f"give a free parameter's starting value with --start")
+    for name in start:
+        if name not in model.free:
+            raise IdentificationError(f"--start: '{name}' is not a free parameter; free: "
+                                      f"{', '.join(model.free)}")
     est = _records(data, q_column)
     val = _records(validate, q_column) if validate else []
     if not est:
@@ -266,11 +275,13 @@ def _result(model, problem, oe, ee, est, val, elapsed, loss) -> FitResult:
                     equation_error_note="" if ee is None else ee.reason,
                     lower=problem.lower[:p] * problem.scale[:p],
                     upper=problem.upper[:p] * problem.scale[:p], substeps=problem.nsub)
-    res.warnings = _warnings(res, model, est)
+    states = [model.simulate(theta, e, x0, problem.nsub)[:2]
+              for e, x0 in zip(est, x0s, strict=True)]
+    res.warnings = _warnings(res, model, est, states)
     return res
 
 
-def _warnings(res: FitResult, model, est) -> list[str]:
+def _warnings(res: FitResult, model, est, states) -> list[str]:
     out = []
     if not res.converged:
         out.append(f"the fit did not converge: {res.message}")
@@ -295,11 +306,11 @@ def _warnings(res: FitResult, model, est) -> list[str]:
                        f"{w['p_value']:.2g} over {w['lags']} lags): the model does not explain "
                        f"the data's structure, and the intervals, which assume it does, are "
                        f"too narrow")
-    out += _excitation_warnings(model, est)
+    out += _excitation_warnings(model, est, states)
     return out
 
 
-def _excitation_warnings(model, est) -> list[str]:
+def _excitation_warnings(model, est, states) -> list[str]:
     out = []
     plant = model.plant
     u = np.concatenate([e.u for e in est])
@@ -311,17 +322,32 @@ def _excitation_warnings(model, est) -> list[str]:
         out.append(f"the input leaves the plant's limits [{plant.u_min:.6g}, "
                    f"{plant.u_max:.6g}] (min {u.min():.6g}, max {u.max():.6g})")
     if _switches(plant):
-        modes = set()
-        for e in est:
-            qs, v, _, _ = derivatives(e.q, e.T)
-            step = max(1, len(e) // 5000)
-            modes |= {plant.mode(float(a), float(b)) for a, b in zip(qs[::step], v[::step],
-                                                                    strict=True)}
+        modes = _modes_visited(plant, states)
         if len(modes) < 2:
             what = "damping mode" if plant.type_name == "pma" else "mode"
             out.append(f"the data never leave one {what} (mode {modes.pop()}): the other "
                        f"mode's parameters are not determined")
     return out
+
+
+def _modes_visited(plant, states) -> set:
+    """Modes of the fitted model's simulated states, counting only samples clearly off the
+    switching surface (|s| above 1e-6 of its largest value: not rounding at rest)."""
+    from ..laws.plants import mode_of, plant_switch
+
+    pp = plant.to_array()
+    modes = set()
+    for q, v in states:
+        step = max(1, len(q) // 5000)
+        if plant.compiled:
+            sw = np.array([plant_switch(plant.ptype, a, b, pp) for a, b in
+                           zip(q[::step], v[::step], strict=True)])
+        else:
+            sw = np.array([plant.switch(a, b) for a, b in zip(q[::step], v[::step],
+                                                               strict=True)])
+        big = np.abs(sw) > 1e-6 * max(np.max(np.abs(sw)), 1e-300)
+        modes |= {int(mode_of(x)) for x in sw[big]}
+    return modes or {1}
 
 
 def _switches(plant) -> bool:

@@ -38,4 +38,4 @@ def plot_fit(res, path=None):
 def _short(s: str) -> str:
     from pathlib import Path
 
-    return Path(s).name if s != "<array>" else s
+    return "/".join(Path(s).parts[-2:]) if s != "<array>" else s
