@@ -69,14 +69,20 @@ def one_fit(plant, seed, noise):
 
 
 def tracking(plant, fitted):
+    """pma-tracking's EPSMC gains and sine, the sine moved inside the truth's reachable
+    band (the drawn coefficients move the band: F0, F1 down 18 % put it at 24-32 mm)."""
     sc = load_scenario("pma-tracking")
     tables = {k: dict(v) for k, v in sc.tables.items()}
     tables["plant"] = plant.to_dict()
+    lo, hi = plant.reachable_band()
+    tables["reference"].update(offset=0.5 * (lo + hi), amplitude=0.3 * (hi - lo))
+    tables["simulation"]["q0"] = 0.5 * (lo + hi)
     out = {}
     for label, model in (("true model", plant), ("fitted model", fitted),
                          ("preset (unfitted)", PMA.from_preset(mass=10.0))):
         tables["model"] = model.to_dict()
         out[label] = simulate(load_scenario(tables)).metrics["rmse"]
+    out["reference"] = dict(tables["reference"])
     return out
 
 

@@ -123,3 +123,18 @@ def _load(doc, base):
     from proxsmc.scenario import scenario_from_dict
 
     return scenario_from_dict(doc, base_dir=base)
+
+
+@pytest.mark.parametrize("command", [["sweep", "--samples", "2", "--vary",
+                                      "plant.mass=uniform:8:12"], ["compare"], ["verify"],
+                                     ["export-c"]])
+def test_commands_needing_a_controller_refuse_open_loop(tmp_path, capsys, command):
+    t = np.arange(101) * 1e-3
+    write_input(tmp_path / "u.csv", t, np.full(101, 400.0))
+    (tmp_path / "s.toml").write_text('[plant]\ntype = "pma"\npreset = "reynolds2003"\n'
+                                     'mass = 10.0\n\n[input]\nfile = "u.csv"\n')
+    rc = main([command[0], str(tmp_path / "s.toml"), *command[1:], "--out",
+               str(tmp_path / "o")] if command[0] != "verify" else
+              [command[0], str(tmp_path / "s.toml")])
+    assert rc == 2
+    assert "open-loop scenario" in capsys.readouterr().err

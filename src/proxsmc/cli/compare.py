@@ -10,7 +10,7 @@ import math
 import tomllib
 
 from . import UserError
-from .simulate import format_value, output_dir, warn_about, writing
+from .simulate import closed_loop_scenario, format_value, output_dir, warn_about, writing
 
 # Default gains of each controller type per plant type, for a controller that the scenario's
 # [controller] table does not hold.  Units are those of the controller classes (SI, q in the
@@ -225,12 +225,11 @@ def gains_markdown(runs: dict) -> str:
 # -- the command --------------------------------------------------------------------------
 def run(args) -> int:
     from ..plotting import plot_compare
-    from ..scenario import load_scenario
     from ..simulate import atomic_write, simulate
 
     names = parse_controllers(args.controllers) if args.controllers else None
     gains = parse_gains(args.gains)
-    scenario = load_scenario(args.scenario)
+    scenario = closed_loop_scenario(args.scenario, "compare")
     if names is None:
         names = default_controllers(scenario)
         names += [g for g in gains if g not in names]

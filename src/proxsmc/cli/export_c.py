@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from . import UserError
+from .simulate import closed_loop_scenario
 
 HELP = "write the scenario's controller and nominal model as dependency-free C99"
 DESCRIPTION = """\
@@ -40,6 +41,7 @@ def run(args) -> int:
     from ..codegen import export_c
 
     try:
+        closed_loop_scenario(args.scenario, "export-c")
         paths = export_c(args.scenario, args.out, prefix=args.prefix)
     except OSError as exc:
         raise UserError(f"cannot write into '{args.out}': {exc.strerror or exc}") from None

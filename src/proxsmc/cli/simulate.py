@@ -73,6 +73,18 @@ def output_dir(path: str | None, flag: str = "--out") -> Path | None:
     return out
 
 
+def closed_loop_scenario(name, command: str):
+    """Load a scenario for a command that needs a controller; an open-loop scenario (an
+    ``[input]`` file instead of ``[controller]`` and ``[reference]``) is a UserError."""
+    from ..scenario import load_scenario
+
+    scenario = load_scenario(name)
+    if scenario.controller is None:
+        raise UserError(f"'{name}' is an open-loop scenario ([input] file); proxsmc {command} "
+                        f"needs a [controller] and a [reference] (proxsmc simulate runs it)")
+    return scenario
+
+
 def writing(path: Path, write) -> Path:
     """Run ``write(path)``; an OS error (disk full, permissions) becomes a UserError."""
     try:

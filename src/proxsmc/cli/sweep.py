@@ -8,7 +8,7 @@ import sys
 import warnings
 
 from . import UserError
-from .simulate import output_dir, writing
+from .simulate import closed_loop_scenario, output_dir, writing
 
 HELP = "run a scenario over varied parameters (Monte Carlo, grids); resumable"
 DESCRIPTION = """\
@@ -115,7 +115,6 @@ def _print_warnings(caught) -> None:
 
 def run(args) -> int:
     from ..batch import make_spec, run_sweep, summarize
-    from ..scenario import load_scenario
     from ..simulate import atomic_write
 
     vary = _vary(args)
@@ -129,7 +128,7 @@ def run(args) -> int:
         raise UserError(f"--chunk-size must be >= 1, got {args.chunk_size}")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        scenario = load_scenario(args.scenario)
+        scenario = closed_loop_scenario(args.scenario, "sweep")
         spec = make_spec(scenario, vary, samples=args.samples, seed=args.seed,
                          chunk_size=args.chunk_size)
     _print_warnings(caught)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .simulate import closed_loop_scenario
+
 HELP = "check Theorems 1 and 2 (Lyapunov rate, passivity) on a scenario's trajectories"
 DESCRIPTION = """\
 Simulate a scenario at its sample period T and at T/2, T/4, ... and check, with numbers:
@@ -47,6 +49,7 @@ def run(args) -> int:
 
     if args.levels < 2:
         raise UserError(f"--levels must be at least 2, got {args.levels}")
+    closed_loop_scenario(args.scenario, "verify")
     report = verify(args.scenario, levels=args.levels, continuous=not args.no_continuous)
     if args.json:
         sys.stdout.write(report.to_json() + "\n")
