@@ -71,7 +71,7 @@ def design_excitation(plant="pma", duration: float = 30.0, T: float = 1e-3, seed
                                       f"positive number, got {v!r}")
     if duration < 4.0:
         raise IdentificationError(f"--duration must be at least 4 s, got {duration!r}")
-    if T > 0.01 * BAND_HZ[1] ** -1 * 10:
+    if T > 1.0 / (10.0 * BAND_HZ[1]):  # ten samples per period of the fastest tone
         raise IdentificationError(f"--period {T!r} s is too long for a {BAND_HZ[1]} Hz "
                                   f"multisine (at most {1 / (10 * BAND_HZ[1])} s)")
     n = int(round(duration / T))
