@@ -373,3 +373,68 @@ def test_user_plant_parameters_fitted():
     assert res.converged
     assert max(rel_err(res, truth).values()) < 1e-5
     assert math.isfinite(res.se[0])
+
+
+# -- statistics against direct formulas ----------------------------------------------------
+def test_uncertainty_is_the_least_squares_covariance():
+    """For a linear model the Jacobian is the design matrix: SE = sqrt(s^2 diag (X'X)^-1),
+    s^2 = RSS / (N - p), t quantile for 95 %; correlations from the same matrix."""
+    from scipy import stats as st
+
+    from proxsmc.identification.stats import uncertainty
+
+    rng = np.random.default_rng(5)
+    X = rng.normal(size=(400, 3)) * [1.0, 10.0, 0.1]
+    r = rng.normal(size=400) * 0.3
+    scale = np.array([2.0, 0.5, 7.0])
+    u = uncertainty(X, r, scale)
+    s2 = r @ r / (400 - 3)
+    cov = s2 * np.linalg.inv(X.T @ X) * np.outer(scale, scale)
+    np.testing.assert_allclose(u.se, np.sqrt(np.diag(cov)), rtol=1e-10)
+    np.testing.assert_allclose(u.half_width, st.t.ppf(0.975, 397) * u.se, rtol=1e-12)
+    d = np.sqrt(np.diag(cov))
+    np.testing.assert_allclose(u.corr, cov / np.outer(d, d), rtol=1e-9, atol=1e-12)
+    assert u.rank == 3
+    # a column that is a combination of the others: both it and its partners lose their
+    # standard errors, an independent column keeps its own
+    Xd = np.column_stack([X, X[:, 0] + 2 * X[:, 1]])
+    ud = uncertainty(Xd, r, np.ones(4))
+    assert ud.rank == 3
+    assert np.isinf(ud.se[[0, 1, 3]]).all() and np.isfinite(ud.se[2])
+
+
+def test_whiteness_statistic_against_a_direct_sum():
+    rng = np.random.default_rng(8)
+    e = rng.normal(size=777)
+    w = whiteness(e, lags=10)
+    x = e - e.mean()
+    n = len(x)
+    r = [np.sum(x[k:] * x[:n - k]) / np.sum(x * x) for k in range(1, 11)]
+    Q = n * (n + 2) * sum(rk ** 2 / (n - k) for k, rk in enumerate(r, start=1))
+    assert w["Q"] == pytest.approx(Q, rel=1e-10)
+    assert w["max_abs_r"] == pytest.approx(max(map(abs, r)), rel=1e-10)
+
+
+def test_fit_percent_formula():
+    from proxsmc.identification.stats import fit_percent
+
+    q = np.array([1.0, 2.0, 3.0, 4.0])
+    assert fit_percent(q, q) == 100.0
+    assert fit_percent(q, np.full(4, q.mean())) == pytest.approx(0.0)
+    qh = q + np.array([0.1, -0.1, 0.1, -0.1])
+    assert fit_percent(q, qh) == pytest.approx(100 * (1 - 0.2 / np.sqrt(5.0)))
+
+
+def test_cli_given_initial_state(tmp_path, capsys):
+    e = record(noise=0.0)
+    _write_csv(tmp_path / "a.csv", {"t": e.t, "q": e.q, "u": e.u})
+    q0 = float(TRUE.static_contraction(e.u[0]))
+    rc = main(["identify", str(tmp_path / "a.csv"), "--fix", "mass=10", "--x0", f"{q0!r},0",
+               "--json"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    doc = json.loads(out[out.index("{"):])
+    assert doc["unknowns"] == 8 and doc["estimation"][0]["q0"] == q0
+    assert main(["identify", str(tmp_path / "a.csv"), "--fix", "mass=10", "--x0", "1,2",
+                 "--x0", "estimate"]) == 2
+    assert "2 initial states for 1 DATA records" in capsys.readouterr().err

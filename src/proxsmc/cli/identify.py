@@ -51,6 +51,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="starting value of a free parameter (repeatable)")
     p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
                    help="bounds of a free parameter (default: start +- 2x its magnitude)")
+    p.add_argument("--x0", action="append", default=[], metavar="Q0,V0",
+                   help="initial state of each DATA record, in order [q-unit, q-unit/s], or "
+                        "'estimate' (default: every record's state estimated)")
     p.add_argument("--validate", action="append", default=[], metavar="VAL.csv",
                    help="validation record (repeatable)")
     p.add_argument("--q-column", default="q", help="column holding the position (default q)")
@@ -93,6 +96,24 @@ def _float(text, flag):
     return x
 
 
+def _initial_states(items, n):
+    if not items:
+        return None
+    if len(items) != n:
+        raise UserError(f"--x0: {len(items)} initial states for {n} DATA records (give one "
+                        f"per record, 'estimate' for those to estimate)")
+    out = []
+    for item in items:
+        if item.strip() == "estimate":
+            out.append(None)
+            continue
+        parts = item.split(",")
+        if len(parts) != 2:
+            raise UserError(f"--x0: expected Q0,V0 or 'estimate', got '{item}'")
+        out.append(tuple(_float(x, "--x0") for x in parts))
+    return out
+
+
 def _design(args) -> int:
     from ..identification import design_excitation, write_excitation
 
@@ -123,10 +144,11 @@ def run(args) -> int:
         if not colon:
             raise UserError(f"--bounds: expected NAME=LO:HI, got '{k}={v}'")
         bounds[k] = (_float(lo, f"--bounds {k}"), _float(hi, f"--bounds {k}"))
+    x0 = _initial_states(args.x0, len(args.data))
     if args.max_evaluations < 1:
         raise UserError(f"--max-evaluations must be >= 1, got {args.max_evaluations}")
     res = identify(args.data, args.plant, preset=args.preset, fix=fix, free=args.free, start=start,
-                   validate=args.validate, bounds=bounds, loss=args.loss,
+                   validate=args.validate, x0=x0, bounds=bounds, loss=args.loss,
                    max_nfev=args.max_evaluations, q_column=args.q_column)
     print(res.summary())
     if not res.converged:
