@@ -438,3 +438,13 @@ def test_cli_given_initial_state(tmp_path, capsys):
     assert main(["identify", str(tmp_path / "a.csv"), "--fix", "mass=10", "--x0", "1,2",
                  "--x0", "estimate"]) == 2
     assert "2 initial states for 1 DATA records" in capsys.readouterr().err
+
+
+def test_api_takes_load_measured_results(tmp_path):
+    from proxsmc.io import load_measured
+
+    e = record(noise=0.0)
+    _write_csv(tmp_path / "a.csv", {"t": e.t, "q": e.q, "u": e.u})
+    res = identify(load_measured(tmp_path / "a.csv"), "pma", fix={"mass": 10.0},
+                   free=["K0", "F0"])
+    assert res.converged and res.records[0].source.endswith("a.csv")

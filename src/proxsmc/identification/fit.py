@@ -11,7 +11,7 @@ from scipy.optimize import least_squares
 
 from ..params import ParameterError, suggest
 from ..plants import PLANTS, Plant, make_plant
-from .data import Experiment, IdentificationError, load_experiment
+from .data import Experiment, IdentificationError, experiment_from_arrays, load_experiment
 from .diagnostics import warnings_of
 from .equation_error import derivatives, equation_error
 from .model import Model
@@ -50,11 +50,19 @@ def build_plant(plant, preset: str | None = None, fix: dict | None = None) -> Pl
 
 
 def _records(data, q_column="q") -> list[Experiment]:
-    if isinstance(data, Experiment | str | Path):
+    """Experiments from paths, Experiments or :class:`proxsmc.io.MeasuredTrajectory`."""
+    from ..io import MeasuredTrajectory
+
+    if isinstance(data, Experiment | MeasuredTrajectory | str | Path):
         data = [data]
     out = []
     for d in data:
-        out.append(d if isinstance(d, Experiment) else load_experiment(d, q_column))
+        if isinstance(d, Experiment):
+            out.append(d)
+        elif isinstance(d, MeasuredTrajectory):
+            out.append(experiment_from_arrays(d.t, d.q, d.u, source=d.source))
+        else:
+            out.append(load_experiment(d, q_column))
     return out
 
 
@@ -66,8 +74,9 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
 
     Parameters
     ----------
-    data : path, Experiment, or a list of them
-        Estimation records (``t, q, u`` CSV files as read by :func:`proxsmc.io.load_measured`).
+    data : path, Experiment, MeasuredTrajectory, or a list of them
+        Estimation records (``t, q, u`` CSV files as read by :func:`proxsmc.io.load_measured`,
+        or what it returned).
     plant : str or Plant
         Plant type name (``pma``, ``pendulum``, ``maglev``, ``msd``) or a Plant (also a
         :class:`proxsmc.UserPlant`) whose values are the starting point.
