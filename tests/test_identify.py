@@ -342,6 +342,12 @@ def test_excitation_within_limits_both_modes_seeded(tmp_path, capsys):
     assert main(["identify", "--design", "pma", "--duration", "1", "--out",
                  str(tmp_path / "x.csv")]) == 2
     assert main(["identify", "--design", "pmx", "--out", str(tmp_path / "x.csv")]) == 2
+    assert main(["identify", "--design", "pma", "--fix", "u_min=300,u_max=450", "--out",
+                 str(tmp_path / "n.csv")]) == 0
+    narrow = np.loadtxt(tmp_path / "n.csv", delimiter=",", skiprows=1)[:, 1]
+    assert narrow.min() >= 300.0 and narrow.max() <= 450.0
+    assert main(["identify", "--design", "pma", "--fix", "mass=3", "--out",
+                 str(tmp_path / "m.csv")]) == 2
 
 
 def test_user_plant_parameters_fitted():

@@ -28,7 +28,8 @@ With --out DIR it writes
 A fit that did not converge writes nothing and exits with status 2.
 
 With --design TYPE it writes an excitation input instead (--out FILE.csv, columns t,u):
-pressure steps alternating up and down plus a multisine, inside the plant's limits."""
+pressure steps alternating up and down plus a multisine, inside the plant's limits (its
+defaults, or --fix u_min=...,u_max=...)."""
 EPILOG = """\
 examples:
   proxsmc identify --design pma --duration 30 --out exc.csv
@@ -121,7 +122,12 @@ def _design(args) -> int:
         raise UserError("--design writes an excitation and takes no DATA files")
     if args.out is None or not args.out.endswith(".csv"):
         raise UserError("--design needs --out FILE.csv")
-    t, u = design_excitation(args.design, args.duration, args.period, args.seed)
+    lim = {k: _float(v, f"--fix {k}") for k, v in _pairs(args.fix, "--fix").items()}
+    bad = sorted(set(lim) - {"u_min", "u_max"})
+    if bad:
+        raise UserError(f"--design takes only --fix u_min=...,u_max=... (the input limits), "
+                        f"not '{bad[0]}'")
+    t, u = design_excitation(args.design, args.duration, args.period, args.seed, **lim)
     write_excitation(args.out, t, u)
     print(f"wrote {args.out}: {len(t)} samples, {t[-1]:.6g} s at T = {args.period:g} s, "
           f"u in [{u.min():.6g}, {u.max():.6g}]")
