@@ -454,3 +454,21 @@ def test_api_takes_load_measured_results(tmp_path):
     res = identify(load_measured(tmp_path / "a.csv"), "pma", fix={"mass": 10.0},
                    free=["K0", "F0"])
     assert res.converged and res.records[0].source.endswith("a.csv")
+
+
+@pytest.mark.parametrize("truth, start, u_of_t", [
+    (__import__("proxsmc").Pendulum(m=1.3, l=0.45, c=0.25), __import__("proxsmc").Pendulum(),
+     lambda t: 2.0 * np.sign(np.sin(2 * np.pi * 0.7 * t)) + np.sin(2 * np.pi * 3.1 * t)),
+], ids=["pendulum"])
+def test_other_builtin_plants_noise_free(truth, start, u_of_t):
+    """The pendulum (not linear in l: no equation-error start) from its default values."""
+    t = np.arange(1501) * 1e-3
+    u = u_of_t(t)
+    x0 = (0.2, 0.0)
+    q, _ = simulate(truth, t, u, x0=x0)
+    assert np.all(np.isfinite(q)) and np.ptp(q) > 0
+    res = identify(experiment_from_arrays(t, q, u), start)
+    assert res.converged
+    assert max(rel_err(res, truth).values()) < 1e-6
+    if truth.type_name == "pendulum":
+        assert "not linear in m, l" in res.equation_error_note
