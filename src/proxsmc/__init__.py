@@ -26,6 +26,16 @@ from .tuning import suggest_gains, tune
 
 __version__ = "0.1.0"
 
+_LAZY = {"identify", "design_excitation", "FitResult"}  # proxsmc.identification: scipy-heavy
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        from . import identification
+
+        return getattr(identification, name)
+    raise AttributeError(f"module 'proxsmc' has no attribute '{name}'")
+
 __all__ = [
     "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "PID", "Controller", "CONTROLLERS",
     "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant", "UserPlant", "Plant",
@@ -33,5 +43,6 @@ __all__ = [
     "REFERENCES", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",
     "CallableDisturbance", "Sensor", "Scenario", "load_scenario", "example_names", "simulate",
     "SimulationResult", "sweep", "ParameterError", "ScenarioError", "RangeWarning", "SIGNALS",
-    "COLUMNS", "METRICS", "tune", "suggest_gains",
+    "COLUMNS", "METRICS", "tune", "suggest_gains", "identify", "design_excitation",
+    "FitResult",
 ]
