@@ -7,7 +7,7 @@ simulator whose plant integration is checked against tight-tolerance Radau.
 """
 
 from .batch import sweep
-from .controllers import CONTROLLERS, EPSMC, PID, PSMC, SMC, Controller, SMCBoundaryLayer
+from .controllers import CONTROLLERS, EPSMC, PID, PSMC, SMC, STSMC, Controller, SMCBoundaryLayer
 from .disturbances import (
                            CallableDisturbance,
                            ConstantDisturbance,
@@ -26,7 +26,7 @@ from .simulate import SimulationResult, simulate
 __version__ = "0.1.0"
 
 __all__ = [
-    "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "PID", "Controller", "CONTROLLERS",
+    "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "STSMC", "PID", "Controller", "CONTROLLERS",
     "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant", "UserPlant", "Plant",
     "PLANTS", "Sine", "Constant", "Step", "Multisine", "MinJerk", "Samples", "Reference",
     "REFERENCES", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",

@@ -1,4 +1,5 @@
-"""Discrete-time controllers: the paper's EPSMC, Kikuuwe's PSMC, SMC, boundary-layer SMC, PID.
+"""Discrete-time controllers: the paper's EPSMC, Kikuuwe's PSMC, SMC, boundary-layer SMC,
+super-twisting SMC, PID.
 
 Each controller is a frozen dataclass of validated gains plus its own state.
 ``reset(q0, qdot0)`` before the first ``step``; ``step(t, q, qdot, qd, qd_dot,
@@ -12,6 +13,10 @@ The nominal model (``model``) is a plant object: the controller evaluates
 ``f_hat, b_hat`` from it at the measured state.  ``b_hat`` is clamped to the
 model's expected sign and to magnitude ``b_min`` (default: the plant's
 ``b_min_default``); the clamp is flagged in ``signals["b_clamped"]``.
+
+The model-based laws (all but PID) take ``estimator``: ``"model"`` (default) uses the
+model's ``f_hat``; ``"tde"`` a time-delay estimate of ``f + d`` and ``"rbf"`` an online RBF
+network (docs/model-free.md), both with ``b_hat = b_bar``.
 """
 
 from __future__ import annotations
@@ -19,17 +24,18 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import warnings
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from .laws import controllers as L
-from .params import Checked, ParameterError, check_fields, param
+from .params import Checked, ParameterError, check_fields, field_specs, param
 from .plants import Plant
 
-__all__ = ["Controller", "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "PID", "CONTROLLERS",
-           "make_controller"]
+__all__ = ["Controller", "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "STSMC", "PID",
+           "CONTROLLERS", "make_controller", "EstimatorWarning", "ESTIMATOR_KEYS"]
 
 _STEP_ARGS = ("t", "q", "qdot", "qd", "qd_dot", "qd_ddot")
 
@@ -164,8 +170,156 @@ class Controller(metaclass=Checked):
         return self._state.copy()
 
 
+class EstimatorWarning(UserWarning):
+    """The time-delay estimator's condition ``0 < b / b_bar < 2`` fails somewhere in the
+    operating range (docs/model-free.md): the estimation error may grow instead of decay."""
+
+
+ESTIMATORS = {"model": L.EST_MODEL, "tde": L.EST_TDE, "rbf": L.EST_RBF}
+# the keys owned by each estimator (refused with the others)
+ESTIMATOR_KEYS = {"tde": ("b_bar", "tde_cutoff"),
+                  "rbf": ("b_bar", "rbf_nq", "rbf_nv", "rbf_q_min", "rbf_q_max", "rbf_v_max",
+                          "rbf_width", "rbf_gain", "rbf_w_max", "rbf_prior")}
+_RBF_REQUIRED = ("rbf_v_max", "rbf_gain", "rbf_w_max")
+_ALL_EST_KEYS = tuple(dict.fromkeys(k for ks in ESTIMATOR_KEYS.values() for k in ks))
+
+
 @dataclass(frozen=True, kw_only=True, eq=False)
-class EPSMC(Controller):
+class ModelBased(Controller):
+    """Base of the laws that compensate ``f``: the estimator of ``f + d`` they use."""
+
+    estimator: str = param("-", "estimator of f + d: 'model' (the nominal model's f_hat), "
+                           "'tde' (time-delay estimation) or 'rbf' (online RBF network)",
+                           "model", kind=str, choices=tuple(ESTIMATORS))
+    b_bar: float | None = param("input-gain unit", "constant b_bar of tde / rbf (default: the "
+                                "model's b_hat at the measurement)", None)
+    tde_cutoff: float | None = param("Hz", "cutoff of the first-order low-pass on the tde "
+                                     "estimate (default: none)", None, lo=0.0, lo_open=True)
+    rbf_nq: int | None = param("-", "rbf centres along q (default 7; rbf_nq * rbf_nv <= "
+                               f"{L.N_RBF_MAX})", None, kind=int, lo=1, hi=L.N_RBF_MAX)
+    rbf_nv: int | None = param("-", "rbf centres along q' (default 7)", None, kind=int, lo=1,
+                               hi=L.N_RBF_MAX)
+    rbf_q_min: float | None = param("q-unit", "lowest rbf centre (default: the model's "
+                                    "operating range)", None)
+    rbf_q_max: float | None = param("q-unit", "highest rbf centre (default: the model's "
+                                    "operating range)", None)
+    rbf_v_max: float | None = param("q-unit/s", "rbf centres span [-rbf_v_max, rbf_v_max] in "
+                                    "q' (required for rbf)", None, lo=0.0, lo_open=True)
+    rbf_width: float | None = param("-", "rbf widths as a multiple of the centre spacing "
+                                    "(default 1)", None, lo=0.0, lo_open=True)
+    rbf_gain: float | None = param("1/s^2", "adaptation gain Gamma_w of W' = -Gamma_w phi "
+                                   "sigma (required for rbf)", None, lo=0.0)
+    rbf_w_max: float | None = param("q-unit/s^2", "projection radius: ||W|| <= rbf_w_max "
+                                    "(required for rbf)", None, lo=0.0, lo_open=True)
+    rbf_prior: str | None = param("-", "'model': f_hat = f_model + W' phi; 'none': f_hat = "
+                                  "W' phi (default model)", None, kind=str,
+                                  choices=("model", "none"))
+
+    def _check_common(self):
+        super()._check_common()
+        own = ESTIMATOR_KEYS.get(self.estimator, ())
+        for key in _ALL_EST_KEYS:
+            if key not in own and getattr(self, key) is not None:
+                users = [e for e, ks in ESTIMATOR_KEYS.items() if key in ks]
+                raise ParameterError(f"{key} is a parameter of estimator = "
+                                     f"{' or '.join(repr(u) for u in users)}, not of "
+                                     f"estimator = '{self.estimator}'")
+        if self.estimator == "rbf":
+            for key in _RBF_REQUIRED:
+                if getattr(self, key) is None:
+                    spec = field_specs(type(self))[key]
+                    raise ParameterError(f"estimator = 'rbf' needs {key} ({spec['doc']}, "
+                                         f"{spec['unit']})")
+            if self._rbf("rbf_nq") * self._rbf("rbf_nv") > L.N_RBF_MAX:
+                raise ParameterError(f"rbf_nq * rbf_nv must be <= {L.N_RBF_MAX}, got "
+                                     f"{self._rbf('rbf_nq')} * {self._rbf('rbf_nv')}")
+        if self.b_bar is not None and self.b_bar == 0.0:
+            raise ParameterError("b_bar must not be 0 (the law divides by it)")
+        if self.model is None:
+            return
+        if self.b_bar is not None and self.b_bar * self.model.b_sign < 0.0:
+            raise ParameterError(f"b_bar ({self.b_bar!r}) must have the model's input "
+                                 f"direction (sign {self.model.b_sign:+g})")
+        if self.estimator == "rbf":
+            lo, hi = self._rbf_q_range()
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ParameterError(f"rbf_q_min ({lo!r}) must be finite and below rbf_q_max "
+                                     f"({hi!r}); set both for a model without a finite "
+                                     "operating range")
+        if self.estimator == "tde" and self.b_bar is not None:
+            lo, hi = self.model.operating_range()
+            if math.isfinite(lo) and math.isfinite(hi):
+                qs = np.linspace(lo, hi, 21)
+                self.check_tde_condition(self.model, qs, np.zeros(1), "the nominal model")
+
+    _RBF_DEFAULTS: ClassVar[dict[str, Any]] = {"rbf_nq": 7, "rbf_nv": 7, "rbf_width": 1.0,
+                                               "rbf_prior": "model"}
+
+    def _rbf(self, key):
+        value = getattr(self, key)
+        return self._RBF_DEFAULTS[key] if value is None else value
+
+    def _rbf_q_range(self) -> tuple[float, float]:
+        lo, hi = self.model.operating_range()
+        return (lo if self.rbf_q_min is None else self.rbf_q_min,
+                hi if self.rbf_q_max is None else self.rbf_q_max)
+
+    def tde_ratio(self, plant: Plant, q, v) -> np.ndarray:
+        """``b / b_bar`` of ``plant`` over the grid ``q x v`` (b_bar: the constant ``b_bar`` or
+        this controller's guarded model b_hat at the same point)."""
+        out = []
+        bmin = self.b_min if self.b_min is not None else self.model.b_min_default
+        for qi in np.atleast_1d(q):
+            for vi in np.atleast_1d(v):
+                b = plant.fb(float(qi), float(vi))[1]
+                if self.b_bar is not None:
+                    bb = self.b_bar
+                else:
+                    bb = self.model.fb(float(qi), float(vi))[1]
+                    if self.model.b_sign * bb < bmin:
+                        bb = self.model.b_sign * bmin
+                out.append(b / bb)
+        return np.array(out)
+
+    def check_tde_condition(self, plant: Plant, q, v, what: str = "the plant") -> bool:
+        """Warn (:class:`EstimatorWarning`) when ``0 < b / b_bar < 2`` fails on the grid;
+        True when it holds everywhere."""
+        r = self.tde_ratio(plant, q, v)
+        ok = bool(np.all((r > 0.0) & (r < 2.0)))
+        if not ok:
+            warnings.warn(f"estimator = 'tde': b / b_bar of {what} spans [{np.min(r):.3g}, "
+                          f"{np.max(r):.3g}] over q in [{np.min(q):.6g}, {np.max(q):.6g}], "
+                          f"outside (0, 2): the condition |1 - b/b_bar| < 1 of the time-delay "
+                          f"estimate fails there", EstimatorWarning, stacklevel=4)
+        return ok
+
+    def to_array(self) -> np.ndarray:
+        c = super().to_array()
+        c[L.X_EST] = ESTIMATORS[self.estimator]
+        c[L.X_BBAR] = math.nan if self.b_bar is None else self.b_bar
+        c[L.X_CUT] = 0.0 if self.tde_cutoff is None else self.tde_cutoff
+        if self.estimator == "rbf":
+            c[L.X_NQ] = self._rbf("rbf_nq")
+            c[L.X_NV] = self._rbf("rbf_nv")
+            c[L.X_QLO], c[L.X_QHI] = self._rbf_q_range()
+            c[L.X_VMAX] = self.rbf_v_max
+            c[L.X_GW] = self.rbf_gain
+            c[L.X_WMAX] = self.rbf_w_max
+            c[L.X_PRIOR] = 1.0 if self._rbf("rbf_prior") == "model" else 0.0
+            c[L.X_WIDTH] = self._rbf("rbf_width")
+        return c
+
+    @property
+    def rbf_weights(self) -> np.ndarray:
+        """The RBF weights (rbf_nq x rbf_nv, row i: centre i along q) of the last step."""
+        if self.estimator != "rbf":
+            raise ParameterError(f"{self.type_name}: estimator is '{self.estimator}', not 'rbf'")
+        nq, nv = self._rbf("rbf_nq"), self._rbf("rbf_nv")
+        return self._state[L.ST_RBF:L.ST_RBF + nq * nv].reshape(nq, nv).copy()
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class EPSMC(ModelBased):
     """Extended model-based PSMC of the paper, eq. (2)-(7), backward-Euler proxy.
 
     The coupling ``K_P (p-q) + K_D (p'-q')`` is bounded by ``Gamma`` at every
@@ -192,7 +346,7 @@ class EPSMC(Controller):
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
-class PSMC(Controller):
+class PSMC(ModelBased):
     """Kikuuwe et al. (2010) PSMC: PID coupling, massless proxy, force limit F.
 
     ``tau = K_P (p-q) + K_I a + K_D (p'-q')``, ``tau in F Sgn((qd - p) + H (qd' - p'))``.
@@ -224,10 +378,13 @@ class PSMC(Controller):
     def _check(self):
         if self.KP + self.KI * self.T + self.KD / self.T <= 0.0:
             raise ParameterError("KP, KI and KD cannot all be 0")
+        if self.output == "force" and self.estimator != "model":
+            raise ParameterError(f"estimator = '{self.estimator}' needs output = 'model' (with "
+                                 "output = 'force' the law uses no f_hat)")
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
-class SMC(Controller):
+class SMC(ModelBased):
     """Model-based SMC: ``u = (qd'' - f_hat + H (qd' - q') + Gamma sgn(sigma_q)) / b_hat``."""
 
     type_name: ClassVar[str] = "smc"
@@ -239,7 +396,7 @@ class SMC(Controller):
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
-class SMCBoundaryLayer(Controller):
+class SMCBoundaryLayer(ModelBased):
     """SMC with a boundary layer: ``sgn(sigma_q)`` replaced by ``sat(sigma_q / phi)``."""
 
     type_name: ClassVar[str] = "smc-bl"
@@ -249,6 +406,38 @@ class SMCBoundaryLayer(Controller):
     H: float = param("1/s", "sliding-surface slope H", lo=0.0, lo_open=True)
     Gamma: float = param("q-unit/s^2", "switching gain", lo=0.0)
     phi: float = param("q-unit/s", "boundary-layer thickness", lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class STSMC(ModelBased):
+    """Super-twisting SMC (Levant 1993) on the sliding variable s = sigma_q of eq. (3):
+    ``u = (qd'' - f_hat + H (qd' - q') + k1 |s|^(1/2) sgn(s) + w) / b_hat``, ``w' = k2 sgn(s)``.
+
+    ``discretization = "implicit"`` (after Brogliato, Polyakov & Efimov 2020, closed form) or
+    ``"explicit"`` (Euler); ``anti_windup`` holds w while the command is beyond an input limit
+    and w would push it further.  w starts at 0 on ``reset`` and is held on a refused sample.
+    """
+
+    type_name: ClassVar[str] = "stsmc"
+    ctype: ClassVar[int] = L.STSMC
+    gains: ClassVar[dict[str, int]] = {"H": L.W_H, "k1": L.W_K1, "k2": L.W_K2,
+                                       "discretization": L.W_IMPL, "anti_windup": L.W_AW}
+
+    H: float = param("1/s", "sliding-surface slope H", lo=0.0, lo_open=True)
+    k1: float = param("(q-unit/s)^(1/2)/s", "gain of the |s|^(1/2) sgn(s) term", lo=0.0)
+    k2: float = param("q-unit/s^3", "gain of the integral term, w' = k2 sgn(s)", lo=0.0)
+    discretization: str = param("-", "'implicit' (closed-form backward Euler of the switching "
+                                "terms) or 'explicit' (forward Euler)", "implicit", kind=str,
+                                choices=("implicit", "explicit"))
+    anti_windup: bool = param("-", "hold w while the command is beyond an input limit and w "
+                              "pushes further", True, kind=bool)
+
+    def _gain_value(self, name):
+        if name == "discretization":
+            return 1.0 if self.discretization == "implicit" else 0.0
+        if name == "anti_windup":
+            return 1.0 if self.anti_windup else 0.0
+        return getattr(self, name)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -278,7 +467,8 @@ class PID(Controller):
 
 
 CONTROLLERS: dict[str, type[Controller]] = {c.type_name: c for c in (EPSMC, PSMC, SMC,
-                                                                    SMCBoundaryLayer, PID)}
+                                                                    SMCBoundaryLayer, STSMC,
+                                                                    PID)}
 
 
 def make_controller(type_name: str, **values) -> Controller:

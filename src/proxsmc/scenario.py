@@ -18,6 +18,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .controllers import CONTROLLERS
 from .disturbances import DISTURBANCES, Sensor
 from .faults import Faults
@@ -161,6 +163,7 @@ class Scenario:
         self.simulation = sim
         try:
             self._run = self._prepare()
+            self._check_estimator()
         except ScenarioError:
             raise
         except ParameterError as exc:
@@ -178,6 +181,18 @@ class Scenario:
                        disturbance=self.disturbance, sensor=self.sensor,
                        substeps=sim.get("substeps"), settle_band=sim.get("settle_band", 0.02),
                        faults=self.faults)
+
+    def _check_estimator(self):
+        """The TDE condition ``0 < b / b_bar < 2`` of the true plant over the reference's
+        range (an :class:`proxsmc.controllers.EstimatorWarning` where it fails)."""
+        ctrl = self.controller
+        if getattr(ctrl, "estimator", "model") != "tde":
+            return
+        ref = self._run.ref_array()
+        q = np.linspace(float(np.min(ref[0])), float(np.max(ref[0])), 11)
+        vmax = float(np.max(np.abs(ref[1])))
+        v = np.linspace(-vmax, vmax, 5) if vmax > 0.0 else np.zeros(1)
+        ctrl.check_tde_condition(self.plant, q, v, "the plant [plant]")
 
     def run(self):
         """The prepared :class:`proxsmc.simulate.Run`."""

@@ -45,7 +45,35 @@ STATE_FIELDS = {
     L.ST_PDOT: ("p_dot", "proxy rate [q-unit/s]"),
     L.ST_A: ("a", "integral (PSMC: of p - q; PID: of the error) [q-unit s]"),
     L.ST_ULAST: ("u_last", "last valid output [u] (NaN: none yet)"),
+    L.ST_W: ("w", "super-twisting integral w [q-unit/s^2]"),
+    L.ST_VPREV: ("v_prev", "TDE: last valid measured velocity [q-unit/s] (NaN: none)"),
+    L.ST_UPREV: ("u_prev", "TDE: last output [u] (NaN: none)"),
+    L.ST_FEST: ("f_est", "held (filtered) estimate of f + d [q-unit/s^2] (NaN: none)"),
 }
+# the RBF weights: one array after the scalars
+RBF_FIELD = "rbf_w"
+# the estimator block of the parameter vector: index -> (C name, unit, doc)
+ESTIMATOR_FIELDS = {
+    L.X_EST: ("estimator", "-", f"{L.EST_MODEL} model, {L.EST_TDE} tde, {L.EST_RBF} rbf"),
+    L.X_BBAR: ("b_bar", "input-gain unit", "constant b_bar (NaN: the model's b_hat)"),
+    L.X_CUT: ("tde_cutoff", "Hz", "low-pass cutoff of the tde estimate (0: none)"),
+    L.X_NQ: ("rbf_nq", "-", "rbf centres along q"),
+    L.X_NV: ("rbf_nv", "-", "rbf centres along q'"),
+    L.X_QLO: ("rbf_q_min", "q-unit", "lowest rbf centre"),
+    L.X_QHI: ("rbf_q_max", "q-unit", "highest rbf centre"),
+    L.X_VMAX: ("rbf_v_max", "q-unit/s", "rbf centres span [-rbf_v_max, rbf_v_max] in q'"),
+    L.X_GW: ("rbf_gain", "1/s^2", "adaptation gain Gamma_w"),
+    L.X_WMAX: ("rbf_w_max", "q-unit/s^2", "projection radius of ||W||"),
+    L.X_PRIOR: ("rbf_prior", "-", "1: f_hat = f_model + W'phi, 0: W'phi"),
+    L.X_WIDTH: ("rbf_width", "-", "rbf widths / centre spacing"),
+}
+# the sliding variable of the RBF adaptation, per law (laws.controllers.adapt_sliding)
+ADAPT_SLIDING = {
+    L.PSMC: "    return qd_d - v + (qd - q) / c->H;",
+    L.PID: "    (void)q;\n    (void)v;\n    (void)qd;\n    (void)qd_d;\n    (void)c;\n"
+           "    return 0.0; /* pid has no estimator */",
+}
+ADAPT_SLIDING_DEFAULT = "    return qd_d - v + c->H * (qd - q);"
 SIGNAL_DOCS = {
     "p": "proxy position [q-unit]", "p_dot": "proxy rate [q-unit/s]",
     "sigma_p": "proxy sliding variable", "sigma_q": "plant sliding variable",
@@ -53,6 +81,7 @@ SIGNAL_DOCS = {
     "saturated": "1 if the output was limited", "b_clamped": "1 if b_hat was clamped",
     "f_hat": "model f at the measurement", "b_hat": "model b (after the guard)",
     "invalid": "1 if the measurement (or the law's result) was refused",
+    "w": "super-twisting integral w (after the step)", "w_norm": "||W|| of the rbf weights",
 }
 MODEL_TEMPLATES = {LP.PMA: "model_pma.c", LP.PENDULUM: "model_pendulum.c",
                    LP.MAGLEV: "model_maglev.c", LP.MSD: "model_msd.c"}
@@ -66,6 +95,8 @@ LAWS = {
     L.SMC_BL: (("law_smc.c",),
                "${P}_smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig, 1)"),
     L.PID: (("law_pid.c",), "${P}_pid_law(t, q, v, qd, qd_d, qd_dd, par, s, sig)"),
+    L.STSMC: (("law_stsmc.c",),
+              "${P}_stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig)"),
 }
 
 
@@ -75,8 +106,11 @@ def _check_layouts():
     if missing or len(HEADER_FIELDS) != L.N_HEADER:
         raise RuntimeError(f"proxsmc.codegen is out of date: controller header entries "
                            f"{missing} have no C name")
-    if sorted(STATE_FIELDS) != list(range(L.N_STATE)):
+    if (sorted(STATE_FIELDS) != list(range(L.ST_RBF))
+            or L.N_STATE != L.ST_RBF + L.N_RBF_MAX):
         raise RuntimeError("proxsmc.codegen is out of date: the state vector changed")
+    if sorted(ESTIMATOR_FIELDS) != list(range(L.X_EST, L.N_CPARAM)):
+        raise RuntimeError("proxsmc.codegen is out of date: the estimator block changed")
     if (L.ST_P, L.ST_PDOT, L.ST_A) != (0, 1, 2):
         raise RuntimeError("proxsmc.codegen is out of date: controller_step restores s[0..2]")
     unknown = [s for s in L.SIGNALS if s not in SIGNAL_DOCS]
@@ -129,6 +163,7 @@ def _param_fields(controller: Controller):
         if controller.ctype == L.SMC and name not in controller.gains:
             doc = "unused by smc (boundary layer of smc-bl)"
         out.append((name, idx, spec["unit"], doc))
+    out.extend((n, i, u, d) for i, (n, u, d) in sorted(ESTIMATOR_FIELDS.items()))
     return out
 
 
@@ -178,25 +213,37 @@ def generate_c(controller: Controller, *, prefix: str = "psmc",
         "mtype": model.type_name, "q_unit": q_unit, "u_unit": u_unit,
         "param_fields": _field_lines([(n, f"{d} [{u}]") for n, _, u, d in pfields]),
         "model_fields": _field_lines([(n, f"{d} [{u}]") for n, _, u, d in mfields]),
-        "state_fields": _field_lines([STATE_FIELDS[i] for i in range(L.N_STATE)]),
+        "state_fields": _field_lines([STATE_FIELDS[i] for i in range(L.ST_RBF)]
+                                     + [(f"{RBF_FIELD}[{L.N_RBF_MAX}]", "rbf weights, row-major "
+                                         "(i along q, j along q') [q-unit/s^2]")]),
         "signal_fields": _field_lines([(s, SIGNAL_DOCS[s]) for s in L.SIGNALS]),
         "signal_names": ",".join(L.SIGNALS),
         "model_code": _fill(MODEL_TEMPLATES[model.ptype], P),
         "law_code": "\n".join(_fill(f, P) for f in law_files),
         "law_call": Template(law_call).substitute(P),
+        "estimator_code": _fill("estimator.c", {
+            **P, "EST_TDE": c_double(L.EST_TDE), "EST_RBF": c_double(L.EST_RBF),
+            "adapt_sliding_body": ADAPT_SLIDING.get(controller.ctype, ADAPT_SLIDING_DEFAULT)}),
+        "EST_MODEL": c_double(L.EST_MODEL),
         "ON_INVALID_HOLD": c_double(L.ON_INVALID_HOLD),
         "clear_signals": "\n".join(f"    sig->{s} = NAN;" for s in L.SIGNALS),
         "init_params": "\n".join(f"    c->par.{n} = {c_double(c[i])};" for n, i, _, _ in pfields),
         "init_model": "\n".join(f"    c->model.{n} = {c_double(m[i])};" for n, i, _, _ in mfields),
-        "zero_state": "\n".join(f"    c->state.{STATE_FIELDS[i][0]} = 0.0;"
-                                for i in range(L.N_STATE)),
-        "zero_state_s": "\n".join(f"    s->{STATE_FIELDS[i][0]} = 0.0;"
-                                  for i in range(L.N_STATE)),
+        "zero_state": _zero_state("c->state."),
+        "zero_state_s": _zero_state("s->"),
         "print_signals": "\n".join(f'    printf(",%.17g", c->sig.{s});' for s in L.SIGNALS),
     }
     header, src, harness = file_names(prefix)
     return {header: _fill("header.h", values), src: _fill("source.c", values),
             harness: _fill("harness.c", values)}
+
+
+def _zero_state(ref: str) -> str:
+    """C lines setting every state entry to 0 (``ref``: ``c->state.`` or ``s->``)."""
+    lines = [f"    {ref}{STATE_FIELDS[i][0]} = 0.0;" for i in range(L.ST_RBF)]
+    lines.append(f"    {{\n        int i;\n        for (i = 0; i < {L.N_RBF_MAX}; i++) {{\n"
+                 f"            {ref}{RBF_FIELD}[i] = 0.0;\n        }}\n    }}")
+    return "\n".join(lines)
 
 
 def _builtin_names():

@@ -5,9 +5,11 @@ A law reads the controller parameter vector ``c``, updates its state vector
 command ``u`` before actuator limits.  :func:`controller_step` is the single
 entry point used by every path (Python ``Controller.step``, the simulation
 loop, the batch engine): it evaluates the nominal model, guards ``b_hat``,
-runs the law and applies the output limits.
+optionally replaces the model's ``f_hat`` by an estimate (time-delay or RBF network), runs the
+law and applies the output limits.
 
-Parameter vector layout: a common header (``C_*``) then the law's gains.
+Parameter vector layout: a common header (``C_*``), the law's gains, the estimator block
+(``X_*``).  State layout: ``ST_*`` (the RBF weights from ``ST_RBF``).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import numpy as np
 from .._jit import jit
 from .plants import mode_of, plant_fb, plant_switch
 
-EPSMC, PSMC, SMC, SMC_BL, PID = 0, 1, 2, 3, 4
+EPSMC, PSMC, SMC, SMC_BL, PID, STSMC = 0, 1, 2, 3, 4, 5
 
 # common header
 # C_P0: initial proxy position p_{-1} (NaN: the measured q_0)
@@ -35,17 +37,32 @@ K_KP, K_KI, K_KD, K_H, K_F, K_OUT, K_U0 = range(N_HEADER, N_HEADER + 7)
 S_H, S_GAMMA, S_PHI = range(N_HEADER, N_HEADER + 3)
 # pid
 P_KP, P_KI, P_KD, P_U0, P_AW = range(N_HEADER, N_HEADER + 5)
-N_CPARAM = N_HEADER + 7
+# stsmc (Levant 1993): slope H, gains k1, k2, 1 implicit / 0 explicit, anti-windup of w
+W_H, W_K1, W_K2, W_IMPL, W_AW = range(N_HEADER, N_HEADER + 5)
+N_LAW = 7
+# estimator of f (+ d), common to the model-based laws (docs/model-free.md)
+# X_EST: EST_*; X_BBAR: constant b_bar (NaN: the model's guarded b_hat); X_CUT: low-pass cutoff of
+# the TDE estimate [Hz] (0: none); RBF: centres per axis X_NQ x X_NV over [X_QLO, X_QHI] x
+# [-X_VMAX, X_VMAX], widths X_WIDTH x spacing, adaptation gain X_GW, projection radius X_WMAX,
+# X_PRIOR 1: f_hat = f_model + W'phi, 0: f_hat = W'phi
+(X_EST, X_BBAR, X_CUT, X_NQ, X_NV, X_QLO, X_QHI, X_VMAX, X_GW, X_WMAX, X_PRIOR,
+ X_WIDTH) = range(N_HEADER + N_LAW, N_HEADER + N_LAW + 12)
+EST_MODEL, EST_TDE, EST_RBF = 0, 1, 2
+N_CPARAM = N_HEADER + N_LAW + 12
 
-# state vector: proxy position, proxy rate, integral, last valid output (NaN: none yet)
-ST_P, ST_PDOT, ST_A, ST_ULAST = range(4)
-N_STATE = 4
+# state vector: proxy position, proxy rate, integral, last valid output (NaN: none yet),
+# super-twisting integral w, last valid measured velocity and last output (NaN: none; the TDE's
+# samples k-1), the held (filtered) estimate of f + d (NaN: none), the RBF weights
+ST_P, ST_PDOT, ST_A, ST_ULAST, ST_W, ST_VPREV, ST_UPREV, ST_FEST = range(8)
+ST_RBF = 8
+N_RBF_MAX = 49
+N_STATE = ST_RBF + N_RBF_MAX
 
 # logged signals, in this order
 SIGNALS = ("p", "p_dot", "sigma_p", "sigma_q", "coupling", "u_cmd", "saturated",
-           "b_clamped", "f_hat", "b_hat", "invalid")
+           "b_clamped", "f_hat", "b_hat", "invalid", "w", "w_norm")
 (SIG_P, SIG_PDOT, SIG_SIGMA_P, SIG_SIGMA_Q, SIG_COUPLING, SIG_UCMD, SIG_SAT, SIG_BCLAMP,
- SIG_FHAT, SIG_BHAT, SIG_INVALID) = range(len(SIGNALS))
+ SIG_FHAT, SIG_BHAT, SIG_INVALID, SIG_W, SIG_WNORM) = range(len(SIGNALS))
 N_SIG = len(SIGNALS)
 
 
@@ -169,6 +186,171 @@ def pid_law(t, q, v, qd, qd_d, qd_dd, c, s, sig):
 
 
 @jit(inline=True)
+def sta_implicit_solve(xi, a, c):
+    """Unique ``y`` of ``y + a |y|^(1/2) sgn(y) + c Sgn(y) ∋ xi`` (a, c >= 0) and the selection
+    ``g`` of ``Sgn(y)`` that solves it: the implicit super-twisting step in closed form.
+
+    The left side is strictly increasing in ``y`` with a jump of ``2 c`` at 0: ``y = 0`` with
+    ``g = xi / c`` when ``|xi| <= c``; otherwise ``y = sgn(xi) r^2`` with ``r > 0`` the root of
+    ``r^2 + a r - (|xi| - c) = 0``, written without cancellation.
+    """
+    m = abs(xi)
+    if m <= c:
+        return 0.0, (xi / c if c > 0.0 else 0.0)
+    g = 1.0 if xi > 0.0 else -1.0
+    d = m - c
+    r = 2.0 * d / (a + math.sqrt(a * a + 4.0 * d))
+    return g * r * r, g
+
+
+@jit(inline=True)
+def stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
+    """Super-twisting SMC on s = sigma_q of eq. (3):
+    ``u = (qd'' - f_hat + H (qd' - q') + k1 |s|^(1/2) sgn(s) + w) / b_hat``, ``w' = k2 sgn(s)``.
+
+    Explicit: the switching term at s_k with w_k, then ``w_{k+1} = w_k + T k2 sgn(s_k)``.
+    Implicit (after Brogliato, Polyakov & Efimov 2020): both set-valued terms at the predicted
+    ``y = s_{k+1}`` of the unperturbed loop, ``y + T k1 |y|^(1/2) sgn(y) + T^2 k2 Sgn(y) ∋
+    s_k - T w_k``, solved in closed form; ``w_{k+1} = w_k + T k2 g``, switching term
+    ``k1 |y|^(1/2) sgn(y) + w_{k+1}`` (= (s_k - y) / T).  Anti-windup: when the command is
+    beyond an input limit and the new w pushes further into it, w is held.
+    """
+    T = c[C_T]
+    h = c[W_H]
+    k1 = c[W_K1]
+    k2 = c[W_K2]
+    sq = qd_d - v + h * (qd - q)
+    w = s[ST_W]
+    if c[W_IMPL] != 0.0:
+        y, g = sta_implicit_solve(sq - T * w, T * k1, T * T * k2)
+        w_new = w + T * k2 * g
+        root = k1 * math.sqrt(abs(y))
+        sw = (root if y > 0.0 else (-root if y < 0.0 else 0.0)) + w_new
+    else:
+        root = k1 * math.sqrt(abs(sq))
+        sgn = 1.0 if sq > 0.0 else (-1.0 if sq < 0.0 else 0.0)
+        sw = root * sgn + w
+        w_new = w + T * k2 * sgn
+    nominal = qd_dd - fh + h * (qd_d - v)
+    u = (nominal + sw) / bh
+    if c[W_AW] != 0.0:
+        push = (w_new - w) * (1.0 if bh > 0.0 else -1.0)  # > 0: the new w raises u
+        if (u > c[C_UMAX] and push > 0.0) or (u < c[C_UMIN] and push < 0.0):
+            if c[W_IMPL] != 0.0:
+                sw = sw - (w_new - w)
+            w_new = w
+            u = (nominal + sw) / bh
+    s[ST_W] = w_new
+    sig[SIG_SIGMA_Q] = sq
+    sig[SIG_W] = w_new
+    return u
+
+
+@jit(inline=True)
+def adapt_sliding(ctype, q, v, qd, qd_d, c):
+    """The sliding variable the RBF weights adapt on: eq. (3) with the law's H (PSMC: slope 1/H,
+    its H being a time constant)."""
+    if ctype == PSMC:
+        return qd_d - v + (qd - q) / c[K_H]
+    if ctype == EPSMC:
+        h = c[E_H]
+    elif ctype == STSMC:
+        h = c[W_H]
+    else:
+        h = c[S_H]
+    return qd_d - v + h * (qd - q)
+
+
+@jit(inline=True)
+def tde_estimate(v, fh, bb, c, s):
+    """Time-delay estimate of f + d: ``a_hat_{k-1} - b_bar u_{k-1}``, a_hat the backward
+    difference of the measured velocity, through a first-order low-pass (cutoff X_CUT Hz,
+    0: none).  Without the samples k-1 (first sample, after a refused one): the held estimate,
+    or the model's f before the first one."""
+    T = c[C_T]
+    held = s[ST_FEST]
+    raw = (v - s[ST_VPREV]) / T - bb * s[ST_UPREV]
+    if not math.isfinite(raw):
+        f = held if math.isfinite(held) else fh
+    elif c[X_CUT] > 0.0 and math.isfinite(held):
+        f = held - math.expm1(-2.0 * math.pi * c[X_CUT] * T) * (raw - held)
+    else:
+        f = raw
+    s[ST_FEST] = f
+    return f
+
+
+@jit(inline=True)
+def rbf_basis(i, j, q, v, c):
+    """Gaussian basis function (i, j) of the grid over [X_QLO, X_QHI] x [-X_VMAX, X_VMAX]."""
+    nq = int(c[X_NQ])
+    nv = int(c[X_NV])
+    span_q = c[X_QHI] - c[X_QLO]
+    span_v = 2.0 * c[X_VMAX]
+    if nq > 1:
+        wq = c[X_WIDTH] * span_q / (nq - 1)
+        cq = c[X_QLO] + i * span_q / (nq - 1)
+    else:
+        wq = c[X_WIDTH] * span_q
+        cq = c[X_QLO] + 0.5 * span_q
+    if nv > 1:
+        wv = c[X_WIDTH] * span_v / (nv - 1)
+        cv = -c[X_VMAX] + j * span_v / (nv - 1)
+    else:
+        wv = c[X_WIDTH] * span_v
+        cv = 0.0
+    dq = (q - cq) / wq
+    dv = (v - cv) / wv
+    return math.exp(-0.5 * (dq * dq + dv * dv))
+
+
+@jit(inline=True)
+def rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig):
+    """Online RBF network ``f_hat = [f_model +] W' phi(q, q')``; the weights first take the
+    explicit Euler step of ``W' = -Gamma_w phi sigma`` (sigma: :func:`adapt_sliding`), then the
+    projection onto ``||W|| <= X_WMAX`` (docs/model-free.md derives the law)."""
+    T = c[C_T]
+    nq = int(c[X_NQ])
+    nv = int(c[X_NV])
+    inc = -T * c[X_GW] * adapt_sliding(ctype, q, v, qd, qd_d, c)
+    if not math.isfinite(inc):
+        inc = 0.0
+    dot = 0.0
+    n2 = 0.0
+    for i in range(nq):
+        for j in range(nv):
+            k = ST_RBF + i * nv + j
+            phi = rbf_basis(i, j, q, v, c)
+            wk = s[k] + inc * phi
+            s[k] = wk
+            dot += wk * phi
+            n2 += wk * wk
+    norm = math.sqrt(n2)
+    if norm > c[X_WMAX]:
+        scale = c[X_WMAX] / norm
+        for k in range(ST_RBF, ST_RBF + nq * nv):
+            s[k] = s[k] * scale
+        dot = dot * scale
+        norm = c[X_WMAX]
+    sig[SIG_WNORM] = norm
+    return (fh + dot) if c[X_PRIOR] != 0.0 else dot
+
+
+@jit(inline=True)
+def estimate(ctype, q, v, qd, qd_d, fh, bh, c, s, sig):
+    """(f_hat + d_hat, b_hat) of estimator X_EST (not EST_MODEL): b_hat = b_bar (constant, or
+    the model's guarded b_hat when X_BBAR is NaN)."""
+    bb = c[X_BBAR]
+    if math.isnan(bb):
+        bb = bh
+    if c[X_EST] == EST_TDE:
+        return tde_estimate(v, fh, bb, c, s), bb
+    if c[X_EST] == EST_RBF:
+        return rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig), bb
+    return math.nan, bb
+
+
+@jit(inline=True)
 def guard_b(bh, bsign, bmin):
     """Clamp ``b_hat`` to sign ``bsign`` and magnitude >= ``bmin``; returns (b, clamped)."""
     if bsign * bh >= bmin:
@@ -178,7 +360,8 @@ def guard_b(bh, bsign, bmin):
 
 @jit
 def controller_reset(ctype, q0, v0, c, s):
-    """Initial state: proxy at p_{-1} = q_0 measured (or C_P0), p'_{-1} = q'_0, integral 0."""
+    """Initial state: proxy at p_{-1} = q_0 measured (or C_P0), p'_{-1} = q'_0, integral 0,
+    super-twisting w = 0, RBF weights 0, no TDE samples (k-1) and no estimate yet."""
     for i in range(N_STATE):
         s[i] = 0.0
     p0 = c[C_P0]
@@ -191,6 +374,9 @@ def controller_reset(ctype, q0, v0, c, s):
     s[ST_PDOT] = v0 if math.isfinite(v0) else 0.0
     s[ST_A] = 0.0
     s[ST_ULAST] = math.nan
+    s[ST_VPREV] = math.nan
+    s[ST_UPREV] = math.nan
+    s[ST_FEST] = math.nan
 
 
 @jit(inline=True)
@@ -206,6 +392,8 @@ def controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
         return smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, True)
     if ctype == PID:
         return pid_law(t, q, v, qd, qd_d, qd_dd, c, s, sig)
+    if ctype == STSMC:
+        return stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)
     return math.nan
 
 
@@ -222,33 +410,42 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
     b guard, law, output limits. The output is always finite and inside [u_min, u_max].
 
     A refused measurement (non-finite, or q outside [C_QLO, C_QHI]) never reaches the law:
-    the state is left untouched and the output is the last valid one (C_ONINV = hold) or
-    C_USAFE (safe); ``sig[SIG_INVALID]`` = 1 flags it.  A law that returns a non-finite
-    value is treated the same way, its state restored.
+    the state is left untouched (but for the TDE's samples k-1, cleared) and the output is the
+    last valid one (C_ONINV = hold) or C_USAFE (safe); ``sig[SIG_INVALID]`` = 1 flags it.  A
+    law that returns a non-finite value is treated the same way, its state restored.
+
+    With an estimator (``c[X_EST]`` not EST_MODEL) the law receives the estimate of f + d and
+    b_bar in place of the model's f_hat, b_hat (:func:`estimate`).
     """
     for i in range(N_SIG):
         sig[i] = math.nan
     sig[SIG_INVALID] = 0.0
     u = math.nan
-    if measurement_valid(t, q, v, qd, qd_d, qd_dd, c):
+    valid = measurement_valid(t, q, v, qd, qd_d, qd_dd, c)
+    if valid:
         s0 = s[0]
         s1 = s[1]
         s2 = s[2]
+        s4 = s[ST_W]
         if math.isnan(s[ST_P]):
             s[ST_P] = q  # proxy starts at the first valid measurement
         mode = mode_of(plant_switch(mtype, q, v, mp))
         fh, bh_raw = plant_fb(mtype, q, v, t, mode, mp)
         bh, clamped = guard_b(bh_raw, c[C_BSIGN], c[C_BMIN])
+        if c[X_EST] != EST_MODEL:
+            fh, bh = estimate(ctype, q, v, qd, qd_d, fh, bh, c, s, sig)
         u = controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)
         sig[SIG_UCMD] = u
         sig[SIG_FHAT] = fh
         sig[SIG_BHAT] = bh
         sig[SIG_BCLAMP] = 1.0 if clamped else 0.0
         if not (math.isfinite(u) and math.isfinite(s[0]) and math.isfinite(s[1])
-                and math.isfinite(s[2])):  # (s0 may be NaN: the proxy not started yet)
+                and math.isfinite(s[2]) and math.isfinite(s[ST_W])):
+            # (s0 may be NaN: the proxy not started yet)
             s[0] = s0
             s[1] = s1
             s[2] = s2
+            s[ST_W] = s4
             u = math.nan
     if math.isnan(u):
         sig[SIG_INVALID] = 1.0
@@ -266,6 +463,9 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
     sig[SIG_SAT] = sat
     if sig[SIG_INVALID] == 0.0:
         s[ST_ULAST] = u
+    # the samples k-1 of the TDE: a refused measurement leaves none
+    s[ST_VPREV] = v if valid else math.nan
+    s[ST_UPREV] = u
     return u
 
 

@@ -13,6 +13,9 @@
 static inline double ${P}_min(double a, double b) { return b < a ? b : a; }
 static inline double ${P}_max(double a, double b) { return b > a ? b : a; }
 
+/* Python's math.pi */
+#define ${P}_PI 3.141592653589793
+
 /* ---- nominal model ---------------------------------------------------------------- */
 ${model_code}
 /* mirrors proxsmc.laws.plants.mode_of */
@@ -20,6 +23,8 @@ static int ${P}_mode_of(double s) { return s >= 0.0 ? 1 : 0; }
 
 /* ---- control law ------------------------------------------------------------------ */
 ${law_code}
+/* ---- estimators of f + d ---------------------------------------------------------- */
+${estimator_code}
 /* mirrors proxsmc.laws.controllers.guard_b */
 static double ${P}_guard_b(double bh, double bsign, double bmin, int *clamped)
 {
@@ -70,6 +75,9 @@ ${zero_state_s}
     s->p_dot = isfinite(qdot0) ? qdot0 : 0.0;
     s->a = 0.0;
     s->u_last = NAN;
+    s->v_prev = NAN;
+    s->u_prev = NAN;
+    s->f_est = NAN;
     ${P}_clear_signals(&c->sig);
     c->ready = 1;
 }
@@ -85,13 +93,15 @@ double ${P}_step(${P}_controller *c, double t, double q, double qdot, double qd,
     double v = qdot, qd_d = qd_dot, qd_dd = qd_ddot;
     double u = NAN;
     double sat;
+    int valid;
     ${P}_clear_signals(sig);
     if (!c->ready) {
         return NAN;
     }
     sig->invalid = 0.0;
-    if (${P}_measurement_valid(q, v, qd, qd_d, qd_dd, par)) {
-        double s0, s1, s2, fh, bh_raw, bh;
+    valid = ${P}_measurement_valid(q, v, qd, qd_d, qd_dd, par);
+    if (valid) {
+        double s0, s1, s2, s4, fh, bh_raw, bh;
         int mode, clamped;
         if (isnan(s->p)) {
             s->p = q; /* proxy starts at the first valid measurement */
@@ -99,18 +109,24 @@ double ${P}_step(${P}_controller *c, double t, double q, double qdot, double qd,
         s0 = s->p;
         s1 = s->p_dot;
         s2 = s->a;
+        s4 = s->w;
         mode = ${P}_mode_of(${P}_model_switch(&c->model, q, v));
         ${P}_model_fb(&c->model, q, v, t, mode, &fh, &bh_raw);
         bh = ${P}_guard_b(bh_raw, par->b_sign, par->b_min, &clamped);
+        if (par->estimator != ${EST_MODEL}) {
+            fh = ${P}_estimate(q, v, qd, qd_d, fh, &bh, par, s, sig);
+        }
         u = ${law_call};
         sig->u_cmd = u;
         sig->f_hat = fh;
         sig->b_hat = bh;
         sig->b_clamped = clamped ? 1.0 : 0.0;
-        if (!(isfinite(u) && isfinite(s->p) && isfinite(s->p_dot) && isfinite(s->a))) {
+        if (!(isfinite(u) && isfinite(s->p) && isfinite(s->p_dot) && isfinite(s->a)
+              && isfinite(s->w))) {
             s->p = s0;
             s->p_dot = s1;
             s->a = s2;
+            s->w = s4;
             u = NAN;
         }
     }
@@ -134,5 +150,8 @@ double ${P}_step(${P}_controller *c, double t, double q, double qdot, double qd,
     if (sig->invalid == 0.0) {
         s->u_last = u;
     }
+    /* the samples k-1 of the TDE: a refused measurement leaves none */
+    s->v_prev = valid ? v : NAN;
+    s->u_prev = u;
     return u;
 }
