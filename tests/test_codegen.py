@@ -29,23 +29,29 @@ GAINS = {
         "psmc": dict(KP=40000.0, KI=1e5, KD=400.0, H=0.05, F=20.0),
         "smc": dict(H=5.0, Gamma=2.0),
         "smc-bl": dict(H=5.0, Gamma=20.0, phi=0.01),
-        "pid": dict(KP=2e5, KI=1e6, KD=2000.0, u0=400.0)},
+        "pid": dict(KP=2e5, KI=1e6, KD=2000.0, u0=400.0),
+        "stsmc": dict(H=20.0, k1=20.0, k2=400.0)},
     "pendulum-tracking": {
         "psmc": dict(KP=10000.0, KI=0.0, KD=200.0, H=0.1, F=20.0),
         "smc": dict(H=10.0, Gamma=5.0),
         "smc-bl": dict(H=10.0, Gamma=20.0, phi=0.1),
-        "pid": dict(KP=200.0, KI=100.0, KD=10.0)},
+        "pid": dict(KP=200.0, KI=100.0, KD=10.0),
+        "stsmc": dict(H=10.0, k1=5.0, k2=50.0)},
     "maglev-regulation": {
         "psmc": dict(KP=40000.0, KI=0.0, KD=400.0, H=0.1, F=5.0),
         "smc": dict(H=10.0, Gamma=1.0),
         "smc-bl": dict(H=10.0, Gamma=5.0, phi=0.01),
-        "pid": dict(KP=100.0, KI=0.0, KD=1.0, u0=0.49)},  # cannot hold it: refused samples
+        "pid": dict(KP=100.0, KI=0.0, KD=1.0, u0=0.49),  # cannot hold it: refused samples
+        "stsmc": dict(H=10.0, k1=2.0, k2=20.0)},
     "msd-tracking": {
         "psmc": dict(KP=2000.0, KI=500.0, KD=50.0, H=0.05, F=20.0, output="force"),
         "smc": dict(H=10.0, Gamma=2.0),
         "smc-bl": dict(H=10.0, Gamma=20.0, phi=0.05),
-        "pid": dict(KP=500.0, KI=200.0, KD=20.0)},
+        "pid": dict(KP=500.0, KI=200.0, KD=20.0),
+        "stsmc": dict(H=10.0, k1=5.0, k2=50.0)},
 }
+RBF = dict(estimator="rbf", rbf_v_max=0.01, rbf_gain=1e4, rbf_w_max=50.0, rbf_q_min=0.0325,
+           rbf_q_max=0.0365)
 CASES = [(name, ctype) for name in GAINS for ctype in ("epsmc", *GAINS[name])]
 
 
@@ -120,6 +126,24 @@ VARIANTS = {
                             lambda r: np.nansum(r["invalid"]) > 0),
     "psmc-force-coupling-bound": ("msd-tracking", "psmc", dict(F=2.0), {},
                                   lambda r: np.nanmax(np.abs(r["coupling"])) == 2.0),
+    "stsmc-explicit": ("pma-tracking", "stsmc", dict(discretization="explicit"), {},
+                       lambda r: np.ptp(r["w"]) > 0),
+    "stsmc-anti-windup": ("pma-step", "stsmc", dict(H=20.0, k1=20.0, k2=4000.0), {},
+                          lambda r: np.nansum(r["u_cmd"] > 600.0) > 0),
+    "tde-lowpass": ("pma-tracking", "epsmc", dict(estimator="tde", tde_cutoff=50.0), {},
+                    lambda r: np.all(np.isfinite(r["f_hat"]))),
+    "tde-constant-b-dropouts": ("pendulum-tracking", "smc", dict(estimator="tde", b_bar=3.0),
+                                {"sensor.noise_q": 1e-4, "sensor.velocity": "difference",
+                                 "faults.dropout": {"start": 0.1, "duration": 0.1,
+                                                    "probability": 0.5}},
+                                lambda r: np.nansum(r["invalid"]) > 0),
+    "rbf-projection": ("pma-tracking", "epsmc", dict(RBF, rbf_w_max=0.5), {},
+                       lambda r: np.nanmax(r["w_norm"]) == 0.5),
+    "rbf-psmc": ("pma-tracking", "psmc", dict(RBF, rbf_nq=5, rbf_nv=3), {},
+                 lambda r: np.nanmax(r["w_norm"]) > 0),
+    "rbf-stsmc-no-prior": ("pma-tracking", "stsmc", dict(RBF, rbf_prior="none", b_bar=0.04,
+                                                          rbf_w_max=40.0), {},
+                           lambda r: np.nanmax(r["w_norm"]) > 0),
 }
 
 
@@ -128,6 +152,8 @@ def test_c_matches_python_on_every_branch(variant, tmp_path):
     name, ctype, gains, tables, exercised = VARIANTS[variant]
     if name == "pma-step":
         sc = proxsmc.load_scenario(name).with_values({"simulation.duration": DURATION})
+        if ctype != "epsmc":
+            sc = sc.with_controller(ctype, T=0.001, **gains)
     else:
         sc = scenario(name, ctype, **gains)
     if tables:

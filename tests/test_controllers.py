@@ -17,6 +17,7 @@ from proxsmc import (
     PMA,
     PSMC,
     SMC,
+    STSMC,
     Constant,
     MassSpringDamper,
     Sensor,
@@ -199,6 +200,12 @@ REPLAY_CONTROLLERS = {
     "smc": SMC(T=T, H=5.0, Gamma=2.0),
     "smc-bl": SMCBoundaryLayer(T=T, H=5.0, Gamma=20.0, phi=0.01),
     "pid": PID(T=T, KP=2e5, KI=2e6, KD=1e3, u0=330.0),
+    "stsmc-implicit": STSMC(T=T, H=20.0, k1=20.0, k2=400.0),
+    "stsmc-explicit": STSMC(T=T, H=20.0, k1=20.0, k2=400.0, discretization="explicit"),
+    "epsmc-tde": EPSMC(T=T, KP=4e4, KD=400.0, H=5.0, Gamma=20.0, estimator="tde",
+                       tde_cutoff=80.0),
+    "smc-bl-rbf": SMCBoundaryLayer(T=T, H=5.0, Gamma=20.0, phi=0.01, estimator="rbf",
+                                   rbf_v_max=0.01, rbf_gain=1e4, rbf_w_max=5.0),
 }
 
 
