@@ -37,10 +37,12 @@ from proxsmc import (
 from proxsmc.faults import FAULT_BITS, Faults
 from proxsmc.laws import engine as E
 from proxsmc.laws.controllers import SIGNALS
+from proxsmc.laws.sensors import VELOCITY_MODES
 
 PLANT_KINDS = ("pma", "pendulum", "maglev", "msd")
 CONTROLLER_KINDS = ("epsmc", "psmc", "smc", "smc-bl", "pid")
 PERIODS = (2.5e-4, 5e-4, 1e-3, 2e-3, 5e-3)
+VELOCITIES = tuple(VELOCITY_MODES)  # true, difference, filtered, levant
 MASS_KEY = {"pma": "mass", "pendulum": "m", "maglev": "m", "msd": "m"}
 # where references and initial positions are drawn (inside each plant's declared q_range)
 NOMINAL = {"pendulum": (-1.5, 1.5), "maglev": (0.004, 0.03), "msd": (-0.5, 0.5)}
@@ -252,10 +254,16 @@ def cases(draw, plant_kind=None, controller_kind=None, T=None, N=None, velocity=
     else:  # outside the declared measurement range: every sample refused
         qlo, qhi = plant.q_range
         q0 = draw(st.sampled_from((qlo - 0.1 * S, qhi + 0.1 * S)))
+    velocity = velocity or draw(st.sampled_from(VELOCITIES))
+    estimator = {}
+    if velocity == "filtered":
+        estimator = dict(cutoff=draw(st.floats(0.001, 0.45)) / T,
+                         order=draw(st.sampled_from((1, 2))))
+    elif velocity == "levant":
+        estimator = dict(L=draw(loguniform(1e-2, 1e4, S)))
     sensor = Sensor(noise_q=_zero_or(draw, loguniform(1e-6, 1e-2, S), 0.6),
                     noise_qdot=_zero_or(draw, loguniform(1e-4, 1.0, S), 0.6),
-                    velocity=velocity or draw(st.sampled_from(("true", "difference"))),
-                    seed=draw(st.integers(0, 2**32)))
+                    velocity=velocity, seed=draw(st.integers(0, 2**32)), **estimator)
     return Case(plant=plant, controller=ctrl, reference=draw(references(plant, duration)),
                 duration=duration, q0=q0, qdot0=_zero_or(draw, st.floats(-S, S), 0.5),
                 sensor=sensor, fault_table=draw(fault_tables(plant, duration, T)))

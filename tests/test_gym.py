@@ -103,6 +103,39 @@ def test_difference_velocity_sensor_matches_simulate():
     assert compare_with_simulate(env) <= TOL
 
 
+@pytest.mark.parametrize("sensor", [{"sensor.velocity": "filtered", "sensor.cutoff": 30.0},
+                                    {"sensor.velocity": "levant", "sensor.L": 5.0}],
+                         ids=["filtered", "levant"])
+def test_estimated_velocity_sensors_match_simulate(sensor):
+    """The env runs the simulator's velocity estimator: the closed loop is simulate's."""
+    sc = proxsmc.load_scenario("pendulum-tracking").with_values(
+        {**sensor, "simulation.duration": 0.3})
+    env = pg.TrackingEnv(sc, error_scale=0.01, action="residual")
+    run_episode(env, lambda obs, info: np.zeros(1))
+    assert compare_with_simulate(env) <= TOL
+    traj = env.trajectory()
+    assert not np.allclose(traj["qdot_meas"], traj["qdot"], rtol=1e-6, atol=0.0)
+
+
+def test_noisy_positions_reach_the_observation_through_the_estimator():
+    from proxsmc.laws import sensors as S
+
+    sc = proxsmc.load_scenario("pma-tracking").with_values(
+        {"sensor.noise_q": 2e-6, "sensor.velocity": "levant", "sensor.L": 0.03,
+         "simulation.duration": 0.2})
+    env = pg.TrackingEnv(sc, error_scale=1e-3)
+    obs, _ = env.reset(seed=4)
+    rates = [obs[3] - obs[1]]
+    for _ in range(env.run.N):
+        obs = env.step(np.array([400.0]))[0]
+        rates.append(obs[3] - obs[1])
+    traj = env.trajectory()
+    want = S.velocity_series(S.VEL_LEVANT, traj["q_meas"], traj["qdot_meas"][0], env.run.T,
+                             env.run.sensor.to_array(env.run.T))
+    np.testing.assert_array_equal(traj["qdot_meas"], want)
+    np.testing.assert_allclose(rates, want, rtol=0.0, atol=1e-15)
+
+
 def test_a_wrong_action_is_seen_by_the_comparison():
     env = gym.make("proxsmc/PMATracking-v0", action="residual", duration=0.2)
     run_episode(env, lambda obs, info: np.array([1e-6]))

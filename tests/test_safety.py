@@ -26,6 +26,7 @@ from safety_cases import (
     PERIODS,
     PLANT_KINDS,
     PMA_GAINS,
+    VELOCITIES,
     Case,
     cases,
     check_run,
@@ -50,6 +51,7 @@ from proxsmc import (
 )
 from proxsmc.faults import Faults
 from proxsmc.laws import engine as E
+from proxsmc.laws.sensors import VELOCITY_MODES
 from proxsmc.simulate import execute, prepare, simulate
 
 pytestmark = pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
@@ -79,8 +81,7 @@ def test_random_closed_loops_keep_every_guard(case):
 @examples(0.4)
 @given(data=st.data(), plant_kind=st.sampled_from(PLANT_KINDS),
        ctrl_kind=st.sampled_from(CONTROLLER_KINDS), T=st.sampled_from(PERIODS),
-       N=st.integers(20, 200), velocity=st.sampled_from(("true", "difference")),
-       B=st.integers(2, 4))
+       N=st.integers(20, 200), velocity=st.sampled_from(VELOCITIES), B=st.integers(2, 4))
 def test_batch_runs_keep_every_guard(data, plant_kind, ctrl_kind, T, N, velocity, B):
     """Several random runs (shared plant type, law, T, N) through ``run_batch``: the guards
     hold in each, and each run equals its single-run simulation bit for bit."""
@@ -103,13 +104,13 @@ def test_batch_runs_keep_every_guard(data, plant_kind, ctrl_kind, T, N, velocity
     x0 = np.array([[r.q0, r.qdot0] for r in runs])
     nsub = np.array([r.substeps for r in runs], dtype=np.int64)
     ulim = np.array([[r.plant.u_min, r.plant.u_max] for r in runs])
-    vel = E.VEL_DIFF if velocity == "difference" else E.VEL_TRUE
+    vel = VELOCITY_MODES[velocity]
     r0 = runs[0]
     try:
         E.run_batch(r0.plant.ptype, stack("pp"), r0.model.ptype, stack("mp"),
                     r0.controller.ctype, stack("cp"), stack("dp"), stack("ref"), x0, T, N, nsub,
-                    vel, stack("noise"), ulim, stack("met_par"), stack("fp"), stack("pp_load"),
-                    traj, met)
+                    vel, stack("sp"), stack("noise"), ulim, stack("met_par"), stack("fp"),
+                    stack("pp_load"), traj, met)
     except Exception:
         FIGURES.add("batch", escaped_exceptions=1)
         raise

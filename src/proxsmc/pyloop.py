@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import types
 
-from .laws import controllers, disturbance, engine, integrate, plants
+from .laws import controllers, disturbance, engine, integrate, plants, sensors
 
-_MODULES = (plants, disturbance, integrate, controllers, engine)
+_MODULES = (plants, disturbance, integrate, controllers, sensors, engine)
 USER_PLANT = plants.USER
 USER_MODEL = plants.USER - 1
 

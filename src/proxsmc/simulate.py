@@ -163,6 +163,7 @@ class Run:
         noise = self.faults.noise(self.sensor.noise(self.N + 1), self.times())
         return dict(pp=self.plant.to_array(), mp=self.model.to_array(),
                     cp=self.controller.to_array(), dp=self.disturbance.to_array(),
+                    sp=self.sensor.to_array(self.T),
                     ref=self.ref_array(), noise=noise, met_par=self.metric_params(),
                     fp=self.faults.vector(), pp_load=self.faults.load_plant(self.plant).to_array())
 
@@ -220,6 +221,7 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
     if not 0 < settle_band < 1:
         raise ParameterError(f"simulation.settle_band must be in (0, 1), got {settle_band!r}")
     T = controller.T
+    sensor.check_period(T)
     ratio = duration / T
     if not math.isfinite(ratio) or ratio > MAX_SAMPLES:
         raise ParameterError(f"simulation.duration ({duration!r} s) is {ratio:.3g} sample "
@@ -260,7 +262,7 @@ def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:
     a = run.arrays()
     traj = np.empty((run.N + 1 if record else 0, E.N_COL))
     met = np.empty(E.N_MET)
-    vel = E.VEL_DIFF if run.sensor.velocity == "difference" else E.VEL_TRUE
+    vel = run.sensor.mode
     if run.compiled:
         fn = E.run_one
         ptype, mtype = run.plant.ptype, run.model.ptype
@@ -272,7 +274,7 @@ def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:
         ptype = run.plant.ptype if run.plant.compiled else USER_PLANT
         mtype = run.model.ptype if run.model.compiled else USER_MODEL
     fn(ptype, a["pp"], mtype, a["mp"], run.controller.ctype, a["cp"], a["dp"], a["ref"],
-       run.q0, run.qdot0, run.T, run.N, run.substeps, vel, a["noise"], run.plant.u_min,
+       run.q0, run.qdot0, run.T, run.N, run.substeps, vel, a["sp"], a["noise"], run.plant.u_min,
        run.plant.u_max, a["met_par"], a["fp"], a["pp_load"], traj, met)
     return traj, met
 

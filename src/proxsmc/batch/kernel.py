@@ -26,7 +26,7 @@ from ..simulate import Run
 __all__ = ["VECTORS", "RunRow", "row_of", "Group", "group_rows", "run_group", "simulate_runs"]
 
 # the per-run parameter vectors of the kernel, in the order of the flattened row
-VECTORS = ("pp", "mp", "cp", "dp", "x0", "nsub", "ulim", "met_par", "fp", "pp_load")
+VECTORS = ("pp", "mp", "cp", "dp", "sp", "x0", "nsub", "ulim", "met_par", "fp", "pp_load")
 
 
 @dataclass
@@ -43,7 +43,7 @@ class RunRow:
 
 
 def _vel_mode(run: Run) -> int:
-    return E.VEL_DIFF if run.sensor.velocity == "difference" else E.VEL_TRUE
+    return run.sensor.mode
 
 
 class ArrayCache:
@@ -80,7 +80,8 @@ def row_of(run: Run, cache: ArrayCache | None = None) -> RunRow:
     cache = cache or ArrayCache()
     vectors = dict(
         pp=run.plant.to_array(), mp=run.model.to_array(), cp=run.controller.to_array(),
-        dp=run.disturbance.to_array(), x0=np.array([run.q0, run.qdot0]),
+        dp=run.disturbance.to_array(), sp=run.sensor.to_array(run.T),
+        x0=np.array([run.q0, run.qdot0]),
         nsub=np.array([float(run.substeps)]),
         ulim=np.array([run.plant.u_min, run.plant.u_max]), met_par=run.metric_params(),
         fp=run.faults.vector(), pp_load=run.faults.load_plant(run.plant).to_array())
@@ -163,7 +164,7 @@ def run_group(g: Group, record: bool = False) -> tuple[np.ndarray, np.ndarray | 
     met = np.empty((B, E.N_MET))
     nsub = np.ascontiguousarray(v["nsub"][:, 0].astype(np.int64))
     E.run_batch(ptype, v["pp"], mtype, v["mp"], ctype, v["cp"], v["dp"], g.ref, v["x0"], T, N,
-                nsub, vel, g.noise, v["ulim"], v["met_par"], g.fp, g.pp_load, traj, met)
+                nsub, vel, v["sp"], g.noise, v["ulim"], v["met_par"], g.fp, g.pp_load, traj, met)
     return met, (traj if record else None)
 
 

@@ -59,6 +59,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..laws import integrate as I
+from ..laws import sensors as S
 from ..params import ParameterError
 from ..scenario import Scenario, load_scenario
 
@@ -133,6 +134,9 @@ class TrackingEnv(gymnasium.Env):
         self._pp = plant.to_array()
         self._dp = run.disturbance.to_array()
         self._ref = run.ref_array()
+        self._vel_mode = run.sensor.mode
+        self._sp = run.sensor.to_array(run.T)
+        self._ss = np.zeros(S.N_SSTATE)
         self._u_lo, self._u_hi = float(plant.u_min), float(plant.u_max)
         self._q_lo, self._q_hi = plant.q_range
         if action == "input":
@@ -150,15 +154,15 @@ class TrackingEnv(gymnasium.Env):
 
     # -- the loop ----------------------------------------------------------------------
     def _measure(self, k):
-        """Measurement at t_k: the state plus the sensor's noise, its velocity mode."""
+        """Measurement at t_k: the state plus the sensor's noise, then the simulator's own
+        velocity estimator (:func:`proxsmc.laws.sensors.velocity_measure`)."""
         q, v = self._q, self._v
         qm, vm = q, v
         if self._noise.shape[1] == self.run.N + 1:
             qm += self._noise[0, k]
             vm += self._noise[1, k]
-        if self.run.sensor.velocity == "difference" and k > 0:
-            vm = (qm - self._qm_prev) / self.run.T
-        self._qm_prev = qm
+        vm = float(S.velocity_measure(k, self._vel_mode, qm, vm, self.run.T, self._sp,
+                                      self._ss))
         qd, qd_d, qd_dd = self._ref[:, k]
         row = self._traj[k]
         row[[_T, _Q, _V, _QD, _QDD, _QDDD, _E, _QM, _VM]] = (

@@ -26,6 +26,15 @@ from .controllers import (
 )
 from .disturbance import disturbance
 from .integrate import hold_interval_lag
+from .sensors import (  # noqa: F401  (the velocity modes, re-exported for the callers)
+    N_SPARAM,
+    N_SSTATE,
+    VEL_DIFF,
+    VEL_FILTERED,
+    VEL_LEVANT,
+    VEL_TRUE,
+    velocity_measure,
+)
 
 # u: the input sent to the actuator (saturated, rate limited) and held over the interval;
 # u_plant: the input the plant sees at t_k (differs from u behind a valve lag);
@@ -75,8 +84,6 @@ def fault_on(fp, kind, t, T):
 
 # metric parameters: step target, step size (target - q0), settling band (fraction of |step|)
 MP_TARGET, MP_DELTA, MP_BAND = range(3)
-
-VEL_TRUE, VEL_DIFF = 0, 1
 
 
 # metric accumulator layout (running sums of run_one, also used by the Gym environment)
@@ -167,12 +174,14 @@ def trajectory_metrics(q, qd, u, sig, T, u_min, u_max, met_par, met):
 
 
 @jit
-def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mode, noise,
+def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mode, sp, noise,
             u_min, u_max, met_par, fp, pp_load, traj, met):
     """Simulate k = 0..N; write the trajectory (if traj has N+1 rows) and the metrics.
 
     Measurement chain at t_k: true state + noise (incl. bursts, spikes, NaN dropouts) ->
-    quantization -> stuck sensor -> delay -> velocity (true or backward difference).
+    quantization -> stuck sensor -> delay -> velocity (:func:`.sensors.velocity_measure`:
+    true, backward difference, filtered difference or Levant's differentiator, parameter
+    vector ``sp``).
     Actuator chain: controller output -> saturation [u_min, u_max] -> rate limit -> held over
     the interval, reaching the plant through the valve lag if active. During a load change
     the plant's parameters are ``pp_load``.
@@ -187,7 +196,7 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
     buf_v = np.zeros(nbuf)
     q = q0
     v = v0
-    qm_prev = 0.0
+    ss = np.zeros(N_SSTATE)
     stuck_q = math.nan
     stuck_v = math.nan
     u_valve = math.nan
@@ -229,9 +238,7 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
             else:
                 qm = buf_q[0]
                 vm = buf_v[0]
-        if vel_mode == VEL_DIFF and k > 0:
-            vm = (qm - qm_prev) / T
-        qm_prev = qm
+        vm = velocity_measure(k, vel_mode, qm, vm, T, sp, ss)
         qd = ref[0, k]
         qd_d = ref[1, k]
         qd_dd = ref[2, k]
@@ -283,12 +290,13 @@ def run_one(ptype, pp, mtype, mp, ctype, cp, dp, ref, q0, v0, T, N, nsub, vel_mo
     metrics_finish(acc, N, T, met_par, fails, diverged, met)
 
 
-def _run_batch(ptype, pp, mtype, mp, ctype, cp, dp, ref, x0, T, N, nsub, vel_mode, noise,
+def _run_batch(ptype, pp, mtype, mp, ctype, cp, dp, ref, x0, T, N, nsub, vel_mode, sp, noise,
                ulim, met_par, fp, pp_load, traj, met):
     """Run B scenarios (rows of the parameter arrays) in parallel; see run_one.
 
-    ``ref``, ``noise``, ``fp`` and ``pp_load`` may have a leading size of 1 (shared by every
-    run); ``traj`` has a leading size of B to record trajectories, 0 otherwise.
+    ``sp`` is (B, N_SPARAM); ``ref``, ``noise``, ``fp`` and ``pp_load`` may have a leading
+    size of 1 (shared by every run); ``traj`` has a leading size of B to record
+    trajectories, 0 otherwise.
     """
     B = pp.shape[0]
     record = traj.shape[0] == B
@@ -299,7 +307,8 @@ def _run_batch(ptype, pp, mtype, mp, ctype, cp, dp, ref, x0, T, N, nsub, vel_mod
         pl = pp_load[0] if pp_load.shape[0] == 1 else pp_load[i]
         tr = traj[i] if record else np.empty((0, N_COL))
         run_one(ptype, pp[i], mtype, mp[i], ctype, cp[i], dp[i], r, x0[i, 0], x0[i, 1], T, N,
-                nsub[i], vel_mode, nz, ulim[i, 0], ulim[i, 1], met_par[i], f, pl, tr, met[i])
+                nsub[i], vel_mode, sp[i], nz, ulim[i, 0], ulim[i, 1], met_par[i], f, pl, tr,
+                met[i])
 
 
 run_batch = jit(_run_batch, parallel=True)
