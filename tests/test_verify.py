@@ -151,6 +151,11 @@ def test_same_scenario_with_the_real_controller_passes(tmp_path):
     ({"model.mass": 8.0}, "model"),
     ({"controller.b_min": 1.0}, "clamped"),
     ({"sensor.noise_q": 1e-6}, "measures the true state"),
+    ({"sensor.velocity": "filtered", "sensor.cutoff": 50.0}, "velocity = 'filtered'"),
+    ({"sensor.velocity": "levant", "sensor.L": 1.0}, "velocity = 'levant'"),
+    ({"controller.estimator": "tde"}, "estimator = 'tde'"),
+    ({"controller.estimator": "rbf", "controller.rbf_v_max": 0.05, "controller.rbf_gain": 1e3,
+      "controller.rbf_w_max": 10.0}, "estimator = 'rbf'"),
 ])
 def test_broken_assumption_is_not_applicable(default, change, word):
     rep = verify(default.with_values(change | {"simulation.duration": 0.2}), levels=2,
@@ -159,6 +164,17 @@ def test_broken_assumption_is_not_applicable(default, change, word):
         c = rep.check(name)
         assert c.status == NA and word in c.reason, (name, c.reason)
     assert rep.passed  # nothing applicable failed: exit status 0
+
+
+@pytest.mark.parametrize("discretization", ["implicit", "explicit"])
+def test_super_twisting_is_not_applicable_and_says_why(default, discretization):
+    sc = default.with_values({"simulation.duration": 0.2})
+    sc = sc.with_controller("stsmc", T=sc.run().T, H=20.0, k1=20.0, k2=400.0,
+                            discretization=discretization)
+    rep = verify(sc, levels=2)
+    assert rep.passed and rep.assumptions["controller"]["holds"] is False
+    for c in rep.checks:
+        assert c.status == NA and "super-twisting" in c.reason, c.reason
 
 
 def test_cli_json_default_passes_saturated_does_not_apply(capsys):

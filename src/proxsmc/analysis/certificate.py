@@ -66,19 +66,28 @@ TOL_POINTWISE = 1e-9
 # assumption name -> what it says (for the report)
 ASSUMPTIONS = {
     "controller": "the controller is the paper's extended PSMC (epsmc)",
+    "model_based": "the law compensates f with the nominal model (estimator = 'model', not a "
+                   "time-delay or RBF estimate of f + d)",
     "exact_model": "the nominal model equals the plant (f and b known exactly)",
     "no_saturation": "the input never saturates (controller or actuator limit)",
     "b_not_clamped": "b_hat is never clamped (b stays away from zero)",
     "exact_state": "the controller measures the true state (no noise, no sensor model)",
+    "velocity_measured": "the velocity is measured, not estimated from the position (sensor "
+                         "velocity = 'true')",
     "no_faults": "no fault or actuator dynamics is active (valve lag, delay, ...)",
     "finite": "the run stays finite",
     "smooth_reference": "the reference is twice differentiable (no jump in qd or qd')",
     "d_zero": "the disturbance d is zero",
 }
-THEOREM1_NEEDS = ("controller", "exact_model", "no_saturation", "b_not_clamped", "exact_state",
-                  "no_faults", "finite", "smooth_reference", "d_zero")
+THEOREM1_NEEDS = ("controller", "model_based", "exact_model", "no_saturation", "b_not_clamped",
+                  "exact_state", "velocity_measured", "no_faults", "finite", "smooth_reference",
+                  "d_zero")
 THEOREM2_NEEDS = THEOREM1_NEEDS[:-1]
-CONTINUOUS_NEEDS = ("controller", "exact_state", "no_faults", "finite")
+CONTINUOUS_NEEDS = ("controller", "model_based", "exact_state", "velocity_measured", "no_faults",
+                    "finite")
+# what a law that is not the paper's lacks (the detail of the "controller" assumption)
+LAW_DETAILS = {"stsmc": "super-twisting SMC: no proxy, and V of eq. (12)-(15) is not its "
+                        "Lyapunov function (Moreno & Osorio's is)"}
 
 
 @dataclass
@@ -178,8 +187,14 @@ def assumptions_of(scenario, results) -> dict[str, dict[str, Any]]:
         out[name] = {"holds": bool(holds), "detail": detail}
 
     c = run.controller
-    put("controller", isinstance(c, EPSMC),
-        "" if isinstance(c, EPSMC) else f"controller is '{c.type_name}'")
+    law = "" if isinstance(c, EPSMC) else f"controller is '{c.type_name}'"
+    if c.type_name in LAW_DETAILS:
+        law += f" ({LAW_DETAILS[c.type_name]})"
+    put("controller", isinstance(c, EPSMC), law)
+    est = getattr(c, "estimator", "model")
+    put("model_based", est == "model",
+        "" if est == "model" else f"estimator = '{est}': f + d is estimated online, so the "
+        "exact-model cancellation of eq. (6) that eq. (17)-(20) use does not hold")
     same = (type(run.plant) is type(run.model)
             and np.array_equal(run.plant.to_array(), run.model.to_array())
             and run.plant.compiled and run.model.compiled
@@ -208,6 +223,10 @@ def assumptions_of(scenario, results) -> dict[str, dict[str, Any]]:
                                            & (d["qdot_meas"] == d["qdot"]))))
     put("exact_state", meas == 0,
         f"{meas} samples where the measured state differs from the true one" if meas else "")
+    vel = run.sensor.velocity
+    put("velocity_measured", vel == "true",
+        "" if vel == "true" else f"sensor velocity = '{vel}': the law reads an estimate of q' "
+        f"that lags it by about {run.sensor.lag(run.T):.3g} s")
     lag = 0
     for r in results:
         if "u_plant" in r.data:
@@ -291,7 +310,7 @@ def verify(scenario, levels: int = 4, continuous: bool = True,
     name = str(getattr(sc, "source", scenario))
     if not isinstance(ctrl, EPSMC):
         a = assumptions_of(sc, [runner(sc)])
-        reason = _broken(a, ("controller",))
+        reason = _broken(a, ("controller", "model_based", "velocity_measured"))
         checks = [Check(n, t, NA, reason) for n, t in _TITLES.items()]
         return VerifyReport(name, ctrl.type_name, periods[:1], a, checks)
     results = [runner(sc if j == 0 else sc.with_values({"controller.T": T}))
