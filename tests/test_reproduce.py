@@ -31,12 +31,13 @@ from proxsmc.reproduce.experiments import (
     run_theorems,
     run_tracking,
 )
+from proxsmc.reproduce.modelfree import MODELFREE_CASES, VARIANTS, VELOCITY_CASES
 from proxsmc.reproduce.report import mm, num
 
 matplotlib.use("Agg")
 PNG = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("tracking-printed", "tracking-tuned", "safety", "robustness", "theorem1-lyapunov",
-           "theorem1-identity", "theorem2-passivity")
+           "theorem1-identity", "theorem2-passivity", "modelfree")
 
 
 @pytest.fixture(scope="module")
@@ -81,6 +82,11 @@ def test_metrics_rows_and_columns(report):
     for case in ("printed", "tuned"):
         assert {("tracking", case, "epsmc"), ("tracking", case, "smc")} <= keys
     assert sum(r["experiment"] == "theorems" for r in rows) == 3
+    for case in MODELFREE_CASES:
+        for v in VARIANTS:
+            assert ("modelfree", case, v) in keys
+    for vel in VELOCITY_CASES:
+        assert ("modelfree", f"velocity-{vel}", "epsmc") in keys
     for m in proxsmc.METRICS + ("peak_accel", "coupling_ratio"):
         assert m in rows[0]
 
@@ -133,10 +139,11 @@ def test_report_and_summary_print_the_runs_numbers(report):
 
 def test_progress_on_stderr(report):
     err = report["stderr"]
-    for i, key in enumerate(("tracking", "safety", "robustness", "theorems"), start=1):
-        assert f"[{i}/4] {key}:" in err
-    assert "[figures 7/7]" in err
-    assert "[1/4]" not in report["stdout"]
+    for i, key in enumerate(("tracking", "safety", "robustness", "theorems", "modelfree"),
+                            start=1):
+        assert f"[{i}/5] {key}:" in err
+    assert "[figures 8/8]" in err
+    assert "[1/5]" not in report["stdout"]
 
 
 def _legend(ax):
@@ -184,3 +191,30 @@ def test_out_is_a_file_is_a_usage_error(tmp_path, capsys):
     assert main(["reproduce", "--quick", "--out", str(f)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--out" in err
+
+
+@pytest.mark.parametrize("vel", ["difference", "levant"])
+def test_velocity_rows_are_the_shipped_noisy_scenarios(report, vel):
+    sc = proxsmc.load_scenario(f"reproduce-noisy-sensor-{vel}").with_values(
+        {"simulation.duration": QUICK["robustness"]})
+    m = proxsmc.simulate(sc).metrics
+    row = _row(report["rows"], "modelfree", f"velocity-{vel}", "epsmc")
+    for key in ("rmse", "tv_u_per_s", "saturated_fraction"):
+        assert float(row[key]) == m[key], key
+    assert float(row["velocity_lag_s"]) == sc.run().sensor.lag(sc.run().T)
+    assert "Gains policy" in report["md"] and "k2 = 400" in report["md"]
+
+
+def test_modelfree_rows_run_each_variant_on_the_case(report):
+    """The variant's controller is the one of its row: TDE on the -30 % case equals a
+    direct simulation with EPSMC's gains of experiment 2 plus the estimator keys."""
+    from proxsmc.reproduce.modelfree import ESTIMATOR_KEYS
+
+    base = proxsmc.load_scenario("reproduce-modelfree-heavy-error").with_values(
+        {"simulation.duration": QUICK["robustness"]})
+    t = dict(proxsmc.load_scenario("reproduce-safety-epsmc").tables["controller"])
+    t.pop("type")
+    m = proxsmc.simulate(base.with_controller("epsmc", **t, **ESTIMATOR_KEYS["tde"])).metrics
+    row = _row(report["rows"], "modelfree", "heavy-error", "epsmc-tde")
+    assert float(row["rmse"]) == m["rmse"]
+    assert "estimator=tde" in row["gains"]

@@ -1,6 +1,6 @@
 """``proxsmc reproduce``: the paper's experiments in simulation, and a report built from them.
 
-:func:`reproduce` runs the four experiments of :mod:`.experiments`, draws the
+:func:`reproduce` runs the five experiments of :mod:`.experiments`, draws the
 figures of :mod:`.figures` and writes into the output folder:
 
 - ``report.html`` (self-contained: figures embedded as base64 PNG) and ``report.md``;
@@ -115,6 +115,7 @@ def _figures(experiments, out: Path, say) -> dict[str, bytes]:
         "theorem1-lyapunov": lambda: F.fig_lyapunov(th["theorem1"]["report"]),
         "theorem1-identity": lambda: F.fig_identity(th["theorem1"]["report"]),
         "theorem2-passivity": lambda: F.fig_passivity(th["theorem2"]["report"]),
+        "modelfree": lambda: F.fig_modelfree(ex["modelfree"]),
     }
     png = {}
     for i, (name, make) in enumerate(todo.items(), start=1):
@@ -155,6 +156,7 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None) -> Repro
     R.safety_section(doc, ex["safety"], png)
     R.robustness_section(doc, ex["robustness"], png)
     R.theorems_section(doc, ex["theorems"], png)
+    R.modelfree_section(doc, ex["modelfree"], png)
     doc.h(1, "Files")
     doc.items([f"`{f}`" for f in FILES] + [f"`{n}.png`" for n in png])
     summary = R.summary_text(experiments)

@@ -1,4 +1,4 @@
-"""The four experiments of ``proxsmc reproduce``, each built from shipped scenario files.
+"""The five experiments of ``proxsmc reproduce``, each built from shipped scenario files.
 
 1. tracking (Sect. 4 of the paper): ``reproduce-tracking-printed`` /
    ``reproduce-tracking-tuned``, the extended PSMC against SMC with the same
@@ -8,7 +8,9 @@
 3. robustness: ``reproduce-robustness-*`` (model off by -20 % / +20 % load, a
    sinusoidal disturbance), with each controller of experiment 2;
 4. Theorems 1 and 2: :func:`proxsmc.analysis.verify` on ``verify-default``,
-   ``verify-disturbance`` and ``verify-saturated``.
+   ``verify-disturbance`` and ``verify-saturated``;
+5. beyond the paper (:mod:`.modelfree`): estimators of f + d, super-twisting and velocity
+   from position on the robustness cases and a noisy sensor.
 
 Everything reported comes out of these runs; nothing here holds a result.
 """
@@ -37,7 +39,7 @@ SAFETY_CONTROLLERS = CONTROLLERS + ("pid-windup",)
 LABELS = {"epsmc": "EPSMC (paper)", "psmc": "PSMC (Kikuuwe)", "smc": "SMC",
           "smc-bl": "SMC, boundary layer", "pid": "PID", "pid-windup": "PID, no anti-windup"}
 PROXY = ("epsmc", "psmc")
-EXPERIMENTS = ("tracking", "safety", "robustness", "theorems")
+EXPERIMENTS = ("tracking", "safety", "robustness", "theorems", "modelfree")
 ROBUSTNESS_CASES = {"light-model": "model load -20 % (8 kg)",
                     "heavy-model": "model load +20 % (12 kg)",
                     "disturbance": "disturbance d(t), exact model"}
@@ -247,12 +249,18 @@ def _verify_figures(rep) -> dict[str, Any]:
     return out
 
 
+def run_modelfree(quick: bool, say: Progress) -> Experiment:
+    from .modelfree import run_modelfree as run
+
+    return run(quick, say)
+
+
 RUNNERS = {"tracking": run_tracking, "safety": run_safety, "robustness": run_robustness,
-           "theorems": run_theorems}
+           "theorems": run_theorems, "modelfree": run_modelfree}
 
 
 def run_all(quick: bool = False, progress: Progress | None = None) -> list[Experiment]:
-    """Run the four experiments in order; ``progress(line)`` is told what runs next."""
+    """Run the experiments in order; ``progress(line)`` is told what runs next."""
     out = []
     n = len(EXPERIMENTS)
     for i, key in enumerate(EXPERIMENTS, start=1):

@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 from .experiments import CONTROLLERS, LABELS, PROXY, ROBUSTNESS_CASES, SAFETY_CONTROLLERS  # noqa: E402
 
 __all__ = ["fig_tracking", "fig_safety", "fig_robustness", "fig_lyapunov", "fig_identity",
-           "fig_passivity", "save"]
+           "fig_passivity", "fig_modelfree", "save"]
 
 MM = 1e3
 COLORS = {"epsmc": "C0", "psmc": "C2", "smc": "C3", "smc-bl": "C1", "pid": "C4",
@@ -139,6 +139,41 @@ def fig_robustness(ex):
         ax.set_xlabel("controller")
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3, axis="y")
+    a0.set_title("Tracking error")
+    a1.set_title("Total variation of the input per second")
+    return fig
+
+
+def fig_modelfree(ex):
+    """Experiment 5: RMS error and chattering index per variant and case (grouped bars, log
+    scale; a hatched bar: the pressure sat at a limit in more than 1 % of the samples)."""
+    from .modelfree import MODELFREE_CASES, VARIANT_LABELS, VARIANTS
+
+    fig, (a0, a1) = plt.subplots(2, 1, figsize=(11, 7.5), layout="constrained")
+    cases = list(MODELFREE_CASES)
+    x = np.arange(len(VARIANTS))
+    w = 0.8 / len(cases)
+    for i, case in enumerate(cases):
+        recs = [ex.get(case, v) for v in VARIANTS]
+        rmse = [r.metrics["rmse"] * MM for r in recs]
+        tv = [r.metrics["tv_u_per_s"] for r in recs]
+        hatch = ["//" if r.metrics["saturated_fraction"] > 0.01 else "" for r in recs]
+        pos = x + (i - (len(cases) - 1) / 2) * w
+        for ax, y in ((a0, rmse), (a1, tv)):
+            bars = ax.bar(pos, y, w, color=f"C{i}")
+            for b, h in zip(bars, hatch, strict=True):
+                b.set_hatch(h)
+    for ax, lab in ((a0, "RMS tracking error [mm]"), (a1, "chattering tv_u_per_s [kPa/s]")):
+        ax.set_yscale("log")
+        ax.set_xticks(x, [VARIANT_LABELS[v] for v in VARIANTS], fontsize=8)
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3, axis="y")
+    from matplotlib.patches import Patch
+
+    handles = [Patch(color=f"C{i}", label=MODELFREE_CASES[c][1]) for i, c in enumerate(cases)]
+    handles.append(Patch(facecolor="white", edgecolor="black", hatch="//",
+                         label="pressure at a limit in > 1 % of the samples"))
+    fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=8)
     a0.set_title("Tracking error")
     a1.set_title("Total variation of the input per second")
     return fig

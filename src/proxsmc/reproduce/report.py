@@ -312,6 +312,77 @@ def theorems_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
                "and the margin at each T.")
 
 
+# -- 5. beyond the paper ------------------------------------------------------------------
+def modelfree_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
+    from .modelfree import (
+        ESTIMATOR_KEYS,
+        MODELFREE_CASES,
+        STSMC_GAINS,
+        VARIANT_LABELS,
+        VARIANTS,
+        VELOCITY_CASES,
+    )
+
+    doc.h(1, "5. Beyond the paper: model-free PSMC, super-twisting, velocity from position")
+    keys = "; ".join(f"{k}: " + ", ".join(f"{a} = {b}" for a, b in v.items())
+                     for k, v in ESTIMATOR_KEYS.items())
+    doc.p("Gains policy: every law keeps its gains of experiment 2 (as in experiment 3); "
+          "the estimator variants of EPSMC keep EPSMC's gains and add only their estimator's "
+          f"keys ({keys}); super-twisting takes the issue's gains "
+          + ", ".join(f"{k} = {v:g}" for k, v in STSMC_GAINS.items())
+          + " in both discretizations. The noisy cases have 2 um of position noise and no "
+          "velocity sensor, for every controller. Scenario files: "
+          + ", ".join(f"`{name}`" for name, _ in MODELFREE_CASES.values()) + ".")
+    rows = []
+    for case, (_, label) in MODELFREE_CASES.items():
+        for v in VARIANTS:
+            r = ex.get(case, v)
+            rows.append([label, VARIANT_LABELS[v], mm(_m(r, "rmse")),
+                         mm(_m(r, "max_abs_error")), num(_m(r, "tv_u_per_s")),
+                         pct(_m(r, "saturated_fraction"))])
+    doc.table(["case", "controller", "RMS error [mm]", "max |e| [mm]", "`tv_u_per_s` [kPa/s]",
+               "pressure at a limit [%]"], rows)
+    doc.items(_modelfree_words(ex, MODELFREE_CASES, VARIANTS, VARIANT_LABELS))
+    doc.figure("modelfree.png", figures["modelfree"],
+               "RMS tracking error and chattering index per controller variant and case.")
+    doc.h(2, "Velocity from position: the shipped EPSMC gains with 2 um position noise")
+    base = ex.get("velocity-difference", "epsmc")
+    rows = []
+    for vel, label in VELOCITY_CASES.items():
+        r = ex.get(f"velocity-{vel}", "epsmc")
+        rows.append([label, f"{_m(r, 'velocity_lag_s') * 1e3:.3g}", mm(_m(r, "rmse")),
+                     num(_m(r, "rmse") / _m(base, "rmse")), num(_m(r, "tv_u_per_s")),
+                     num(_m(base, "tv_u_per_s") / _m(r, "tv_u_per_s")),
+                     pct(_m(r, "saturated_fraction"))])
+    doc.p("`reproduce-noisy-sensor-{difference,filtered,levant}`: `pma-tracking` (KP = 4e4, "
+          "KD = 400, H = 5, Gamma = 20, model 8 kg for 10 kg) with `noise_q = 2e-6`. The lag "
+          "is the estimate's low-frequency delay behind q' (a quadratic position's steady "
+          "error over q'').")
+    doc.table(["velocity", "lag [ms]", "RMS error [mm]", "RMS / difference's",
+               "`tv_u_per_s` [kPa/s]", "difference's tv / this", "pressure at a limit [%]"],
+              rows)
+
+
+def _modelfree_words(ex, cases, variants, labels) -> list[str]:
+    words = []
+    for case, (_, label) in cases.items():
+        recs = [ex.get(case, v) for v in variants]
+        best = min(recs, key=lambda r: _m(r, "rmse"))
+        calm = [r for r in recs if _m(r, "saturated_fraction") == 0.0]
+        limit = [labels[r.controller] for r in recs if _m(r, "saturated_fraction") > 0.0]
+        e = ex.get(case, "epsmc")
+        line = (f"{label}: smallest RMS error {labels[best.controller]} "
+                f"({mm(_m(best, 'rmse'))} mm; EPSMC with its model {mm(_m(e, 'rmse'))} mm)")
+        if calm:
+            quiet = min(calm, key=lambda r: _m(r, "tv_u_per_s"))
+            line += (f"; least input variation off the limits {labels[quiet.controller]} "
+                     f"({num(_m(quiet, 'tv_u_per_s'))} kPa/s)")
+        line += ("; at a pressure limit: " + "; ".join(limit)) if limit else \
+            "; no controller at a pressure limit"
+        words.append(line + ".")
+    return words
+
+
 # -- summary ------------------------------------------------------------------------------
 SUMMARY_HEADERS = ["experiment", "case", "controller", "RMS e [mm]", "max|e| [mm]",
                    "tv_u [kPa/s]", "overshoot [%]", "coupl./bound", "at limit [%]"]
