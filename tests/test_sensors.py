@@ -341,3 +341,14 @@ def test_exported_c_estimator_matches_python(sensor, tmp_path):
     ok = np.isfinite(want)
     np.testing.assert_allclose(got[ok], want[ok], rtol=1e-12, atol=1e-12 * np.max(np.abs(
         want[ok])))
+
+
+def test_export_c_of_a_scenario_brings_its_velocity_estimator(tmp_path):
+    from proxsmc.codegen import export_c
+
+    names = {p.name for p in export_c("reproduce-noisy-sensor-levant", tmp_path, prefix="j")}
+    assert {"j.h", "j.c", "j_harness.c", "j_velocity.h", "j_velocity.c",
+            "j_velocity_harness.c"} == names
+    assert "L = 0.03" in (tmp_path / "j_velocity.h").read_text()
+    names = {p.name for p in export_c("pma-tracking", tmp_path / "plain")}
+    assert names == {"psmc.h", "psmc.c", "psmc_harness.c"}

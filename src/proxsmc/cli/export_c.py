@@ -16,7 +16,10 @@ model as C99 without dynamic allocation. It writes
   DIR/PREFIX.c          the implementation (needs only <math.h>)
   DIR/PREFIX_harness.c  a main() reading "t,q,qdot,qd,qd_dot,qd_ddot" lines on stdin and
                         printing u and the signals; --bench N times the step
-Build: cc -std=c99 -O2 DIR/PREFIX.c DIR/PREFIX_harness.c -lm -o PREFIX_harness"""
+Build: cc -std=c99 -O2 DIR/PREFIX.c DIR/PREFIX_harness.c -lm -o PREFIX_harness
+When the scenario estimates the velocity ([sensor] velocity = "filtered" or "levant"),
+the estimator comes too: DIR/PREFIX_velocity.h, .c (PREFIX_velocity_init, _reset(q0, v0),
+_update(q, v) -> velocity) and DIR/PREFIX_velocity_harness.c ("q,v" lines on stdin)."""
 EPILOG = """\
 examples:
   proxsmc export-c pma-tracking --out build/c

@@ -49,7 +49,10 @@ def export_c(scenario_or_controller, out_dir, *, prefix: str = "psmc") -> list[P
     Returns
     -------
     list of Path
-        The files written: header, source, harness.
+        The files written: header, source, harness; for a scenario whose velocity is
+        estimated (``[sensor] velocity = "filtered"`` or ``"levant"``) also the estimator's
+        ``PREFIX_velocity.h``, ``.c`` and ``_velocity_harness.c``
+        (:mod:`proxsmc.codegen.sensor`).
     """
     from ..simulate import atomic_write
 
@@ -61,6 +64,12 @@ def export_c(scenario_or_controller, out_dir, *, prefix: str = "psmc") -> list[P
         sc = load_scenario(scenario_or_controller)
         controller, source = sc.controller, f"scenario {sc.source}"
     files = generate_c(controller, prefix=prefix, source=source)
+    if not isinstance(scenario_or_controller, Controller) and sc.sensor.velocity in (
+            "filtered", "levant"):
+        from .sensor import generate_sensor_c
+
+        files.update(generate_sensor_c(sc.sensor, controller.T, prefix=prefix, source=source,
+                                       q_unit=sc.plant.units["q"]))
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"output folder '{out}' exists and is not a folder")
