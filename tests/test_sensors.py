@@ -352,3 +352,34 @@ def test_export_c_of_a_scenario_brings_its_velocity_estimator(tmp_path):
     assert "L = 0.03" in (tmp_path / "j_velocity.h").read_text()
     names = {p.name for p in export_c("pma-tracking", tmp_path / "plain")}
     assert names == {"psmc.h", "psmc.c", "psmc_harness.c"}
+
+
+@pytest.mark.parametrize("key, values", [("sensor.L", [0.02, 0.05, 0.3]),
+                                         ("sensor.cutoff", [5.0, 20.0])])
+def test_sweep_over_estimator_keys_equals_single_runs(key, values):
+    """A sweep varies the estimator's keys (the column path for L, which only copies into
+    the sensor vector; the scenario path for cutoff) and each row is its single run."""
+    velocity = {"sensor.L": "levant", "sensor.cutoff": "filtered"}[key]
+    first = {"sensor.L": {"sensor.L": 1.0}, "sensor.cutoff": {"sensor.cutoff": 10.0}}[key]
+    sc = proxsmc.load_scenario("pma-tracking").with_values(
+        {"simulation.duration": 0.3, "sensor.noise_q": 2e-6, "sensor.velocity": velocity,
+         **first})
+    from proxsmc.batch.plan import make_plan
+
+    assert make_plan(sc, {key: values}).fast == (key == "sensor.L")
+    df = proxsmc.sweep(sc, {key: ("grid", values)})
+    for i, v in enumerate(values):
+        m = proxsmc.simulate(sc.with_values({key: v})).metrics
+        assert df["rmse"].iloc[i] == m["rmse"] and df["tv_u_per_s"].iloc[i] == m["tv_u_per_s"]
+
+
+def test_cli_refuses_a_stray_sensor_key(tmp_path, capsys):
+    from proxsmc.cli import main
+
+    text = proxsmc.load_scenario("pma-tracking").to_toml() + "\n"
+    path = tmp_path / "s.toml"
+    path.write_text(text.replace("[sensor]\n", "[sensor]\ncutoff = 10.0\n"))
+    assert main(["simulate", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "[sensor] cutoff is a parameter of velocity = 'filtered'" in err
+    assert "Traceback" not in err
