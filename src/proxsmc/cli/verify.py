@@ -13,9 +13,11 @@ Simulate a scenario at its sample period T and at T/2, T/4, ... and check, with 
   Theorem 2: V(t) - V(0) <= integral of y d, y = -sigma_q, at every sample (the margin);
   and that the discrete controller converges to the continuous law (11) (scipy Radau),
   along which eq. (23) holds pointwise.
-Where the run breaks an assumption of a theorem (input saturation, model error, b_hat
-clamped near zero, d != 0 for Theorem 1, noisy measurement, faults) the check is 'not
-applicable', with the reason.
+Where the run breaks an assumption of a theorem (a law other than epsmc, e.g. stsmc; an
+estimator of f + d instead of the model (estimator = "tde" or "rbf"); input saturation,
+model error, b_hat clamped near zero, d != 0 for Theorem 1, noisy measurement, a velocity
+estimated from the position (sensor velocity = "difference", "filtered", "levant"), faults)
+the check is 'not applicable', with the assumption and the reason.
 Exit status: 0 when every applicable check holds, 1 when one fails, 2 on a usage error."""
 EPILOG = """\
 examples:
