@@ -27,7 +27,9 @@ Action (``action=``)
 
 Observation (float64, 5, unbounded)
     ``[qd - q_m, qd' - q'_m, qd, qd', qd'']`` at ``t_k``: the measured tracking error and
-    its rate, and the reference with its derivatives (``q_m, q'_m``: the scenario's sensor).
+    its rate, and the reference with its derivatives (``q_m, q'_m``: the scenario's sensor;
+    ``q'_m`` through the simulator's own velocity estimator when ``[sensor] velocity`` is
+    ``"difference"``, ``"filtered"`` or ``"levant"``).
     Non-finite entries (a diverged state) are reported as 0 on the terminal step.
 
 Reward of step k (after the interval)
