@@ -46,8 +46,8 @@ STATE_FIELDS = {
     L.ST_A: ("a", "integral (PSMC: of p - q; PID: of the error) [q-unit s]"),
     L.ST_ULAST: ("u_last", "last valid output [u] (NaN: none yet)"),
     L.ST_W: ("w", "super-twisting integral w [q-unit/s^2]"),
-    L.ST_VPREV: ("v_prev", "TDE: last valid measured velocity [q-unit/s] (NaN: none)"),
-    L.ST_UPREV: ("u_prev", "TDE: last output [u] (NaN: none)"),
+    L.ST_VPREV: ("v_prev", "TDE: velocity of the last valid sample [q-unit/s] (NaN: none)"),
+    L.ST_TPREV: ("t_prev", "TDE: time of the last valid sample [s] (NaN: none)"),
     L.ST_FEST: ("f_est", "held (filtered) estimate of f + d [q-unit/s^2] (NaN: none)"),
 }
 # the RBF weights: one array after the scalars

@@ -51,9 +51,10 @@ EST_MODEL, EST_TDE, EST_RBF = 0, 1, 2
 N_CPARAM = N_HEADER + N_LAW + 12
 
 # state vector: proxy position, proxy rate, integral, last valid output (NaN: none yet),
-# super-twisting integral w, last valid measured velocity and last output (NaN: none; the TDE's
-# samples k-1), the held (filtered) estimate of f + d (NaN: none), the RBF weights
-ST_P, ST_PDOT, ST_A, ST_ULAST, ST_W, ST_VPREV, ST_UPREV, ST_FEST = range(8)
+# super-twisting integral w, velocity and time of the last valid sample (NaN: none; with ST_ULAST
+# the TDE's samples k-1), the held (filtered) estimate of f + d (NaN: none), the RBF weights.
+# A refused measurement changes none of them.
+ST_P, ST_PDOT, ST_A, ST_ULAST, ST_W, ST_VPREV, ST_TPREV, ST_FEST = range(8)
 ST_RBF = 8
 N_RBF_MAX = 49
 N_STATE = ST_RBF + N_RBF_MAX
@@ -262,21 +263,23 @@ def adapt_sliding(ctype, q, v, qd, qd_d, c):
 
 
 @jit(inline=True)
-def tde_estimate(v, fh, bb, c, s):
+def tde_estimate(t, v, fh, bb, c, s):
     """Time-delay estimate of f + d: ``a_hat_{k-1} - b_bar u_{k-1}``, a_hat the backward
     difference of the measured velocity, through a first-order low-pass (cutoff X_CUT Hz,
-    0: none).  Without the samples k-1 (first sample, after a refused one): the held estimate,
-    or the model's f before the first one."""
+    0: none).  Without the samples k-1 (the first sample, or the last valid sample is not the
+    previous one: after a refused sample): the held estimate ST_FEST, or the model's f before
+    any.  (controller_step stores the result in ST_FEST.)"""
     T = c[C_T]
     held = s[ST_FEST]
-    raw = (v - s[ST_VPREV]) / T - bb * s[ST_UPREV]
+    raw = (v - s[ST_VPREV]) / T - bb * s[ST_ULAST]
+    if not abs(t - s[ST_TPREV] - T) <= 0.5 * T:
+        raw = math.nan
     if not math.isfinite(raw):
         f = held if math.isfinite(held) else fh
     elif c[X_CUT] > 0.0 and math.isfinite(held):
         f = held - math.expm1(-2.0 * math.pi * c[X_CUT] * T) * (raw - held)
     else:
         f = raw
-    s[ST_FEST] = f
     return f
 
 
@@ -337,14 +340,14 @@ def rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig):
 
 
 @jit(inline=True)
-def estimate(ctype, q, v, qd, qd_d, fh, bh, c, s, sig):
+def estimate(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig):
     """(f_hat + d_hat, b_hat) of estimator X_EST (not EST_MODEL): b_hat = b_bar (constant, or
     the model's guarded b_hat when X_BBAR is NaN)."""
     bb = c[X_BBAR]
     if math.isnan(bb):
         bb = bh
     if c[X_EST] == EST_TDE:
-        return tde_estimate(v, fh, bb, c, s), bb
+        return tde_estimate(t, v, fh, bb, c, s), bb
     if c[X_EST] == EST_RBF:
         return rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig), bb
     return math.nan, bb
@@ -375,7 +378,7 @@ def controller_reset(ctype, q0, v0, c, s):
     s[ST_A] = 0.0
     s[ST_ULAST] = math.nan
     s[ST_VPREV] = math.nan
-    s[ST_UPREV] = math.nan
+    s[ST_TPREV] = math.nan
     s[ST_FEST] = math.nan
 
 
@@ -410,9 +413,10 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
     b guard, law, output limits. The output is always finite and inside [u_min, u_max].
 
     A refused measurement (non-finite, or q outside [C_QLO, C_QHI]) never reaches the law:
-    the state is left untouched (but for the TDE's samples k-1, cleared) and the output is the
-    last valid one (C_ONINV = hold) or C_USAFE (safe); ``sig[SIG_INVALID]`` = 1 flags it.  A
-    law that returns a non-finite value is treated the same way, its state restored.
+    the state is left untouched and the output is the last valid one (C_ONINV = hold) or
+    C_USAFE (safe); ``sig[SIG_INVALID]`` = 1 flags it.  A law that returns a non-finite value is
+    treated the same way, its state restored (all but the RBF weights: finite and inside
+    their projection ball by construction).
 
     With an estimator (``c[X_EST]`` not EST_MODEL) the law receives the estimate of f + d and
     b_bar in place of the model's f_hat, b_hat (:func:`estimate`).
@@ -427,13 +431,15 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
         s1 = s[1]
         s2 = s[2]
         s4 = s[ST_W]
+        s7 = s[ST_FEST]
         if math.isnan(s[ST_P]):
             s[ST_P] = q  # proxy starts at the first valid measurement
         mode = mode_of(plant_switch(mtype, q, v, mp))
         fh, bh_raw = plant_fb(mtype, q, v, t, mode, mp)
         bh, clamped = guard_b(bh_raw, c[C_BSIGN], c[C_BMIN])
         if c[X_EST] != EST_MODEL:
-            fh, bh = estimate(ctype, q, v, qd, qd_d, fh, bh, c, s, sig)
+            fh, bh = estimate(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig)
+        s[ST_FEST] = fh  # the estimate of f + d at the last valid sample (TDE: the held one)
         u = controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)
         sig[SIG_UCMD] = u
         sig[SIG_FHAT] = fh
@@ -446,6 +452,7 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
             s[1] = s1
             s[2] = s2
             s[ST_W] = s4
+            s[ST_FEST] = s7
             u = math.nan
     if math.isnan(u):
         sig[SIG_INVALID] = 1.0
@@ -463,9 +470,8 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
     sig[SIG_SAT] = sat
     if sig[SIG_INVALID] == 0.0:
         s[ST_ULAST] = u
-    # the samples k-1 of the TDE: a refused measurement leaves none
-    s[ST_VPREV] = v if valid else math.nan
-    s[ST_UPREV] = u
+        s[ST_VPREV] = v
+        s[ST_TPREV] = t
     return u
 
 

@@ -5,13 +5,16 @@ ${adapt_sliding_body}
 }
 
 /* mirrors proxsmc.laws.controllers.tde_estimate: a_hat_{k-1} - b_bar u_{k-1}, low-pass */
-static double ${P}_tde_estimate(double v, double fh, double bb, const ${P}_params *c,
-                                ${P}_state *s)
+static double ${P}_tde_estimate(double t, double v, double fh, double bb,
+                                const ${P}_params *c, ${P}_state *s)
 {
     double T = c->T;
     double held = s->f_est;
-    double raw = (v - s->v_prev) / T - bb * s->u_prev;
+    double raw = (v - s->v_prev) / T - bb * s->u_last;
     double f;
+    if (!(fabs(t - s->t_prev - T) <= 0.5 * T)) {
+        raw = NAN;
+    }
     if (!isfinite(raw)) {
         f = isfinite(held) ? held : fh;
     } else if (c->tde_cutoff > 0.0 && isfinite(held)) {
@@ -19,7 +22,6 @@ static double ${P}_tde_estimate(double v, double fh, double bb, const ${P}_param
     } else {
         f = raw;
     }
-    s->f_est = f;
     return f;
 }
 
@@ -89,8 +91,9 @@ static double ${P}_rbf_estimate(double q, double v, double qd, double qd_d, doub
 }
 
 /* mirrors proxsmc.laws.controllers.estimate: (f_hat + d_hat, b_bar) of the estimator */
-static double ${P}_estimate(double q, double v, double qd, double qd_d, double fh, double *bh,
-                            const ${P}_params *c, ${P}_state *s, ${P}_signals *sig)
+static double ${P}_estimate(double t, double q, double v, double qd, double qd_d, double fh,
+                            double *bh, const ${P}_params *c, ${P}_state *s,
+                            ${P}_signals *sig)
 {
     double bb = c->b_bar;
     if (isnan(bb)) {
@@ -98,7 +101,7 @@ static double ${P}_estimate(double q, double v, double qd, double qd_d, double f
     }
     *bh = bb;
     if (c->estimator == ${EST_TDE}) {
-        return ${P}_tde_estimate(v, fh, bb, c, s);
+        return ${P}_tde_estimate(t, v, fh, bb, c, s);
     }
     if (c->estimator == ${EST_RBF}) {
         return ${P}_rbf_estimate(q, v, qd, qd_d, fh, c, s, sig);

@@ -76,7 +76,7 @@ ${zero_state_s}
     s->a = 0.0;
     s->u_last = NAN;
     s->v_prev = NAN;
-    s->u_prev = NAN;
+    s->t_prev = NAN;
     s->f_est = NAN;
     ${P}_clear_signals(&c->sig);
     c->ready = 1;
@@ -93,15 +93,13 @@ double ${P}_step(${P}_controller *c, double t, double q, double qdot, double qd,
     double v = qdot, qd_d = qd_dot, qd_dd = qd_ddot;
     double u = NAN;
     double sat;
-    int valid;
     ${P}_clear_signals(sig);
     if (!c->ready) {
         return NAN;
     }
     sig->invalid = 0.0;
-    valid = ${P}_measurement_valid(q, v, qd, qd_d, qd_dd, par);
-    if (valid) {
-        double s0, s1, s2, s4, fh, bh_raw, bh;
+    if (${P}_measurement_valid(q, v, qd, qd_d, qd_dd, par)) {
+        double s0, s1, s2, s4, s7, fh, bh_raw, bh;
         int mode, clamped;
         if (isnan(s->p)) {
             s->p = q; /* proxy starts at the first valid measurement */
@@ -110,12 +108,14 @@ double ${P}_step(${P}_controller *c, double t, double q, double qdot, double qd,
         s1 = s->p_dot;
         s2 = s->a;
         s4 = s->w;
+        s7 = s->f_est;
         mode = ${P}_mode_of(${P}_model_switch(&c->model, q, v));
         ${P}_model_fb(&c->model, q, v, t, mode, &fh, &bh_raw);
         bh = ${P}_guard_b(bh_raw, par->b_sign, par->b_min, &clamped);
         if (par->estimator != ${EST_MODEL}) {
-            fh = ${P}_estimate(q, v, qd, qd_d, fh, &bh, par, s, sig);
+            fh = ${P}_estimate(t, q, v, qd, qd_d, fh, &bh, par, s, sig);
         }
+        s->f_est = fh; /* the estimate of f + d at the last valid sample */
         u = ${law_call};
         sig->u_cmd = u;
         sig->f_hat = fh;
@@ -127,6 +127,7 @@ double ${P}_step(${P}_controller *c, double t, double q, double qdot, double qd,
             s->p_dot = s1;
             s->a = s2;
             s->w = s4;
+            s->f_est = s7;
             u = NAN;
         }
     }
@@ -149,9 +150,8 @@ double ${P}_step(${P}_controller *c, double t, double q, double qdot, double qd,
     sig->saturated = sat;
     if (sig->invalid == 0.0) {
         s->u_last = u;
+        s->v_prev = v;
+        s->t_prev = t;
     }
-    /* the samples k-1 of the TDE: a refused measurement leaves none */
-    s->v_prev = valid ? v : NAN;
-    s->u_prev = u;
     return u;
 }
