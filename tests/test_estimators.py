@@ -296,3 +296,17 @@ def test_estimators_need_a_law_that_uses_f_hat():
                            estimator="tde")
     with pytest.raises(ParameterError, match="unknown key 'estimator'"):
         sc.with_controller("pid", T=T, KP=500.0, estimator="tde")
+
+
+def test_sweep_runs_the_new_laws_and_estimators_as_simulate_does():
+    sc = proxsmc.load_scenario("pma-tracking").with_values({"simulation.duration": 0.3})
+    sc = sc.with_controller("stsmc", T=T, H=20.0, k1=20.0, k2=400.0)
+    df = proxsmc.sweep(sc, {"controller.estimator": ("grid", ["model", "tde"]),
+                            "controller.discretization": ("grid", ["implicit", "explicit"])})
+    assert len(df) == 4
+    for _, row in df.iterrows():
+        one = simulate(sc.with_values({"controller.estimator": row["controller.estimator"],
+                                       "controller.discretization":
+                                           row["controller.discretization"]}))
+        assert row["rmse"] == one.metrics["rmse"]
+        assert row["tv_u_per_s"] == one.metrics["tv_u_per_s"]
