@@ -39,7 +39,7 @@ VELOCITY_CASES = {"difference": "backward difference", "filtered": "filtered (10
                   "levant": "Levant (L = 0.03 m/s^2)"}
 ESTIMATOR_KEYS = {"tde": {"estimator": "tde", "tde_cutoff": 100.0},
                   "rbf": {"estimator": "rbf", "rbf_v_max": 0.02, "rbf_gain": 1e4,
-                          "rbf_w_max": 3.0}}
+                          "rbf_w_max": 50.0}}
 STSMC_GAINS = {"H": 20.0, "k1": 20.0, "k2": 400.0}
 # variant -> (law of experiment 2 whose gains it takes, extra keys)
 VARIANTS = {

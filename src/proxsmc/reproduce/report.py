@@ -332,7 +332,9 @@ def modelfree_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
           + ", ".join(f"{k} = {v:g}" for k, v in STSMC_GAINS.items())
           + " in both discretizations. The noisy cases have 2 um of position noise and no "
           "velocity sensor, for every controller. Scenario files: "
-          + ", ".join(f"`{name}`" for name, _ in MODELFREE_CASES.values()) + ".")
+          + ", ".join(f"`{name}`" for name, _ in MODELFREE_CASES.values()) + ". (The "
+          "issue's Targets, measured with `pma-tracking`'s gains instead, are in "
+          "`docs/model-free.md` and `docs/velocity.md`.)")
     rows = []
     for case, (_, label) in MODELFREE_CASES.items():
         for v in VARIANTS:
