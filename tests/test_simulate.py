@@ -21,6 +21,7 @@ from proxsmc import (
     CallablePlant,
     MassSpringDamper,
     MinJerk,
+    Sensor,
     Sine,
     Step,
     UserPlant,
@@ -290,3 +291,21 @@ def test_metrics_of_a_recorded_trajectory_equal_the_loops(name):
         assert m[key] == value or (math.isnan(m[key]) and math.isnan(value)), key
     broken = dict(r.data, u=r.data["u"] * (1 + 1e-9))
     assert metrics_of(sc.run(), broken)["tv_u_per_s"] != r.metrics["tv_u_per_s"]
+
+
+@pytest.mark.parametrize("sensor", [Sensor(noise_q=2e-6, velocity="filtered", cutoff=20.0),
+                                    Sensor(noise_q=2e-6, velocity="levant", L=0.05)],
+                         ids=["filtered", "levant"])
+def test_python_path_runs_the_same_velocity_estimator(sensor):
+    """A user plant (pure-Python loop) with an estimated velocity follows the compiled
+    built-in PMA with the same sensor to rounding."""
+    pma = PMA.from_preset("reynolds2003", mass=10.0)
+    ctrl = EPSMC(T=T, KP=4e4, KD=400.0, H=5.0, Gamma=20.0)
+    ref = Sine(amplitude=0.002, frequency=1.0, offset=0.034, phase=-0.5 * math.pi)
+    a = simulate(pma, ctrl, ref, duration=0.2, sensor=sensor)
+    b = simulate(_callable_pma(pma), ctrl, ref, duration=0.2, sensor=sensor,
+                 substeps=a.scenario["simulation"]["substeps"])
+    for name in ("q", "qdot_meas", "u"):
+        np.testing.assert_allclose(b[name], a[name], rtol=1e-12,
+                                   atol=1e-12 * np.ptp(a[name]), err_msg=name)
+    assert not np.allclose(a["qdot_meas"], a["qdot"], rtol=1e-3)
