@@ -137,24 +137,30 @@ def test_tde_condition_is_warned_about():
 # ---------------------------------------------------------------------------------------
 # RBF network
 
+def _axis(lo, hi, n, width):
+    """Centres and width along one axis: n points from lo to hi, width x spacing; one centre:
+    the middle, width x the span."""
+    if n == 1:
+        return np.array([0.5 * (lo + hi)]), width * (hi - lo)
+    return np.linspace(lo, hi, n), width * (hi - lo) / (n - 1)
+
+
 def _basis(q, v, c):
-    """numpy: the Gaussian grid of docs/model-free.md (centres on linspace, widths spacing)."""
-    nq, nv = int(c["nq"]), int(c["nv"])
-    cq = np.linspace(c["qlo"], c["qhi"], nq)
-    cv = np.linspace(-c["vmax"], c["vmax"], nv)
-    wq = c["width"] * (c["qhi"] - c["qlo"]) / (nq - 1)
-    wv = c["width"] * 2.0 * c["vmax"] / (nv - 1)
+    """numpy: the Gaussian grid of docs/model-free.md."""
+    cq, wq = _axis(c["qlo"], c["qhi"], int(c["nq"]), c["width"])
+    cv, wv = _axis(-c["vmax"], c["vmax"], int(c["nv"]), c["width"])
     return np.exp(-0.5 * ((q - cq[:, None]) / wq) ** 2 - 0.5 * ((v - cv[None, :]) / wv) ** 2)
 
 
-@pytest.mark.parametrize("prior,w_max", [("model", 50.0), ("none", 50.0), ("model", 0.02)])
-def test_rbf_equals_the_hand_written_reference(prior, w_max):
+@pytest.mark.parametrize("prior,w_max,nq,nv", [("model", 50.0, 4, 3), ("none", 50.0, 4, 3),
+                                               ("model", 0.02, 4, 3), ("model", 50.0, 1, 2)])
+def test_rbf_equals_the_hand_written_reference(prior, w_max, nq, nv):
     rows = _sequence(3, 300)
-    rbf = dict(RBF, rbf_w_max=w_max, rbf_nq=4, rbf_nv=3, rbf_width=1.5, rbf_prior=prior)
+    rbf = dict(RBF, rbf_w_max=w_max, rbf_nq=nq, rbf_nv=nv, rbf_width=1.5, rbf_prior=prior)
     ctrl = EPSMC(T=T, KP=4e4, KD=400.0, H=5.0, Gamma=20.0, estimator="rbf", model=MODEL, **rbf)
     log = _replay(ctrl, rows)
-    c = dict(nq=4, nv=3, qlo=0.0325, qhi=0.0365, vmax=0.01, width=1.5)
-    W = np.zeros((4, 3))
+    c = dict(nq=nq, nv=nv, qlo=0.0325, qhi=0.0365, vmax=0.01, width=1.5)
+    W = np.zeros((nq, nv))
     projected = 0
     for k, (_, q, v, qd, qd_d, _) in enumerate(rows):
         phi = _basis(q, v, c)
@@ -173,15 +179,18 @@ def test_rbf_equals_the_hand_written_reference(prior, w_max):
 
 @pytest.mark.parametrize("law", ["epsmc", "psmc"])
 def test_rbf_adapts_on_the_law_s_sliding_variable(law):
+    """psmc: slope 1/H; and the default centre range: the model's operating range."""
     rows = _sequence(4, 50)
+    rbf = {k: v for k, v in RBF.items() if k not in ("rbf_q_min", "rbf_q_max")}
     if law == "psmc":
         ctrl = PSMC(T=T, KP=4e4, KI=1e5, KD=400.0, H=0.05, F=20.0, estimator="rbf",
-                    model=MODEL, **RBF)
+                    model=MODEL, **rbf)
     else:
         ctrl = EPSMC(T=T, KP=4e4, KD=400.0, H=5.0, Gamma=20.0, estimator="rbf", model=MODEL,
-                     **RBF)
+                     **rbf)
     _replay(ctrl, rows)
-    c = dict(nq=7, nv=7, qlo=0.0325, qhi=0.0365, vmax=0.01, width=1.0)
+    lo, hi = MODEL.operating_range()
+    c = dict(nq=7, nv=7, qlo=lo, qhi=hi, vmax=0.01, width=1.0)
     W = np.zeros((7, 7))
     for _, q, v, qd, qd_d, _ in rows:
         sigma = qd_d - v + ((qd - q) / 0.05 if law == "psmc" else 5.0 * (qd - q))

@@ -166,7 +166,9 @@ class Controller(metaclass=Checked):
 
     @property
     def state(self) -> np.ndarray:
-        """A copy of the internal state vector (proxy position, proxy rate, integral, -)."""
+        """A copy of the internal state vector (layout ``proxsmc.laws.controllers.ST_*``: proxy
+        position, proxy rate, integral, last valid output, super-twisting w, the TDE's last
+        valid sample, the held estimate of f + d, the RBF weights)."""
         return self._state.copy()
 
 
