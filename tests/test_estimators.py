@@ -319,3 +319,17 @@ def test_sweep_runs_the_new_laws_and_estimators_as_simulate_does():
                                            row["controller.discretization"]}))
         assert row["rmse"] == one.metrics["rmse"]
         assert row["tv_u_per_s"] == one.metrics["tv_u_per_s"]
+
+
+def test_resolved_scenario_fills_the_rbf_defaults_and_reloads():
+    sc = proxsmc.load_scenario("pma-tracking").with_values(
+        {"simulation.duration": 0.2, "controller.estimator": "rbf", "controller.rbf_v_max": 0.01,
+         "controller.rbf_gain": 1e4, "controller.rbf_w_max": 5.0})
+    ctrl = sc.resolved()["controller"]
+    lo, hi = sc.model.operating_range()
+    assert (ctrl["rbf_nq"], ctrl["rbf_nv"], ctrl["rbf_width"], ctrl["rbf_prior"]) == (
+        7, 7, 1.0, "model")
+    assert (ctrl["rbf_q_min"], ctrl["rbf_q_max"]) == (lo, hi)
+    again = proxsmc.load_scenario(sc.resolved())
+    assert np.array_equal(again.controller.to_array(), sc.controller.to_array(), equal_nan=True)
+    assert np.array_equal(simulate(again)["u"], simulate(sc)["u"])

@@ -311,6 +311,15 @@ class ModelBased(Controller):
             c[L.X_WIDTH] = self._rbf("rbf_width")
         return c
 
+    def to_dict(self) -> dict[str, Any]:
+        out = super().to_dict()
+        if self.estimator == "rbf":  # the defaults filled in, as the parameter vector has them
+            for key in self._RBF_DEFAULTS:
+                out[key] = self._rbf(key)
+            if self.model is not None:
+                out["rbf_q_min"], out["rbf_q_max"] = self._rbf_q_range()
+        return out
+
     @property
     def rbf_weights(self) -> np.ndarray:
         """The RBF weights (rbf_nq x rbf_nv, row i: centre i along q) of the last step."""
