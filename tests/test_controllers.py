@@ -149,10 +149,12 @@ def _laws():
         "psmc": PSMC(T=T, KP=4e4, KI=2e5, KD=400.0, H=0.05, F=20.0),
         "smc": SMC(T=T, H=5.0, Gamma=20.0),
         "smc-bl": SMCBoundaryLayer(T=T, H=5.0, Gamma=20.0, phi=0.01),
+        "stsmc": STSMC(T=T, H=5.0, k1=5.0, k2=100.0),
+        "epsmc-tde": EPSMC(T=T, KP=4e4, KD=400.0, H=5.0, Gamma=20.0, estimator="tde"),
     }
 
 
-@pytest.mark.parametrize("law", ["epsmc", "psmc", "smc", "smc-bl"])
+@pytest.mark.parametrize("law", ["epsmc", "psmc", "smc", "smc-bl", "stsmc", "epsmc-tde"])
 @pytest.mark.parametrize("x", [0.030, 0.044, 0.0455, 0.050, 0.059])
 def test_b_hat_is_clamped_beyond_the_contraction_limit(law, x):
     plant = PMA.from_preset("reynolds2003", mass=10.0)
@@ -169,7 +171,7 @@ def test_b_hat_is_clamped_beyond_the_contraction_limit(law, x):
     assert np.isfinite(u) and plant.u_min <= u <= plant.u_max
 
 
-@pytest.mark.parametrize("law", ["epsmc", "psmc", "smc", "smc-bl"])
+@pytest.mark.parametrize("law", ["epsmc", "psmc", "smc", "smc-bl", "stsmc", "epsmc-tde"])
 def test_b_hat_guard_in_closed_loop_from_beyond_the_limit(law):
     plant = PMA.from_preset("reynolds2003", mass=10.0)
     r = simulate(plant, _laws()[law], Constant(value=0.035), duration=0.5, q0=0.05)
