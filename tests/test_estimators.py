@@ -333,3 +333,32 @@ def test_resolved_scenario_fills_the_rbf_defaults_and_reloads():
     again = proxsmc.load_scenario(sc.resolved())
     assert np.array_equal(again.controller.to_array(), sc.controller.to_array(), equal_nan=True)
     assert np.array_equal(simulate(again)["u"], simulate(sc)["u"])
+
+
+def test_targets_of_the_issue_case():
+    """The issue's case (docs/model-free.md): tde RMS <= 0.1x of the model's, tv <= 2x, no
+    sample at a limit; rbf after 2 s RMS <= 0.5x, weights inside their radius over 60 s."""
+    doc = {"plant": {"type": "pma", "preset": "reynolds2003", "mass": 10.0},
+           "model": {"mass": 7.0},
+           "controller": {"type": "epsmc", "T": T, "KP": 4e4, "KD": 400.0, "H": 5.0,
+                          "Gamma": 20.0},
+           "reference": {"type": "sine", "amplitude": 0.002, "frequency": 0.5,
+                         "offset": 0.0345},
+           "disturbance": {"type": "sine", "amplitude": 1.0, "frequency": 1.7},
+           "simulation": {"duration": 10.0, "q0": 0.0345}}
+    sc = proxsmc.load_scenario(doc)
+    model = simulate(sc)
+    tde = simulate(sc.with_values({"controller.estimator": "tde"}))
+    assert tde.metrics["rmse"] <= 0.1 * model.metrics["rmse"]
+    assert tde.metrics["tv_u_per_s"] <= 2.0 * model.metrics["tv_u_per_s"]
+    assert tde.metrics["saturated_fraction"] == 0.0
+    assert np.all((tde["u"] > PLANT.u_min) & (tde["u"] < PLANT.u_max))
+    rbf = simulate(sc.with_values({"simulation.duration": 60.0, **{
+        f"controller.{k}": v for k, v in dict(RBF, estimator="rbf").items()}}))
+    late = rbf["t"] >= 2.0
+    late10 = late & (rbf["t"] <= 10.0)
+    rms = float(np.sqrt(np.mean(rbf["e"][late10] ** 2)))
+    rms_model = float(np.sqrt(np.mean(model["e"][model["t"] >= 2.0] ** 2)))
+    assert rms <= 0.5 * rms_model
+    assert np.all(np.isfinite(rbf["w_norm"])) and np.max(rbf["w_norm"]) <= RBF["rbf_w_max"]
+    assert np.sqrt(np.mean(rbf["e"][rbf["t"] >= 50.0] ** 2)) <= 0.5 * rms_model

@@ -238,3 +238,30 @@ def test_bad_keys_are_refused():
                         (dict(H=20.0, k1=20.0, k2=400.0, Gamma=3.0), "Gamma")):
         with pytest.raises(ParameterError, match=word):
             base.with_controller("stsmc", T=1e-3, **gains)
+
+
+def test_targets_of_the_issue_case():
+    """The issue's case (docs/model-free.md): 7 kg model, 10 kg plant, 1 m/s^2 sine at 1.7 Hz.
+    Explicit stsmc: tv <= smc's / 10 at an RMS error no worse; implicit: less input variation
+    than explicit, and with the tde estimator also tv <= smc's / 10 at an RMS no worse (without
+    it, its O(T) offset loses the RMS: measured and documented, not a target met)."""
+    doc = {"plant": {"type": "pma", "preset": "reynolds2003", "mass": 10.0},
+           "model": {"mass": 7.0},
+           "controller": {"type": "smc", "T": 1e-3, "H": 20.0, "Gamma": 20.0},
+           "reference": {"type": "sine", "amplitude": 0.002, "frequency": 0.5,
+                         "offset": 0.0345},
+           "disturbance": {"type": "sine", "amplitude": 1.0, "frequency": 1.7},
+           "simulation": {"duration": 10.0, "q0": 0.0345}}
+    sc = proxsmc.load_scenario(doc)
+    smc = proxsmc.simulate(sc).metrics
+    st = dict(T=1e-3, H=20.0, k1=20.0, k2=400.0)
+    m = {(disc, est): proxsmc.simulate(sc.with_controller("stsmc", discretization=disc,
+                                                          estimator=est, **st)).metrics
+         for disc in ("implicit", "explicit") for est in ("model", "tde")}
+    for key in (("explicit", "model"), ("implicit", "tde"), ("explicit", "tde")):
+        assert m[key]["tv_u_per_s"] <= smc["tv_u_per_s"] / 10, key
+        assert m[key]["rmse"] <= smc["rmse"], key
+        assert m[key]["saturated_fraction"] == 0.0, key
+    for est in ("model", "tde"):
+        assert m["implicit", est]["tv_u_per_s"] < m["explicit", est]["tv_u_per_s"]
+    assert m["implicit", "model"]["tv_u_per_s"] <= smc["tv_u_per_s"] / 10
