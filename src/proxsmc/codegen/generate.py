@@ -160,6 +160,10 @@ def _param_fields(controller: Controller):
         doc = spec["doc"]
         if name == "output":
             doc = "0: u = (tau + qd'' - f_hat)/b_hat (model), 1: u = u0 + tau (force)"
+        elif name == "discretization":
+            doc = "1: implicit (closed-form backward Euler of the switching terms), 0: explicit"
+        elif spec.get("kind") is bool:
+            doc = f"1: {doc}; 0: not"
         if controller.ctype == L.SMC and name not in controller.gains:
             doc = "unused by smc (boundary layer of smc-bl)"
         out.append((name, idx, spec["unit"], doc))
