@@ -383,3 +383,16 @@ def test_cli_refuses_a_stray_sensor_key(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "[sensor] cutoff is a parameter of velocity = 'filtered'" in err
     assert "Traceback" not in err
+
+
+def test_tde_differences_the_estimated_velocity():
+    """The TDE's acceleration is the difference of the velocity the loop hands it: with a
+    filtered velocity, its f_hat at k equals (v_k - v_{k-1}) / T - b_hat u_{k-1} of the
+    logged estimate (no low-pass on the estimate, b_bar the model's b_hat)."""
+    _, res = _loop({"sensor.noise_q": 2e-6, "sensor.velocity": "filtered",
+                    "sensor.cutoff": 10.0, "sensor.order": 1, "controller.estimator": "tde"})
+    v, u, fh, bh = res["qdot_meas"], res["u"], res["f_hat"], res["b_hat"]
+    want = (v[2:] - v[1:-1]) / T - bh[2:] * u[1:-1]
+    np.testing.assert_allclose(fh[2:], want, rtol=1e-9, atol=1e-9 * np.max(np.abs(want)))
+    raw = (res["qdot"][2:] - res["qdot"][1:-1]) / T - bh[2:] * u[1:-1]
+    assert not np.allclose(fh[2:], raw, rtol=1e-3)
