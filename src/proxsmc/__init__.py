@@ -7,7 +7,7 @@ simulator whose plant integration is checked against tight-tolerance Radau.
 """
 
 from .batch import sweep
-from .controllers import CONTROLLERS, EPSMC, PID, PSMC, SMC, Controller, SMCBoundaryLayer
+from .controllers import CONTROLLERS, EPSMC, PID, PSMC, SMC, STSMC, Controller, SMCBoundaryLayer
 from .disturbances import (
                            CallableDisturbance,
                            ConstantDisturbance,
@@ -37,7 +37,7 @@ def __getattr__(name):
     raise AttributeError(f"module 'proxsmc' has no attribute '{name}'")
 
 __all__ = [
-    "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "PID", "Controller", "CONTROLLERS",
+    "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "STSMC", "PID", "Controller", "CONTROLLERS",
     "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant", "UserPlant", "Plant",
     "PLANTS", "Sine", "Constant", "Step", "Multisine", "MinJerk", "Samples", "Reference",
     "REFERENCES", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",

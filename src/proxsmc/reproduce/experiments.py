@@ -9,7 +9,9 @@
    sinusoidal disturbance), with each controller of experiment 2;
 4. Theorems 1 and 2: :func:`proxsmc.analysis.verify` on ``verify-default``,
    ``verify-disturbance`` and ``verify-saturated``;
-5. tuning: the paper's scenario tuned by ``proxsmc tune`` (:mod:`.tuning`; needs Optuna,
+5. beyond the paper (:mod:`.modelfree`): estimators of f + d, super-twisting and velocity
+   from position on the robustness cases and a noisy sensor.
+6. tuning: the paper's scenario tuned by ``proxsmc tune`` (:mod:`.tuning`; needs Optuna,
    left out without it).
 
 Everything reported comes out of these runs; nothing here holds a result.
@@ -39,7 +41,7 @@ SAFETY_CONTROLLERS = CONTROLLERS + ("pid-windup",)
 LABELS = {"epsmc": "EPSMC (paper)", "psmc": "PSMC (Kikuuwe)", "smc": "SMC",
           "smc-bl": "SMC, boundary layer", "pid": "PID", "pid-windup": "PID, no anti-windup"}
 PROXY = ("epsmc", "psmc")
-EXPERIMENTS = ("tracking", "safety", "robustness", "theorems", "tuning")
+EXPERIMENTS = ("tracking", "safety", "robustness", "theorems", "modelfree", "tuning")
 ROBUSTNESS_CASES = {"light-model": "model load -20 % (8 kg)",
                     "heavy-model": "model load +20 % (12 kg)",
                     "disturbance": "disturbance d(t), exact model"}
@@ -249,6 +251,12 @@ def _verify_figures(rep) -> dict[str, Any]:
     return out
 
 
+def run_modelfree(quick: bool, say: Progress) -> Experiment:
+    from .modelfree import run_modelfree as run
+
+    return run(quick, say)
+
+
 def run_tuning(quick: bool, say: Progress, trials: int | None = None) -> Experiment:
     from .tuning import run_tuning as run
 
@@ -256,7 +264,8 @@ def run_tuning(quick: bool, say: Progress, trials: int | None = None) -> Experim
 
 
 RUNNERS = {"tracking": run_tracking, "safety": run_safety, "robustness": run_robustness,
-           "theorems": run_theorems, "tuning": run_tuning}
+           "theorems": run_theorems, "modelfree": run_modelfree,
+           "tuning": run_tuning}
 
 
 def run_all(quick: bool = False, progress: Progress | None = None,
