@@ -229,6 +229,10 @@ def test_no_feasible_trial(short_file, tmp_path, capsys):
     (["--vary", "controller.KP=uniform:1e4:2e4"], ["controller.KP", "both tuned"]),
     (["--samples", "4"], ["samples", "uncertain set"]),
     (["--objective", "rmse:q95@nope"], ["nope", "no scenario"]),
+    (["--param", "controller.KP=uniform:1:2", "--param", "controller.KP=uniform:1:3"],
+     ["--param controller.KP", "given twice"]),
+    (["--param", "controller.KP"], ["--param", "expected KEY=KIND:ARGS"]),
+    (["--sampler", "cmaes"], ["sampler", "cmaes", "tpe"]),
 ])
 def test_bad_inputs_exit_2(short_file, tmp_path, capsys, extra, words):
     rc = main(["tune", str(short_file), "--trials", "2", "--out", str(tmp_path / "o"),
@@ -247,6 +251,22 @@ def test_study_of_another_scenario_refused(short, short_file, tmp_path, capsys):
     rc = main(["tune", str(other), "--trials", "2", "--out", str(out), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2 and "another configuration" in err and "scenarios" in err
+
+
+def test_progress_line():
+    """The sweep's progress line counting trials: done/total, feasible, best, time left."""
+    import io
+
+    from proxsmc.tuning.study import ProgressLine
+
+    buf = io.StringIO()
+    line = ProgressLine(4, 1, "rmse:q95", stream=buf, every=0.0)
+    line(2, 0, None)
+    line(4, 2, (1.5e-5, 3))
+    got = buf.getvalue().splitlines()
+    assert got[0].startswith("tune: 2/4 trials, 0 feasible, no feasible yet, ")
+    assert got[1].startswith("tune: 4/4 trials, 2 feasible, best rmse:q95 1.5e-05 (trial 3), ")
+    assert got[1].rstrip().endswith("left 00:00") and "s/trial" in got[1]
 
 
 def test_suggest_cli(capsys):

@@ -31,7 +31,8 @@ import numpy as np
 
 from ..params import ParameterError, suggest
 
-__all__ = ["Distribution", "KINDS", "parse_distribution", "parse_vary_arg", "uniforms"]
+__all__ = ["Distribution", "KINDS", "parse_distribution", "parse_vary_arg", "parse_vary_args",
+           "uniforms"]
 
 KINDS = ("uniform", "normal", "log-uniform", "choice", "grid")
 RANDOM_KINDS = ("uniform", "normal", "log-uniform", "choice")
@@ -162,10 +163,11 @@ def _array(values: tuple) -> np.ndarray:
     return np.array(values, dtype=object)
 
 
-def parse_distribution(spec: Any, key: str = "") -> Distribution:
+def parse_distribution(spec: Any, key: str = "", flag: str = "vary") -> Distribution:
     """A distribution from a tuple ``(kind, *args)``, a ``KIND:ARGS`` string or a
-    :class:`Distribution`; raises :class:`ParameterError` naming the key and the problem."""
-    where = f"vary {key}" if key else "vary"
+    :class:`Distribution`; raises :class:`ParameterError` naming ``flag``, the key and the
+    problem."""
+    where = f"{flag} {key}" if key else flag
     if isinstance(spec, Distribution):
         spec = spec.to_json()
     if isinstance(spec, str):
@@ -218,11 +220,23 @@ def _checked(kind: str, args: tuple, where: str) -> Distribution:
     return Distribution(kind, (a, b))
 
 
-def parse_vary_arg(text: str) -> tuple[str, Distribution]:
-    """``KEY=KIND:ARGS`` (the CLI's ``--vary``) -> (key, distribution)."""
+def parse_vary_arg(text: str, flag: str = "--vary") -> tuple[str, Distribution]:
+    """``KEY=KIND:ARGS`` (the CLI's ``--vary``, or ``flag``) -> (key, distribution)."""
     key, sep, spec = text.partition("=")
     key = key.strip()
     if not sep or not key:
-        raise ParameterError(f"--vary: expected KEY=KIND:ARGS (e.g. plant.mass=uniform:8:12), "
+        raise ParameterError(f"{flag}: expected KEY=KIND:ARGS (e.g. plant.mass=uniform:8:12), "
                              f"got {text!r}")
-    return key, parse_distribution(spec.strip(), key)
+    return key, parse_distribution(spec.strip(), key, flag.lstrip("-"))
+
+
+def parse_vary_args(texts, flag: str = "--vary") -> dict[str, Distribution]:
+    """Repeated ``KEY=KIND:ARGS`` options -> ``{key: distribution}``; a key given twice is
+    refused."""
+    out: dict[str, Distribution] = {}
+    for text in texts:
+        key, dist = parse_vary_arg(text, flag)
+        if key in out:
+            raise ParameterError(f"{flag} {key} given twice")
+        out[key] = dist
+    return out

@@ -62,9 +62,10 @@ class Progress:
 
 
 @contextlib.contextmanager
-def graceful_interrupt():
-    """Within: the first Ctrl-C sets ``flag["stop"]`` (the caller stops after the chunk in
-    hand); a second one raises KeyboardInterrupt at once.  Outside the main thread a no-op."""
+def graceful_interrupt(what: str = "chunk"):
+    """Within: the first Ctrl-C sets ``flag["stop"]`` (the caller stops after the ``what``
+    in hand: a sweep's chunk, a study's trial); a second one raises KeyboardInterrupt at
+    once.  Outside the main thread a no-op."""
     flag = {"stop": False}
     if threading.current_thread() is not threading.main_thread():
         yield flag
@@ -74,7 +75,7 @@ def graceful_interrupt():
         if flag["stop"]:
             raise KeyboardInterrupt
         flag["stop"] = True
-        sys.stderr.write("\ninterrupt: stopping after the chunk in hand (Ctrl-C again to "
+        sys.stderr.write(f"\ninterrupt: stopping after the {what} in hand (Ctrl-C again to "
                          "stop at once)\n")
 
     old = signal.signal(signal.SIGINT, handler)

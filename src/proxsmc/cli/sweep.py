@@ -69,18 +69,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _vary(args) -> dict:
-    from ..batch import parse_vary_arg
+    from ..batch.distributions import parse_vary_args
 
     if not args.vary:
         raise UserError("give at least one --vary KEY=KIND:ARGS (e.g. "
                         "--vary plant.mass=uniform:8:12)")
-    vary = {}
-    for text in args.vary:
-        key, dist = parse_vary_arg(text)
-        if key in vary:
-            raise UserError(f"--vary {key} given twice")
-        vary[key] = dist
-    return vary
+    return parse_vary_args(args.vary)
 
 
 def _keep(text: str | None, df) -> list[int]:

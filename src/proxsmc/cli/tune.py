@@ -74,20 +74,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _pairs(items, flag: str) -> dict:
-    out = {}
-    for text in items:
-        key, sep, value = text.partition("=")
-        key = key.strip()
-        if not sep or not key or not value.strip():
-            raise UserError(f"{flag}: expected KEY=KIND:ARGS (e.g. controller.KP=log-uniform:"
-                            f"1e3:1e6), got {text!r}")
-        if key in out:
-            raise UserError(f"{flag} {key} given twice")
-        out[key] = value.strip()
-    return out
-
-
 def _suggest(args) -> int:
     from ..tuning import suggest_gains
 
@@ -103,9 +89,11 @@ def _suggest(args) -> int:
 def run(args) -> int:
     if args.suggest:
         return _suggest(args)
+    from ..batch.distributions import parse_vary_args
     from ..simulate import atomic_write
     from ..tuning import tune
     from ..tuning.outputs import write_outputs
+    from ..tuning.study import require_optuna
 
     if args.out is None:
         raise UserError("--out DIR is required (the study and the results are kept there)")
@@ -113,7 +101,8 @@ def run(args) -> int:
         raise UserError(f"--trials must be >= 1, got {args.trials}")
     if args.samples < 1:
         raise UserError(f"--samples must be >= 1, got {args.samples}")
-    params, vary = _pairs(args.param, "--param"), _pairs(args.vary, "--vary")
+    params, vary = parse_vary_args(args.param, "--param"), parse_vary_args(args.vary)
+    require_optuna()  # before the --out folder is made
     out = output_dir(args.out)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

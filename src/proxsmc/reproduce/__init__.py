@@ -165,10 +165,13 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None,
     R.safety_section(doc, ex["safety"], png)
     R.robustness_section(doc, ex["robustness"], png)
     R.theorems_section(doc, ex["theorems"], png)
-    if "tuning" in ex:
-        from .tuning import tuning_section
+    from .tuning import left_out, tuning_section
 
+    if "tuning" in ex:
         tuning_section(doc, ex["tuning"], png)
+    else:
+        doc.h(1, "5. The paper's scenario tuned by `proxsmc tune`")
+        doc.p(f"This experiment was {left_out(tune_trials)}.")
     doc.h(1, "Files")
     doc.items([f"`{f}`" for f in FILES] + [f"`{n}.png`" for n in png])
     summary = R.summary_text(experiments)

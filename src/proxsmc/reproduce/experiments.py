@@ -264,11 +264,13 @@ def run_all(quick: bool = False, progress: Progress | None = None,
     """Run the experiments in order; ``progress(line)`` is told what runs next.
     ``tune_trials``: the trial budget of the tuning experiment (0 leaves it out; None: its
     default)."""
-    out = []
-    import importlib.util
+    from .tuning import left_out
 
-    skip_tuning = tune_trials == 0 or importlib.util.find_spec("optuna") is None
-    keys = [k for k in EXPERIMENTS if k != "tuning" or not skip_tuning]
+    out = []
+    why = left_out(tune_trials)
+    if why and progress:
+        progress(f"experiment 5 (tuning) {why}")
+    keys = [k for k in EXPERIMENTS if k != "tuning" or not why]
     n = len(keys)
     for i, key in enumerate(keys, start=1):
         def say(msg, i=i):

@@ -15,7 +15,7 @@ import math
 from ..scenario import load_scenario
 from .experiments import Experiment, RunRecord, _gains, _shorten, derived_metrics
 
-__all__ = ["run_tuning", "tuning_section", "GAINS", "CASES", "TRIALS", "QUICK_TRIALS"]
+__all__ = ["run_tuning", "tuning_section", "left_out", "GAINS", "CASES", "TRIALS", "QUICK_TRIALS"]
 
 TRIALS = 40  # the default trial budget (proxsmc reproduce --tune-trials)
 QUICK_TRIALS = 12
@@ -26,6 +26,17 @@ CASES = {"exact-model": "reproduce-tracking-printed",
          "heavy-model": "reproduce-robustness-heavy-model"}
 STUDY_CASES = ("light-model", "heavy-model")
 LABEL = "proxsmc-tune"
+
+
+def left_out(trials: int | None) -> str | None:
+    """Why the experiment is left out (``--tune-trials 0``, no Optuna), or None."""
+    if trials == 0:
+        return "left out (--tune-trials 0)"
+    try:
+        import optuna  # noqa: F401
+    except ModuleNotFoundError:
+        return "skipped (it needs Optuna: pip install 'proxsmc[tune]')"
+    return None
 
 
 def _with(sc, table: dict):

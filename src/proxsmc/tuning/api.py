@@ -224,9 +224,10 @@ def tune(scenario, params: dict | None = None, vary: dict | None = None,
     -------
     TuneResult
     """
-    from .study import ProgressLine
+    from .study import ProgressLine, require_optuna
 
     t0 = time.perf_counter()
+    require_optuna()  # before any run: without Optuna, say so at once
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ParameterError(f"trials must be an integer >= 1, got {trials!r}")
     pb = _problem(scenario, params, vary, objectives, constraints, samples, seed,

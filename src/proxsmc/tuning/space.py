@@ -24,11 +24,7 @@ SEARCHABLE = ("uniform", "log-uniform", "choice", "grid")
 def _checked(key: str, dist) -> Distribution:
     if not isinstance(key, str) or key.count(".") < 1 or not all(key.split(".")):
         raise ParameterError(f"param '{key}': not a dotted scenario key such as controller.KP")
-    try:
-        d = parse_distribution(dist, key)
-    except ParameterError as exc:  # its messages say 'vary KEY'
-        msg = str(exc)
-        raise ParameterError("param" + msg[4:] if msg.startswith("vary") else msg) from None
+    d = parse_distribution(dist, key, flag="param")
     if d.kind not in SEARCHABLE:
         raise ParameterError(f"param {key}: a search range is uniform:LO:HI, log-uniform:LO:HI "
                              f"or choice:A,B,...; '{d.kind}' is not one")

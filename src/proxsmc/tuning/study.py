@@ -13,29 +13,26 @@ does not draw the first trials' values again.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import signal
-import sys
-import threading
-import time
 import warnings
 from pathlib import Path
 
-from ..batch.progress import _clock
+from ..batch.progress import Progress, _clock, graceful_interrupt
 from ..params import ParameterError
 
-__all__ = ["STUDY_NAME", "SAMPLERS", "open_study", "optimize", "complete_trials", "feasible"]
+__all__ = ["STUDY_NAME", "SAMPLERS", "require_optuna", "open_study", "optimize",
+           "complete_trials", "feasible", "ProgressLine"]
 
 STUDY_NAME = "proxsmc-tune"
 CONFIG_ATTR = "proxsmc_config"
 
 
-def _optuna():
+def require_optuna():
+    """The ``optuna`` module, or ParameterError with the install hint."""
     try:
         import optuna
-    except ModuleNotFoundError:  # pragma: no cover - depends on the install
+    except ModuleNotFoundError:
         raise ParameterError("tune needs Optuna: pip install 'proxsmc[tune]'") from None
     # ERROR: a trial abandoned by Ctrl-C is not logged with its traceback (an error in a
     # trial is raised to the caller anyway: the study runs with catch=())
@@ -57,7 +54,7 @@ SAMPLERS = {
 
 
 def _sampler(name: str, seed: int, done: int):
-    optuna = _optuna()
+    optuna = require_optuna()
     if name not in SAMPLERS:
         from ..params import suggest
 
@@ -67,7 +64,7 @@ def _sampler(name: str, seed: int, done: int):
 
 
 def complete_trials(study) -> list:
-    optuna = _optuna()
+    optuna = require_optuna()
     return study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
 
 
@@ -78,7 +75,7 @@ def _differences(old: dict, new: dict) -> list[str]:
 def open_study(storage: Path | None, config: dict, n_objectives: int, sampler: str, seed: int):
     """Create the study, or load it from ``storage`` (an SQLite file) if it holds the same
     configuration; returns ``(study, fresh)``."""
-    optuna = _optuna()
+    optuna = require_optuna()
     text = json.dumps(config, sort_keys=True, default=str)
     url = None
     if storage is not None:
@@ -104,56 +101,27 @@ def open_study(storage: Path | None, config: dict, n_objectives: int, sampler: s
     return study, True
 
 
-class ProgressLine:
+class ProgressLine(Progress):
     """``tune: 37/300 trials, 20 feasible, best rmse:q95 1.2e-05 (trial 31), 0.25 s/trial,
-    left 01:05`` on stderr (in place on a terminal, every ``every`` seconds otherwise)."""
+    left 01:05`` on stderr: the sweep's progress line (in place on a terminal, every
+    ``every`` seconds otherwise), counting trials."""
 
     def __init__(self, total: int, done: int, first: str, stream=None, every: float = 10.0):
-        self.total, self.start, self.first = total, done, first
-        self.stream = stream or sys.stderr
-        self.every = every
-        self.t0 = time.perf_counter()
-        self._last = -1e9
-        self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        super().__init__(total, done, stream=stream, every=every, label="tune")
+        self.first = first
+        self.feasible, self.best = 0, None
 
     def __call__(self, done: int, feasible: int, best: tuple | None) -> None:
-        now = time.perf_counter()
-        final = done >= self.total
-        if not (self._tty or final or now - self._last >= self.every):
-            return
-        self._last = now
-        n = done - self.start
-        per = (now - self.t0) / n if n > 0 else math.nan
-        left = per * (self.total - done) if n > 0 else math.nan
-        b = f"best {self.first} {best[0]:.4g} (trial {best[1]})" if best else "no feasible yet"
-        line = (f"tune: {done}/{self.total} trials, {feasible} feasible, {b}, "
+        self.feasible, self.best = feasible, best
+        super().__call__(done, self.total)
+
+    def line(self, now: float | None = None) -> str:
+        r = self.rate(now)
+        per, left = (1.0 / r, (self.total - self.done) / r) if r > 0 else (math.nan, math.nan)
+        b = (f"best {self.first} {self.best[0]:.4g} (trial {self.best[1]})" if self.best
+             else "no feasible yet")
+        return (f"{self.label}: {self.done}/{self.total} trials, {self.feasible} feasible, {b}, "
                 f"{per:.2f} s/trial, left {_clock(left)}  ")
-        self.stream.write(("\r" if self._tty else "") + line
-                          + ("\n" if final or not self._tty else ""))
-        self.stream.flush()
-
-
-@contextlib.contextmanager
-def graceful_interrupt():
-    """Within: the first Ctrl-C sets ``flag["stop"]`` (the study stops after the trial in
-    hand); a second one raises KeyboardInterrupt at once.  Outside the main thread a no-op."""
-    flag = {"stop": False}
-    if threading.current_thread() is not threading.main_thread():
-        yield flag
-        return
-
-    def handler(signum, frame):
-        if flag["stop"]:
-            raise KeyboardInterrupt
-        flag["stop"] = True
-        sys.stderr.write("\ninterrupt: stopping after the trial in hand (Ctrl-C again to stop "
-                         "at once)\n")
-
-    old = signal.signal(signal.SIGINT, handler)
-    try:
-        yield flag
-    finally:
-        signal.signal(signal.SIGINT, old)
 
 
 def optimize(study, objective, trials: int, progress=None, enqueue=()) -> None:
@@ -167,7 +135,7 @@ def optimize(study, objective, trials: int, progress=None, enqueue=()) -> None:
     for t in complete_trials(study):
         _count(t, state)
 
-    with graceful_interrupt() as flag:
+    with graceful_interrupt("trial") as flag:
         def callback(study, trial):
             if trial.state.name == "COMPLETE":
                 _count(trial, state)
