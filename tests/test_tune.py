@@ -209,12 +209,18 @@ def test_cli_writes_files_and_tuned_toml_reproduces(short_file, tmp_path, capsys
 
 
 def test_no_feasible_trial(short_file, tmp_path, capsys):
+    """Exit 1, said on stderr; no tuned*.toml (those of an earlier study there removed)."""
     out = tmp_path / "none"
+    out.mkdir()
+    for stale in ("tuned.toml", "tuned-other.toml", "chosen_runs.parquet"):
+        (out / stale).write_text("from an earlier study")
+    (out / "notes.txt").write_text("the user's")
     rc = main(["tune", str(short_file), "--objective", "rmse:max", "--constraint",
                "rmse:max<=1e-12", "--trials", "3", "--out", str(out), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 1 and "none of the 3 trials meets the constraints" in err
-    assert not (out / "tuned.toml").exists() and (out / "summary.json").is_file()
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "pareto.png", "study.db",
+                                                      "summary.json", "trials.parquet"]
     assert json.loads((out / "summary.json").read_text())["chosen"] is None
 
 

@@ -120,10 +120,10 @@ def run(args) -> int:
     for w in dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught):
         print(f"warning: {w}", file=sys.stderr)
 
-    def write_text(path, text):
-        writing(path, lambda p: atomic_write(p, lambda fh: fh.write(text)))
+    def write(path, fill, binary):
+        writing(path, lambda p: atomic_write(p, fill, binary))
 
-    written = write_outputs(res, out, write_text, figure=not args.no_figure)
+    written = write_outputs(res, out, write, figure=not args.no_figure)
     n, ok = len(res.trials), int(res.trials["feasible"].sum())
     if res.chosen is None:
         cons = ", ".join(c.text for c in res.constraints)

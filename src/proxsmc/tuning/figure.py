@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-__all__ = ["plot_pareto"]
+__all__ = ["plot_pareto", "pareto_figure"]
 
 
 def _log_ok(values) -> bool:
@@ -16,6 +16,15 @@ def _log_ok(values) -> bool:
 
 def plot_pareto(result, path, title: str | None = None,
                 original: str = "scenario's own values"):
+    """:func:`pareto_figure` saved to ``path`` (PNG, atomically); returns ``path``."""
+    from ..io import atomic_write_bytes
+
+    fig = pareto_figure(result, title, original)
+    atomic_write_bytes(path, lambda fh: fig.savefig(fh, format="png"))
+    return path
+
+
+def pareto_figure(result, title: str | None = None, original: str = "scenario's own values"):
     """Feasible and infeasible trials, the Pareto front, and the chosen point, the starting
     point and the scenario's original values (``original``) marked.  With one objective:
     the objective against the trial number.  Drawn without pyplot (no backend change)."""
@@ -60,5 +69,4 @@ def plot_pareto(result, path, title: str | None = None,
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return fig

@@ -8,7 +8,8 @@
 - ``pareto.png``: the trials in the plane of the first two objectives;
 - ``summary.json``: configuration, chosen point, starting point, original values, front.
 The study itself is ``study.db`` (written while it runs).  Without a feasible trial no
-``tuned*.toml`` and no ``chosen_runs.parquet`` are written.
+``tuned*.toml`` and no ``chosen_runs.parquet`` are written (those of an earlier study
+there are removed).  Every file is written atomically (temporary file, then rename).
 """
 
 from __future__ import annotations
@@ -43,29 +44,48 @@ def tuned_text(result, label: str) -> str:
             + sc.to_toml())
 
 
-def write_outputs(result, out: Path, write_text, figure: bool = True) -> list[str]:
-    """Write the files into ``out``; ``write_text(path, text)`` writes one atomically."""
+def _parquet(df):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    return lambda fh: pq.write_table(table, fh)
+
+
+def write_outputs(result, out: Path, write=None, figure: bool = True) -> list[str]:
+    """Write the files into ``out``, each atomically: ``write(path, fill, binary)`` (default
+    :func:`proxsmc.simulate.atomic_write`) writes one through ``fill(fileobj)``.  Without a
+    chosen point, the ``tuned*.toml`` and ``chosen_runs.parquet`` of an earlier study in
+    ``out`` are removed: no file there then names gains."""
     import pandas as pd
 
+    from ..simulate import atomic_write
+
+    write = write or atomic_write
     out = Path(out)
     written = []
-    if result.chosen is not None:
+    if result.chosen is None:
+        for stale in [*out.glob("tuned*.toml"), out / "chosen_runs.parquet"]:
+            stale.unlink(missing_ok=True)
+    else:
         for i, label in enumerate(result.tuned_scenarios):
             name = "tuned.toml" if i == 0 else f"tuned-{label}.toml"
-            write_text(out / name, tuned_text(result, label))
+            text = tuned_text(result, label)
+            write(out / name, lambda fh, text=text: fh.write(text), False)
             written.append(name)
-        runs = result.runs()
-        frames = [df.assign(scenario=label) for label, df in runs.items()]
-        pd.concat(frames, ignore_index=True).to_parquet(out / "chosen_runs.parquet")
+        runs = pd.concat([df.assign(scenario=label) for label, df in result.runs().items()],
+                         ignore_index=True)
+        write(out / "chosen_runs.parquet", _parquet(runs), True)
         written.append("chosen_runs.parquet")
-    result.trials.to_parquet(out / "trials.parquet")
+    write(out / "trials.parquet", _parquet(result.trials), True)
     written.append("trials.parquet")
     if figure and len(result.trials):
-        from .figure import plot_pareto
+        from .figure import pareto_figure
 
-        plot_pareto(result, out / "pareto.png")
+        fig = pareto_figure(result)
+        write(out / "pareto.png", lambda fh: fig.savefig(fh, format="png"), True)
         written.append("pareto.png")
     text = json.dumps(_clean(result.summary()), indent=2, allow_nan=False) + "\n"
-    write_text(out / "summary.json", text)
+    write(out / "summary.json", lambda fh: fh.write(text), False)
     written.append("summary.json")
     return written
