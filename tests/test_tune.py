@@ -76,6 +76,49 @@ def test_psmc_and_pid_triple_pole():
         assert np.allclose(roots, -s.basis.w_c, rtol=1e-3), (name, roots)
 
 
+def _safety(kind, **controller):
+    sc = load_scenario(f"reproduce-safety-{kind}")
+    if not controller:
+        return sc
+    table = {k: v for k, v in sc.tables["controller"].items() if k != "type"}
+    return sc.with_controller(kind, **{**table, **controller})
+
+
+def test_switching_gains_slopes_and_layers():
+    """The safety scenarios (model 10 kg, T = 1 ms, constant set point 37 mm over 3 s): b
+    typed from the Reynolds coefficients, w_ref one cycle per run, w_c = pi / (10 T)."""
+    T, x, M = 1e-3, 0.037, 10.0
+    b = (1.39 - 30.7 * x) / M  # eq. (26) at rest
+    du, w_ref, w_c = (621.0 - 207.0) / 2, 2 * math.pi / 3.0, math.pi / (10 * T)
+    want = {
+        "smc": {"H": 2 * w_ref, "Gamma": b * du},
+        "smc-bl": {"H": 2 * w_ref, "Gamma": b * du, "phi": b * du / w_c},
+        "psmc": {"H": 1 / (2 * w_ref), "F": b * du, "KP": 3 * w_c**2},
+    }
+    for kind, values in want.items():
+        s = suggest_gains(_safety(kind))
+        for k, v in values.items():
+            assert s.start[f"controller.{k}"] == pytest.approx(v, rel=1e-12), (kind, k)
+    force = suggest_gains(_safety("psmc", output="force"))  # gains in N, not in m/s^2
+    assert force.start["controller.F"] == pytest.approx(du, rel=1e-12)
+    assert force.start["controller.KP"] == pytest.approx(3 * w_c**2 / b, rel=1e-12)
+    assert force.start["controller.KI"] == pytest.approx(w_c**3 / b, rel=1e-12)
+
+
+def test_epsmc_ranges_cover_the_damping_band():
+    """What docs/tuning.md says of the ranges: K_P over [w_lo^2 / 2, 2 w_hi^2]; K_D alone
+    spans damping ratios K_D / (2 sqrt(K_P)) of 0.5 to 2 at every K_P = w^2 of the band
+    [w_lo, w_hi]; at the ends of K_P's range, from 1/sqrt(2) up and up to sqrt(2)."""
+    s = suggest_gains("pma-tracking")
+    b = s.basis
+    kp, kd = (s.ranges[f"controller.{k}"].args for k in ("KP", "KD"))
+    assert kp == pytest.approx((b.w_lo**2 / 2, 2 * b.w_hi**2), rel=1e-12)
+    for w in np.geomspace(b.w_lo, b.w_hi, 7):
+        assert kd[0] / (2 * w) <= 0.5 * (1 + 1e-12) and kd[1] / (2 * w) >= 2 * (1 - 1e-12), w
+    assert kd[0] / (2 * math.sqrt(kp[0])) == pytest.approx(1 / math.sqrt(2), rel=1e-12)
+    assert kd[1] / (2 * math.sqrt(kp[1])) == pytest.approx(math.sqrt(2), rel=1e-12)
+
+
 @pytest.mark.parametrize("kind", sorted(RULES))
 def test_every_controller_has_a_guideline(kind):
     sc = load_scenario(f"reproduce-safety-{kind}")
@@ -171,7 +214,12 @@ def test_chosen_point_respects_constraints(short):
     runs = next(iter(res.runs().values()))
     assert runs["tv_u_per_s"].mean() <= bound and runs["saturated_fraction"].max() == 0
     assert res.chosen.objectives[0] == pytest.approx(np.quantile(runs["rmse"], 0.95), rel=1e-12)
-    assert set(res.pareto["trial"]) <= set(ok["trial"])
+    assert df.sort_values("rmse:q95").iloc[0]["trial"] not in set(ok["trial"])  # it mattered
+    # the Pareto set: the feasible trials no feasible trial dominates (brute force)
+    f = ok[OBJ].to_numpy()
+    front = {int(t) for t, v in zip(ok["trial"], f, strict=True)
+             if not ((f <= v).all(axis=1) & (f < v).any(axis=1)).any()}
+    assert set(res.pareto["trial"]) == front and front
 
 
 def test_cli_writes_files_and_tuned_toml_reproduces(short_file, tmp_path, capsys):

@@ -20,9 +20,11 @@ The rules (sources in ``docs/tuning.md``):
 - PID gains (input units) are the acceleration gains divided by ``|b_hat(q_op, 0)|``;
   the boundary layer ``phi = Gamma / w_c`` (the layer's linear gain at ``w_c``).
 
-A gain ``g(w_c)`` is searched log-uniformly over ``[g(w_c,lo) / 2, 2 g(w_c,hi)]``;
-``H``, ``Gamma``, ``F`` and ``phi`` over a factor 10 either side of their start (``H`` of
-the extended PSMC over ``[w_ref / 5, 10 w_ref]``).
+A gain ``g(w_c)`` is searched log-uniformly over ``[g(w_lo) / 2, 2 g(w_hi)]``, the
+extended PSMC's ``K_D`` over ``[w_lo, 4 w_hi]`` (damping ratios ``K_D / (2 sqrt(K_P))``
+of 0.5 to 2 at every ``K_P`` of the band); ``H`` of the extended PSMC over
+``[w_ref / 5, 10 w_ref]``, of the SMCs over ``[w_ref / 5, w_hi]``; ``Gamma``, ``F``,
+``phi`` and Kikuuwe's ``H`` over a factor 10 either side of their start.
 """
 
 from __future__ import annotations
