@@ -287,6 +287,7 @@ def test_no_feasible_trial(short_file, tmp_path, capsys):
      ["--param controller.KP", "given twice"]),
     (["--param", "controller.KP"], ["--param", "expected KEY=KIND:ARGS"]),
     (["--sampler", "cmaes"], ["sampler", "cmaes", "tpe"]),
+    (["--json"], ["--json goes with --suggest"]),
 ])
 def test_bad_inputs_exit_2(short_file, tmp_path, capsys, extra, words):
     rc = main(["tune", str(short_file), "--trials", "2", "--out", str(tmp_path / "o"),
@@ -327,6 +328,19 @@ def test_suggest_cli(capsys):
     assert main(["tune", "--suggest", "pma-tracking", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["controller"] == "epsmc" and "controller.KP" in d["ranges"]
+    assert main(["tune", "--suggest", "reproduce-safety-pid"]) == 0  # the widest numbers
+    rows = capsys.readouterr().out.splitlines()[2:]
+    s = suggest_gains("reproduce-safety-pid")
+    assert rows[0].split() == ["key", "start", "search", "range", "rule"]
+    col, rule = rows[0].index("search range"), rows[0].index("rule")
+    for row in rows[1:]:  # aligned columns, the printed range is the range to 4 digits
+        key, start, rng = row.split()[:3]
+        assert row.index(rng) == col and row[col - 2:col] == "  "
+        assert row.index(s.rules[key]) == rule and row[rule - 2:rule] == "  "
+        kind, lo, hi = rng.split(":")
+        assert kind == s.ranges[key].kind
+        assert (float(lo), float(hi)) == pytest.approx(s.ranges[key].args, rel=5e-4)
+        assert float(start) == pytest.approx(s.start[key], rel=5e-5)
 
 
 def test_reproduce_tuning_experiment():
@@ -368,6 +382,16 @@ def test_tracking_and_recovery_tuned_together(short):
     assert c.constraints["overshoot:max<=0.5"] == pytest.approx(
         runs["reproduce-safety-epsmc"]["overshoot"].max(), rel=1e-12)
     assert set(res.tuned_scenarios) == set(runs)
+
+
+def test_start_of_a_named_held_key_and_of_an_added_key(short):
+    """m_p (held at 0 by the guideline) tuned by params starts at 0, not mid-range; a key
+    the guideline does not give starts mid-range (geometric for log-uniform)."""
+    res = tune(short, params={"controller.m_p": "uniform:0:0.01",
+                              "plant.mass": "log-uniform:9.5:10.5"}, trials=1, seed=0)
+    assert res.start.params["controller.m_p"] == 0.0
+    assert res.start.params["plant.mass"] == pytest.approx(math.sqrt(9.5 * 10.5), rel=1e-12)
+    assert res.study.trials[0].params == pytest.approx(res.start.params)
 
 
 def test_pick(short):

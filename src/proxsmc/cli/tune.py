@@ -95,6 +95,8 @@ def run(args) -> int:
     from ..tuning.outputs import write_outputs
     from ..tuning.study import require_optuna
 
+    if args.json:
+        raise UserError("--json goes with --suggest (a study writes DIR/summary.json)")
     if args.out is None:
         raise UserError("--out DIR is required (the study and the results are kept there)")
     if args.trials < 1:

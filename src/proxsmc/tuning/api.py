@@ -280,9 +280,10 @@ def _problem(scenario, params, vary, objectives, constraints, samples, seed,
 
 
 def _endpoints(pb: _Problem) -> tuple[Point, Point]:
-    """The guideline's starting point (clipped into the ranges; the middle of a range the
-    guideline does not give) and the first scenario's own values, evaluated."""
-    given = pb.suggestion.start if pb.suggestion else {}
+    """The guideline's starting point (clipped into the ranges; a held key that --param
+    tunes starts at its held value; the middle of a range the guideline does not give) and
+    the first scenario's own values, evaluated."""
+    given = {**pb.suggestion.held, **pb.suggestion.start} if pb.suggestion else {}
     start_params = pb.space.clip({k: given[k] if k in given else _mid(d)
                                   for k, d in pb.space.dists.items()})
     tables = pb.evaluator({**pb.space.held, **start_params})

@@ -90,14 +90,15 @@ class Suggestion:
         lines = [f"controller {self.controller}: T = {b.T:g} s, Nyquist {b.w_nyquist:.4g} rad/s, "
                  f"coupling bandwidth w_c = {b.w_c:.4g} rad/s (searched {b.w_lo:.4g}-"
                  f"{b.w_hi:.4g}), reference w_ref = {b.w_ref:.4g} rad/s, |b_hat| = "
-                 f"{b.b_op:.4g} at q = {b.q_op:.4g}, acceleration at mid input {b.accel:.4g}",
-                 f"{'key':<20} {'start':>12}  {'search range':<28} rule"]
-        for k, v in self.start.items():
-            d = self.ranges[k]
-            rng = f"{d.kind}:{d.args[0]:.4g}:{d.args[1]:.4g}"
-            lines.append(f"{k:<20} {v:>12.5g}  {rng:<28} {self.rules[k]}")
-        for k, v in self.held.items():
-            lines.append(f"{k:<20} {v:>12.5g}  {'(held)':<28} not tuned unless --param names it")
+                 f"{b.b_op:.4g} at q = {b.q_op:.4g}, acceleration at mid input {b.accel:.4g}"]
+        rows = [(k, f"{v:.5g}", "{}:{:.4g}:{:.4g}".format(self.ranges[k].kind,
+                                                         *self.ranges[k].args), self.rules[k])
+                for k, v in self.start.items()]
+        rows += [(k, f"{v:.5g}", "(held)", "not tuned unless --param names it")
+                 for k, v in self.held.items()]
+        rows.insert(0, ("key", "start", "search range", "rule"))
+        wk, ws, wr = (max(len(r[i]) for r in rows) for i in range(3))
+        lines += [f"{k:<{wk}}  {v:>{ws}}  {r:<{wr}}  {t}" for k, v, r, t in rows]
         return "\n".join(lines)
 
 
