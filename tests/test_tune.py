@@ -443,16 +443,18 @@ def test_cli_ctrl_c_then_same_command_resumes(short_file, tmp_path):
     assert f"{len(done) + 2} trials" in r.stdout and "2 new" in r.stdout, r.stdout + r.stderr
 
 
-def test_ctrl_c_inside_a_trials_batch_call(short, tmp_path, monkeypatch):
-    """A SIGINT that lands in the sweep of trial 2 abandons that trial (failed, not counted,
-    no traceback printed); the same call resumes to the full count of finished trials."""
+@pytest.mark.parametrize("cut", [0, 2])
+def test_ctrl_c_inside_a_trials_batch_call(short, tmp_path, monkeypatch, cut):
+    """A SIGINT that lands in the sweep of trial ``cut`` abandons that trial (failed, not
+    counted, no traceback printed); the same call resumes to the full count of finished
+    trials; a cut-short trial 0 (the guideline's start) is run again first."""
     import proxsmc.tuning.evaluate as ev
 
     real, calls = ev.run_sweep, []
 
     def interrupted(spec, **kw):
         calls.append(1)
-        kill = len(calls) == 5  # start, original, trials 0 and 1, then trial 2's sweep
+        kill = len(calls) == 3 + cut  # start, original, trials 0 .. cut - 1, then trial cut
 
         def progress(done, total):
             if kill and done == 0:
@@ -476,5 +478,7 @@ def test_ctrl_c_inside_a_trials_batch_call(short, tmp_path, monkeypatch):
     monkeypatch.setattr(ev, "run_sweep", real)
     res = tune(short, trials=5, **kw)
     states = [t.state.name for t in res.study.trials]
-    assert states[:3] == ["COMPLETE", "COMPLETE", "FAIL"] and states.count("COMPLETE") == 5
-    assert res.new_trials == 3 and len(res.trials) == 5
+    assert states[:cut + 1] == ["COMPLETE"] * cut + ["FAIL"] and states.count("COMPLETE") == 5
+    assert res.new_trials == 5 - cut and len(res.trials) == 5
+    first = next(t for t in res.study.trials if t.state.name == "COMPLETE")
+    assert first.params == pytest.approx(res.start.params)

@@ -129,7 +129,8 @@ def optimize(study, objective, trials: int, progress=None, enqueue=()) -> None:
     values and sets the trial's constraints; ``progress(done, feasible, best)`` after each;
     the first Ctrl-C stops after the trial in hand (KeyboardInterrupt is then raised)."""
     done = len(complete_trials(study))
-    for params in enqueue if done == 0 and not study.trials else ():
+    waiting = any(t.state.name == "WAITING" for t in study.get_trials(deepcopy=False))
+    for params in enqueue if done == 0 and not waiting else ():  # again if it was cut short
         study.enqueue_trial(params)
     state = {"feasible": 0, "best": None}
     for t in complete_trials(study):
