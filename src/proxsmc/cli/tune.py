@@ -86,14 +86,9 @@ def _suggest(args) -> int:
     return 0
 
 
-def run(args) -> int:
-    if args.suggest:
-        return _suggest(args)
+def _checked(args) -> tuple[dict, dict]:
+    """The command's own checks (before anything runs); returns (params, vary)."""
     from ..batch.distributions import parse_vary_args
-    from ..simulate import atomic_write
-    from ..tuning import tune
-    from ..tuning.outputs import write_outputs
-    from ..tuning.study import require_optuna
 
     if args.json:
         raise UserError("--json goes with --suggest (a study writes DIR/summary.json)")
@@ -103,29 +98,32 @@ def run(args) -> int:
         raise UserError(f"--trials must be >= 1, got {args.trials}")
     if args.samples < 1:
         raise UserError(f"--samples must be >= 1, got {args.samples}")
-    params, vary = parse_vary_args(args.param, "--param"), parse_vary_args(args.vary)
-    require_optuna()  # before the --out folder is made
-    out = output_dir(args.out)
+    return parse_vary_args(args.param, "--param"), parse_vary_args(args.vary)
+
+
+def _study(args, out, params, vary):
+    """The study (None after a Ctrl-C, said on stderr); its warnings once each on stderr."""
+    from ..tuning import tune
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            res = tune(args.scenarios, params=params, vary=vary,
-                       objectives=args.objective or ["rmse:mean"], constraints=args.constraint,
-                       trials=args.trials, seed=args.seed, samples=args.samples,
-                       storage=out / "study.db", sampler=args.sampler,
-                       default_params=not args.no_default_params, pick=args.pick,
-                       progress=not args.quiet)
+            return tune(args.scenarios, params=params, vary=vary,
+                        objectives=args.objective or ["rmse:mean"], constraints=args.constraint,
+                        trials=args.trials, seed=args.seed, samples=args.samples,
+                        storage=out / "study.db", sampler=args.sampler,
+                        default_params=not args.no_default_params, pick=args.pick,
+                        progress=not args.quiet)
         except KeyboardInterrupt:
             print(f"proxsmc tune: interrupted; the finished trials are in {out / 'study.db'}: "
                   "run the same command again to resume", file=sys.stderr)
-            return 130
-    for w in dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught):
-        print(f"warning: {w}", file=sys.stderr)
+            return None
+        finally:
+            for w in dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught):
+                print(f"warning: {w}", file=sys.stderr)
 
-    def write(path, fill, binary):
-        writing(path, lambda p: atomic_write(p, fill, binary))
 
-    written = write_outputs(res, out, write, figure=not args.no_figure)
+def _report(res, out, written) -> int:
     n, ok = len(res.trials), int(res.trials["feasible"].sum())
     if res.chosen is None:
         cons = ", ".join(c.text for c in res.constraints)
@@ -141,3 +139,23 @@ def run(args) -> int:
     print(f"{n} trials ({ok} feasible, {res.new_trials} new, {res.elapsed:.1f} s); chosen "
           f"trial {c.trial}: {vals}\n  {objs}\nwrote {', '.join(written)} in {out}")
     return 0
+
+
+def run(args) -> int:
+    if args.suggest:
+        return _suggest(args)
+    from ..simulate import atomic_write
+    from ..tuning.outputs import write_outputs
+    from ..tuning.study import require_optuna
+
+    params, vary = _checked(args)
+    require_optuna()  # before the --out folder is made
+    out = output_dir(args.out)
+    res = _study(args, out, params, vary)
+    if res is None:
+        return 130
+
+    def write(path, fill, binary):
+        writing(path, lambda p: atomic_write(p, fill, binary))
+
+    return _report(res, out, write_outputs(res, out, write, figure=not args.no_figure))
