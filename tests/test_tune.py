@@ -392,6 +392,10 @@ def test_start_of_a_named_held_key_and_of_an_added_key(short):
     assert res.start.params["controller.m_p"] == 0.0
     assert res.start.params["plant.mass"] == pytest.approx(math.sqrt(9.5 * 10.5), rel=1e-12)
     assert res.study.trials[0].params == pytest.approx(res.start.params)
+    # without --vary a trial is one run (the batch engine's simulate_runs): simulate agrees
+    got, want = next(iter(res.runs().values())).iloc[0], simulate(res.tuned).metrics
+    for name in ("rmse", "tv_u_per_s", "max_abs_error", "peak_coupling"):
+        assert got[name] == pytest.approx(want[name], rel=1e-9, abs=0), name
 
 
 def test_pick(short):
