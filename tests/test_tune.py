@@ -297,6 +297,20 @@ def test_bad_inputs_exit_2(short_file, tmp_path, capsys, extra, words):
     assert "Traceback" not in err and all(w in err for w in words), err
 
 
+@pytest.mark.parametrize("kw, word", [({"sampler": "cmaes"}, "sampler"),
+                                      ({"pick": "best"}, "pick"),
+                                      ({"objectives": ["rmse:avg"]}, "statistic")])
+def test_bad_inputs_refused_before_any_run(short, monkeypatch, kw, word):
+    from proxsmc.tuning.evaluate import Evaluator
+
+    def ran(self, values):
+        raise AssertionError("a run before the inputs were checked")
+
+    monkeypatch.setattr(Evaluator, "__call__", ran)
+    with pytest.raises(ParameterError, match=word):
+        tune(short, trials=2, **kw)
+
+
 def test_study_of_another_scenario_refused(short, short_file, tmp_path, capsys):
     out = tmp_path / "o"
     assert main(["tune", str(short_file), "--trials", "2", "--out", str(out), "--quiet"]) == 0

@@ -224,12 +224,13 @@ def tune(scenario, params: dict | None = None, vary: dict | None = None,
     -------
     TuneResult
     """
-    from .study import ProgressLine, require_optuna
+    from .study import ProgressLine, check_sampler, require_optuna
 
     t0 = time.perf_counter()
     require_optuna()  # before any run: without Optuna, say so at once
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ParameterError(f"trials must be an integer >= 1, got {trials!r}")
+    check_sampler(sampler)
     pb = _problem(scenario, params, vary, objectives, constraints, samples, seed,
                   default_params)
     _pick_form(pick, len(pb.objs))

@@ -21,7 +21,7 @@ from pathlib import Path
 from ..batch.progress import Progress, _clock, graceful_interrupt
 from ..params import ParameterError
 
-__all__ = ["STUDY_NAME", "SAMPLERS", "require_optuna", "open_study", "optimize",
+__all__ = ["STUDY_NAME", "SAMPLERS", "require_optuna", "check_sampler", "open_study", "optimize",
            "complete_trials", "feasible", "ProgressLine"]
 
 STUDY_NAME = "proxsmc-tune"
@@ -53,13 +53,18 @@ SAMPLERS = {
 }
 
 
-def _sampler(name: str, seed: int, done: int):
-    optuna = require_optuna()
+def check_sampler(name: str) -> None:
+    """ParameterError unless ``name`` is one of :data:`SAMPLERS`."""
     if name not in SAMPLERS:
         from ..params import suggest
 
         raise ParameterError(f"sampler: unknown '{name}'" + suggest(name, SAMPLERS)
                              + f"; known: {', '.join(SAMPLERS)}")
+
+
+def _sampler(name: str, seed: int, done: int):
+    optuna = require_optuna()
+    check_sampler(name)
     return SAMPLERS[name](optuna, (seed + 7919 * done) % 2**32)
 
 
