@@ -412,6 +412,14 @@ def test_start_of_a_named_held_key_and_of_an_added_key(short):
         assert got[name] == pytest.approx(want[name], rel=1e-9, abs=0), name
 
 
+def test_a_held_key_in_the_uncertain_set_is_not_held(short):
+    res = tune(short, vary={"controller.m_p": "uniform:0.001:0.002"}, samples=2, trials=1)
+    assert "controller.m_p" not in res.space.held and "controller.m_p" not in res.config["held"]
+    runs = next(iter(res.runs().values()))
+    assert np.array_equal(runs["controller.m_p"], res.evaluator.draws()["controller.m_p"])
+    assert runs["controller.m_p"].min() >= 0.001
+
+
 def test_pick(short):
     kw = dict(vary=VARY, samples=2, objectives=OBJ, trials=6, seed=2)
     res = tune(short, pick="objective:2", **kw)

@@ -192,6 +192,8 @@ def _problem(scenario, params, vary, objectives, constraints, samples, seed,
     if both:
         raise ParameterError(f"tune: {', '.join(both)} is both tuned (--param) and uncertain "
                              "(--vary)")
+    # a key the guideline holds (m_p = 0) but the uncertain set varies is not held
+    space = Space(space.dists, {k: v for k, v in space.held.items() if k not in vary})
     objs, cons = _targets(objectives, constraints, list(scenarios))
     evaluator = Evaluator(scenarios, vary, samples=samples, seed=seed)
     return _Problem(scenarios, suggestion, space, vary, objs, cons, evaluator)
