@@ -41,7 +41,7 @@ FIGURES = ("tracking-printed", "tracking-tuned", "safety", "robustness", "theore
 try:
     import optuna  # noqa: F401
 
-    FIGURES += ("tuning-pareto",)  # experiment 5, proxsmc tune, needs optuna
+    FIGURES += ("tuning-pareto",)  # experiment 6, proxsmc tune, needs optuna
 except ModuleNotFoundError:
     pass
 

@@ -76,6 +76,49 @@ def test_psmc_and_pid_triple_pole():
         assert np.allclose(roots, -s.basis.w_c, rtol=1e-3), (name, roots)
 
 
+def _safety(kind, **controller):
+    sc = load_scenario(f"reproduce-safety-{kind}")
+    if not controller:
+        return sc
+    table = {k: v for k, v in sc.tables["controller"].items() if k != "type"}
+    return sc.with_controller(kind, **{**table, **controller})
+
+
+def test_switching_gains_slopes_and_layers():
+    """The safety scenarios (model 10 kg, T = 1 ms, constant set point 37 mm over 3 s): b
+    typed from the Reynolds coefficients, w_ref one cycle per run, w_c = pi / (10 T)."""
+    T, x, M = 1e-3, 0.037, 10.0
+    b = (1.39 - 30.7 * x) / M  # eq. (26) at rest
+    du, w_ref, w_c = (621.0 - 207.0) / 2, 2 * math.pi / 3.0, math.pi / (10 * T)
+    want = {
+        "smc": {"H": 2 * w_ref, "Gamma": b * du},
+        "smc-bl": {"H": 2 * w_ref, "Gamma": b * du, "phi": b * du / w_c},
+        "psmc": {"H": 1 / (2 * w_ref), "F": b * du, "KP": 3 * w_c**2},
+    }
+    for kind, values in want.items():
+        s = suggest_gains(_safety(kind))
+        for k, v in values.items():
+            assert s.start[f"controller.{k}"] == pytest.approx(v, rel=1e-12), (kind, k)
+    force = suggest_gains(_safety("psmc", output="force"))  # gains in N, not in m/s^2
+    assert force.start["controller.F"] == pytest.approx(du, rel=1e-12)
+    assert force.start["controller.KP"] == pytest.approx(3 * w_c**2 / b, rel=1e-12)
+    assert force.start["controller.KI"] == pytest.approx(w_c**3 / b, rel=1e-12)
+
+
+def test_epsmc_ranges_cover_the_damping_band():
+    """What docs/tuning.md says of the ranges: K_P over [w_lo^2 / 2, 2 w_hi^2]; K_D alone
+    spans damping ratios K_D / (2 sqrt(K_P)) of 0.5 to 2 at every K_P = w^2 of the band
+    [w_lo, w_hi]; at the ends of K_P's range, from 1/sqrt(2) up and up to sqrt(2)."""
+    s = suggest_gains("pma-tracking")
+    b = s.basis
+    kp, kd = (s.ranges[f"controller.{k}"].args for k in ("KP", "KD"))
+    assert kp == pytest.approx((b.w_lo**2 / 2, 2 * b.w_hi**2), rel=1e-12)
+    for w in np.geomspace(b.w_lo, b.w_hi, 7):
+        assert kd[0] / (2 * w) <= 0.5 * (1 + 1e-12) and kd[1] / (2 * w) >= 2 * (1 - 1e-12), w
+    assert kd[0] / (2 * math.sqrt(kp[0])) == pytest.approx(1 / math.sqrt(2), rel=1e-12)
+    assert kd[1] / (2 * math.sqrt(kp[1])) == pytest.approx(math.sqrt(2), rel=1e-12)
+
+
 @pytest.mark.parametrize("kind", sorted(RULES))
 def test_every_controller_has_a_guideline(kind):
     sc = load_scenario(f"reproduce-safety-{kind}")
@@ -171,7 +214,12 @@ def test_chosen_point_respects_constraints(short):
     runs = next(iter(res.runs().values()))
     assert runs["tv_u_per_s"].mean() <= bound and runs["saturated_fraction"].max() == 0
     assert res.chosen.objectives[0] == pytest.approx(np.quantile(runs["rmse"], 0.95), rel=1e-12)
-    assert set(res.pareto["trial"]) <= set(ok["trial"])
+    assert df.sort_values("rmse:q95").iloc[0]["trial"] not in set(ok["trial"])  # it mattered
+    # the Pareto set: the feasible trials no feasible trial dominates (brute force)
+    f = ok[OBJ].to_numpy()
+    front = {int(t) for t, v in zip(ok["trial"], f, strict=True)
+             if not ((f <= v).all(axis=1) & (f < v).any(axis=1)).any()}
+    assert set(res.pareto["trial"]) == front and front
 
 
 def test_cli_writes_files_and_tuned_toml_reproduces(short_file, tmp_path, capsys):
@@ -209,12 +257,18 @@ def test_cli_writes_files_and_tuned_toml_reproduces(short_file, tmp_path, capsys
 
 
 def test_no_feasible_trial(short_file, tmp_path, capsys):
+    """Exit 1, said on stderr; no tuned*.toml (those of an earlier study there removed)."""
     out = tmp_path / "none"
+    out.mkdir()
+    for stale in ("tuned.toml", "tuned-other.toml", "chosen_runs.parquet"):
+        (out / stale).write_text("from an earlier study")
+    (out / "notes.txt").write_text("the user's")
     rc = main(["tune", str(short_file), "--objective", "rmse:max", "--constraint",
                "rmse:max<=1e-12", "--trials", "3", "--out", str(out), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 1 and "none of the 3 trials meets the constraints" in err
-    assert not (out / "tuned.toml").exists() and (out / "summary.json").is_file()
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "pareto.png", "study.db",
+                                                      "summary.json", "trials.parquet"]
     assert json.loads((out / "summary.json").read_text())["chosen"] is None
 
 
@@ -229,6 +283,11 @@ def test_no_feasible_trial(short_file, tmp_path, capsys):
     (["--vary", "controller.KP=uniform:1e4:2e4"], ["controller.KP", "both tuned"]),
     (["--samples", "4"], ["samples", "uncertain set"]),
     (["--objective", "rmse:q95@nope"], ["nope", "no scenario"]),
+    (["--param", "controller.KP=uniform:1:2", "--param", "controller.KP=uniform:1:3"],
+     ["--param controller.KP", "given twice"]),
+    (["--param", "controller.KP"], ["--param", "expected KEY=KIND:ARGS"]),
+    (["--sampler", "cmaes"], ["sampler", "cmaes", "tpe"]),
+    (["--json"], ["--json goes with --suggest"]),
 ])
 def test_bad_inputs_exit_2(short_file, tmp_path, capsys, extra, words):
     rc = main(["tune", str(short_file), "--trials", "2", "--out", str(tmp_path / "o"),
@@ -236,6 +295,20 @@ def test_bad_inputs_exit_2(short_file, tmp_path, capsys, extra, words):
     err = capsys.readouterr().err
     assert rc == 2, err
     assert "Traceback" not in err and all(w in err for w in words), err
+
+
+@pytest.mark.parametrize("kw, word", [({"sampler": "cmaes"}, "sampler"),
+                                      ({"pick": "best"}, "pick"),
+                                      ({"objectives": ["rmse:avg"]}, "statistic")])
+def test_bad_inputs_refused_before_any_run(short, monkeypatch, kw, word):
+    from proxsmc.tuning.evaluate import Evaluator
+
+    def ran(self, values):
+        raise AssertionError("a run before the inputs were checked")
+
+    monkeypatch.setattr(Evaluator, "__call__", ran)
+    with pytest.raises(ParameterError, match=word):
+        tune(short, trials=2, **kw)
 
 
 def test_study_of_another_scenario_refused(short, short_file, tmp_path, capsys):
@@ -249,14 +322,43 @@ def test_study_of_another_scenario_refused(short, short_file, tmp_path, capsys):
     assert rc == 2 and "another configuration" in err and "scenarios" in err
 
 
+def test_progress_line():
+    """The sweep's progress line counting trials: done/total, feasible, best, time left."""
+    import io
+
+    from proxsmc.tuning.study import ProgressLine
+
+    buf = io.StringIO()
+    line = ProgressLine(4, 1, "rmse:q95", stream=buf, every=0.0)
+    line(2, 0, None)
+    line(4, 2, (1.5e-5, 3))
+    got = buf.getvalue().splitlines()
+    assert got[0].startswith("tune: 2/4 trials, 0 feasible, no feasible yet, ")
+    assert got[1].startswith("tune: 4/4 trials, 2 feasible, best rmse:q95 1.5e-05 (trial 3), ")
+    assert got[1].rstrip().endswith("left 00:00") and "s/trial" in got[1]
+
+
 def test_suggest_cli(capsys):
     assert main(["tune", "--suggest", "pma-tracking", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["controller"] == "epsmc" and "controller.KP" in d["ranges"]
+    assert main(["tune", "--suggest", "reproduce-safety-pid"]) == 0  # the widest numbers
+    rows = capsys.readouterr().out.splitlines()[2:]
+    s = suggest_gains("reproduce-safety-pid")
+    assert rows[0].split() == ["key", "start", "search", "range", "rule"]
+    col, rule = rows[0].index("search range"), rows[0].index("rule")
+    for row in rows[1:]:  # aligned columns, the printed range is the range to 4 digits
+        key, start, rng = row.split()[:3]
+        assert row.index(rng) == col and row[col - 2:col] == "  "
+        assert row.index(s.rules[key]) == rule and row[rule - 2:rule] == "  "
+        kind, lo, hi = rng.split(":")
+        assert kind == s.ranges[key].kind
+        assert (float(lo), float(hi)) == pytest.approx(s.ranges[key].args, rel=5e-4)
+        assert float(start) == pytest.approx(s.start[key], rel=5e-5)
 
 
 def test_reproduce_tuning_experiment():
-    """Experiment 5 of proxsmc reproduce: the tuned gains' rows are those gains simulated on
+    """Experiment 6 of proxsmc reproduce: the tuned gains' rows are those gains simulated on
     the shortened cases, and on the study's cases they meet the study's constraints."""
     from proxsmc.reproduce.experiments import QUICK
     from proxsmc.reproduce.tuning import CASES, LABEL, STUDY_CASES, run_tuning
@@ -294,6 +396,28 @@ def test_tracking_and_recovery_tuned_together(short):
     assert c.constraints["overshoot:max<=0.5"] == pytest.approx(
         runs["reproduce-safety-epsmc"]["overshoot"].max(), rel=1e-12)
     assert set(res.tuned_scenarios) == set(runs)
+
+
+def test_start_of_a_named_held_key_and_of_an_added_key(short):
+    """m_p (held at 0 by the guideline) tuned by params starts at 0, not mid-range; a key
+    the guideline does not give starts mid-range (geometric for log-uniform)."""
+    res = tune(short, params={"controller.m_p": "uniform:0:0.01",
+                              "plant.mass": "log-uniform:9.5:10.5"}, trials=1, seed=0)
+    assert res.start.params["controller.m_p"] == 0.0
+    assert res.start.params["plant.mass"] == pytest.approx(math.sqrt(9.5 * 10.5), rel=1e-12)
+    assert res.study.trials[0].params == pytest.approx(res.start.params)
+    # without --vary a trial is one run (the batch engine's simulate_runs): simulate agrees
+    got, want = next(iter(res.runs().values())).iloc[0], simulate(res.tuned).metrics
+    for name in ("rmse", "tv_u_per_s", "max_abs_error", "peak_coupling"):
+        assert got[name] == pytest.approx(want[name], rel=1e-9, abs=0), name
+
+
+def test_a_held_key_in_the_uncertain_set_is_not_held(short):
+    res = tune(short, vary={"controller.m_p": "uniform:0.001:0.002"}, samples=2, trials=1)
+    assert "controller.m_p" not in res.space.held and "controller.m_p" not in res.config["held"]
+    runs = next(iter(res.runs().values()))
+    assert np.array_equal(runs["controller.m_p"], res.evaluator.draws()["controller.m_p"])
+    assert runs["controller.m_p"].min() >= 0.001
 
 
 def test_pick(short):
@@ -345,16 +469,18 @@ def test_cli_ctrl_c_then_same_command_resumes(short_file, tmp_path):
     assert f"{len(done) + 2} trials" in r.stdout and "2 new" in r.stdout, r.stdout + r.stderr
 
 
-def test_ctrl_c_inside_a_trials_batch_call(short, tmp_path, monkeypatch):
-    """A SIGINT that lands in the sweep of trial 2 abandons that trial (failed, not counted,
-    no traceback printed); the same call resumes to the full count of finished trials."""
+@pytest.mark.parametrize("cut", [0, 2])
+def test_ctrl_c_inside_a_trials_batch_call(short, tmp_path, monkeypatch, cut):
+    """A SIGINT that lands in the sweep of trial ``cut`` abandons that trial (failed, not
+    counted, no traceback printed); the same call resumes to the full count of finished
+    trials; a cut-short trial 0 (the guideline's start) is run again first."""
     import proxsmc.tuning.evaluate as ev
 
     real, calls = ev.run_sweep, []
 
     def interrupted(spec, **kw):
         calls.append(1)
-        kill = len(calls) == 5  # start, original, trials 0 and 1, then trial 2's sweep
+        kill = len(calls) == 3 + cut  # start, original, trials 0 .. cut - 1, then trial cut
 
         def progress(done, total):
             if kill and done == 0:
@@ -378,5 +504,7 @@ def test_ctrl_c_inside_a_trials_batch_call(short, tmp_path, monkeypatch):
     monkeypatch.setattr(ev, "run_sweep", real)
     res = tune(short, trials=5, **kw)
     states = [t.state.name for t in res.study.trials]
-    assert states[:3] == ["COMPLETE", "COMPLETE", "FAIL"] and states.count("COMPLETE") == 5
-    assert res.new_trials == 3 and len(res.trials) == 5
+    assert states[:cut + 1] == ["COMPLETE"] * cut + ["FAIL"] and states.count("COMPLETE") == 5
+    assert res.new_trials == 5 - cut and len(res.trials) == 5
+    first = next(t for t in res.study.trials if t.state.name == "COMPLETE")
+    assert first.params == pytest.approx(res.start.params)

@@ -167,10 +167,13 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None,
     R.robustness_section(doc, ex["robustness"], png)
     R.theorems_section(doc, ex["theorems"], png)
     R.modelfree_section(doc, ex["modelfree"], png)
-    if "tuning" in ex:
-        from .tuning import tuning_section
+    from .tuning import left_out, tuning_section
 
+    if "tuning" in ex:
         tuning_section(doc, ex["tuning"], png)
+    else:
+        doc.h(1, "6. The paper's scenario tuned by `proxsmc tune`")
+        doc.p(f"This experiment was {left_out(tune_trials)}.")
     doc.h(1, "Files")
     doc.items([f"`{f}`" for f in FILES] + [f"`{n}.png`" for n in png])
     summary = R.summary_text(experiments)
