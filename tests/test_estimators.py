@@ -20,6 +20,7 @@ import pytest
 import proxsmc
 from proxsmc import (
     EPSMC,
+    PID,
     PMA,
     PSMC,
     SMC,
@@ -362,3 +363,61 @@ def test_targets_of_the_issue_case():
     assert rms <= 0.5 * rms_model
     assert np.all(np.isfinite(rbf["w_norm"])) and np.max(rbf["w_norm"]) <= RBF["rbf_w_max"]
     assert np.sqrt(np.mean(rbf["e"][rbf["t"] >= 50.0] ** 2)) <= 0.5 * rms_model
+
+
+# ---------------------------------------------------------------------------------------
+# the default estimator is the model, bit for bit as before issue 13 (golden hashes of u)
+
+# sha256 of the 3000 outputs of Controller.step over the fixed measurement sequence of
+# _golden_inputs(), computed with proxsmc at commit a451d71 (before the estimators existed)
+GOLDEN_U_SHA256 = {
+    "epsmc": "173135a856f0e4d7cf4080dbe768ad06890acaa4d140b63b1e9c699dece48b2f",
+    "epsmc-mp": "33f99dc801d151569da49a076e82c5ab2686666337aa6daa4013d2636c3f0591",
+    "psmc": "8b526b3057282310718ba6a3cae48df9a63eb5dee2702651ed520d50c1f3a46a",
+    "smc": "af26c976d5965a3845bd9e9e8c14a0f3ba2fd9eea2ca0588c72fabe18c4bac98",
+    "smc-bl": "24c0ecaa044ad949211b2e1d968e1a204c07e067088b2ec4ea92bd858316b1d5",
+    "pid": "9d0f024ff6974c8d12ada9f86b9536f67634824c41d9e51886751601f779c159",
+}
+
+
+def _golden_laws():
+    m = PMA.from_preset("reynolds2003", mass=8.0)
+    T = 1e-3
+    return {
+        "epsmc": EPSMC(T=T, KP=4e4, KD=400.0, H=5.0, Gamma=20.0, model=m),
+        "epsmc-mp": EPSMC(T=T, KP=4e4, KD=400.0, H=5.0, Gamma=20.0, m_p=0.01, model=m),
+        "psmc": PSMC(T=T, KP=4e4, KI=2e5, KD=400.0, H=0.05, F=20.0, model=m),
+        "smc": SMC(T=T, H=5.0, Gamma=20.0, model=m),
+        "smc-bl": SMCBoundaryLayer(T=T, H=5.0, Gamma=20.0, phi=0.01, model=m),
+        "pid": PID(T=T, KP=2e5, KI=1e6, KD=2e3, u0=400.0, model=m),
+    }
+
+
+def _golden_inputs():
+    rng = np.random.default_rng(12345)
+    T = 1e-3
+    t = np.arange(3000) * T
+    w, w2 = 2 * np.pi * 0.5, 2 * np.pi * 3.1
+    qd = 0.034 + 0.003 * np.sin(w * t)
+    qd_d = 0.003 * w * np.cos(w * t)
+    qd_dd = -0.003 * w**2 * np.sin(w * t)
+    q = qd + 2e-5 * np.sin(w2 * t) + rng.normal(0, 2e-6, t.size)
+    v = qd_d + 2e-5 * w2 * np.cos(w2 * t) + rng.normal(0, 1e-4, t.size)
+    q[1500] = 0.2  # outside the valid range: the measurement guard
+    return t, q, v, qd, qd_d, qd_dd
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN_U_SHA256))
+def test_default_estimator_is_bit_for_bit_the_law_before_estimators(name):
+    import hashlib
+
+    t, q, v, qd, qd_d, qd_dd = _golden_inputs()
+    c = _golden_laws()[name]
+    c.reset(q[0], v[0])
+    u = np.array([c.step(t[i], q[i], v[i], qd[i], qd_d[i], qd_dd[i]) for i in range(t.size)])
+    assert hashlib.sha256(u.tobytes()).hexdigest() == GOLDEN_U_SHA256[name]
+
+
+def test_infinite_b_bar_is_refused_as_not_finite():
+    with pytest.raises(ParameterError, match="b_bar must be finite, got inf"):
+        EPSMC(T=1e-3, KP=4e4, KD=400.0, H=5.0, Gamma=20.0, estimator="tde", b_bar=math.inf)

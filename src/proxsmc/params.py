@@ -151,7 +151,7 @@ def _coerce(where: str, name: str, value: Any, meta: dict) -> Any:
             if not value.is_integer():
                 raise ParameterError(f"{label} must be an integer, got {value!r}")
             value = int(value)
-    elif abs(value) > sys.float_info.max:
+    elif isinstance(value, int) and abs(value) > sys.float_info.max:
         raise ParameterError(f"{label} must be finite, got an integer of "
                              f"{len(str(abs(value)))} digits")
     else:
