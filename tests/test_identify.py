@@ -307,6 +307,7 @@ def test_cli_bad_files_exit_2(tmp_path, capsys):
                    str(tmp_path / "o")])
         err = capsys.readouterr().err
         assert rc == 2 and msg in err, (name, err)
+        assert "np." not in err and len(err.strip().splitlines()) == 1, err  # one plain line
     (tmp_path / "nan.csv").write_text("t,q,u\n0,0.03,400\n0.001,nan,400\n")
     assert main(["identify", str(tmp_path / "nan.csv"), "--fix", "mass=10"]) == 2
     assert "not finite" in capsys.readouterr().err

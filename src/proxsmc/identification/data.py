@@ -78,7 +78,7 @@ def check_record(t, q, u, source: str) -> float:
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
             raise IdentificationError(f"{source}: '{name}' is not finite at sample {bad[0]} "
-                                      f"(t = {t[bad[0]]!r}); remove or repair such samples")
+                                      f"(t = {float(t[bad[0]])!r}); remove or repair such samples")
     dt = np.diff(t)
     T = float((t[-1] - t[0]) / (n - 1))
     if not T > 0:
@@ -87,11 +87,11 @@ def check_record(t, q, u, source: str) -> float:
     k = int(np.argmax(dev))
     if dev[k] > PERIOD_RTOL * T:
         raise IdentificationError(f"{source}: the sample period is not constant: "
-                                  f"t[{k + 1}] - t[{k}] = {dt[k]!r} s, the mean period is "
-                                  f"{T!r} s (identification needs uniform sampling)")
+                                  f"t[{k + 1}] - t[{k}] = {float(dt[k]):.6g} s, the mean period "
+                                  f"is {T:.6g} s (identification needs uniform sampling)")
     if np.ptp(u) == 0.0 and np.ptp(q) <= 20.0 * noise_level(q):
         raise IdentificationError(f"{source}: not excited: the input is constant "
-                                  f"({u[0]!r}) and the position does not move beyond its "
+                                  f"({float(u[0]):.6g}) and the position does not move beyond its "
                                   f"noise; the data hold no information on the dynamics")
     return T
 
