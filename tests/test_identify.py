@@ -167,6 +167,14 @@ def test_unidentifiable_when_the_muscle_never_deflates():
     assert any("not identifiable" in w and "B0d" in w for w in res.warnings)
     assert any("one damping mode" in w for w in res.warnings)
     assert "not identifiable" in res.summary()
+    # the files say so too: a comment in identified.toml, false in fit.json
+    toml = res.to_toml()
+    assert any(line.startswith("# warning: not identifiable") and "B0d" in line
+               for line in toml.splitlines())
+    assert tomllib.loads(toml)["plant"]["B0d"] == res.plant.B0d
+    doc = json.loads(res.to_json())
+    assert doc["parameters"]["B0d"]["identifiable"] is False
+    assert doc["parameters"]["B0d"]["se"] is None and doc["parameters"]["K0"]["se"] > 0
 
 
 def test_one_pressure_level_warns_and_reports_the_lost_parameters():

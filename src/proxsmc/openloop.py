@@ -219,7 +219,8 @@ def build_open_loop(sc) -> OpenLoopRun:
     inp["file"] = str(path.resolve())  # the resolved scenario loads from anywhere
     if np.any(u < sc.plant.u_min) or np.any(u > sc.plant.u_max):
         raise ScenarioError(f"[input] the input leaves the plant's limits [{sc.plant.u_min}, "
-                            f"{sc.plant.u_max}] (min {float(u.min()):.6g}, max {float(u.max()):.6g})")
+                            f"{sc.plant.u_max}] (min {float(u.min()):.6g}, "
+                            f"max {float(u.max()):.6g})")
     dist_t = _table(doc, "disturbance")
     dkind = _type_of(dist_t, "disturbance", DISTURBANCES, default="none")
     sc.disturbance = build(DISTURBANCES[dkind], dist_t, "disturbance")

@@ -114,8 +114,8 @@ def _jsonable(obj):
         return [_jsonable(v) for v in obj]
     if isinstance(obj, float | np.floating):
         return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
+    if isinstance(obj, np.integer | np.bool_):
+        return obj.item()
     return obj
 
 

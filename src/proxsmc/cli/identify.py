@@ -162,11 +162,7 @@ def run(args) -> int:
               "--max-evaluations, or check the data and the bounds)", file=sys.stderr)
         return 2
     if args.json:
-        import json
-
-        from ..identification.result import _clean
-
-        print(json.dumps(_clean(res.to_dict()), indent=2, allow_nan=False))
+        print(res.to_json())
     out = output_dir(args.out)
     if out is not None:
         try:

@@ -124,6 +124,12 @@ class FitResult:
                 "validation": [r.to_dict() for r in self.validation],
                 "warnings": list(self.warnings)}
 
+    def to_json(self) -> str:
+        """``fit.json``'s text (NaN and infinities as null)."""
+        from ..simulate import _jsonable
+
+        return json.dumps(_jsonable(self.to_dict()), indent=2, allow_nan=False)
+
     def to_toml(self) -> str:
         """``identified.toml``: a ``[plant]`` table with every parameter."""
         from ..scenario import to_toml
@@ -132,6 +138,7 @@ class FitResult:
                 f"{', '.join(r.source for r in self.records)}"]
         for r in self.records + self.validation:
             head.append(f"#   {r.role} {r.source}: fit {r.fit_percent:.3f} %")
+        head += [f"# warning: {w}" for w in self.warnings]  # e.g. values the data do not fix
         head.append("# usable as the [plant] or the [model] table of a scenario")
         return "\n".join(head) + "\n" + to_toml({"plant": _table(self)})
 
@@ -148,8 +155,7 @@ class FitResult:
                                       f"written")
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        toml, doc = self.to_toml(), json.dumps(_clean(self.to_dict()), indent=2,
-                                               allow_nan=False)
+        toml, doc = self.to_toml(), self.to_json()
         atomic_write(out / "identified.toml", lambda fh: fh.write(toml))
         atomic_write(out / "fit.json", lambda fh: fh.write(doc + "\n"))
         written = [out / "identified.toml", out / "fit.json"]
@@ -180,15 +186,3 @@ def _units(plant) -> dict:
 def _num(x):
     x = float(x)
     return x if math.isfinite(x) else None
-
-
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, float | np.floating):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.integer | np.bool_):
-        return obj.item()
-    return obj
