@@ -107,6 +107,43 @@ def test_equation_error_start_is_close_and_used():
     assert all(abs(ee[n] / getattr(TRUE, n) - 1) < 0.1 for n in NAMES), ee
 
 
+def _pma_restated(plant, q, v, u):
+    """q'' of the PMA (stable form of eq. 24) and its partial derivatives in NAMES, written
+    out: the law is affine in the eight coefficients given the mass."""
+    M, inf = plant.mass, v >= 0.0
+    B = np.where(inf, plant.B0i + plant.B1i * u, plant.B0d + plant.B1d * u)
+    a = (plant.F0 + plant.F1 * u - M * plant.g - B * v - (plant.K0 + plant.K1 * u) * q) / M
+    d = np.column_stack([-q, -u * q, np.ones_like(q), u, -v * inf, -u * v * inf, -v * ~inf,
+                         -u * v * ~inf]) / M
+    return a, d
+
+
+def test_equation_error_regressor_is_exact_for_the_affine_pma_law():
+    """The regressor, finite differences of the plant's own law, equals the partial
+    derivatives written out to rounding, and exact samples of the law give the eight
+    coefficients back to rounding (no smoothing involved)."""
+    from proxsmc.identification.equation_error import fit_samples, regressors
+
+    rng = np.random.default_rng(11)
+    n = 500
+    q, v, u = rng.uniform(0.0, 0.06, n), rng.uniform(-0.3, 0.3, n), rng.uniform(207, 621, n)
+    start = PMA.from_preset(mass=10.0)
+    a0, phi = regressors(Model(start), q, v, u)
+    a_want, phi_want = _pma_restated(start, q, v, u)
+    np.testing.assert_allclose(a0, a_want, rtol=1e-12, atol=1e-12 * np.abs(a_want).max())
+    col = np.abs(phi_want).max(axis=0)  # each column to rounding of its own size
+    np.testing.assert_allclose(phi / col, phi_want / col, rtol=1e-10, atol=1e-12)
+    a_true, _ = _pma_restated(TRUE, q, v, u)
+    ee = fit_samples(Model(start), {"q": q, "v": v, "u": u, "a": a_true})
+    assert ee.reason == "" and ee.theta is not None
+    np.testing.assert_allclose(ee.theta, [getattr(TRUE, k) for k in NAMES], rtol=1e-10)
+    # one mode never visited: its two columns are zero and stay at the start values
+    ee = fit_samples(Model(start), {"q": q, "v": np.abs(v), "u": u,
+                                    "a": _pma_restated(TRUE, q, np.abs(v), u)[0]})
+    np.testing.assert_allclose(ee.theta[:6], [getattr(TRUE, k) for k in NAMES[:6]], rtol=1e-10)
+    assert list(ee.theta[6:]) == [start.B0d, start.B1d]
+
+
 def test_equation_error_skipped_where_the_law_is_not_linear():
     """With the PMA's mass free, q'' is not affine in the parameters (1/M)."""
     res = identify(record(), "pma", start={"mass": 9.0}, free=["mass", "K0", "F0"],

@@ -19,7 +19,7 @@ from scipy.signal import savgol_filter
 
 from .model import Model
 
-__all__ = ["EquationError", "equation_error", "derivatives"]
+__all__ = ["EquationError", "equation_error", "derivatives", "regressors", "fit_samples"]
 
 WINDOW_S = 0.015  # differentiator window [s]
 JUMP_FRACTION = 0.02  # input changes above this share of its range are steps
@@ -66,19 +66,36 @@ def _samples(experiments, window_s):
 def equation_error(model: Model, experiments, window_s: float = WINDOW_S,
                    seed: int = 0) -> EquationError:
     """Least-squares fit of ``q''`` to the plant law, linear in the free parameters."""
-    d = _samples(experiments, window_s)
+    return fit_samples(model, _samples(experiments, window_s), seed)
+
+
+def regressors(model: Model, q, v, u):
+    """The law's ``q''`` at the start values and its partial derivatives in the free
+    parameters at each sample ``(q, v, u)``: ``(a0, phi)``, ``phi`` of shape (n, p).
+
+    Finite differences of :meth:`Model.accel` (the plant's own law) with a step of a
+    tenth of each value: exact, up to rounding, where the law is affine in them."""
+    th0 = model.theta0
+    scale = np.where(np.abs(th0) > 0, np.abs(th0), 1.0)
+    a0 = model.accel(th0, q, v, u)
+    phi = np.empty((len(q), len(th0)))
+    for i in range(len(th0)):
+        th = th0.copy()
+        th[i] += 0.1 * scale[i]
+        phi[:, i] = (model.accel(th, q, v, u) - a0) / (0.1 * scale[i])
+    return a0, phi
+
+
+def fit_samples(model: Model, d: dict, seed: int = 0) -> EquationError:
+    """The equation-error estimate from samples ``d`` (arrays ``q, v, u`` and the
+    acceleration ``a``): None, with the reason, where the law is not affine."""
     n = len(d["q"])
     p = len(model.free)
     if n < 4 * p:
         return EquationError(None, f"too few samples away from input steps ({n})")
     th0 = model.theta0
     scale = np.where(np.abs(th0) > 0, np.abs(th0), 1.0)
-    a0 = model.accel(th0, d["q"], d["v"], d["u"])
-    phi = np.empty((n, p))
-    for i in range(p):
-        th = th0.copy()
-        th[i] += 0.1 * scale[i]
-        phi[:, i] = (model.accel(th, d["q"], d["v"], d["u"]) - a0) / (0.1 * scale[i])
+    a0, phi = regressors(model, d["q"], d["v"], d["u"])
     bad = _nonlinear(model, d, th0, scale, a0, phi, seed)
     if bad:
         return EquationError(None, f"the plant law is not linear in {', '.join(bad)}")
