@@ -455,6 +455,36 @@ def test_uncertainty_is_the_least_squares_covariance():
     assert np.isinf(ud.se[[0, 1, 3]]).all() and np.isfinite(ud.se[2])
 
 
+def test_jacobian_columns_against_a_five_point_stencil():
+    """The Jacobian the statistics use (central differences, scaled unknowns, the record's
+    initial state in its own columns) against a five-point stencil of the simulation in
+    the unknowns' own units, rescaled; the forward one used during the fit agrees to its
+    own O(h) accuracy."""
+    from proxsmc.identification.fit import _problem
+
+    plant = MassSpringDamper(m=2.0, c=3.0, k=50.0)
+    t = np.arange(1501) * 1e-3
+    u = np.where((t % 0.6) < 0.3, 20.0, -15.0)
+    e = experiment_from_arrays(t, simulate(plant, t, u, x0=(0.01, 0.0))[0], u)
+    model = Model(plant)
+    prob = _problem(model, [e], [True], model.theta0, {})
+    x = np.array([2.0, 3.0, 50.0, 0.01, 0.0])
+    z = x / prob.scale
+    Jc, Jf = prob.jacobian(z, central=True), prob.jacobian(z)
+
+    def q_at(xx):
+        return model.simulate(xx[:3], e, xx[3:], prob.nsub)[0]
+
+    for c in range(5):
+        h = 1e-3 * max(abs(x[c]), 0.01)
+        pts = [q_at(x + k * h * np.eye(5)[c]) for k in (-2, -1, 1, 2)]
+        d = (pts[0] - 8 * pts[1] + 8 * pts[2] - pts[3]) / (12 * h) * prob.scale[c]
+        norm = np.linalg.norm(d)
+        assert norm > 0
+        assert np.linalg.norm(Jc[:, c] - d) < 1e-8 * norm, c  # forward: up to 1.5e-7
+        assert np.linalg.norm(Jf[:, c] - d) < 1e-6 * norm, c
+
+
 def test_whiteness_statistic_against_a_direct_sum():
     rng = np.random.default_rng(8)
     e = rng.normal(size=777)

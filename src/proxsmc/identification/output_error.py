@@ -4,7 +4,9 @@ position error over the free parameters and each record's initial state.
 The optimizer is scipy's ``least_squares`` (trust-region reflective, bounds on
 every unknown, optional robust loss).  Unknowns are scaled to order one; the
 Jacobian is a forward difference computed by the parallel open-loop kernel, one
-row of parameters per column.
+row of parameters per column; the one at the optimum, from which the covariance
+and the rank come, is a central difference (about 1e-10 relative instead of 1e-7,
+well below the rank threshold).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from .model import Model
 __all__ = ["Problem", "OutputErrorFit", "fit_output_error"]
 
 FD_STEP = 1e-7  # forward-difference step, relative to the scaled unknown (order one)
+FD_STEP_CENTRAL = 1e-5  # central-difference step at the optimum (error ~ h^2 + eps / h)
 
 
 @dataclass
@@ -75,31 +78,46 @@ class Problem:
         r = np.concatenate([s - e.q for s, e in zip(sims, self.experiments, strict=True)])
         return _finite(r, self.experiments)
 
-    def jacobian(self, z):
-        """d residual / d z by forward differences (steps away from the bounds)."""
-        x = z * self.scale
-        theta, x0s = self.split(x)
+    def jacobian(self, z, central: bool = False):
+        """d residual / d z by finite differences: forward during the fit, central
+        (error O(h^2)) at the optimum for the statistics; one-sided next to a bound."""
+        theta, x0s = self.split(z * self.scale)
         p = self.n_theta
         blocks = []
         for i, (e, x0) in enumerate(zip(self.experiments, x0s, strict=True)):
             j0 = self.x0_columns(i)
             cols = list(range(p)) + ([j0, j0 + 1] if j0 is not None else [])
-            h = np.array([FD_STEP * max(1.0, abs(z[c])) for c in cols])
-            h = np.where(z[cols] + h > self.upper[cols], -h, h)
-            th_rows = np.tile(theta, (len(cols) + 1, 1))
-            x0_rows = np.tile(np.asarray(x0, dtype=float), (len(cols) + 1, 1))
-            for k, c in enumerate(cols):
-                step = h[k] * self.scale[c]
+            offsets = self._offsets(z, cols, central)
+            rows = [(None, 0.0)] + [(c, d) for c, ab in zip(cols, offsets, strict=True)
+                                    for d in ab if d != 0.0]
+            th_rows = np.tile(theta, (len(rows), 1))
+            x0_rows = np.tile(np.asarray(x0, dtype=float), (len(rows), 1))
+            for k, (c, d) in enumerate(rows[1:], start=1):
                 if c < p:
-                    th_rows[k + 1, c] += step
+                    th_rows[k, c] += d * self.scale[c]
                 else:
-                    x0_rows[k + 1, c - j0] += step
+                    x0_rows[k, c - j0] += d * self.scale[c]
             Q, _ = self.model.simulate_many(th_rows, x0_rows, e, self.nsub)
             Q = _finite(Q, [e])
+            at = {row: k for k, row in enumerate(rows)}
             block = np.zeros((len(e), len(z)))
-            block[:, cols] = ((Q[1:] - Q[0]) / h[:, None]).T
+            for c, (a, b) in zip(cols, offsets, strict=True):
+                qa, qb = (Q[at[(c, d)] if d != 0.0 else 0] for d in (a, b))
+                block[:, c] = (qb - qa) / (b - a)
             blocks.append(block)
         return np.vstack(blocks)
+
+    def _offsets(self, z, cols, central):
+        """Per column the two points ``(a, b)`` of its difference quotient, in z."""
+        out = []
+        for c in cols:
+            h = (FD_STEP_CENTRAL if central else FD_STEP) * max(1.0, abs(z[c]))
+            up, down = z[c] + h <= self.upper[c], z[c] - h >= self.lower[c]
+            if central and up and down:
+                out.append((-h, h))
+            else:
+                out.append((0.0, h) if up else (0.0, -h))
+        return out
 
 
 def _finite(r, experiments):
@@ -140,6 +158,7 @@ def fit_output_error(problem: Problem, z0, loss: str = "linear", max_nfev: int |
     msg = res.message if fails == 0 else (f"{res.message}; the integrator did not converge "
                                           f"in {fails} sample periods at the result")
     return OutputErrorFit(x=x, z=res.x, residuals=resid, simulated=sims,
-                          jac=problem.jacobian(res.x), converged=bool(ok), message=msg,
+                          jac=problem.jacobian(res.x, central=True), converged=bool(ok),
+                          message=msg,
                           nfev=int(res.nfev), njev=int(res.njev or 0),
                           integrator_failures=int(fails))
