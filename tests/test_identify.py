@@ -189,6 +189,19 @@ def test_other_builtin_plant_msd():
     assert max(rel_err(res, plant).values()) < 1e-6
 
 
+def test_constant_input_not_refused_where_the_law_separates_the_parameters():
+    """A step from rest at one input level fixes the mass-spring-damper's m, c and k (the
+    static gain 1/k, the frequency and the damping): fitted exactly, with the warning."""
+    plant = MassSpringDamper(m=2.0, c=3.0, k=50.0)
+    t = np.arange(3001) * 1e-3
+    u = np.full(len(t), 20.0)
+    q, _ = simulate(plant, t, u, x0=(0.0, 0.0))
+    res = identify(experiment_from_arrays(t, q, u), MassSpringDamper(m=1.5, c=4.0, k=40.0))
+    assert res.converged and res.identifiable
+    assert max(rel_err(res, plant).values()) < 1e-6
+    assert any("one input level (u = 20)" in w for w in res.warnings)
+
+
 # -- diagnostics --------------------------------------------------------------------------
 def test_unidentifiable_when_the_muscle_never_deflates():
     """Rising pressure steps: the overdamped muscle only contracts, so the deflation
@@ -214,13 +227,34 @@ def test_unidentifiable_when_the_muscle_never_deflates():
     assert doc["parameters"]["B0d"]["se"] is None and doc["parameters"]["K0"]["se"] > 0
 
 
-def test_one_pressure_level_warns_and_reports_the_lost_parameters():
+def _one_pressure_level():
     t = np.arange(2001) * 1e-3
     u = np.full(len(t), 400.0)
     q, _ = simulate(TRUE, t, u, x0=(0.030, 0.0))
-    res = identify(experiment_from_arrays(t, q, u), "pma", fix={"mass": 10.0}, max_nfev=10)
+    return experiment_from_arrays(t, q, u)
+
+
+def test_one_pressure_level_refused_where_the_pairs_cannot_be_told_apart():
+    """At one pressure K0 and K1 (and F0, F1; B0i, B1i...) act only as K0 + K1 u: refused,
+    naming the pairs, before any fit."""
+    e = _one_pressure_level()
+    with pytest.raises(IdentificationError, match=r"input is constant \(u = 400 in every "
+                       r"record\), so K0 and K1, F0 and F1, B0i and B1i.* cannot be told"):
+        identify(e, "pma", fix={"mass": 10.0})
+
+
+def test_one_pressure_level_fits_one_of_each_pair_and_warns():
+    """Fitting K0, F0, B0i with K1, F1, B1i held: the combinations K + K1 u are recovered
+    (noise-free data), the one-level warning stands."""
+    e = _one_pressure_level()
+    start = PMA.from_preset(mass=10.0)
+    res = identify(e, "pma", fix={"mass": 10.0}, free=["K0", "F0", "B0i"])
+    assert res.converged
     assert any("one pressure level" in w for w in res.warnings)
-    assert not res.identifiable
+    for name, slope in (("K0", "K1"), ("F0", "F1"), ("B0i", "B1i")):
+        got = getattr(res.plant, name) + 400.0 * getattr(start, slope)
+        want = getattr(TRUE, name) + 400.0 * getattr(TRUE, slope)
+        assert got == pytest.approx(want, rel=1e-6), name
 
 
 def test_valve_lag_mismatch_fails_whiteness_and_warns():
@@ -339,6 +373,12 @@ def test_cli_user_errors_exit_2(tmp_path, capsys, argv, message):
     assert not (tmp_path / "o" / "fit.json").exists()
 
 
+def _one_level_csv(tmp_path):
+    e = _one_pressure_level()
+    _write_csv(tmp_path / "one_level.csv", {"t": e.t, "q": e.q, "u": e.u})
+    return str(tmp_path / "one_level.csv")
+
+
 def test_cli_bad_files_exit_2(tmp_path, capsys):
     e = record()
     _write_csv(tmp_path / "nou.csv", {"t": e.t, "q": e.q})
@@ -353,6 +393,9 @@ def test_cli_bad_files_exit_2(tmp_path, capsys):
         err = capsys.readouterr().err
         assert rc == 2 and msg in err, (name, err)
         assert "np." not in err and len(err.strip().splitlines()) == 1, err  # one plain line
+    rc = main(["identify", _one_level_csv(tmp_path), "--fix", "mass=10"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "input is constant" in err and len(err.strip().splitlines()) == 1, err
     (tmp_path / "nan.csv").write_text("t,q,u\n0,0.03,400\n0.001,nan,400\n")
     assert main(["identify", str(tmp_path / "nan.csv"), "--fix", "mass=10"]) == 2
     assert "not finite" in capsys.readouterr().err

@@ -6,10 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .data import IdentificationError
 from .result import FitResult
 from .stats import POOR_REL_WIDTH
 
-__all__ = ["warnings_of"]
+__all__ = ["warnings_of", "check_input_varies", "PROPORTIONAL_COS"]
+
+PROPORTIONAL_COS = 1.0 - 1e-9  # regressor columns this aligned act as one parameter
 
 
 def warnings_of(res: FitResult, model, est, states) -> list[str]:
@@ -43,14 +46,41 @@ def warnings_of(res: FitResult, model, est, states) -> list[str]:
     return out
 
 
+def check_input_varies(model, est) -> None:
+    """Refuse records whose input never changes when, under that constant input, some
+    free parameters act only together: their columns of the law's partial derivatives
+    (:func:`~.equation_error.regressors` at the smoothed samples) are proportional, so no
+    data of this kind can tell them apart (the PMA's K0 and K1 at one pressure)."""
+    from .equation_error import derivatives, regressors
+
+    u = np.concatenate([e.u for e in est])
+    if np.ptp(u) > 0.0:
+        return
+    parts = [derivatives(e.q, e.T)[:2] for e in est]
+    q = np.concatenate([p[0] for p in parts])
+    v = np.concatenate([p[1] for p in parts])
+    _, phi = regressors(model, q, v, u)
+    norms = np.linalg.norm(phi, axis=0)
+    live = np.flatnonzero(norms > 1e-12 * max(norms.max(), 1e-300))
+    unit = phi[:, live] / norms[live]
+    cos = np.abs(unit.T @ unit)
+    pairs = [f"{model.free[live[i]]} and {model.free[live[j]]}" for i in range(len(live))
+             for j in range(i + 1, len(live)) if cos[i, j] > PROPORTIONAL_COS]
+    if pairs:
+        raise IdentificationError(
+            f"not excited: the input is constant (u = {float(u[0]):.6g} in every record), so "
+            f"{', '.join(pairs)} act only together and cannot be told apart; vary the input "
+            f"(proxsmc identify --design) or fit fewer parameters (--free, --fix)")
+
+
 def _excitation_warnings(model, est, states) -> list[str]:
     out = []
     plant = model.plant
     u = np.concatenate([e.u for e in est])
     level = "pressure level" if plant.type_name == "pma" else "input level"
     if np.ptp(u) <= 1e-9 * max(1.0, np.max(np.abs(u))):
-        out.append(f"the data never leave one {level} (u = {u[0]:.6g}): the input's "
-                   f"effect cannot be told from the constant terms")
+        out.append(f"the data never leave one {level} (u = {u[0]:.6g}): the fitted model "
+                   f"is checked at that level only")
     if np.any(u < plant.u_min) or np.any(u > plant.u_max):
         out.append(f"the input leaves the plant's limits [{plant.u_min:.6g}, "
                    f"{plant.u_max:.6g}] (min {u.min():.6g}, max {u.max():.6g})")

@@ -12,7 +12,7 @@ from scipy.optimize import least_squares
 from ..params import ParameterError, suggest
 from ..plants import PLANTS, Plant, make_plant
 from .data import Experiment, IdentificationError, experiment_from_arrays, load_experiment
-from .diagnostics import warnings_of
+from .diagnostics import check_input_varies, warnings_of
 from .equation_error import derivatives, equation_error
 from .model import Model
 from .output_error import Problem, fit_output_error
@@ -136,6 +136,7 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
     if total < 10 * n_unknown:
         raise IdentificationError(f"too short: {total} samples for {n_unknown} unknowns "
                                   f"(at least 10 samples per unknown)")
+    check_input_varies(model, est)
     ee = equation_error(model, est) if equation_error_first else None
     theta_start = model.theta0.copy()
     if ee is not None and ee.theta is not None:
