@@ -115,8 +115,7 @@ def test_open_loop_scenario_errors(tmp_path, tables, message):
     write_input(tmp_path / "high.csv", t, np.full(101, 700.0))
     doc = {"plant": PMA_TABLE, **tables}
     with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
-        load_scenario.__wrapped__(doc) if hasattr(load_scenario, "__wrapped__") else \
-            _load(doc, tmp_path)
+        _load(doc, tmp_path)
 
 
 def _load(doc, base):
