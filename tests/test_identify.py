@@ -533,19 +533,17 @@ def test_intervals_account_for_the_estimated_initial_state(monkeypatch):
     the initial state (q0, v0): never below, and here above, those of the parameters'
     block alone (what one would get by treating the estimated state as known)."""
     import proxsmc.identification.fit as fit_mod
+    from proxsmc.identification.stats import uncertainty
 
     seen = {}
 
     def spy(J, r, scale):
         seen.update(J=J, r=r, scale=scale)
-        return fit_mod.__dict__["_uncertainty"](J, r, scale)
+        return uncertainty(J, r, scale)
 
-    monkeypatch.setitem(fit_mod.__dict__, "_uncertainty", fit_mod.uncertainty)
     monkeypatch.setattr(fit_mod, "uncertainty", spy)
     res = identify(record(noise=2e-6), "pma", fix={"mass": 10.0})
     assert seen["J"].shape[1] == 10  # eight coefficients and (q0, v0)
-    from proxsmc.identification.stats import uncertainty
-
     block = uncertainty(seen["J"][:, :8], seen["r"], seen["scale"][:8]).se
     assert np.all(res.se >= block * (1 - 1e-9))
     assert np.max(res.se / block) > 1.01  # 1.8 % wider for F0 on this 4 s record
