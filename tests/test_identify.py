@@ -363,6 +363,7 @@ def test_cli_fit_writes_toml_json_png_usable_as_model(tmp_path, capsys):
     ([], "missing required parameter 'mass'"),
     (["--fix", "mass=10", "--bounds", "K0=1:"], "not a number"),
     (["--fix", "mass=10", "--bounds", "B0d=1:2"], "outside"),
+    (["--fix", "mass=10", "--start", "Kx=1"], "--start: 'Kx' is not a fittable parameter"),
 ])
 def test_cli_user_errors_exit_2(tmp_path, capsys, argv, message):
     e = record()

@@ -14,7 +14,7 @@ from ..plants import PLANTS, Plant, make_plant
 from .data import Experiment, IdentificationError, experiment_from_arrays, load_experiment
 from .diagnostics import check_input_varies, warnings_of
 from .equation_error import derivatives, equation_error
-from .model import Model
+from .model import Model, fittable_names
 from .output_error import Problem, fit_output_error
 from .result import FitResult, RecordFit
 from .stats import fit_percent, uncertainty, whiteness
@@ -116,6 +116,7 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
     fix = dict(fix or {})
     free = _free_list(free)
     start = dict(start or {})
+    _check_start_names(plant, start)
     start_plant = build_plant(plant, preset, {**fix, **start})
     model = Model(start_plant, free)
     for name in fix:
@@ -145,6 +146,20 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
     z0 = _start(problem, theta_start, est, x0s)
     oe = fit_output_error(problem, z0, loss=loss, max_nfev=max_nfev)
     return _result(model, problem, oe, ee, est, val, time.perf_counter() - t_start, loss)
+
+
+def _check_start_names(plant, start):
+    """``--start`` names must be fittable parameters of the plant type (said before the
+    plant is built, so the message names the option)."""
+    cls = plant if isinstance(plant, Plant) else PLANTS.get(plant)
+    if cls is None:
+        return  # an unknown type is refused by build_plant
+    names = fittable_names(cls)
+    for name in start:
+        if name not in names:
+            raise IdentificationError(f"--start: '{name}' is not a fittable parameter of "
+                                      f"'{cls.type_name}'" + suggest(name, names)
+                                      + f"; fittable: {', '.join(names)}")
 
 
 def _free_list(free):
