@@ -364,11 +364,13 @@ def test_cli_fit_writes_toml_json_png_usable_as_model(tmp_path, capsys):
     (["--fix", "mass=10", "--bounds", "K0=1:"], "not a number"),
     (["--fix", "mass=10", "--bounds", "B0d=1:2"], "outside"),
     (["--fix", "mass=10", "--start", "Kx=1"], "--start: 'Kx' is not a fittable parameter"),
+    (["--fix", "mass=10", "--out", "a.csv"], "exists and is not a folder"),
 ])
 def test_cli_user_errors_exit_2(tmp_path, capsys, argv, message):
     e = record()
     _write_csv(tmp_path / "a.csv", {"t": e.t, "q": e.q, "u": e.u})
-    rc = main(["identify", str(tmp_path / "a.csv"), *argv, "--out", str(tmp_path / "o")])
+    argv = [str(tmp_path / a) if a == "a.csv" else a for a in argv]
+    rc = main(["identify", str(tmp_path / "a.csv"), "--out", str(tmp_path / "o"), *argv])
     err = capsys.readouterr().err
     assert rc == 2 and message in err, err
     assert not (tmp_path / "o" / "fit.json").exists()

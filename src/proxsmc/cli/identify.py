@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 from . import UserError
 
@@ -151,6 +152,8 @@ def run(args) -> int:
             raise UserError(f"--bounds: expected NAME=LO:HI, got '{k}={v}'")
         bounds[k] = (_float(lo, f"--bounds {k}"), _float(hi, f"--bounds {k}"))
     x0 = _initial_states(args.x0, len(args.data))
+    if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise UserError(f"--out: '{args.out}' exists and is not a folder")  # before the fit
     if args.max_evaluations < 1:
         raise UserError(f"--max-evaluations must be >= 1, got {args.max_evaluations}")
     res = identify(args.data, args.plant, preset=args.preset, fix=fix, free=args.free, start=start,
