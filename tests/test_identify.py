@@ -580,9 +580,10 @@ def test_cli_given_initial_state(tmp_path, capsys):
     q0 = float(TRUE.static_contraction(e.u[0]))
     rc = main(["identify", str(tmp_path / "a.csv"), "--fix", "mass=10", "--x0", f"{q0!r},0",
                "--json"])
-    out = capsys.readouterr().out
+    cap = capsys.readouterr()
     assert rc == 0
-    doc = json.loads(out[out.index("{"):])
+    doc = json.loads(cap.out)  # stdout is the JSON alone, the summary on stderr
+    assert "proxsmc identify: pma" in cap.err
     assert doc["unknowns"] == 8 and doc["estimation"][0]["q0"] == q0
     assert main(["identify", str(tmp_path / "a.csv"), "--fix", "mass=10", "--x0", "1,2",
                  "--x0", "estimate"]) == 2

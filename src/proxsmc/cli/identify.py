@@ -66,7 +66,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="most residual evaluations of the optimizer (default 60)")
     p.add_argument("--out", metavar="DIR", help="folder for the results (--design: the CSV)")
     p.add_argument("--no-plot", action="store_true", help="do not draw fit.png")
-    p.add_argument("--json", action="store_true", help="print fit.json on stdout")
+    p.add_argument("--json", action="store_true", help="print fit.json on stdout (alone: "
+                   "the summary goes to stderr)")
     g = p.add_argument_group("excitation design")
     g.add_argument("--design", metavar="TYPE", help="write an excitation for plant TYPE")
     g.add_argument("--duration", type=float, default=30.0, help="seconds (default 30)")
@@ -159,18 +160,21 @@ def run(args) -> int:
     res = identify(args.data, args.plant, preset=args.preset, fix=fix, free=args.free, start=start,
                    validate=args.validate, x0=x0, bounds=bounds, loss=args.loss,
                    max_nfev=args.max_evaluations, q_column=args.q_column)
-    print(res.summary())
+    # --json: stdout holds the JSON alone (as proxsmc simulate --json), the summary and
+    # the list of files go to stderr
+    talk = sys.stderr if args.json else sys.stdout
+    print(res.summary(), file=talk)
+    if args.json:
+        print(res.to_json())
     if not res.converged:
         print("proxsmc identify: error: the fit did not converge; nothing written (raise "
               "--max-evaluations, or check the data and the bounds)", file=sys.stderr)
         return 2
-    if args.json:
-        print(res.to_json())
     out = output_dir(args.out)
     if out is not None:
         try:
             written = res.write(out, figure=not args.no_plot)
         except OSError as exc:
             raise UserError(f"cannot write into '{out}': {exc.strerror or exc}") from None
-        print(f"wrote {', '.join(p.name for p in written)} in {out}")
+        print(f"wrote {', '.join(p.name for p in written)} in {out}", file=talk)
     return 0
