@@ -41,7 +41,7 @@ from .disturbances import DISTURBANCES, Disturbance, Sensor
 from .faults import Faults
 from .params import ParameterError, ScenarioError, build, finite_number, suggest
 
-__all__ = ["OpenLoopRun", "INPUT_KEYS", "OPEN_LOOP_TABLES", "build_open_loop"]
+__all__ = ["OpenLoopRun", "INPUT_KEYS", "OPEN_LOOP_TABLES", "build_open_loop", "python_open_loop"]
 
 INPUT_KEYS = {"file": "CSV file with columns t [s] and u [u-unit] (required)",
               "column": "the column holding the input (default 'u')"}
@@ -114,7 +114,7 @@ class OpenLoopRun:
             fails = OL.open_loop(self.plant.ptype, self.plant.to_array(), self.q0, self.qdot0,
                                  self.T, self.substeps, u, self.tau, 10, dp, q, v)
         else:
-            fails = _python(self.plant, self.disturbance)(
+            fails = python_open_loop(self.plant, self.disturbance)(
                 self.plant.ptype if self.plant.compiled else -1, self.plant.to_array(),
                 self.q0, self.qdot0, self.T, self.substeps, u, self.tau, 10, dp, q, v)
         data = {c: np.full(n, np.nan) for c in COLUMNS}
@@ -153,7 +153,9 @@ class OpenLoopRun:
         return float(FAULT_BITS["valve"]) if self.tau > 0 else 0.0
 
 
-def _python(plant, dist):
+def python_open_loop(plant, dist=None):
+    """:func:`proxsmc.laws.openloop.open_loop` run as Python, its plant dispatch knowing a
+    user ``plant`` (type -1) and its disturbance dispatch the callable ``dist``."""
     import types
 
     from ._jit import py

@@ -9,12 +9,9 @@ Python (:mod:`proxsmc.pyloop`).  Nothing restates a plant equation.
 from __future__ import annotations
 
 import dataclasses
-import math
-import types
 
 import numpy as np
 
-from .._jit import py
 from ..laws import openloop as OL
 from ..params import suggest
 from ..plants import Plant, UserPlant
@@ -126,9 +123,12 @@ class Model:
             fails = OL.open_loop(self.plant.ptype, self.vector(theta), float(x0[0]),
                                  float(x0[1]), exp.T, nsub, u, float(tau), 10, _NO_DIST, q, v)
         else:
-            fn, ptype = _python_open_loop(self.plant_at(theta))
-            fails = fn(ptype, np.zeros(0), float(x0[0]), float(x0[1]), exp.T, nsub, u,
-                       float(tau), 10, _NO_DIST, q, v)
+            from ..openloop import python_open_loop
+
+            plant = self.plant_at(theta)
+            fails = python_open_loop(plant)(plant.ptype, np.zeros(0), float(x0[0]),
+                                            float(x0[1]), exp.T, nsub, u, float(tau), 10,
+                                            _NO_DIST, q, v)
         return q, v, int(fails)
 
     def simulate_many(self, thetas, x0s, exp: Experiment, nsub: int):
@@ -149,14 +149,3 @@ class Model:
         for i in range(m):
             Q[i], _, fails[i] = self.simulate(thetas[i], exp, x0s[i], nsub)
         return Q, fails
-
-
-def _python_open_loop(plant):
-    """The open-loop kernel run as Python, its plant dispatch knowing ``plant``."""
-    from ..pyloop import USER_PLANT, python_laws
-
-    ns = python_laws(plant)
-    ns.setdefault("math", math)
-    fn = py(OL.open_loop)
-    return types.FunctionType(fn.__code__, ns, "open_loop", fn.__defaults__,
-                              fn.__closure__), USER_PLANT
