@@ -113,20 +113,7 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
     FitResult
     """
     t_start = time.perf_counter()
-    fix = dict(fix or {})
-    free = _free_list(free)
-    start = dict(start or {})
-    _check_start_names(plant, start)
-    start_plant = build_plant(plant, preset, {**fix, **start})
-    model = Model(start_plant, free)
-    for name in fix:
-        if name in model.free:
-            raise IdentificationError(f"'{name}' is both fixed (--fix) and free (--free); "
-                                      f"give a free parameter's starting value with --start")
-    for name in start:
-        if name not in model.free:
-            raise IdentificationError(f"--start: '{name}' is not a free parameter; free: "
-                                      f"{', '.join(model.free)}")
+    model = _model(plant, preset, dict(fix or {}), _free_list(free), dict(start or {}))
     est = _records(data, q_column)
     val = _records(validate, q_column) if validate else []
     if not est:
@@ -146,6 +133,22 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
     z0 = _start(problem, theta_start, est, x0s)
     oe = fit_output_error(problem, z0, loss=loss, max_nfev=max_nfev)
     return _result(model, problem, oe, ee, est, val, time.perf_counter() - t_start, loss)
+
+
+def _model(plant, preset, fix, free, start) -> Model:
+    """The model: the plant at its fixed and starting values, the free parameters named
+    (each name checked against the option it came with)."""
+    _check_start_names(plant, start)
+    model = Model(build_plant(plant, preset, {**fix, **start}), free)
+    for name in fix:
+        if name in model.free:
+            raise IdentificationError(f"'{name}' is both fixed (--fix) and free (--free); "
+                                      f"give a free parameter's starting value with --start")
+    for name in start:
+        if name not in model.free:
+            raise IdentificationError(f"--start: '{name}' is not a free parameter; free: "
+                                      f"{', '.join(model.free)}")
+    return model
 
 
 def _check_start_names(plant, start):
