@@ -107,6 +107,43 @@ def test_equation_error_start_is_close_and_used():
     assert all(abs(ee[n] / getattr(TRUE, n) - 1) < 0.1 for n in NAMES), ee
 
 
+def _pma_restated(plant, q, v, u):
+    """q'' of the PMA (stable form of eq. 24) and its partial derivatives in NAMES, written
+    out: the law is affine in the eight coefficients given the mass."""
+    M, inf = plant.mass, v >= 0.0
+    B = np.where(inf, plant.B0i + plant.B1i * u, plant.B0d + plant.B1d * u)
+    a = (plant.F0 + plant.F1 * u - M * plant.g - B * v - (plant.K0 + plant.K1 * u) * q) / M
+    d = np.column_stack([-q, -u * q, np.ones_like(q), u, -v * inf, -u * v * inf, -v * ~inf,
+                         -u * v * ~inf]) / M
+    return a, d
+
+
+def test_equation_error_regressor_is_exact_for_the_affine_pma_law():
+    """The regressor, finite differences of the plant's own law, equals the partial
+    derivatives written out to rounding, and exact samples of the law give the eight
+    coefficients back to rounding (no smoothing involved)."""
+    from proxsmc.identification.equation_error import fit_samples, regressors
+
+    rng = np.random.default_rng(11)
+    n = 500
+    q, v, u = rng.uniform(0.0, 0.06, n), rng.uniform(-0.3, 0.3, n), rng.uniform(207, 621, n)
+    start = PMA.from_preset(mass=10.0)
+    a0, phi = regressors(Model(start), q, v, u)
+    a_want, phi_want = _pma_restated(start, q, v, u)
+    np.testing.assert_allclose(a0, a_want, rtol=1e-12, atol=1e-12 * np.abs(a_want).max())
+    col = np.abs(phi_want).max(axis=0)  # each column to rounding of its own size
+    np.testing.assert_allclose(phi / col, phi_want / col, rtol=1e-10, atol=1e-12)
+    a_true, _ = _pma_restated(TRUE, q, v, u)
+    ee = fit_samples(Model(start), {"q": q, "v": v, "u": u, "a": a_true})
+    assert ee.reason == "" and ee.theta is not None
+    np.testing.assert_allclose(ee.theta, [getattr(TRUE, k) for k in NAMES], rtol=1e-10)
+    # one mode never visited: its two columns are zero and stay at the start values
+    ee = fit_samples(Model(start), {"q": q, "v": np.abs(v), "u": u,
+                                    "a": _pma_restated(TRUE, q, np.abs(v), u)[0]})
+    np.testing.assert_allclose(ee.theta[:6], [getattr(TRUE, k) for k in NAMES[:6]], rtol=1e-10)
+    assert list(ee.theta[6:]) == [start.B0d, start.B1d]
+
+
 def test_equation_error_skipped_where_the_law_is_not_linear():
     """With the PMA's mass free, q'' is not affine in the parameters (1/M)."""
     res = identify(record(), "pma", start={"mass": 9.0}, free=["mass", "K0", "F0"],
@@ -152,6 +189,19 @@ def test_other_builtin_plant_msd():
     assert max(rel_err(res, plant).values()) < 1e-6
 
 
+def test_constant_input_not_refused_where_the_law_separates_the_parameters():
+    """A step from rest at one input level fixes the mass-spring-damper's m, c and k (the
+    static gain 1/k, the frequency and the damping): fitted exactly, with the warning."""
+    plant = MassSpringDamper(m=2.0, c=3.0, k=50.0)
+    t = np.arange(3001) * 1e-3
+    u = np.full(len(t), 20.0)
+    q, _ = simulate(plant, t, u, x0=(0.0, 0.0))
+    res = identify(experiment_from_arrays(t, q, u), MassSpringDamper(m=1.5, c=4.0, k=40.0))
+    assert res.converged and res.identifiable
+    assert max(rel_err(res, plant).values()) < 1e-6
+    assert any("one input level (u = 20)" in w for w in res.warnings)
+
+
 # -- diagnostics --------------------------------------------------------------------------
 def test_unidentifiable_when_the_muscle_never_deflates():
     """Rising pressure steps: the overdamped muscle only contracts, so the deflation
@@ -167,15 +217,44 @@ def test_unidentifiable_when_the_muscle_never_deflates():
     assert any("not identifiable" in w and "B0d" in w for w in res.warnings)
     assert any("one damping mode" in w for w in res.warnings)
     assert "not identifiable" in res.summary()
+    # the files say so too: a comment in identified.toml, false in fit.json
+    toml = res.to_toml()
+    assert any(line.startswith("# warning: not identifiable") and "B0d" in line
+               for line in toml.splitlines())
+    assert tomllib.loads(toml)["plant"]["B0d"] == res.plant.B0d
+    doc = json.loads(res.to_json())
+    assert doc["parameters"]["B0d"]["identifiable"] is False
+    assert doc["parameters"]["B0d"]["se"] is None and doc["parameters"]["K0"]["se"] > 0
 
 
-def test_one_pressure_level_warns_and_reports_the_lost_parameters():
+def _one_pressure_level():
     t = np.arange(2001) * 1e-3
     u = np.full(len(t), 400.0)
     q, _ = simulate(TRUE, t, u, x0=(0.030, 0.0))
-    res = identify(experiment_from_arrays(t, q, u), "pma", fix={"mass": 10.0}, max_nfev=10)
+    return experiment_from_arrays(t, q, u)
+
+
+def test_one_pressure_level_refused_where_the_pairs_cannot_be_told_apart():
+    """At one pressure K0 and K1 (and F0, F1; B0i, B1i...) act only as K0 + K1 u: refused,
+    naming the pairs, before any fit."""
+    e = _one_pressure_level()
+    with pytest.raises(IdentificationError, match=r"input is constant \(u = 400 in every "
+                       r"record\), so K0 and K1, F0 and F1, B0i and B1i.* cannot be told"):
+        identify(e, "pma", fix={"mass": 10.0})
+
+
+def test_one_pressure_level_fits_one_of_each_pair_and_warns():
+    """Fitting K0, F0, B0i with K1, F1, B1i held: the combinations K + K1 u are recovered
+    (noise-free data), the one-level warning stands."""
+    e = _one_pressure_level()
+    start = PMA.from_preset(mass=10.0)
+    res = identify(e, "pma", fix={"mass": 10.0}, free=["K0", "F0", "B0i"])
+    assert res.converged
     assert any("one pressure level" in w for w in res.warnings)
-    assert not res.identifiable
+    for name, slope in (("K0", "K1"), ("F0", "F1"), ("B0i", "B1i")):
+        got = getattr(res.plant, name) + 400.0 * getattr(start, slope)
+        want = getattr(TRUE, name) + 400.0 * getattr(TRUE, slope)
+        assert got == pytest.approx(want, rel=1e-6), name
 
 
 def test_valve_lag_mismatch_fails_whiteness_and_warns():
@@ -284,14 +363,23 @@ def test_cli_fit_writes_toml_json_png_usable_as_model(tmp_path, capsys):
     ([], "missing required parameter 'mass'"),
     (["--fix", "mass=10", "--bounds", "K0=1:"], "not a number"),
     (["--fix", "mass=10", "--bounds", "B0d=1:2"], "outside"),
+    (["--fix", "mass=10", "--start", "Kx=1"], "--start: 'Kx' is not a fittable parameter"),
+    (["--fix", "mass=10", "--out", "a.csv"], "exists and is not a folder"),
 ])
 def test_cli_user_errors_exit_2(tmp_path, capsys, argv, message):
     e = record()
     _write_csv(tmp_path / "a.csv", {"t": e.t, "q": e.q, "u": e.u})
-    rc = main(["identify", str(tmp_path / "a.csv"), *argv, "--out", str(tmp_path / "o")])
+    argv = [str(tmp_path / a) if a == "a.csv" else a for a in argv]
+    rc = main(["identify", str(tmp_path / "a.csv"), "--out", str(tmp_path / "o"), *argv])
     err = capsys.readouterr().err
     assert rc == 2 and message in err, err
     assert not (tmp_path / "o" / "fit.json").exists()
+
+
+def _one_level_csv(tmp_path):
+    e = _one_pressure_level()
+    _write_csv(tmp_path / "one_level.csv", {"t": e.t, "q": e.q, "u": e.u})
+    return str(tmp_path / "one_level.csv")
 
 
 def test_cli_bad_files_exit_2(tmp_path, capsys):
@@ -307,6 +395,10 @@ def test_cli_bad_files_exit_2(tmp_path, capsys):
                    str(tmp_path / "o")])
         err = capsys.readouterr().err
         assert rc == 2 and msg in err, (name, err)
+        assert "np." not in err and len(err.strip().splitlines()) == 1, err  # one plain line
+    rc = main(["identify", _one_level_csv(tmp_path), "--fix", "mass=10"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "input is constant" in err and len(err.strip().splitlines()) == 1, err
     (tmp_path / "nan.csv").write_text("t,q,u\n0,0.03,400\n0.001,nan,400\n")
     assert main(["identify", str(tmp_path / "nan.csv"), "--fix", "mass=10"]) == 2
     assert "not finite" in capsys.readouterr().err
@@ -409,6 +501,57 @@ def test_uncertainty_is_the_least_squares_covariance():
     assert np.isinf(ud.se[[0, 1, 3]]).all() and np.isfinite(ud.se[2])
 
 
+def test_jacobian_columns_against_a_five_point_stencil():
+    """The Jacobian the statistics use (central differences, scaled unknowns, the record's
+    initial state in its own columns) against a five-point stencil of the simulation in
+    the unknowns' own units, rescaled; the forward one used during the fit agrees to its
+    own O(h) accuracy."""
+    from proxsmc.identification.fit import _problem
+
+    plant = MassSpringDamper(m=2.0, c=3.0, k=50.0)
+    t = np.arange(1501) * 1e-3
+    u = np.where((t % 0.6) < 0.3, 20.0, -15.0)
+    e = experiment_from_arrays(t, simulate(plant, t, u, x0=(0.01, 0.0))[0], u)
+    model = Model(plant)
+    prob = _problem(model, [e], [True], model.theta0, {})
+    x = np.array([2.0, 3.0, 50.0, 0.01, 0.0])
+    z = x / prob.scale
+    Jc, Jf = prob.jacobian(z, central=True), prob.jacobian(z)
+
+    def q_at(xx):
+        return model.simulate(xx[:3], e, xx[3:], prob.nsub)[0]
+
+    for c in range(5):
+        h = 1e-3 * max(abs(x[c]), 0.01)
+        pts = [q_at(x + k * h * np.eye(5)[c]) for k in (-2, -1, 1, 2)]
+        d = (pts[0] - 8 * pts[1] + 8 * pts[2] - pts[3]) / (12 * h) * prob.scale[c]
+        norm = np.linalg.norm(d)
+        assert norm > 0
+        assert np.linalg.norm(Jc[:, c] - d) < 1e-8 * norm, c  # forward: up to 1.5e-7
+        assert np.linalg.norm(Jf[:, c] - d) < 1e-6 * norm, c
+
+
+def test_intervals_account_for_the_estimated_initial_state(monkeypatch):
+    """The parameters' standard errors are the marginal ones of the joint covariance with
+    the initial state (q0, v0): never below, and here above, those of the parameters'
+    block alone (what one would get by treating the estimated state as known)."""
+    import proxsmc.identification.fit as fit_mod
+    from proxsmc.identification.stats import uncertainty
+
+    seen = {}
+
+    def spy(J, r, scale):
+        seen.update(J=J, r=r, scale=scale)
+        return uncertainty(J, r, scale)
+
+    monkeypatch.setattr(fit_mod, "uncertainty", spy)
+    res = identify(record(noise=2e-6), "pma", fix={"mass": 10.0})
+    assert seen["J"].shape[1] == 10  # eight coefficients and (q0, v0)
+    block = uncertainty(seen["J"][:, :8], seen["r"], seen["scale"][:8]).se
+    assert np.all(res.se >= block * (1 - 1e-9))
+    assert np.max(res.se / block) > 1.01  # 1.8 % wider for F0 on this 4 s record
+
+
 def test_whiteness_statistic_against_a_direct_sum():
     rng = np.random.default_rng(8)
     e = rng.normal(size=777)
@@ -437,9 +580,10 @@ def test_cli_given_initial_state(tmp_path, capsys):
     q0 = float(TRUE.static_contraction(e.u[0]))
     rc = main(["identify", str(tmp_path / "a.csv"), "--fix", "mass=10", "--x0", f"{q0!r},0",
                "--json"])
-    out = capsys.readouterr().out
+    cap = capsys.readouterr()
     assert rc == 0
-    doc = json.loads(out[out.index("{"):])
+    doc = json.loads(cap.out)  # stdout is the JSON alone, the summary on stderr
+    assert "proxsmc identify: pma" in cap.err
     assert doc["unknowns"] == 8 and doc["estimation"][0]["q0"] == q0
     assert main(["identify", str(tmp_path / "a.csv"), "--fix", "mass=10", "--x0", "1,2",
                  "--x0", "estimate"]) == 2

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 from . import UserError
 
@@ -65,7 +66,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="most residual evaluations of the optimizer (default 60)")
     p.add_argument("--out", metavar="DIR", help="folder for the results (--design: the CSV)")
     p.add_argument("--no-plot", action="store_true", help="do not draw fit.png")
-    p.add_argument("--json", action="store_true", help="print fit.json on stdout")
+    p.add_argument("--json", action="store_true", help="print fit.json on stdout (alone: "
+                   "the summary goes to stderr)")
     g = p.add_argument_group("excitation design")
     g.add_argument("--design", metavar="TYPE", help="write an excitation for plant TYPE")
     g.add_argument("--duration", type=float, default=30.0, help="seconds (default 30)")
@@ -151,27 +153,28 @@ def run(args) -> int:
             raise UserError(f"--bounds: expected NAME=LO:HI, got '{k}={v}'")
         bounds[k] = (_float(lo, f"--bounds {k}"), _float(hi, f"--bounds {k}"))
     x0 = _initial_states(args.x0, len(args.data))
+    if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise UserError(f"--out: '{args.out}' exists and is not a folder")  # before the fit
     if args.max_evaluations < 1:
         raise UserError(f"--max-evaluations must be >= 1, got {args.max_evaluations}")
     res = identify(args.data, args.plant, preset=args.preset, fix=fix, free=args.free, start=start,
                    validate=args.validate, x0=x0, bounds=bounds, loss=args.loss,
                    max_nfev=args.max_evaluations, q_column=args.q_column)
-    print(res.summary())
+    # --json: stdout holds the JSON alone (as proxsmc simulate --json), the summary and
+    # the list of files go to stderr
+    talk = sys.stderr if args.json else sys.stdout
+    print(res.summary(), file=talk)
+    if args.json:
+        print(res.to_json())
     if not res.converged:
         print("proxsmc identify: error: the fit did not converge; nothing written (raise "
               "--max-evaluations, or check the data and the bounds)", file=sys.stderr)
         return 2
-    if args.json:
-        import json
-
-        from ..identification.result import _clean
-
-        print(json.dumps(_clean(res.to_dict()), indent=2, allow_nan=False))
     out = output_dir(args.out)
     if out is not None:
         try:
             written = res.write(out, figure=not args.no_plot)
         except OSError as exc:
             raise UserError(f"cannot write into '{out}': {exc.strerror or exc}") from None
-        print(f"wrote {', '.join(p.name for p in written)} in {out}")
+        print(f"wrote {', '.join(p.name for p in written)} in {out}", file=talk)
     return 0

@@ -12,9 +12,9 @@ from scipy.optimize import least_squares
 from ..params import ParameterError, suggest
 from ..plants import PLANTS, Plant, make_plant
 from .data import Experiment, IdentificationError, experiment_from_arrays, load_experiment
-from .diagnostics import warnings_of
+from .diagnostics import check_input_varies, warnings_of
 from .equation_error import derivatives, equation_error
-from .model import Model
+from .model import Model, fittable_names
 from .output_error import Problem, fit_output_error
 from .result import FitResult, RecordFit
 from .stats import fit_percent, uncertainty, whiteness
@@ -113,19 +113,7 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
     FitResult
     """
     t_start = time.perf_counter()
-    fix = dict(fix or {})
-    free = _free_list(free)
-    start = dict(start or {})
-    start_plant = build_plant(plant, preset, {**fix, **start})
-    model = Model(start_plant, free)
-    for name in fix:
-        if name in model.free:
-            raise IdentificationError(f"'{name}' is both fixed (--fix) and free (--free); "
-                                      f"give a free parameter's starting value with --start")
-    for name in start:
-        if name not in model.free:
-            raise IdentificationError(f"--start: '{name}' is not a free parameter; free: "
-                                      f"{', '.join(model.free)}")
+    model = _model(plant, preset, dict(fix or {}), _free_list(free), dict(start or {}))
     est = _records(data, q_column)
     val = _records(validate, q_column) if validate else []
     if not est:
@@ -136,6 +124,7 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
     if total < 10 * n_unknown:
         raise IdentificationError(f"too short: {total} samples for {n_unknown} unknowns "
                                   f"(at least 10 samples per unknown)")
+    check_input_varies(model, est)
     ee = equation_error(model, est) if equation_error_first else None
     theta_start = model.theta0.copy()
     if ee is not None and ee.theta is not None:
@@ -144,6 +133,36 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
     z0 = _start(problem, theta_start, est, x0s)
     oe = fit_output_error(problem, z0, loss=loss, max_nfev=max_nfev)
     return _result(model, problem, oe, ee, est, val, time.perf_counter() - t_start, loss)
+
+
+def _model(plant, preset, fix, free, start) -> Model:
+    """The model: the plant at its fixed and starting values, the free parameters named
+    (each name checked against the option it came with)."""
+    _check_start_names(plant, start)
+    model = Model(build_plant(plant, preset, {**fix, **start}), free)
+    for name in fix:
+        if name in model.free:
+            raise IdentificationError(f"'{name}' is both fixed (--fix) and free (--free); "
+                                      f"give a free parameter's starting value with --start")
+    for name in start:
+        if name not in model.free:
+            raise IdentificationError(f"--start: '{name}' is not a free parameter; free: "
+                                      f"{', '.join(model.free)}")
+    return model
+
+
+def _check_start_names(plant, start):
+    """``--start`` names must be fittable parameters of the plant type (said before the
+    plant is built, so the message names the option)."""
+    cls = plant if isinstance(plant, Plant) else PLANTS.get(plant)
+    if cls is None:
+        return  # an unknown type is refused by build_plant
+    names = fittable_names(cls)
+    for name in start:
+        if name not in names:
+            raise IdentificationError(f"--start: '{name}' is not a fittable parameter of "
+                                      f"'{cls.type_name}'" + suggest(name, names)
+                                      + f"; fittable: {', '.join(names)}")
 
 
 def _free_list(free):
