@@ -23,6 +23,7 @@ import os
 import platform
 import subprocess
 import sys
+import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -103,6 +104,7 @@ class _Plugin:
     def __init__(self, config):
         self.config = config
         self.outcomes: dict[str, str] = {}
+        self.start = time.monotonic()
 
     def pytest_runtest_logreport(self, report):
         if report.when == "call":
@@ -137,6 +139,7 @@ class _Plugin:
             "profile": PROFILE,
             "max_examples": PROFILES[PROFILE],
             "exitstatus": int(exitstatus),
+            "wall_s": round(time.monotonic() - self.start, 1),
             "proxsmc": proxsmc.__version__,
             "hypothesis": hypothesis.__version__,
             "python": sys.version.split()[0],

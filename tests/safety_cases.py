@@ -449,3 +449,46 @@ def record_and_assert(figures, name: str, counts: dict, what: str = "") -> None:
         figures.peak(name, max_coupling_over_bound=ratio)
     bad = {k: counts[k] for k in VIOLATIONS if counts.get(k)}
     assert not bad, f"{what}: {bad}"
+
+
+def check_run_fast(plant, ctrl, data: dict, metrics: dict) -> dict[str, float]:
+    """The guards of one run checked with numpy alone (no scalar replay): finite outputs
+    inside the input limits (actuator and plant side), the coupling bound at every sample
+    (EPSMC with a massless proxy also recomputed from p, p', q, q'), every invalid
+    measurement refused, the refused-sample counter.  For the many runs of the lockstep
+    batches; :func:`check_run` adds the replay through ``Controller.step``."""
+    ok = np.isfinite(data["t"])
+    n = int(ok.sum())
+    assert n >= 1 and np.all(ok[:n]), "simulated rows must be a prefix of the trajectory"
+    d = {k: v[:n] for k, v in data.items()}
+    u, up = d["u"], d["u_plant"]
+    with np.errstate(invalid="ignore"):
+        inside = lambda x: (x >= plant.u_min) & (x <= plant.u_max)  # noqa: E731
+        counts = {"nonfinite_outputs": int(np.sum(~np.isfinite(u)) + np.sum(~np.isfinite(up))),
+                  "out_of_range_outputs": int(np.sum(~inside(u)) + np.sum(~inside(up)))}
+    bound = coupling_bound(ctrl)
+    cpl = d["coupling"]
+    has = ~np.isnan(cpl)
+    viol = 0
+    if bound is not None:
+        viol = int(np.sum(~(np.abs(cpl[has]) <= bound)))
+        if isinstance(ctrl, EPSMC):
+            p, pd = d["p"][has], d["p_dot"][has]
+            q, v = d["q_meas"][has], d["qdot_meas"][has]
+            with np.errstate(all="ignore"):
+                real = ctrl.KP * (p - q) + ctrl.KD * (pd - v)
+                scale = ctrl.KP * (np.abs(p) + np.abs(q)) + ctrl.KD * (
+                    np.abs(pd) + np.abs(v) + 2 * np.abs(p) / ctrl.T) + ctrl.Gamma
+                viol += int(np.sum(np.abs(real - cpl[has]) > 1e-10 * scale))
+    bad = measurement_invalid(d, ctrl.model)
+    refused = d["invalid"] == 1.0
+    counts.update(
+        coupling_violations=viol, bound_checked=int(np.sum(has)) if bound is not None else 0,
+        unflagged_invalid=int(np.sum(bad & ~refused)),
+        metric_mismatches=int(metrics["invalid_samples"] != np.sum(refused)),
+        runs=1, samples=n, invalid_samples=int(np.sum(refused)),
+        refused_measurements=int(bad.sum()),
+        fault_samples=int(np.sum(d["faults"].astype(np.int64) != 0)),
+        diverged=int(metrics["diverged"] == 1.0),
+        integrator_failures=int(metrics["integrator_failures"]))
+    return counts

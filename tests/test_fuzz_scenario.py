@@ -475,6 +475,30 @@ def test_bad_api_argument_is_refused(case):
     assert words in str(info.value), str(info.value)
 
 
+# found by the thorough profile (issue 10): an infinite spectral radius (a plant mass of
+# 1e-300) reached int() in Plant.suggest_substeps: OverflowError traceback, exit status 1
+TINY_MASS = {"msd-tracking": ("plant", "m"), "pma-tracking": ("plant", "mass")}
+
+
+@pytest.mark.parametrize("example", list(TINY_MASS))
+def test_tiny_plant_mass_is_refused_with_exit_2(tmp_path, example):
+    """A plant mass of 1e-300 (kg): ``proxsmc simulate`` exits 2 with one line naming the
+    key, no traceback, no files (not an OverflowError from the substep choice)."""
+    table, key = TINY_MASS[example]
+    doc = tomllib.loads(example_path(example).read_text())
+    doc[table][key] = 1e-300
+    path = tmp_path / "tiny.toml"
+    path.write_text(toml_text(doc))
+    FIGURES.add("bad_scenarios", cases=1)
+    with _counting_escapes("bad_scenarios"):
+        rc, out, err = cli("simulate", path, "--out", tmp_path / "out")
+    assert "Traceback" not in err, err
+    assert rc == 2, (rc, err)
+    assert len(err.strip().splitlines()) == 1 and key in err, err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+    FIGURES.add("bad_scenarios", refused_api=1, cli_exit_2=1)
+
+
 def test_reference_outside_operating_range_warns_naming_it():
     """A reference that leaves the plant's operating range gets a RangeWarning naming the
     range (the PMA: its reachable band of static contractions); one inside does not."""

@@ -29,6 +29,7 @@ from safety_cases import (
     Case,
     cases,
     check_run,
+    check_run_fast,
     check_signals,
     controllers,
     data_of,
@@ -48,6 +49,7 @@ from proxsmc import (
     Sine,
     SMCBoundaryLayer,
 )
+from proxsmc.batch.kernel import simulate_runs
 from proxsmc.faults import Faults
 from proxsmc.laws import engine as E
 from proxsmc.simulate import execute, prepare, simulate
@@ -82,48 +84,61 @@ def test_random_closed_loops_keep_every_guard(case):
        N=st.integers(20, 200), velocity=st.sampled_from(("true", "difference")),
        B=st.integers(2, 4))
 def test_batch_runs_keep_every_guard(data, plant_kind, ctrl_kind, T, N, velocity, B):
-    """Several random runs (shared plant type, law, T, N) through ``run_batch``: the guards
-    hold in each, and each run equals its single-run simulation bit for bit."""
+    """Several random runs (shared plant type, law, T, N) through the batch engine
+    (``simulate_runs``: the lockstep kernel, runs grouped by their compiled kernel): the
+    guards hold in each, and each run equals its single-run simulation bit for bit."""
     batch = [data.draw(cases(plant_kind, ctrl_kind, T, N, velocity)) for _ in range(B)]
     try:
         runs = [prepare(c.plant, c.controller, c.reference, **c.options()) for c in batch]
-        arrays = [r.arrays() for r in runs]
-    except Exception:
-        FIGURES.add("batch", escaped_exceptions=1)
-        raise
-    for a in arrays:  # runs with and without sensor noise side by side
-        if a["noise"].shape[1] == 0:
-            a["noise"] = np.zeros((2, N + 1))
-
-    def stack(key):
-        return np.ascontiguousarray(np.stack([a[key] for a in arrays]))
-
-    traj = np.empty((B, N + 1, E.N_COL))
-    met = np.empty((B, E.N_MET))
-    x0 = np.array([[r.q0, r.qdot0] for r in runs])
-    nsub = np.array([r.substeps for r in runs], dtype=np.int64)
-    ulim = np.array([[r.plant.u_min, r.plant.u_max] for r in runs])
-    vel = E.VEL_DIFF if velocity == "difference" else E.VEL_TRUE
-    r0 = runs[0]
-    try:
-        E.run_batch(r0.plant.ptype, stack("pp"), r0.model.ptype, stack("mp"),
-                    r0.controller.ctype, stack("cp"), stack("dp"), stack("ref"), x0, T, N, nsub,
-                    vel, stack("noise"), ulim, stack("met_par"), stack("fp"), stack("pp_load"),
-                    traj, met)
+        met, trajs = simulate_runs(runs, record=True)
     except Exception:
         FIGURES.add("batch", escaped_exceptions=1)
         raise
     for i, (case, run) in enumerate(zip(batch, runs, strict=True)):
         metrics = dict(zip(E.METRICS, met[i], strict=True))
-        counts = check_run(case.plant, case.controller, data_of(traj[i]), metrics,
+        counts = check_run(case.plant, case.controller, data_of(trajs[i]), metrics,
                            case.fault_table)
         single, single_met = execute(run)
         counts["batch_vs_single_mismatches"] = int(
-            not np.array_equal(single, traj[i], equal_nan=True)
+            not np.array_equal(single, trajs[i], equal_nan=True)
             or not np.array_equal(single_met, met[i], equal_nan=True))
         counts["batches"] = int(i == 0)
         record_and_assert(FIGURES, "batch", counts, repr(case))
         assert counts["batch_vs_single_mismatches"] == 0
+
+
+LOCKSTEP_RUNS = (16, 48)  # runs per batch of the lockstep property
+
+
+@examples(0.35)
+@given(data=st.data(), plant_kind=st.sampled_from(PLANT_KINDS),
+       ctrl_kind=st.sampled_from(CONTROLLER_KINDS), T=st.sampled_from(PERIODS),
+       N=st.integers(20, 200), velocity=st.sampled_from(("true", "difference")),
+       B=st.integers(*LOCKSTEP_RUNS))
+def test_lockstep_batches_keep_the_guards(data, plant_kind, ctrl_kind, T, N, velocity, B):
+    """Many random runs a batch (random plants of one type, gains, limits, policies, model
+    errors, references, initial states, sensors, with and without faults) through the
+    lockstep kernel: at every sample of every run the output is finite and inside the
+    limits, the coupling bound holds, every invalid measurement is refused, no exception
+    escapes; the first run also equals its own ``simulate`` bit for bit."""
+    batch = [data.draw(cases(plant_kind, ctrl_kind, T, N, velocity)) for _ in range(B)]
+    try:
+        runs = [prepare(c.plant, c.controller, c.reference, **c.options()) for c in batch]
+        met, trajs = simulate_runs(runs, record=True)
+    except Exception:
+        FIGURES.add("lockstep", escaped_exceptions=1)
+        raise
+    for i, case in enumerate(batch):
+        metrics = dict(zip(E.METRICS, met[i], strict=True))
+        counts = check_run_fast(case.plant, case.controller, data_of(trajs[i]), metrics)
+        counts["batches"] = int(i == 0)
+        counts["with_faults"] = int(bool(case.fault_table))
+        if i == 0:
+            single, single_met = execute(runs[0])
+            counts["batch_vs_single_mismatches"] = int(
+                not np.array_equal(single, trajs[0], equal_nan=True)
+                or not np.array_equal(single_met, met[0], equal_nan=True))
+        record_and_assert(FIGURES, "lockstep", counts, repr(case))
 
 
 # -- the scalar path ----------------------------------------------------------------------

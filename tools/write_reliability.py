@@ -24,7 +24,12 @@ RENDER_COMMAND = "python tools/write_reliability.py"
 # the paths through which the controllers were exercised: column header, description
 PATHS = {
     "simulate": ("simulate", "random closed loops through `proxsmc.simulate` (compiled loop)"),
-    "batch": ("run_batch", "random batches of runs through `laws.engine.run_batch`"),
+    "batch": ("batch", "random batches of runs through the batch engine "
+              "(`batch.kernel.simulate_runs`), each replayed through `Controller.step` and "
+              "compared bit for bit with its single run"),
+    "lockstep": ("lockstep batches", "random batches of 16-48 runs through the lockstep "
+                 "kernel (`batch.kernel.simulate_runs`), with and without faults, every "
+                 "sample checked with numpy (no scalar replay)"),
     "scalar": ("Controller.step", "random measurement sequences through `Controller.step` "
                "from Python (scalar path)"),
     "python_path": ("pure Python", "user-defined plants and models (pure-Python loop), the "
@@ -56,6 +61,7 @@ LABELS = {
     "integrator_failures": "sample intervals where the integrator did not converge",
     "excluded_known_bug": "examples skipped: known bug (xfail test)",
     "saturated": "saturated samples",
+    "with_faults": "runs with a fault schedule", "batches": "batches",
 }
 VIOLATIONS = ("nonfinite_outputs", "out_of_range_outputs", "unflagged_invalid",
               "policy_violations", "state_corruptions", "metric_mismatches",
@@ -171,7 +177,9 @@ def render(doc: dict) -> str:
          "(`PROXSMC_HYPOTHESIS_PROFILE=thorough` runs "
          "the same properties with many more random examples.)", "",
          "## This run", "",
-         f"- command: `{doc['command']}`",
+         f"- command: `PROXSMC_HYPOTHESIS_PROFILE={doc['profile']} {doc['command']}`",
+         f"- wall time: {doc['wall_s'] / 60:.1f} min" if "wall_s" in doc else
+         "- wall time: not recorded",
          f"- date: {doc['created']}; commit {doc['commit'] or 'unknown'}",
          f"- hypothesis profile `{doc['profile']}` (base max_examples {doc['max_examples']} "
          f"per property, scaled per test), hypothesis {doc['hypothesis']}, "
@@ -204,6 +212,15 @@ def render(doc: dict) -> str:
           f"law (EPSMC, PSMC, SMC, SMC-BL, PID), random gains, limits, policies, model "
           f"errors, references, initial states, sensors and fault schedules. Fault cases: "
           f"{fm.get('cases', 0):,} in the fault matrix.", ""]
+    lock = f.get("lockstep", {}).get("counts", {})
+    if lock:
+        total = sim.get("runs", 0) + f.get("batch", {}).get("counts", {}).get("runs", 0) \
+            + lock.get("runs", 0)
+        L += [f"Lockstep batches: {lock.get('runs', 0):,} runs in {lock.get('batches', 0):,} "
+              f"batches ({lock.get('with_faults', 0):,} of them with a fault schedule), "
+              f"{lock.get('samples', 0):,} samples. Random closed loops through the "
+              f"compiled engine (`simulate`, the batch engine and the lockstep batches) in "
+              f"all: **{total:,}**.", ""]
     L += ["Columns of the tables below:", ""]
     L += [f"- **{head}**: {text}" for name, (head, text) in PATHS.items() if name in f]
     L.append("")
