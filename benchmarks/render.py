@@ -258,3 +258,69 @@ def write_markdown(path: Path, block: str) -> None:
     else:
         text = text.rstrip("\n") + "\n\n" + block
     path.write_text(text)
+
+
+# -- README.md: the speed table and the first-start sentence, from the same result ------------
+README_PARTS = ("batch", "simulate", "stiff", "scaling", "first_start")
+
+
+def _marks(name: str) -> tuple[str, str]:
+    return (f"<!-- BEGIN {name} (benchmarks/run.py) -->", f"<!-- END {name} -->")
+
+
+def readme_blocks(res: dict) -> dict[str, str]:
+    """The README's generated blocks (empty when a part they need did not run)."""
+    if not all(p in res for p in README_PARTS):
+        return {}
+    b, s, st, sc, fs = (res[p] for p in README_PARTS)
+    m = res["machine"]
+    big = sc["by_runs"][-1]
+    grow = max(big["rss1_kb"] - big["rss0_kb"], 0) / 1024
+    first = ("The first start compiles the numba kernels and caches them on disk "
+             "(`~/.cache/proxsmc/`, or `$PROXSMC_CACHE_DIR`): measured in `BENCHMARKS.md` "
+             f"(\"First start\", {m['date'][:10]}), `proxsmc simulate pma-tracking` takes "
+             f"{fs['first']['simulate']:.1f} s on an empty cache and "
+             f"{fs['cached']['simulate']:.1f} s after, a 100-run `proxsmc sweep` "
+             f"{fs['first']['sweep']:.1f} s and {fs['cached']['sweep']:.1f} s, on a shared "
+             "2-core machine.")
+    pc = (f"{s['t_sim'] * 1e3:.1f} ms vs {s['t_pc']:.2f} s: **{s['pc_ratio']:.0f}x** "
+          f"faster ({_verdict(s['pc_ratio'], PC_TARGET, '{:.0f}x')})" if "t_pc" in s
+          else "python-control not installed")
+    rows = [
+        "| what | measured | target |", "|---|---|---|",
+        f"| one `simulate` run against python-control {s.get('pc_version', '')} (same loop, "
+        f"pure-Python RK4 plant) | {pc} | >= {PC_TARGET:.0f}x |",
+        f"| `proxsmc.sweep`, {b['runs']:,} runs (mass 8-12 kg, sine disturbance 0-2 m/s^2), "
+        f"against a hand-written RK4 numba kernel of the same loop at the same accuracy | "
+        f"{b['runs'] / b['t']['sweep']:.0f} vs {b['runs'] / b['t']['yard']:.0f} runs/s: "
+        f"**{b['ratio']:.2f}** ({_verdict(b['ratio'], BATCH_TARGET)}; the kernel alone "
+        f"{b['kernel_ratio']:.2f}) | >= {BATCH_TARGET} (aim {BATCH_AIM}) |",
+        f"| stiff 0.2 kg PMA sweep ({st['new_choice'][0]}), against the old engine | "
+        f"{st['speedup']:.2f}x its throughput | no regression |",
+        f"| {big['runs']:,} runs of {big['duration']:g} s, metrics only | "
+        f"{big['seconds']:.1f} s, {grow:.0f} MiB peak growth | linear |",
+    ]
+    if "step" in res:
+        rows.append(f"| `Controller.step` from Python, median | {res['step']['median_us']:.2f} us"
+                    " | < 3 us |")
+    table = [f"Measured by one run of `python benchmarks/run.py` ({m['date']}, commit "
+             f"{m['commit']}, 2-core Xeon shared with other work: load "
+             f"{_load(res['load_start_end'])}, CPU steal {_pct(res.get('steal'))}; full "
+             "tables, accuracy and conditions in `BENCHMARKS.md`), on the PMA under EPSMC, "
+             "10 s at T = 1 ms:", ""] + rows
+    return {"proxsmc first start": first, "proxsmc speed": "\n".join(table)}
+
+
+def write_blocks(path: Path, blocks: dict[str, str]) -> list[str]:
+    """Replace each named block between its markers in ``path``; returns the names done."""
+    text = path.read_text()
+    done = []
+    for name, body in blocks.items():
+        begin, end = _marks(name)
+        if begin in text and end in text:
+            head, rest = text.split(begin, 1)
+            _, tail = rest.split(end, 1)
+            text = f"{head}{begin}\n{body}\n{end}{tail}"
+            done.append(name)
+    path.write_text(text)
+    return done

@@ -54,7 +54,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from render import render, write_markdown  # noqa: E402
+from render import readme_blocks, render, write_blocks, write_markdown  # noqa: E402
 
 PROFILES = {
     "full": dict(acc_duration=2.0, acc_ns=[4, 5, 6, 8, 9, 10, 12, 16], batch_runs=20000,
@@ -604,6 +604,9 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="*", choices=PARTS, help="run only these parts")
     ap.add_argument("--markdown", default=str(ROOT / "BENCHMARKS.md"),
                     help="file to write the tables into (default BENCHMARKS.md)")
+    ap.add_argument("--readme", default=str(ROOT / "README.md"),
+                    help="file whose generated speed blocks are rewritten (default "
+                    "README.md; only when every part they need ran)")
     ap.add_argument("--json", help="also write the raw results here")
     ap.add_argument("--render", metavar="JSON",
                     help="measure nothing: write the tables of a saved --json file")
@@ -616,6 +619,7 @@ def main(argv=None) -> int:
     if args.render:
         res = json.loads(Path(args.render).read_text())
         write_markdown(Path(args.markdown), render(res))
+        write_blocks(Path(args.readme), readme_blocks(res))
         return 0
     import warnings
 
@@ -630,6 +634,9 @@ def main(argv=None) -> int:
     res = measure(parts, p, args)
     block = render(res)
     write_markdown(Path(args.markdown), block)
+    done = write_blocks(Path(args.readme), readme_blocks(res))
+    if done:
+        log(f"rewrote {', '.join(done)} in {args.readme}")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1, default=str))
     print(block)
