@@ -130,6 +130,17 @@ def _batch(b, res) -> list[str]:
     return L
 
 
+def _profile(pr) -> list[str]:
+    L = ["#### Profile of one sweep", "",
+         f"cProfile of `proxsmc.sweep` of {pr['runs']} of those runs ({pr['wall']:.2f} s "
+         "wall with the profiler on), the entries with the most own time:", "",
+         "| function | calls | own time | with callees |", "| --- | --- | --- | --- |"]
+    for r in pr["top"]:
+        L.append(f"| `{r['where']}` | {r['calls']} | {r['tottime']:.3f} s | "
+                 f"{r['cumtime']:.3f} s |")
+    return L + ["", f"Load {_load(pr['loads'])}; CPU steal {_pct(pr.get('steal'))}.", ""]
+
+
 def _simulate(s) -> list[str]:
     L = ["### 3. One simulation", "",
          f"`pma-tracking` as shipped (10 s, {s['N']} steps); proxsmc's engine chose "
@@ -239,7 +250,8 @@ def _first(fs) -> list[str]:
 def render(res: dict) -> str:
     L = _header(res)
     for part, fn in (("accuracy", _accuracy), ("batch", lambda b: _batch(b, res)),
-                     ("simulate", _simulate), ("stiff", _stiff), ("step", _step),
+                     ("profile", _profile), ("simulate", _simulate), ("stiff", _stiff),
+                     ("step", _step),
                      ("scaling", _scaling), ("first_start", _first)):
         if part in res:
             L += fn(res[part])

@@ -17,6 +17,7 @@ T = 1 ms) and written into ``BENCHMARKS.md`` between its markers (other sections
 ``batch``     ``proxsmc.sweep`` of 20 000 runs (mass 8-12 kg, sine disturbance amplitude
               0-2 m/s^2) against the yardstick on the same runs, in interleaved rounds, and
               the kernel alone against the yardstick on a quarter of them;
+``profile``   cProfile of one sweep of a tenth of those runs (where the wall time goes);
 ``simulate``  one ``proxsmc.simulate`` against python-control 0.10 and a plain Python loop,
               both with a pure-Python RK4 plant (``benchmarks/python_loops.py``);
 ``stiff``     a sweep of the stiff 0.2 kg PMA with the engine of this tree against the old
@@ -68,7 +69,7 @@ PROFILES = {
                   runs_duration=0.1, dur_grid=[0.5, 1.0, 2.0], dur_runs=128,
                   first_start=False),
 }
-PARTS = ("accuracy", "batch", "simulate", "stiff", "step", "scaling", "first_start")
+PARTS = ("accuracy", "batch", "profile", "simulate", "stiff", "step", "scaling", "first_start")
 DIST_FREQUENCY = 2.0  # Hz, the sine disturbance of the batch sweep
 BATCH_VARY = {"plant.mass": ("uniform", 8.0, 12.0),
               "disturbance.amplitude": ("uniform", 0.0, 2.0)}
@@ -276,6 +277,33 @@ def bench_batch(p, acc) -> dict:
                 ratio_pos=t["yard_pos"] / t["sweep"], gaps=gaps, out_of_range=out_of_range,
                 loads=loads, engine_choice=choice, column_path=plan.fast,
                 path_reason=plan.reason)
+
+
+def bench_profile(p) -> dict:
+    """cProfile of one sweep of a tenth of the batch runs: where its wall time goes (the
+    compiled kernel is one entry, the Python around it the rest)."""
+    import cProfile
+    import pstats
+
+    import proxsmc
+
+    sc = batch_scenario()
+    proxsmc.sweep(batch_scenario(0.05), BATCH_VARY, samples=4, seed=99)
+    runs = max(p["batch_runs"] // 10, 10)
+    prof = cProfile.Profile()
+    t = time.perf_counter()
+    prof.enable()
+    proxsmc.sweep(sc, BATCH_VARY, samples=runs, seed=5)
+    prof.disable()
+    wall = time.perf_counter() - t
+    st = pstats.Stats(prof)
+    rows = []
+    for (file, line, name), (_, calls, tt, ct, _) in st.stats.items():
+        where = file.split("/proxsmc/")[-1] if "/proxsmc/" in file else Path(file).name
+        rows.append(dict(where=f"{where}:{line} {name}", calls=calls, tottime=tt,
+                         cumtime=ct))
+    rows.sort(key=lambda r: -r["tottime"])
+    return dict(runs=runs, wall=wall, top=rows[:12], loads=[load()])
 
 
 # -- one simulation -------------------------------------------------------------------------
@@ -556,6 +584,8 @@ def _part(part, p, args, acc):
         return lambda: bench_accuracy(p)
     if part == "batch":
         return lambda: bench_batch(p, acc)
+    if part == "profile":
+        return lambda: bench_profile(p)
     if part == "simulate":
         return lambda: bench_simulate(p, acc)
     if part == "stiff":

@@ -174,7 +174,7 @@ def _chunk(lo, hi, mass, amp, dsin, ns, q0, v0, qd, qd_d, qd_dd, T, N, coef, ctr
             s0 = dsin[k, 2 * s]
             s1 = dsin[k, 2 * s + 1]
             s2 = dsin[k, 2 * s + 2]
-            crossed = 0.0
+            crossed = 0
             for j in range(n):
                 uj = u[j]
                 mj = im[j]
@@ -187,8 +187,8 @@ def _chunk(lo, hi, mass, amp, dsin, ns, q0, v0, qd, qd_d, qd_dd, T, N, coef, ctr
                 x1, y1 = _rk4(q[j], y, h, a0, kq, bd, db, aj * s0, aj * s1, aj * s2)
                 qn[j] = x1
                 vn[j] = y1
-                crossed += abs((1.0 if y >= 0.0 else 0.0) - (1.0 if y1 >= 0.0 else 0.0))
-            if crossed > 0.0:
+                crossed += 1 if (y >= 0.0) != (y1 >= 0.0) else 0  # an integer sum vectorizes
+            if crossed > 0:
                 # the damping switched inside this substep (rare): redo those runs in
                 # FINE steps, so that RK4's error at the kink stays far below 1e-8
                 t0 = k * T + s * h
