@@ -62,6 +62,8 @@ def test_simulate_writes_trajectory_metrics_scenario_plot(short, tmp_path, capsy
     assert np.array_equal(arr, np.column_stack([ref[c] for c in proxsmc.COLUMNS]),
                           equal_nan=True)
     metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics.pop("integrator") == {"method": ref.scenario["simulation"]["integrator"],
+                                         "substeps": ref.scenario["simulation"]["substeps"]}
     assert list(metrics) == list(proxsmc.METRICS)
     assert _metrics_equal(metrics, ref.metrics)
     assert None in metrics.values()  # overshoot of a sine reference: NaN written as null
@@ -84,7 +86,9 @@ def test_written_scenario_round_trips(short, tmp_path, capsys):
 def test_simulate_json_and_table(short, capsys):
     ref = proxsmc.simulate(proxsmc.load_scenario(short)).metrics
     rc, out, _ = _run(capsys, "simulate", short, "--json")
-    assert rc == 0 and _metrics_equal(json.loads(out), ref)
+    doc = json.loads(out)
+    assert doc.pop("integrator")["method"] in ("rk4", "radau")
+    assert rc == 0 and _metrics_equal(doc, ref)
     rc, out, _ = _run(capsys, "simulate", short)
     assert rc == 0
     names = [line.split()[0] for line in out.strip().splitlines()]
@@ -139,6 +143,24 @@ def test_bad_scenario_exits_2(short, tmp_path, capsys, case):
     assert message in err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert out == ""
+
+
+@pytest.mark.parametrize("mass", ["1e-300", "5e-324"])
+def test_plant_too_fast_to_integrate_exits_2(tmp_path, capsys, mass):
+    """Escape found by the property suite: a mass of 1e-300 made the spectral radius
+    infinite and Plant.suggest_substeps raised OverflowError (a traceback, exit 1)."""
+    from importlib import resources
+
+    text = (resources.files("proxsmc") / "examples" / "msd-tracking.toml").read_text()
+    lines = text.splitlines()
+    at = next(i for i, line in enumerate(lines) if line.replace(" ", "").startswith("m="))
+    lines[at] = f"m = {mass}"
+    bad = tmp_path / "tiny.toml"
+    bad.write_text("\n".join(lines) + "\n")
+    rc, out, err = _run(capsys, "simulate", bad)
+    assert rc == 2 and out == ""
+    assert "too fast to integrate" in err and f"m={float(mass)!r}" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
 def test_missing_table_is_named(short, tmp_path, capsys):
@@ -198,7 +220,9 @@ def test_installed_entry_point(short, tmp_path):
                         text=True, timeout=120)
     assert ok.returncode == 0, ok.stderr
     ref = proxsmc.simulate(proxsmc.load_scenario(short)).metrics
-    assert _metrics_equal(json.loads(ok.stdout), ref)
+    doc = json.loads(ok.stdout)
+    doc.pop("integrator")
+    assert _metrics_equal(doc, ref)
     bad = tmp_path / "bad.toml"
     bad.write_text(short.read_text().replace("[controller]\n", "[controller]\nKPP = 1.0\n"))
     err = subprocess.run([exe, "simulate", str(bad)], capture_output=True, text=True,
@@ -240,7 +264,8 @@ def test_compare_json(short, capsys):
     rc, out, _ = _run(capsys, "compare", short, "--controllers", "smc-bl,psmc", "--json")
     assert rc == 0
     doc = json.loads(out)
-    assert list(doc) == ["smc-bl", "psmc"] and list(doc["psmc"]) == list(proxsmc.METRICS)
+    assert list(doc) == ["smc-bl", "psmc"] and doc["psmc"].pop("integrator")["substeps"] >= 1
+    assert list(doc["psmc"]) == list(proxsmc.METRICS)
 
 
 def test_epsmc_beats_smc_on_pma_tracking(capsys):

@@ -15,6 +15,7 @@ from oracle import affine_coefficients, piecewise_affine_exact, radau_intervals,
 from proxsmc import EPSMC, PMA, MassSpringDamper, Multisine, Sine, SineDisturbance, simulate
 from proxsmc.disturbances import NoDisturbance
 from proxsmc.laws import integrate
+from proxsmc.params import ParameterError
 
 T = 1e-3
 AGREE = 1e-8  # fraction of each signal's range
@@ -156,12 +157,13 @@ def test_many_velocity_zero_crossings_agree_with_radau():
 
 
 def test_error_shrinks_at_high_order_with_substeps():
-    """Local error against Radau with 1, 2, 4 substeps: each doubling divides it by > 16."""
+    """Radau's local error against scipy with 1, 2, 4 substeps: each doubling divides it by
+    > 16."""
     loop = make_loop("pma")
     errs = []
     for nsub in (1, 2, 4):
         r = simulate(loop.plant, EPSMC(T=T, **loop.epsmc), loop.refs["sine"], duration=0.15,
-                     substeps=nsub)
+                     substeps=nsub, integrator="radau")
         errs.append(_agreement(r, radau_intervals(loop.plant, r))[1])
     assert errs[0] > 10 * AGREE  # visible at one substep
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
@@ -229,3 +231,94 @@ def test_light_pma_agrees_with_radau_interval_by_interval():
     rows = np.array(ks) + 1
     err = _agreement(r, rep, rows)
     assert max(err) <= AGREE, err
+
+
+# ---------------------------------------------------------------------------------------
+# the explicit method: choice by stiffness, order, the kink, a broken weight
+
+def test_auto_chooses_rk4_where_not_stiff_and_radau_where_stiff():
+    heavy = PMA.from_preset("reynolds2003", mass=10.0)
+    light = PMA.from_preset("reynolds2003", mass=0.2)
+    method, n = heavy.choose_integrator(T, 0.034)
+    rho = heavy.spectral_radius(0.034, 0.0)
+    assert method == "rk4" and T * rho / n <= 0.04 < T * rho / (n - 1)
+    assert light.choose_integrator(T, 0.040) == ("radau", light.suggest_substeps(T, 0.040))
+    # given substeps: RK4 only where h * rho stays small, else the L-stable method
+    assert heavy.choose_integrator(T, 0.034, substeps=1)[0] == "radau"
+    assert heavy.choose_integrator(T, 0.034, substeps=64) == ("rk4", 64)
+    assert heavy.choose_integrator(T, 0.034, integrator="radau") == (
+        "radau", heavy.suggest_substeps(T, 0.034))
+    with pytest.raises(ParameterError, match="unstable"):
+        light.choose_integrator(T, 0.040, integrator="rk4", substeps=2)
+    with pytest.raises(ParameterError, match="integrator must be one of"):
+        heavy.choose_integrator(T, 0.034, integrator="euler")
+
+
+@pytest.mark.parametrize("name", ["pma-10kg", "pendulum", "msd", "maglev"])
+def test_the_run_records_the_integrator_it_ran(name):
+    plant, ctrl, ref, dist = _case(name)
+    r = simulate(plant, ctrl, ref, duration=0.05, disturbance=dist)
+    method, n = plant.choose_integrator(T, r["q"][0])
+    assert r.integrator == {"method": method, "substeps": n}
+    assert r.scenario["simulation"]["integrator"] == method
+    _, light = _light_pma_run(duration=0.01)
+    assert light.integrator["method"] == "radau"
+
+
+@pytest.mark.parametrize("q0,v0,u", SWITCH_CASES)
+def test_rk4_interval_matches_exact_flow_across_the_damping_switch(q0, v0, u):
+    """The switch located inside an RK4 substep: 1e-8 and fourth order across the kink."""
+    plant = PMA.from_preset("reynolds2003", mass=10.0)
+    pp, dp = plant.to_array(), NoDisturbance().to_array()
+    Ti = 0.01 if abs(v0) > 0.01 else T
+    q_ex, v_ex = piecewise_affine_exact(plant, q0, v0, u, Ti)
+    errs = []
+    for nsub in (8, 16, 32):
+        q, v, ok = integrate.hold(integrate.RK4, plant.ptype, -2, pp, q0, v0, 0.0, Ti,
+                                  nsub * int(Ti / T), u, u, 0.0, dp)
+        errs.append(abs(v - v_ex))
+    scale_v = max(abs(v0), abs(v_ex))
+    assert errs[-1] <= 1e-8 * scale_v
+    assert errs[-1] * 10 < errs[-2] or errs[-1] <= 1e-13, errs
+
+
+def test_rk4_is_fourth_order_on_a_linear_plant():
+    plant = MassSpringDamper(m=1.0, c=2.0, k=2e4, u_min=-1e4, u_max=1e4)
+    pp, dp = plant.to_array(), NoDisturbance().to_array()
+    q_ex, v_ex = piecewise_affine_exact(plant, 0.01, 0.5, 30.0, 0.01)
+    errs = []
+    for nsub in (20, 40, 80):
+        q, v, _ = integrate.hold(integrate.RK4, plant.ptype, -2, pp, 0.01, 0.5, 0.0, 0.01, nsub,
+                                 30.0, 30.0, 0.0, dp)
+        errs.append(max(abs(q - q_ex) * 141.0, abs(v - v_ex)))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all((orders > 3.7) & (orders < 4.4)), orders
+
+
+def test_rk4_run_converges_at_fourth_order_with_substeps():
+    loop = make_loop("pma")
+    errs = []
+    for nsub in (2, 4, 8):
+        r = simulate(loop.plant, EPSMC(T=T, **loop.epsmc), loop.refs["sine"], duration=0.15,
+                     substeps=nsub, integrator="rk4")
+        assert r.integrator == {"method": "rk4", "substeps": nsub}
+        errs.append(_agreement(r, radau_intervals(loop.plant, r))[1])
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 3.5), (errs, orders)
+
+
+def test_a_broken_rk4_weight_fails_the_accuracy_check():
+    """The exact-flow check above can fail: the same step with one weight off by 1e-4
+    (pure-Python clone of the laws) misses the exact flow by far more than 1e-8."""
+    from proxsmc.pyloop import python_laws
+
+    plant = PMA.from_preset("reynolds2003", mass=10.0)
+    pp, dp = plant.to_array(), NoDisturbance().to_array()
+    q0, v0, u = SWITCH_CASES[0]
+    q_ex, v_ex = piecewise_affine_exact(plant, q0, v0, u, T)
+    for w1, ok in ((1.0 / 6.0, True), (1.0 / 6.0 + 1e-4, False)):
+        ns = python_laws()
+        ns["RK_W1"] = w1
+        q, v, _ = ns["hold"](integrate.RK4, plant.ptype, -2, pp, q0, v0, 0.0, T, 16, u, u, 0.0,
+                             dp)
+        assert bool(abs(v - v_ex) <= 1e-8 * max(abs(v0), abs(v_ex))) is ok

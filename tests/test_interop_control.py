@@ -25,7 +25,8 @@ def closed_loop(run, controller=None):
     """The exported controller and the sampled plant, interconnected in python-control."""
     ctrl = to_nlsys(controller or run.controller, name="ctrl")
     plant = plant_to_nlsys(run.plant, run.T, substeps=run.substeps,
-                           disturbance=run.disturbance, name="plant")
+                           disturbance=run.disturbance, name="plant",
+                           integrator=run.integrator)
     return ct.interconnect(
         [ctrl, plant], inplist=["ctrl.qd", "ctrl.qd_dot", "ctrl.qd_ddot"],
         inputs=["qd", "qd_dot", "qd_ddot"], outlist=["plant.q", "plant.qdot", "ctrl.u"],

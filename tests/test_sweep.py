@@ -182,8 +182,11 @@ def test_substeps_follow_the_plant_per_run():
     nsub = [scenario_with(sc, {"plant.mass": m}).run().substeps for m in (3.0, 8.0, 12.0)]
     assert len(set(nsub)) == 3
     for p in (plan, dataclasses.replace(plan, columns=None)):
-        (g,) = p.groups(spec.values(0, 3), 3)
-        assert g.vectors["nsub"][:, 0].tolist() == nsub
+        groups = p.groups(spec.values(0, 3), 3)  # one lockstep group per substep count
+        got = {int(i): g.shape[3] for g in groups for i in g.index}
+        assert [got[i] for i in range(3)] == nsub
+        for g in groups:
+            assert g.vectors["nsub"][:, 0].tolist() == [g.shape[3]] * g.size
     df = run_chunk(spec, 0, 3)
     _check_rows_against_scalar(sc, df, ["plant.mass"])
     spec.plan = dataclasses.replace(plan, substep_keys=())
@@ -210,7 +213,7 @@ def test_metrics_only_memory_is_per_run_small():
     spec = make_spec(sc, vary, samples=512, seed=0)
     (g,) = spec.get_plan().groups(spec.values(0, 512), 512)
     assert g.ref.shape[0] == 1 and g.noise.shape[0] == 1
-    run_chunk(spec, 0, 8)  # warm up
+    run_chunk(spec, 0, 512)  # warm up (compiles the parallel kernel)
     tracemalloc.start()
     run_chunk(spec, 0, 512)
     _, peak = tracemalloc.get_traced_memory()
@@ -485,7 +488,7 @@ def test_batch_kernel_is_cached_on_disk():
     if _jit.DISABLED:
         pytest.skip("JIT disabled")
     sweep(_short("pma-tracking", 0.05), {"controller.KP": ("grid", [2e4, 3e4])})
-    assert any(Path(_jit.CACHE_DIR).rglob("engine._run_batch-*.nbi"))
+    assert any(Path(_jit.CACHE_DIR).rglob("lockstep_*.nbi"))
 
 
 def test_warnings_of_many_runs_are_counted_once():

@@ -95,8 +95,10 @@ class Plant(metaclass=Checked):
         return f + b * u
 
     def spectral_radius(self, q: float, v: float) -> float:
-        """Largest |eigenvalue| of the state Jacobian over the input range and modes [1/s]."""
+        """Largest |eigenvalue| of the state Jacobian over the input range and modes [1/s];
+        inf when no input gives a finite Jacobian (no integrator can follow the plant)."""
         rho = 0.0
+        finite = False
         p = self.to_array()
         for u in (self.u_min, self.u_max, 0.5 * (self.u_min + self.u_max)):
             for mode in (0, 1):
@@ -106,9 +108,10 @@ class Plant(metaclass=Checked):
                 jq = (self._accel_mode(p, q + dq, v, u, mode) - a0) / dq
                 jv = (self._accel_mode(p, q, v + dv, u, mode) - a0) / dv
                 if not (math.isfinite(jq) and math.isfinite(jv)):
-                    continue  # singular state (maglev at q = 0): no finite Jacobian
+                    continue  # singular at this input (the maglev's b u / q^2 at u = 0)
+                finite = True
                 rho = max(rho, _radius_2x2(jq, jv))
-        return rho
+        return rho if finite else math.inf
 
     def _accel_mode(self, p, q, v, u, mode):
         return _accel(self.ptype, p, q, v, 0.0, mode, u, _NO_DIST)
@@ -117,8 +120,52 @@ class Plant(metaclass=Checked):
         """Substeps per sample period for the Radau integrator: h * rho <= 0.15, 1..2000
         (rho: spectral radius of the state Jacobian over the input range and modes). The
         error falls as h^5; 0.15 keeps the PMA 5x inside 1e-8 of the signal ranges."""
+        return _substeps(T, self._finite_radius(T, q, v), RADAU_HRHO)
+
+    def choose_integrator(self, T: float, q: float, v: float = 0.0, integrator: str = "auto",
+                          substeps: int | None = None) -> tuple[str, int]:
+        """The integrator and substeps of a run of sample period T [s] from (q [q-unit],
+        v [q-unit/s]): ``(method, substeps)``, method ``"rk4"`` or ``"radau"``.
+
+        ``"auto"`` takes explicit RK4 where the plant is not stiff: at its default substeps
+        (h * rho <= RK4_HRHO, at most RK4_MAX_SUBSTEPS) or at the given ones (h * rho <=
+        RK4_HRHO); else the L-stable Radau IIA (default substeps :meth:`suggest_substeps`).
+        ``"rk4"`` / ``"radau"`` force a method; RK4 is refused beyond its stability limit."""
+        if integrator not in INTEGRATORS:
+            from .params import suggest
+
+            raise ParameterError(f"simulation.integrator must be one of "
+                                 f"{', '.join(INTEGRATORS)}, got {integrator!r}"
+                                 + suggest(str(integrator), INTEGRATORS))
+        rho = self._finite_radius(T, q, v)
+        if integrator == "auto":
+            if substeps is None:
+                n = _substeps(T, rho, RK4_HRHO)
+                if n <= RK4_MAX_SUBSTEPS:
+                    return "rk4", n
+                return "radau", _substeps(T, rho, RADAU_HRHO)
+            return ("rk4" if T * rho / substeps <= RK4_HRHO else "radau"), substeps
+        if integrator == "radau":
+            return "radau", substeps if substeps is not None else _substeps(T, rho, RADAU_HRHO)
+        n = substeps if substeps is not None else _substeps(T, rho, RK4_HRHO)
+        if T * rho / n > RK4_STABLE_HRHO:
+            raise ParameterError(f"simulation.integrator = 'rk4' is unstable for this plant at "
+                                 f"{n} substeps (h * spectral radius = {T * rho / n:.3g} > "
+                                 f"{RK4_STABLE_HRHO}); use 'radau' (stiff plant) or more "
+                                 f"substeps")
+        return "rk4", n
+
+    def _finite_radius(self, T: float, q: float, v: float) -> float:
+        """The spectral radius, refused (ParameterError naming the plant's parameters) when
+        it or T * rho is not finite: no integrator step can follow such a plant."""
         rho = self.spectral_radius(q, v)
-        return int(min(max(math.ceil(T * rho / 0.15), 1), 2000))
+        if not (math.isfinite(rho) and math.isfinite(T * rho)):
+            values = ", ".join(f"{k}={getattr(self, k)!r}" for k in self.layout)
+            raise ParameterError(f"plant ({self.type_name}): its dynamics are too fast to "
+                                 f"integrate at q={q!r}, qdot={v!r} (spectral radius of the "
+                                 f"state Jacobian {rho!r} 1/s); check the plant parameters "
+                                 f"({values})")
+        return rho
 
     def operating_range(self) -> tuple[float, float]:
         """Positions the plant can hold (default: the declared measurement range q_range)."""
@@ -131,6 +178,18 @@ class Plant(metaclass=Checked):
         if np.any(q < lo) or np.any(q > hi):
             return lo, hi
         return None
+
+
+INTEGRATORS = ("auto", "rk4", "radau")
+RADAU_HRHO = 0.15  # Radau IIA substep: h * rho
+RK4_HRHO = 0.04  # RK4 substep: h * rho (1e-8 of the PMA velocity range needs < 0.05)
+RK4_MAX_SUBSTEPS = 50  # beyond, the plant counts as stiff: Radau
+RK4_STABLE_HRHO = 2.5  # RK4's real stability limit is 2.785
+
+
+def _substeps(T: float, rho: float, hrho: float) -> int:
+    """ceil(T rho / hrho) in 1..2000 (T rho finite: see Plant._finite_radius)."""
+    return int(min(max(math.ceil(T * rho / hrho), 1), 2000))
 
 
 def _radius_2x2(jq: float, jv: float) -> float:

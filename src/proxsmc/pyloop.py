@@ -9,11 +9,12 @@ written twice: the clones run the original code objects.
 
 from __future__ import annotations
 
+import builtins
 import types
 
-from .laws import controllers, disturbance, engine, integrate, plants
+from .laws import controllers, disturbance, engine, integrate, lockstep, plants, sensing
 
-_MODULES = (plants, disturbance, integrate, controllers, engine)
+_MODULES = (plants, disturbance, sensing, integrate, controllers, engine, lockstep)
 USER_PLANT = plants.USER
 USER_MODEL = plants.USER - 1
 
@@ -22,7 +23,7 @@ def python_laws(plant=None, model=None, dist=None) -> dict:
     """A namespace of pure-Python law functions in which ``USER_PLANT`` / ``USER_MODEL``
     dispatch to ``plant`` / ``model`` (objects with ``fb(q, v, t)``) and a disturbance
     vector of type -1 to the callable ``dist(t)``."""
-    ns: dict = {}
+    ns: dict = {"__builtins__": builtins}
     for mod in _MODULES:
         ns.update({k: v for k, v in vars(mod).items() if not k.startswith("__")})
     for name, obj in list(ns.items()):
@@ -43,15 +44,28 @@ def python_laws(plant=None, model=None, dist=None) -> dict:
             return users[ptype].switch(q, v)
         return builtin_switch(ptype, q, v, p)
 
-    builtin_dist = ns["disturbance"]
+    builtin_dist = ns["disturbance_kind"]
 
-    def disturbance(t, dp):
-        if dp[0] < 0:
+    def disturbance_kind(kind, t, dp):
+        if kind < 0:
             return dist(t)
-        return builtin_dist(t, dp)
+        return builtin_dist(kind, t, dp)
 
-    ns["disturbance"] = disturbance
+    ns["disturbance_kind"] = disturbance_kind
     ns["plant_fb"] = plant_fb
     ns["plant_switch"] = plant_switch
     ns["run_batch"] = ns["_run_batch"]
     return ns
+
+
+def python_kernel(run, key):
+    """The lockstep loop of :mod:`proxsmc.laws.lockstep` as pure Python for a run with
+    user-defined parts (same arguments as the compiled kernel), specialized on ``key``
+    except for the plant, model and disturbance, which dispatch to the user's objects."""
+    ns = python_laws(run.plant, run.model, run.disturbance)
+    consts = key.constants()
+    consts["PTYPE"] = run.plant.ptype if run.plant.compiled else USER_PLANT
+    consts["MTYPE"] = run.model.ptype if run.model.compiled else USER_MODEL
+    consts["DTYPE"] = disturbance.DYNAMIC
+    ns.update(consts)
+    return ns["run_lanes"]

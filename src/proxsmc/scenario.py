@@ -22,7 +22,7 @@ from .controllers import CONTROLLERS
 from .disturbances import DISTURBANCES, Sensor
 from .faults import Faults
 from .params import ParameterError, ScenarioError, build, finite_number, suggest
-from .plants import PLANTS, PMA, PMA_PRESETS
+from .plants import INTEGRATORS, PLANTS, PMA, PMA_PRESETS
 from .references import REFERENCES
 
 __all__ = ["Scenario", "load_scenario", "scenario_from_dict", "example_names", "example_path",
@@ -37,6 +37,7 @@ SIMULATION_KEYS = {
     "q0": ("initial position [q-unit] (default: the reference at t = 0)", False),
     "qdot0": ("initial velocity [q-unit/s] (default 0)", False),
     "substeps": ("integrator substeps per sample period (default: chosen from the plant)", False),
+    "integrator": ("plant integrator: auto (by stiffness), rk4 or radau (default auto)", False),
     "settle_band": ("settling band, fraction of the step size (default 0.02)", False),
 }
 
@@ -156,6 +157,12 @@ class Scenario:
                 if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                     raise ScenarioError(f"[simulation] substeps must be a positive integer, "
                                         f"got {value!r}")
+            elif key == "integrator":
+                if value not in INTEGRATORS:
+                    raise ScenarioError(f"[simulation] integrator must be one of "
+                                        f"{', '.join(INTEGRATORS)}, got {value!r}"
+                                        + (suggest(value, INTEGRATORS)
+                                           if isinstance(value, str) else ""))
             elif not finite_number(value):
                 raise ScenarioError(f"[simulation] {key} must be a finite number, got {value!r}")
         self.simulation = sim
@@ -177,6 +184,7 @@ class Scenario:
                        q0=sim.get("q0"), qdot0=sim.get("qdot0", 0.0),
                        disturbance=self.disturbance, sensor=self.sensor,
                        substeps=sim.get("substeps"), settle_band=sim.get("settle_band", 0.02),
+                       integrator=sim.get("integrator", "auto"),
                        faults=self.faults)
 
     def run(self):

@@ -56,13 +56,20 @@ class SimulationResult:
 
     ``result["q"]`` (or ``result.data["q"]``) is a signal; ``result.time`` the
     sample times; ``result.metrics`` the metrics of :data:`proxsmc.METRICS`;
-    ``result.scenario`` the full resolved scenario (a dict, TOML-ready).
+    ``result.scenario`` the full resolved scenario (a dict, TOML-ready);
+    ``result.integrator`` the plant integrator that ran (``{"method": "rk4" or "radau",
+    "substeps": n}``, also in ``scenario["simulation"]`` and in ``metrics.json``).
     """
 
     data: dict[str, np.ndarray]
     metrics: dict[str, float]
     scenario: dict[str, Any] = field(default_factory=dict)
     units: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def integrator(self) -> dict[str, Any]:
+        sim = self.scenario.get("simulation", {})
+        return {"method": sim.get("integrator"), "substeps": sim.get("substeps")}
 
     @property
     def time(self) -> np.ndarray:
@@ -92,7 +99,9 @@ class SimulationResult:
         atomic_write(path, write)
 
     def metrics_json(self) -> str:
-        return json.dumps(_jsonable(self.metrics), indent=2, allow_nan=False)
+        """The metrics and the integrator that ran, as JSON (NaN as null)."""
+        doc = {**self.metrics, "integrator": self.integrator}
+        return json.dumps(_jsonable(doc), indent=2, allow_nan=False)
 
     def to_json(self, path) -> None:
         """The whole result (signals, metrics, scenario) as JSON (atomic write)."""
@@ -136,6 +145,7 @@ class Run:
     settle_band: float
     N: int
     faults: Faults = field(default_factory=Faults)
+    integrator: str = "radau"  # the resolved method: "rk4" or "radau"
 
     @property
     def T(self) -> float:
@@ -180,7 +190,8 @@ class Run:
         out["controller"] = self.controller.to_dict()
         out["reference"] = self.reference.to_dict()
         out["simulation"] = {"duration": self.duration, "q0": self.q0, "qdot0": self.qdot0,
-                             "substeps": self.substeps, "settle_band": self.settle_band}
+                             "substeps": self.substeps, "integrator": self.integrator,
+                             "settle_band": self.settle_band}
         if not isinstance(self.disturbance, NoDisturbance):
             out["disturbance"] = self.disturbance.to_dict()
         out["sensor"] = self.sensor.to_dict()
@@ -195,8 +206,11 @@ MAX_SAMPLES = 10**8  # samples per run: beyond, the arrays of one run do not fit
 def prepare(plant: Plant, controller: Controller, reference: Reference, *, duration: float,
             q0: float | None = None, qdot0: float = 0.0, disturbance: Disturbance | None = None,
             sensor: Sensor | None = None, substeps: int | None = None,
-            settle_band: float = 0.02, faults: Faults | None = None) -> Run:
-    """Validate a run's pieces and resolve defaults (exact model, q0 on the reference...)."""
+            settle_band: float = 0.02, faults: Faults | None = None,
+            integrator: str = "auto") -> Run:
+    """Validate a run's pieces and resolve defaults (exact model, q0 on the reference, the
+    integrator and its substeps from the plant's stiffness: see
+    :meth:`proxsmc.plants.Plant.choose_integrator`)."""
     if not isinstance(plant, Plant):
         raise ParameterError(f"plant must be a Plant, got {type(plant).__name__}")
     if not isinstance(controller, Controller):
@@ -232,10 +246,10 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
         q0 = float(reference.evaluate(np.array([0.0]))[0][0])
     if not finite_number(q0):
         raise ParameterError(f"simulation.q0 must be a finite number, got {q0!r}")
-    if substeps is None:
-        substeps = plant.suggest_substeps(T, float(q0), float(qdot0))
-    elif isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+    if substeps is not None and (isinstance(substeps, bool) or not isinstance(substeps, int)
+                                 or substeps < 1):
         raise ParameterError(f"simulation.substeps must be a positive integer, got {substeps!r}")
+    method, substeps = plant.choose_integrator(T, float(q0), float(qdot0), integrator, substeps)
     qd = reference.evaluate(np.arange(N + 1) * T)[0]
     bad = plant.check_range(qd)
     if bad is not None:
@@ -252,29 +266,42 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
     return Run(plant=plant, model=controller.model, controller=controller, reference=reference,
                disturbance=disturbance, sensor=sensor, duration=float(duration), q0=float(q0),
                qdot0=float(qdot0), substeps=int(substeps), settle_band=float(settle_band), N=N,
-               faults=faults if faults is not None else Faults())
+               faults=faults if faults is not None else Faults(), integrator=method)
+
+
+def kernel_key(run: Run, noise: np.ndarray):
+    """The compile-time choices of ``run``'s kernel (see :mod:`proxsmc.laws.specialize`)."""
+    from .laws.integrate import METHODS
+    from .laws.sensing import VELOCITY_MODES
+    from .laws.specialize import KernelKey
+
+    fp = run.faults.vector()
+    return KernelKey(ptype=run.plant.ptype, mtype=run.model.ptype, ctype=run.controller.ctype,
+                     dtype=int(run.disturbance.to_array()[0]), method=METHODS[run.integrator],
+                     vel=VELOCITY_MODES[run.sensor.velocity], noise=bool(noise.shape[1]),
+                     faults=bool(np.isfinite(fp[0:2 * E.N_FKIND:2]).any()))
 
 
 def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Run the kernel of one prepared run; returns (trajectory (N+1, n_col), metrics)."""
     a = run.arrays()
-    traj = np.empty((run.N + 1 if record else 0, E.N_COL))
-    met = np.empty(E.N_MET)
-    vel = E.VEL_DIFF if run.sensor.velocity == "difference" else E.VEL_TRUE
+    traj = np.empty((1 if record else 0, run.N + 1, E.N_COL))
+    met = np.empty((1, E.N_MET))
+    key = kernel_key(run, a["noise"])
     if run.compiled:
-        fn = E.run_one
-        ptype, mtype = run.plant.ptype, run.model.ptype
-    else:
-        from .pyloop import USER_MODEL, USER_PLANT, python_laws
+        from .laws.specialize import kernel
 
-        ns = python_laws(run.plant, run.model, run.disturbance)
-        fn = ns["run_one"]
-        ptype = run.plant.ptype if run.plant.compiled else USER_PLANT
-        mtype = run.model.ptype if run.model.compiled else USER_MODEL
-    fn(ptype, a["pp"], mtype, a["mp"], run.controller.ctype, a["cp"], a["dp"], a["ref"],
-       run.q0, run.qdot0, run.T, run.N, run.substeps, vel, a["noise"], run.plant.u_min,
-       run.plant.u_max, a["met_par"], a["fp"], a["pp_load"], traj, met)
-    return traj, met
+        fn = kernel(key)
+    else:
+        from .pyloop import python_kernel
+
+        fn = python_kernel(run, key)
+    x0 = np.array([[run.q0, run.qdot0]])
+    ulim = np.array([[run.plant.u_min, run.plant.u_max]])
+    fn(a["pp"][None], a["mp"][None], a["cp"][None], a["dp"][None], a["ref"][None], x0, run.T,
+       run.N, run.substeps, a["noise"][None], ulim, a["met_par"][None], a["fp"][None],
+       a["pp_load"][None], traj, met)
+    return (traj[0] if record else traj.reshape(0, E.N_COL)), met[0]
 
 
 def metrics_of(run: Run, data: dict[str, np.ndarray]) -> dict[str, float]:

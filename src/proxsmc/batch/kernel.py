@@ -1,11 +1,12 @@
 """Many prepared runs through the compiled kernel at once.
 
-A :class:`proxsmc.simulate.Run` is turned into the rows the batch kernel
-:func:`proxsmc.laws.engine.run_batch` reads (the same vectors ``Run.arrays()``
-gives the scalar path); runs that share the kernel's compile-time choices (plant,
-model and controller types, T, N, velocity measurement) are stacked and run side by
-side on all cores.  Every run is exactly the scalar ``run_one``: batch and scalar
-results are the same code.
+A :class:`proxsmc.simulate.Run` is turned into the rows the lockstep kernel
+(:mod:`proxsmc.laws.lockstep`, specialized by :mod:`proxsmc.laws.specialize`) reads, the
+same vectors ``Run.arrays()`` gives the scalar path; runs that share the kernel's
+compile-time choices (plant, model, law and disturbance types, integrator, velocity
+measurement, noise, faults) and its loop bounds (T, N, substeps) are stacked and run in
+lockstep, blocks of lanes over the cores.  One run alone is the same kernel with one
+lane: batch and scalar results are the same code, bit for bit.
 
 Large per-run arrays (the reference and the noise, ``(N+1)`` samples each) are shared
 between the runs of a call when they are equal, so a sweep that does not vary the
@@ -20,8 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..laws import engine as E
+from ..laws.specialize import kernel
 from ..params import ParameterError
-from ..simulate import Run
+from ..simulate import Run, kernel_key
 
 __all__ = ["VECTORS", "RunRow", "row_of", "Group", "group_rows", "run_group", "simulate_runs"]
 
@@ -33,17 +35,13 @@ VECTORS = ("pp", "mp", "cp", "dp", "x0", "nsub", "ulim", "met_par", "fp", "pp_lo
 class RunRow:
     """One run as the kernel sees it: the shape key, its vectors, its reference and noise."""
 
-    shape: tuple  # (ptype, mtype, ctype, T, N, vel_mode): must be equal within a call
+    shape: tuple  # (KernelKey, T, N, substeps): must be equal within a call
     vectors: dict[str, np.ndarray]
     ref: np.ndarray  # (3, N+1)
     noise: np.ndarray  # (2, N+1) or (2, 0)
 
     def flat(self) -> np.ndarray:
         return np.concatenate([self.vectors[k] for k in VECTORS])
-
-
-def _vel_mode(run: Run) -> int:
-    return E.VEL_DIFF if run.sensor.velocity == "difference" else E.VEL_TRUE
 
 
 class ArrayCache:
@@ -84,9 +82,9 @@ def row_of(run: Run, cache: ArrayCache | None = None) -> RunRow:
         nsub=np.array([float(run.substeps)]),
         ulim=np.array([run.plant.u_min, run.plant.u_max]), met_par=run.metric_params(),
         fp=run.faults.vector(), pp_load=run.faults.load_plant(run.plant).to_array())
-    shape = (run.plant.ptype, run.model.ptype, run.controller.ctype, run.T, run.N,
-             _vel_mode(run))
-    return RunRow(shape=shape, vectors=vectors, ref=cache.ref(run), noise=cache.noise(run))
+    noise = cache.noise(run)
+    shape = (kernel_key(run, noise), run.T, run.N, run.substeps)
+    return RunRow(shape=shape, vectors=vectors, ref=cache.ref(run), noise=noise)
 
 
 @dataclass
@@ -154,17 +152,20 @@ def group_rows(rows: list[RunRow]) -> list[Group]:
 
 
 def run_group(g: Group, record: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
-    """Run one group through ``run_batch``: metrics (B, N_MET) and, if ``record``, the
-    trajectories (B, N+1, N_COL)."""
-    ptype, mtype, ctype, T, N, vel = g.shape
+    """Run one group through its specialized lockstep kernel: metrics (B, N_MET) and, if
+    ``record``, the trajectories (B, N+1, N_COL)."""
+    key, T, N, nsub = g.shape
     v = g.vectors
     B = g.size
     traj = np.empty((B, N + 1, E.N_COL)) if record else np.empty((0, N + 1, E.N_COL))
     met = np.empty((B, E.N_MET))
-    nsub = np.ascontiguousarray(v["nsub"][:, 0].astype(np.int64))
-    E.run_batch(ptype, v["pp"], mtype, v["mp"], ctype, v["cp"], v["dp"], g.ref, v["x0"], T, N,
-                nsub, vel, g.noise, v["ulim"], v["met_par"], g.fp, g.pp_load, traj, met)
+    fn = kernel(key, parallel=B > LANES_SERIAL)
+    fn(v["pp"], v["mp"], v["cp"], v["dp"], g.ref, v["x0"], T, N, int(nsub), g.noise, v["ulim"],
+       v["met_par"], g.fp, g.pp_load, traj, met)
     return met, (traj if record else None)
+
+
+LANES_SERIAL = 64  # groups up to this many runs run on one thread (no parallel compile)
 
 
 def simulate_runs(runs: list[Run], record: bool = False):

@@ -19,12 +19,14 @@ and ``simulation.qdot0`` then take the scenario path.  The tests hold both paths
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..laws.integrate import METHODS
 from ..params import ScenarioError, suggest
 from ..scenario import TABLES, Scenario
 from .kernel import VECTORS, ArrayCache, Group, group_rows, row_of
@@ -45,10 +47,20 @@ def _offset(row, name: str) -> int:
     raise KeyError(name)
 
 
-def _default_substeps(run, plant_values: dict) -> int:
-    """The substeps ``prepare`` gives a run whose plant differs by ``plant_values``: those of
-    the plant itself (checked against the scenario at the probe values, see _probe)."""
-    return run.plant.replace(**plant_values).suggest_substeps(run.T, run.q0, run.qdot0)
+def _default_substeps(run, plant_values: dict, integrator: str = "auto",
+                      substeps: int | None = None) -> tuple[int, int]:
+    """The (integrator code, substeps) ``prepare`` gives a run whose plant differs by
+    ``plant_values``: those the plant itself chooses (checked against the scenario at the
+    probe values, see _probe)."""
+    method, n = run.plant.replace(**plant_values).choose_integrator(run.T, run.q0, run.qdot0,
+                                                                    integrator, substeps)
+    return METHODS[method], n
+
+
+def _core(shape) -> tuple:
+    """A group's shape without its integrator and substeps (computed per run)."""
+    key, T, N, _ = shape
+    return dataclasses.replace(key, method=-1), T, N
 
 
 def _plain(v):
@@ -136,7 +148,7 @@ class Plan:
         """Kernel groups for ``n`` runs with ``values[key][i]`` for run ``i``; warnings of
         the scenario path go to ``tally`` (run numbers counted from ``first``)."""
         if self.fast:
-            return [self._column_group(values, n)]
+            return self._column_groups(values, n)
         cache = cache or ArrayCache()
         rows = []
         for i in range(n):
@@ -150,30 +162,43 @@ class Plan:
             rows.append(row_of(sc.run(), cache))
         return group_rows(rows)
 
-    def _column_group(self, values, n) -> Group:
+    def _column_groups(self, values, n) -> list[Group]:
         flat = np.repeat(self.base_flat[None, :], n, axis=0)
         for key, cols in self.columns.items():
             col = np.asarray(values[key], dtype=np.float64)
             flat[:, cols] = col[:, None]
         base = self.base_group_row
+        bkey, T, N, bsub = base.shape
+        integ = [(bkey.method, bsub)] * n
         if self.substep_keys:
             at = _offset(base, "nsub")
-            seen: dict[tuple, int] = {}
+            seen: dict[tuple, tuple[int, int]] = {}
+            integrator = self.scenario.simulation.get("integrator", "auto")
+            given = self.scenario.simulation.get("substeps")
             for i in range(n):
                 pv = tuple(_plain(values[k][i]) for k in self.substep_keys)
                 if pv not in seen:
                     fields = {k.split(".", 1)[1]: v for k, v in
                               zip(self.substep_keys, pv, strict=True)}
-                    seen[pv] = _default_substeps(self.base_run, fields)
-                flat[i, at] = seen[pv]
-        vectors = {}
-        start = 0
-        for k in VECTORS:
-            w = len(base.vectors[k])
-            vectors[k] = np.ascontiguousarray(flat[:, start:start + w])
-            start += w
-        return Group(shape=base.shape, index=np.arange(n), vectors=vectors, ref=base.ref[None],
-                     noise=base.noise[None])
+                    seen[pv] = _default_substeps(self.base_run, fields, integrator, given)
+                integ[i] = seen[pv]
+                flat[i, at] = integ[i][1]
+        by: dict[tuple[int, int], list[int]] = {}
+        for i, mn in enumerate(integ):
+            by.setdefault(mn, []).append(i)
+        groups = []
+        for (method, nsub), idx in by.items():
+            rows = flat[np.array(idx)]
+            vectors = {}
+            start = 0
+            for k in VECTORS:
+                w = len(base.vectors[k])
+                vectors[k] = np.ascontiguousarray(rows[:, start:start + w])
+                start += w
+            shape = (dataclasses.replace(bkey, method=method), T, N, nsub)
+            groups.append(Group(shape=shape, index=np.array(idx), vectors=vectors,
+                                ref=base.ref[None], noise=base.noise[None]))
+        return groups
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -185,10 +210,11 @@ def _probe(scenario, key, values, base, cache) -> tuple[np.ndarray | None, str, 
     the large arrays it changes; whether its runs take the plant's default substeps)."""
     why = ""
     own_substeps = False
-    if "substeps" not in scenario.simulation and key.startswith(_SUBSTEP_KEYS):
+    given = scenario.simulation.get("substeps")
+    if key.startswith(_SUBSTEP_KEYS):
         if key.startswith("plant.") and key.count(".") == 1:
-            own_substeps = True  # checked at every probe below
-        else:
+            own_substeps = True  # integrator and substeps per run, checked at every probe
+        elif given is None:
             why = f"{key} changes the default substeps"
     nsub_at = _offset(base, "nsub")
     nbytes = 0
@@ -197,7 +223,7 @@ def _probe(scenario, key, values, base, cache) -> tuple[np.ndarray | None, str, 
     flats = []
     for v in values:
         row = row_of(scenario_with(scenario, {key: v}).run(), cache)
-        if row.shape != base.shape:
+        if (_core(row.shape) != _core(base.shape)) if own_substeps else row.shape != base.shape:
             return None, f"{key} changes the kernel's shape (types, T, N or velocity)", 0, False
         if not _same(row.ref, base.ref):
             nbytes = max(nbytes, row.ref.nbytes)
@@ -211,7 +237,10 @@ def _probe(scenario, key, values, base, cache) -> tuple[np.ndarray | None, str, 
         flat = row.flat()
         if own_substeps and not why:
             base_run = scenario.run()
-            if flat[nsub_at] != _default_substeps(base_run, {key.split(".", 1)[1]: val}):
+            integrator = scenario.simulation.get("integrator", "auto")
+            got = (row.shape[0].method, int(flat[nsub_at]))
+            if got != _default_substeps(base_run, {key.split(".", 1)[1]: val}, integrator,
+                                        given):
                 why = f"{key}: the run's substeps are not the plant's own default"
             flat = flat.copy()
             flat[nsub_at] = base_flat[nsub_at]  # computed per run, not copied

@@ -42,6 +42,7 @@ from ..controllers import Controller
 from ..disturbances import Disturbance, NoDisturbance
 from ..laws import controllers as L
 from ..laws import integrate as I
+from ..laws.disturbance import DYNAMIC
 from ..params import ParameterError
 from ..plants import CallablePlant, Plant
 
@@ -128,7 +129,8 @@ def to_nlsys(controller: Controller, *, name: str | None = None) -> control.Nonl
 
 def plant_to_nlsys(plant: Plant, T: float, *, substeps: int,
                    disturbance: Disturbance | None = None,
-                   name: str | None = None) -> control.NonlinearIOSystem:
+                   name: str | None = None,
+                   integrator: str = "radau") -> control.NonlinearIOSystem:
     """The plant sampled with a zero-order hold on its input: a discrete system, ``dt = T``.
 
     Parameters
@@ -138,19 +140,21 @@ def plant_to_nlsys(plant: Plant, T: float, *, substeps: int,
     T : float
         Sample period [s].
     substeps : int
-        Radau IIA substeps per period (what ``simulate`` uses: ``Run.substeps``, or
-        ``plant.suggest_substeps(T, q)``).
+        Integrator substeps per period (what ``simulate`` uses: ``Run.substeps``, or
+        ``plant.choose_integrator(T, q)``).
     disturbance : proxsmc disturbance, optional
         Additive acceleration ``d(t)`` [q-unit/s^2] (default none).
     name : str, optional
         System name.
+    integrator : str
+        ``"radau"`` (default) or ``"rk4"`` (what ``simulate`` ran: ``Run.integrator``).
 
     Returns
     -------
     control.NonlinearIOSystem
         Input ``u`` (saturated to the plant's ``[u_min, u_max]`` like the simulator's
         actuator, then held over the period), states and outputs ``q, qdot``.  The update is
-        :func:`proxsmc.laws.integrate.hold_interval` over one period.
+        :func:`proxsmc.laws.integrate.hold` over one period.
     """
     if not isinstance(plant, Plant):
         raise ParameterError(f"plant must be a proxsmc Plant, got {type(plant).__name__}")
@@ -159,6 +163,10 @@ def plant_to_nlsys(plant: Plant, T: float, *, substeps: int,
         raise ParameterError(f"T must be a positive sample period in s, got {T!r}")
     if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
         raise ParameterError(f"substeps must be a positive integer, got {substeps!r}")
+    if integrator not in I.METHODS:
+        raise ParameterError(f"integrator must be one of {', '.join(I.METHODS)}, "
+                             f"got {integrator!r}")
+    method = I.METHODS[integrator]
     dist = disturbance if disturbance is not None else NoDisturbance()
     if not isinstance(dist, Disturbance):
         raise ParameterError(f"disturbance must be a proxsmc Disturbance, got "
@@ -166,18 +174,19 @@ def plant_to_nlsys(plant: Plant, T: float, *, substeps: int,
     pp = plant.to_array()
     dp = dist.to_array()
     if plant.compiled and dist.compiled:
-        hold, ptype = I.hold_interval, plant.ptype
+        hold, ptype = I.hold, plant.ptype
     else:
         from ..pyloop import USER_PLANT, python_laws
 
-        hold = python_laws(plant, None, dist)["hold_interval"]
+        hold = python_laws(plant, None, dist)["hold"]
         ptype = plant.ptype if plant.compiled else USER_PLANT
     u_min, u_max = plant.u_min, plant.u_max
     T = float(T)
 
     def update(t, x, u, params):
         uk = min(max(float(u[0]), u_min), u_max)  # the simulator's actuator saturation
-        q, v, _ = hold(ptype, pp, float(x[0]), float(x[1]), float(t), T, substeps, uk, dp)
+        q, v, _ = hold(method, ptype, DYNAMIC, pp, float(x[0]), float(x[1]), float(t), T,
+                       substeps, uk, uk, 0.0, dp)
         return np.array([q, v])
 
     def output(t, x, u, params):

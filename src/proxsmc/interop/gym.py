@@ -14,7 +14,7 @@ scenario becomes an environment with ``TrackingEnv(scenario, error_scale=...)``.
 One step is one sample period ``T`` of the scenario: the action sets the input ``u_k``,
 the actuator saturates it to the plant's ``[u_min, u_max]`` and holds it while the plant
 integrates over ``[t_k, t_k+1]`` with the simulator's own integrator
-(:func:`proxsmc.laws.integrate.hold_interval`).  The episode is the scenario's
+(:func:`proxsmc.laws.integrate.hold`, with the run's integrator).  The episode is the scenario's
 ``simulation.duration`` (``N = duration / T`` steps, then ``truncated``).
 
 Action (``action=``)
@@ -59,6 +59,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..laws import integrate as I
+from ..laws.disturbance import DYNAMIC
 from ..params import ParameterError
 from ..scenario import Scenario, load_scenario
 
@@ -217,8 +218,9 @@ class TrackingEnv(gymnasium.Env):
         u = min(max(u, self._u_lo), self._u_hi)  # actuator saturation, as in the simulator
         self._traj[k, _U] = u
         t = k * run.T
-        self._q, self._v, _ = I.hold_interval(run.plant.ptype, self._pp, self._q, self._v, t,
-                                              run.T, run.substeps, u, self._dp)
+        self._q, self._v, _ = I.hold(I.METHODS[run.integrator], run.plant.ptype, DYNAMIC,
+                                     self._pp, self._q, self._v, t, run.T, run.substeps, u, u,
+                                     0.0, self._dp)
         self._k = k = k + 1
         obs = self._measure(k)
         e = self._traj[k, _E]

@@ -7,6 +7,7 @@ import math
 from .._jit import jit
 
 NONE, CONSTANT, SINE, STEP = 0, 1, 2, 3
+DYNAMIC = -2  # "read the kind from the vector": for kernels not specialized on the kind
 # vector layout: [type, a0, a1, a2, a3]
 D_TYPE, D_A0, D_A1, D_A2, D_A3 = range(5)
 N_DPARAM = 5
@@ -14,8 +15,22 @@ N_DPARAM = 5
 
 @jit(inline=True)
 def disturbance(t, dp):
+    """d(t) of the kind the vector names (see :func:`disturbance_kind`)."""
+    return disturbance_kind(dp[D_TYPE], t, dp)
+
+
+@jit(inline=True)
+def disturbance_at(kind, t, dp):
+    """d(t) for a kernel specialized on ``kind`` (a compile-time constant; DYNAMIC: the
+    kind the vector names, the only way a user-defined disturbance is reached)."""
+    if kind == DYNAMIC:
+        kind = dp[D_TYPE]
+    return disturbance_kind(kind, t, dp)
+
+
+@jit(inline=True)
+def disturbance_kind(kind, t, dp):
     """d(t). constant: a0; sine: a0 sin(2 pi a1 t + a2) + a3; step: a1 before t = a0, a2 after."""
-    kind = dp[D_TYPE]
     if kind == CONSTANT:
         return dp[D_A0]
     if kind == SINE:

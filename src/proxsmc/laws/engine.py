@@ -1,4 +1,8 @@
-"""The sampled-data closed loop, one run or many, with metrics accumulated online.
+"""The metrics and fault layouts of the closed loop, and the previous, generic engine.
+
+The loop every run goes through is :mod:`proxsmc.laws.lockstep` (specialized per kernel
+key).  ``run_one`` / ``run_batch`` below are the previous engine (Radau only, dispatch on
+the types at run time), kept for old-versus-new comparisons in ``benchmarks/``.
 
 ``run_one`` is the whole simulation of one run: measure at t_k, compute u_k,
 saturate, hold it over [t_k, t_{k+1}] while the plant integrates.  The
@@ -26,6 +30,7 @@ from .controllers import (
 )
 from .disturbance import disturbance
 from .integrate import hold_interval_lag
+from .sensing import VEL_DIFF, VEL_TRUE  # noqa: F401 (re-exported)
 
 # u: the input sent to the actuator (saturated, rate limited) and held over the interval;
 # u_plant: the input the plant sees at t_k (differs from u behind a valve lag);
@@ -76,7 +81,6 @@ def fault_on(fp, kind, t, T):
 # metric parameters: step target, step size (target - q0), settling band (fraction of |step|)
 MP_TARGET, MP_DELTA, MP_BAND = range(3)
 
-VEL_TRUE, VEL_DIFF = 0, 1
 
 
 # metric accumulator layout (running sums of run_one, also used by the Gym environment)

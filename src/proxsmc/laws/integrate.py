@@ -1,4 +1,10 @@
-"""Plant integration between samples: 3-stage Radau IIA (order 5, L-stable).
+"""Plant integration between samples: explicit RK4 or 3-stage Radau IIA (order 5, L-stable).
+
+Two methods, chosen per run by the plant's stiffness (:meth:`proxsmc.plants.Plant.
+choose_integrator`): classical RK4 (order 4; :func:`rk4_step`) where the substep times the
+spectral radius is small, Radau IIA (below) where the plant is stiff.  ``method`` (RK4 or
+RADAU) and ``dk`` (the disturbance kind, or DYNAMIC) are the first arguments of the
+general functions; a specialized kernel passes them as compile-time constants.
 
 The input is held (zero-order hold) over a sample period ``T``, split into
 ``n`` equal substeps.  Each substep solves the collocation equations by a
@@ -20,8 +26,14 @@ from __future__ import annotations
 import math
 
 from .._jit import jit
-from .disturbance import disturbance
+from .disturbance import DYNAMIC, disturbance_at
 from .plants import mode_of, plant_fb, plant_switch
+
+RADAU, RK4 = 0, 1
+METHODS = {"radau": RADAU, "rk4": RK4}
+# classical RK4 weights (1/6, 1/3, 1/3, 1/6): named so a test can break one
+RK_W1 = 1.0 / 6.0
+RK_W2 = 1.0 / 3.0
 
 _S6 = math.sqrt(6.0)
 C1 = (4.0 - _S6) / 10.0
@@ -53,8 +65,14 @@ MAX_SWITCHES = 8
 @jit(inline=True)
 def accel(ptype, pp, q, v, t, mode, u, dp):
     """Eq. (1): q'' = f + b u + d(t), in a frozen mode."""
+    return accel_k(ptype, DYNAMIC, pp, q, v, t, mode, u, dp)
+
+
+@jit(inline=True)
+def accel_k(ptype, dk, pp, q, v, t, mode, u, dp):
+    """Eq. (1) with the disturbance of kind ``dk`` (see disturbance_at)."""
     f, b = plant_fb(ptype, q, v, t, mode, pp)
-    return f + b * u + disturbance(t, dp)
+    return f + b * u + disturbance_at(dk, t, dp)
 
 
 @jit(inline=True)
@@ -68,14 +86,37 @@ def input_at(t, ui):
 
 
 @jit(inline=True)
-def _acc(ptype, pp, q, v, t, mode, ui, dp):
-    return accel(ptype, pp, q, v, t, mode, input_at(t, ui), dp)
+def _acc(ptype, dk, pp, q, v, t, mode, ui, dp):
+    return accel_k(ptype, dk, pp, q, v, t, mode, input_at(t, ui), dp)
+
+
+@jit(inline=True)
+def rk4_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
+    """One classical RK4 substep of length h from (q0, v0), mode frozen, input ``ui`` (see
+    input_at); (q1, v1).  Straight-line arithmetic: no branch, no allocation, so a kernel
+    stepping many runs in lockstep vectorizes it (and a GPU backend can reuse it)."""
+    th = t0 + 0.5 * h
+    t1 = t0 + h
+    a1 = _acc(ptype, dk, pp, q0, v0, t0, mode, ui, dp)
+    q2 = q0 + 0.5 * h * v0
+    v2 = v0 + 0.5 * h * a1
+    a2 = _acc(ptype, dk, pp, q2, v2, th, mode, ui, dp)
+    q3 = q0 + 0.5 * h * v2
+    v3 = v0 + 0.5 * h * a2
+    a3 = _acc(ptype, dk, pp, q3, v3, th, mode, ui, dp)
+    q4 = q0 + h * v3
+    v4 = v0 + h * a3
+    a4 = _acc(ptype, dk, pp, q4, v4, t1, mode, ui, dp)
+    q1 = q0 + h * (RK_W1 * v0 + RK_W2 * v2 + RK_W2 * v3 + RK_W1 * v4)
+    v1 = v0 + h * (RK_W1 * a1 + RK_W2 * a2 + RK_W2 * a3 + RK_W1 * a4)
+    return q1, v1
 
 
 @jit
 def radau_step(ptype, pp, q0, v0, t0, h, mode, u, dp):
     """One Radau IIA substep of length h from (q0, v0), input u held; (q1, v1, converged)."""
-    q1, v1, conv, _ = _radau(ptype, pp, q0, v0, t0, h, mode, (u, 0.0, 0.0, 0.0), dp, NO_JAC)
+    q1, v1, conv, _ = _radau(ptype, DYNAMIC, pp, q0, v0, t0, h, mode, (u, 0.0, 0.0, 0.0), dp,
+                             NO_JAC)
     return q1, v1, conv
 
 
@@ -83,13 +124,13 @@ NO_JAC = (0.0, 0.0, -1)
 
 
 @jit
-def _radau(ptype, pp, q0, v0, t0, h, mode, u, dp, jac):
+def _radau(ptype, dk, pp, q0, v0, t0, h, mode, u, dp, jac):
     """A Radau substep; ``jac = (jq, jv, mode)`` is a Jacobian to reuse if its mode matches
     (the simplified Newton iteration converges with any good approximation). Returns
     (q1, v1, converged, jac)."""
     f0, b0 = plant_fb(ptype, q0, v0, t0, mode, pp)
     bu0 = b0 * input_at(t0, u)
-    d0 = disturbance(t0, dp)
+    d0 = disturbance_at(dk, t0, dp)
     a0 = f0 + bu0 + d0
     # rounding floor of the Newton residuals: h times the size of the terms of q''
     floor = 64.0 * 2.220446049250313e-16 * h * (abs(f0) + abs(bu0) + abs(d0))
@@ -99,8 +140,8 @@ def _radau(ptype, pp, q0, v0, t0, h, mode, u, dp, jac):
     else:
         dq = 1.5e-8 * (1.0 + abs(q0))
         dv = 1.5e-8 * (1.0 + abs(v0))
-        jq = (_acc(ptype, pp, q0 + dq, v0, t0, mode, u, dp) - a0) / dq
-        jv = (_acc(ptype, pp, q0, v0 + dv, t0, mode, u, dp) - a0) / dv
+        jq = (_acc(ptype, dk, pp, q0 + dq, v0, t0, mode, u, dp) - a0) / dq
+        jv = (_acc(ptype, dk, pp, q0, v0 + dv, t0, mode, u, dp) - a0) / dv
     # Newton matrix M = I - h jv A - h^2 jq A^2, inverted once (3x3, adjugate)
     x = h * jv
     y = h * h * jq
@@ -144,9 +185,9 @@ def _radau(ptype, pp, q0, v0, t0, h, mode, u, dp, jac):
         Q1 = q0 + h * (A11 * V1 + A12 * V2 + A13 * V3)
         Q2 = q0 + h * (A21 * V1 + A22 * V2 + A23 * V3)
         Q3 = q0 + h * (A31 * V1 + A32 * V2 + A33 * V3)
-        g1 = _acc(ptype, pp, Q1, V1, t1, mode, u, dp)
-        g2 = _acc(ptype, pp, Q2, V2, t2, mode, u, dp)
-        g3 = _acc(ptype, pp, Q3, V3, t3, mode, u, dp)
+        g1 = _acc(ptype, dk, pp, Q1, V1, t1, mode, u, dp)
+        g2 = _acc(ptype, dk, pp, Q2, V2, t2, mode, u, dp)
+        g3 = _acc(ptype, dk, pp, Q3, V3, t3, mode, u, dp)
         r1 = v0 + h * (A11 * g1 + A12 * g2 + A13 * g3) - V1
         r2 = v0 + h * (A21 * g1 + A22 * g2 + A23 * g3) - V2
         r3 = v0 + h * (A31 * g1 + A32 * g2 + A33 * g3) - V3
@@ -180,23 +221,33 @@ def _radau(ptype, pp, q0, v0, t0, h, mode, u, dp, jac):
 
 
 @jit
-def advance(ptype, pp, q, v, t, h, u, dp, jac):
+def substep(method, ptype, dk, pp, q, v, t, h, mode, u, dp, jac):
+    """One substep of ``method`` in a frozen mode: (q1, v1, converged, jac)."""
+    if method == RK4:
+        q1, v1 = rk4_step(ptype, dk, pp, q, v, t, h, mode, u, dp)
+        return q1, v1, True, jac
+    return _radau(ptype, dk, pp, q, v, t, h, mode, u, dp, jac)
+
+
+@jit
+def advance(method, ptype, dk, pp, q, v, t, h, u, dp, jac):
     """Integrate over [t, t + h] with input ``u = (u_set, u_delta, t_ref, 1/tau)`` (see
-    input_at), locating mode switches exactly; ``jac`` as in _radau. Returns
+    input_at) by ``method``, locating mode switches exactly; ``jac`` as in _radau. Returns
     (q, v, ok, jac)."""
     left = h
     ok = True
     for _ in range(MAX_SWITCHES):
         s0 = plant_switch(ptype, q, v, pp)
         mode = mode_of(s0)
-        q1, v1, conv, jac = _radau(ptype, pp, q, v, t, left, mode, u, dp, jac)
+        q1, v1, conv, jac = substep(method, ptype, dk, pp, q, v, t, left, mode, u, dp, jac)
         ok = ok and conv
         s1 = plant_switch(ptype, q1, v1, pp)
         if mode_of(s1) == mode:
             return q1, v1, ok, jac
         if s0 == 0.0:
             # starting on the switching surface and leaving it: use the other mode
-            q2, v2, conv, jac2 = _radau(ptype, pp, q, v, t, left, 1 - mode, u, dp, NO_JAC)
+            q2, v2, conv, jac2 = substep(method, ptype, dk, pp, q, v, t, left, 1 - mode, u, dp,
+                                         NO_JAC)
             if mode_of(plant_switch(ptype, q2, v2, pp)) != mode:
                 return q2, v2, ok and conv, jac2
             return q1, v1, ok, jac
@@ -209,7 +260,7 @@ def advance(ptype, pp, q, v, t, h, u, dp, jac):
             th = (lo * ghi - hi * glo) / (ghi - glo)
             if not (lo < th < hi):
                 th = 0.5 * (lo + hi)
-            qt, vt, conv, jac = _radau(ptype, pp, q, v, t, th * left, mode, u, dp, jac)
+            qt, vt, conv, jac = substep(method, ptype, dk, pp, q, v, t, th * left, mode, u, dp, jac)
             gt = plant_switch(ptype, qt, vt, pp)
             if mode_of(gt) == mode:
                 lo, glo = th, gt
@@ -230,21 +281,29 @@ def advance(ptype, pp, q, v, t, h, u, dp, jac):
         left -= hi * left
         if left <= 0.0:
             return q, v, ok, jac
-    q1, v1, conv, jac = _radau(ptype, pp, q, v, t, left,
+    q1, v1, conv, jac = substep(method, ptype, dk, pp, q, v, t, left,
                                mode_of(plant_switch(ptype, q, v, pp)), u, dp, jac)
     return q1, v1, ok and conv, jac
 
 
 @jit
 def hold_interval(ptype, pp, q, v, t, T, nsub, u, dp):
-    """Integrate one sample period T in nsub equal substeps (zero-order hold on u)."""
-    return hold_interval_lag(ptype, pp, q, v, t, T, nsub, u, u, 0.0, dp)
+    """Integrate one sample period T in nsub equal Radau substeps (zero-order hold on u)."""
+    return hold(RADAU, ptype, DYNAMIC, pp, q, v, t, T, nsub, u, u, 0.0, dp)
 
 
 @jit
 def hold_interval_lag(ptype, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
     """As hold_interval, the input reaching the plant through a first-order lag of time
     constant tau (0: none) from ``u_start`` towards the held ``u_set``."""
+    return hold(RADAU, ptype, DYNAMIC, pp, q, v, t, T, nsub, u_set, u_start, tau, dp)
+
+
+@jit
+def hold(method, ptype, dk, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
+    """One sample period T in nsub equal substeps of ``method`` (RK4 or RADAU), the input
+    held at ``u_set`` or reaching the plant through a first-order lag of time constant tau
+    (0: none) from ``u_start``; switches located. Returns (q, v, converged)."""
     if tau > 0.0 and u_start != u_set:
         ui = (u_set, u_start - u_set, t, 1.0 / tau)
     else:
@@ -253,6 +312,6 @@ def hold_interval_lag(ptype, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
     ok = True
     jac = NO_JAC  # one Jacobian per interval and mode (it depends on the held input)
     for i in range(nsub):
-        q, v, conv, jac = advance(ptype, pp, q, v, t + i * h, h, ui, dp, jac)
+        q, v, conv, jac = advance(method, ptype, dk, pp, q, v, t + i * h, h, ui, dp, jac)
         ok = ok and conv
     return q, v, ok

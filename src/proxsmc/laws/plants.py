@@ -35,12 +35,13 @@ def pma_fb(q, v, mode, p):
     ``mode`` 1 (x' >= 0, contracting/inflating) uses B0i, B1i; 0 uses B0d, B1d.
     """
     m = p[PMA_MASS]
-    if mode == 1:
-        b0 = p[PMA_B0I]
-        b1 = p[PMA_B1I]
-    else:
-        b0 = p[PMA_B0D]
-        b1 = p[PMA_B1D]
+    # both sets loaded, then selected: no branch, so a lockstep kernel vectorizes it
+    b0i = p[PMA_B0I]
+    b1i = p[PMA_B1I]
+    b0d = p[PMA_B0D]
+    b1d = p[PMA_B1D]
+    b0 = b0i if mode == 1 else b0d
+    b1 = b1i if mode == 1 else b1d
     f = (p[PMA_F0] - m * p[PMA_G] - b0 * v - p[PMA_K0] * q) / m
     b = (p[PMA_F1] - b1 * v - p[PMA_K1] * q) / m
     return f, b
@@ -86,6 +87,12 @@ def plant_switch(ptype, q, v, p):
     if ptype == PMA:
         return v
     return 1.0
+
+
+@jit(inline=True)
+def plant_has_modes(ptype):
+    """Whether the plant's equations switch on the state (then switches are located)."""
+    return ptype == PMA or ptype < 0
 
 
 @jit(inline=True)

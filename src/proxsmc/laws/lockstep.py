@@ -1,0 +1,299 @@
+"""The closed loop of many runs stepped in lockstep: the one simulation loop of proxsmc.
+
+This module is a *template*: the constants of the specialization block below (plant,
+model, law and disturbance types, integrator, velocity measurement, whether sensor noise
+and faults are present) are module globals, which numba compiles as constants.
+:mod:`proxsmc.laws.specialize` writes a copy of this file with the block set for one
+kernel key into the cache folder and imports it, so each specialization is compiled once
+(lazily, when a run needs it) and cached on disk; the dispatch on the types folds away and
+the fault, noise and valve-lag code of a run without them is compiled out (``if FAULTS:``
+on a constant), not branched around.  The laws themselves are not copied: the loop calls
+the functions of :mod:`proxsmc.laws` (plant, controller, integrator, metrics).
+
+Layout: the runs of a call are lanes ``j = 0..B-1``; the plant state is held as structure
+of arrays (``q[j]``, ``v[j]``, the plant parameters as columns ``P[:, j]``), and every
+sample does (A) the measurement, controller, actuator and metrics of each lane, then (B)
+the plant over the sample period.  Without faults, an RK4 run's plant update is the
+innermost loop over lanes, straight-line code with the damping mode selected by
+arithmetic, so LLVM vectorizes it; the rare substeps across a mode switch are redone
+after it, lane by lane, by the switch-locating :func:`proxsmc.laws.integrate.advance`.
+A Radau (stiff) or faulty run integrates lane by lane.  No allocation or random draw
+happens inside the time loop (noise is drawn beforehand), and every step is a pure
+per-lane function of its inputs, so a GPU backend (one thread per lane) can reuse the
+same laws.  A lane's result does not depend on the other lanes: one run simulated alone
+(``B = 1``, :func:`proxsmc.simulate`) equals its row in a sweep bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from proxsmc._jit import jit
+from proxsmc.laws.controllers import N_SIG, N_STATE, controller_reset, controller_step
+from proxsmc.laws.disturbance import NONE as D_NONE
+from proxsmc.laws.disturbance import disturbance_at
+from proxsmc.laws.engine import (
+    F_DELAY,
+    F_LOAD,
+    F_QUANT,
+    F_RATE,
+    F_STUCK,
+    F_VALVE,
+    FP_DELAY_N,
+    FP_QUANT_STEP,
+    FP_RATE,
+    FP_VALVE_TAU,
+    MAX_DELAY,
+    N_ACC,
+    N_BASE,
+    N_FKIND,
+    fault_on,
+    metrics_add,
+    metrics_finish,
+    metrics_start,
+)
+from proxsmc.laws.integrate import NO_JAC, RK4, advance, hold, rk4_step
+from proxsmc.laws.plants import PMA, mode_of, plant_has_modes, plant_switch
+from proxsmc.laws.sensing import N_VSTATE, VEL_TRUE, velocity_measure
+
+# --- specialization (set per kernel by proxsmc.laws.specialize) ---
+PTYPE = PMA
+MTYPE = PMA
+CTYPE = 0
+DTYPE = D_NONE
+METHOD = RK4
+VEL = VEL_TRUE
+NOISE = False
+FAULTS = False
+# --- end of specialization ---
+
+LANES = 64  # lanes per block of the parallel kernel (a block's state stays in the caches)
+# per-lane fault state
+FS_STUCK_Q, FS_STUCK_V, FS_UVALVE, FS_UPREV, FS_MASK = range(5)
+N_FSTATE = 5
+
+
+@jit(inline=True)
+def _faulty_measurement(fp, T, k, qm, vm, fs, buf_q, buf_v):
+    """Faults of the measurement chain at sample k (mask in fs): quantization -> stuck ->
+    delay. Returns (qm, vm)."""
+    mask = int(fs[FS_MASK])
+    if mask & (1 << F_QUANT) and fp[FP_QUANT_STEP] > 0.0 and math.isfinite(qm):
+        qm = fp[FP_QUANT_STEP] * math.floor(qm / fp[FP_QUANT_STEP] + 0.5)
+    if mask & (1 << F_STUCK):
+        if math.isnan(fs[FS_STUCK_Q]):
+            fs[FS_STUCK_Q] = qm
+            fs[FS_STUCK_V] = vm
+        qm = fs[FS_STUCK_Q]
+        vm = fs[FS_STUCK_V]
+    else:
+        fs[FS_STUCK_Q] = math.nan
+    nbuf = buf_q.shape[0]
+    slot = k % nbuf
+    buf_q[slot] = qm
+    buf_v[slot] = vm
+    if mask & (1 << F_DELAY) and nbuf > 1:
+        old = (k - (nbuf - 1)) % nbuf
+        if k >= nbuf - 1:
+            qm = buf_q[old]
+            vm = buf_v[old]
+        else:
+            qm = buf_q[0]
+            vm = buf_v[0]
+    return qm, vm
+
+
+@jit(inline=True)
+def _faulty_actuator(fp, T, k, u, fs):
+    """Rate limit, then the valve's state at t_k. Returns u (what is held)."""
+    mask = int(fs[FS_MASK])
+    if k > 0 and mask & (1 << F_RATE):
+        du = fp[FP_RATE] * T
+        u = min(max(u, fs[FS_UPREV] - du), fs[FS_UPREV] + du)
+    if math.isnan(fs[FS_UVALVE]) or not mask & (1 << F_VALVE):
+        fs[FS_UVALVE] = u
+    fs[FS_UPREV] = u
+    return u
+
+
+@jit
+def run_lanes(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_load, traj,
+              met):
+    """Simulate B runs (rows of the parameter arrays) k = 0..N in lockstep; write the
+    metrics (B, N_MET) and, if ``traj`` has B rows, the trajectories (B, N+1, N_COL).
+
+    ``ref`` (3, N+1 samples), ``noise`` (2, N+1 or 0), ``fp`` and ``pp_load`` have a leading
+    size of 1 (shared) or B.  Measurement chain at t_k: true state + noise -> quantization ->
+    stuck sensor -> delay -> velocity measurement.  Actuator chain: controller -> saturation
+    -> rate limit -> held, through the valve lag if active; during a load change the plant's
+    parameters are ``pp_load``."""
+    B = pp.shape[0]
+    record = traj.shape[0] == B
+    q = x0[:, 0].copy()
+    v = x0[:, 1].copy()
+    P = np.ascontiguousarray(pp.T)
+    D = np.ascontiguousarray(dp.T)
+    U = np.zeros(B)
+    S = np.zeros((B, N_STATE))
+    VS = np.zeros((B, N_VSTATE))
+    sig = np.empty(N_SIG)
+    acc = np.empty((B, N_ACC))
+    fails = np.zeros(B)
+    dead = np.zeros(B, dtype=np.bool_)
+    q_start = np.empty(B)
+    v_start = np.empty(B)
+    crossed = np.zeros(B, dtype=np.bool_)
+    FS = np.full((B, N_FSTATE), math.nan)
+    FS[:, FS_UPREV] = 0.0
+    NB = np.ones(B, dtype=np.int64)  # delay buffer length of each lane
+    if FAULTS:
+        for j in range(B):
+            fj = 0 if fp.shape[0] == 1 else j
+            NB[j] = min(max(int(fp[fj, FP_DELAY_N]), 0), MAX_DELAY) + 1
+    nbuf = NB.max()
+    BQ = np.zeros((B, nbuf))
+    BV = np.zeros((B, nbuf))
+    for j in range(B):
+        metrics_start(acc[j])
+    alive = B
+    for k in range(N + 1):
+        t = k * T
+        # (A) measurement, controller, actuator, metrics: lane by lane
+        for j in range(B):
+            if dead[j]:
+                continue
+            qm = q[j]
+            vm = v[j]
+            if NOISE:
+                ni = 0 if noise.shape[0] == 1 else j
+                qm += noise[ni, 0, k]
+                vm += noise[ni, 1, k]
+            if FAULTS:
+                fj = 0 if fp.shape[0] == 1 else j
+                mask = 0
+                for kind in range(N_FKIND):
+                    if fault_on(fp[fj], kind, t, T):
+                        mask |= 1 << kind
+                FS[j, FS_MASK] = mask
+                qm, vm = _faulty_measurement(fp[fj], T, k, qm, vm, FS[j], BQ[j, :NB[j]],
+                                             BV[j, :NB[j]])
+            vm = velocity_measure(VEL, k, qm, vm, T, VS[j])
+            ri = 0 if ref.shape[0] == 1 else j
+            qd = ref[ri, 0, k]
+            qd_d = ref[ri, 1, k]
+            qd_dd = ref[ri, 2, k]
+            if k == 0:
+                controller_reset(CTYPE, qm, vm, cp[j], S[j])
+            uc = controller_step(CTYPE, t, qm, vm, qd, qd_d, qd_dd, MTYPE, mp[j], cp[j], S[j],
+                                 sig)
+            u = min(max(uc, ulim[j, 0]), ulim[j, 1])
+            if FAULTS:
+                u = _faulty_actuator(fp[fj], T, k, u, FS[j])
+            U[j] = u
+            metrics_add(acc[j], k, q[j], qd, u, sig, ulim[j, 0], ulim[j, 1], T, met_par[j])
+            if record:
+                row = traj[j, k]
+                row[0] = t
+                row[1] = q[j]
+                row[2] = v[j]
+                row[3] = u
+                row[4] = qd
+                row[5] = qd_d
+                row[6] = qd_dd
+                row[7] = qd - q[j]
+                row[8] = disturbance_at(DTYPE, t, dp[j])
+                row[9] = qm
+                row[10] = vm
+                row[11] = FS[j, FS_UVALVE] if FAULTS else u
+                row[12] = FS[j, FS_MASK] if FAULTS else 0.0
+                for i in range(N_SIG):
+                    row[N_BASE + i] = sig[i]
+        if k == N:
+            break
+        # (B) the plant over [t_k, t_k+1]
+        if FAULTS or METHOD != RK4 or PTYPE < 0:
+            for j in range(B):
+                if dead[j]:
+                    continue
+                ppk = pp[j]
+                tau = 0.0
+                u_start = U[j]
+                if FAULTS:
+                    mask = int(FS[j, FS_MASK])
+                    if mask & (1 << F_LOAD):
+                        ppk = pp_load[0] if pp_load.shape[0] == 1 else pp_load[j]
+                    if mask & (1 << F_VALVE):
+                        tau = fp[0 if fp.shape[0] == 1 else j, FP_VALVE_TAU]
+                        u_start = FS[j, FS_UVALVE]
+                q[j], v[j], ok = hold(METHOD, PTYPE, DTYPE, ppk, q[j], v[j], t, T, nsub, U[j],
+                                      u_start, tau, dp[j])
+                if FAULTS and tau > 0.0:
+                    FS[j, FS_UVALVE] = U[j] + (FS[j, FS_UVALVE] - U[j]) * math.exp(-T / tau)
+                if not ok:
+                    fails[j] += 1.0
+        else:
+            _rk4_lanes(P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp, dp)
+        for j in range(B):
+            if not dead[j] and not (math.isfinite(q[j]) and math.isfinite(v[j])):
+                dead[j] = True
+                alive -= 1
+                if record:
+                    for kk in range(k + 1, N + 1):
+                        for i in range(traj.shape[2]):
+                            traj[j, kk, i] = math.nan
+        if alive == 0:
+            break
+    for j in range(B):
+        metrics_finish(acc[j], N, T, met_par[j], fails[j], 1.0 if dead[j] else 0.0, met[j])
+
+
+@jit
+def _rk4_lanes(P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp, dp):
+    """The plant of every lane over one sample period by nsub RK4 substeps, the lane loop
+    innermost (vectorized); a substep whose end is in another mode is redone by
+    ``advance``, which locates the switch."""
+    B = q.shape[0]
+    h = T / nsub
+    for i in range(nsub):
+        ts = t + i * h
+        for j in range(B):
+            p = P[:, j]
+            q0 = q[j]
+            v0 = v[j]
+            mode = mode_of(plant_switch(PTYPE, q0, v0, p))
+            q1, v1 = rk4_step(PTYPE, DTYPE, p, q0, v0, ts, h, mode, (U[j], 0.0, ts, 0.0),
+                              D[:, j])
+            q_start[j] = q0
+            v_start[j] = v0
+            q[j] = q1
+            v[j] = v1
+            crossed[j] = mode_of(plant_switch(PTYPE, q1, v1, p)) != mode
+        if plant_has_modes(PTYPE):
+            for j in range(B):
+                if crossed[j] and not dead[j]:
+                    q[j], v[j], _, _ = advance(RK4, PTYPE, DTYPE, pp[j], q_start[j], v_start[j],
+                                               ts, h, (U[j], 0.0, ts, 0.0), dp[j], NO_JAC)
+
+
+def _run_blocks(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_load, traj,
+                met):
+    """run_lanes over blocks of LANES runs, the blocks spread over the cores."""
+    B = pp.shape[0]
+    nblk = (B + LANES - 1) // LANES
+    record = traj.shape[0] == B
+    for b in numba.prange(nblk):
+        lo = b * LANES
+        hi = min(lo + LANES, B)
+        r = ref if ref.shape[0] == 1 else ref[lo:hi]
+        nz = noise if noise.shape[0] == 1 else noise[lo:hi]
+        f = fp if fp.shape[0] == 1 else fp[lo:hi]
+        pl = pp_load if pp_load.shape[0] == 1 else pp_load[lo:hi]
+        tr = traj[lo:hi] if record else traj[0:0]
+        run_lanes(pp[lo:hi], mp[lo:hi], cp[lo:hi], dp[lo:hi], r, x0[lo:hi], T, N, nsub, nz,
+                  ulim[lo:hi], met_par[lo:hi], f, pl, tr, met[lo:hi])
+
+
+run_blocks = jit(_run_blocks, parallel=True)

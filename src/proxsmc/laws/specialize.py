@@ -1,0 +1,98 @@
+"""Kernels specialized per plant, model, law, disturbance, integrator and feature set.
+
+:func:`kernel` returns the lockstep loop of :mod:`proxsmc.laws.lockstep` compiled for one
+:class:`KernelKey`: a copy of the template with its specialization block set to the key is
+written once into the cache folder (which is keyed by the laws' sources, see
+:mod:`proxsmc._jit`) and imported, so numba compiles it with the key's values as
+constants and caches it on disk like any other law.  Only the kernels a process uses are
+compiled, when first used.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from .. import _jit
+from . import lockstep
+
+__all__ = ["KernelKey", "kernel", "module_for"]
+
+_BLOCK = re.compile(r"# --- specialization .*?# --- end of specialization ---", re.S)
+_MODULES: dict = {}
+
+
+@dataclass(frozen=True)
+class KernelKey:
+    """The compile-time choices of a kernel (ints are the laws' type codes)."""
+
+    ptype: int
+    mtype: int
+    ctype: int
+    dtype: int
+    method: int
+    vel: int
+    noise: bool
+    faults: bool
+
+    def slug(self) -> str:
+        def n(x):
+            return str(x).replace("-", "m")
+
+        return (f"p{n(self.ptype)}_m{n(self.mtype)}_c{n(self.ctype)}_d{n(self.dtype)}"
+                f"_i{self.method}_v{self.vel}_n{int(self.noise)}_f{int(self.faults)}")
+
+    def block(self) -> str:
+        return ("# --- specialization (generated) ---\n"
+                f"PTYPE = {self.ptype}\nMTYPE = {self.mtype}\nCTYPE = {self.ctype}\n"
+                f"DTYPE = {self.dtype}\nMETHOD = {self.method}\nVEL = {self.vel}\n"
+                f"NOISE = {self.noise}\nFAULTS = {self.faults}\n"
+                "# --- end of specialization ---")
+
+    def constants(self) -> dict:
+        return dict(PTYPE=self.ptype, MTYPE=self.mtype, CTYPE=self.ctype, DTYPE=self.dtype,
+                    METHOD=self.method, VEL=self.vel, NOISE=self.noise, FAULTS=self.faults)
+
+
+def _source(key: KernelKey) -> str:
+    text = Path(lockstep.__file__).read_text()
+    out, n = _BLOCK.subn(key.block(), text, count=1)
+    if n != 1:
+        raise RuntimeError("lockstep.py lost its specialization block")
+    return out
+
+
+def module_for(key: KernelKey):
+    """The specialized module of ``key`` (written to the cache folder on first use)."""
+    mod = _MODULES.get(key)
+    if mod is not None:
+        return mod
+    folder = Path(_jit.CACHE_DIR) / "kernels"
+    path = folder / f"lockstep_{key.slug()}.py"
+    if not path.exists():
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(_source(key))
+        if not path.exists():  # another process may have written it meanwhile: keep that
+            os.replace(tmp, path)
+        else:
+            tmp.unlink()
+    name = f"proxsmc._kernels.{key.slug()}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    _MODULES[key] = mod
+    return mod
+
+
+def kernel(key: KernelKey, parallel: bool = False):
+    """The lockstep kernel of ``key``: ``run_lanes`` (one thread; what ``simulate`` uses)
+    or ``run_blocks`` (blocks of lanes over the cores; what a sweep uses).  Same
+    arguments, same results."""
+    mod = module_for(key)
+    return mod.run_blocks if parallel else mod.run_lanes
