@@ -107,7 +107,7 @@ def test_batch_runs_keep_every_guard(data, plant_kind, ctrl_kind, T, N, velocity
         assert counts["batch_vs_single_mismatches"] == 0
 
 
-LOCKSTEP_RUNS = (16, 48)  # runs per batch of the lockstep property
+LOCKSTEP_RUNS = (24, 64)  # runs per batch of the lockstep property
 
 
 @examples(0.35)

@@ -27,7 +27,7 @@ PATHS = {
     "batch": ("batch", "random batches of runs through the batch engine "
               "(`batch.kernel.simulate_runs`), each replayed through `Controller.step` and "
               "compared bit for bit with its single run"),
-    "lockstep": ("lockstep batches", "random batches of 16-48 runs through the lockstep "
+    "lockstep": ("lockstep batches", "random batches of 24-64 runs through the lockstep "
                  "kernel (`batch.kernel.simulate_runs`), with and without faults, every "
                  "sample checked with numpy (no scalar replay)"),
     "scalar": ("Controller.step", "random measurement sequences through `Controller.step` "
