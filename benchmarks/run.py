@@ -17,7 +17,7 @@ T = 1 ms) and written into ``BENCHMARKS.md`` between its markers (other sections
 ``batch``     ``proxsmc.sweep`` of 20 000 runs (mass 8-12 kg, sine disturbance amplitude
               0-2 m/s^2) against the yardstick on the same runs, in interleaved rounds, and
               the kernel alone against the yardstick on a quarter of them;
-``profile``   cProfile of one sweep of a tenth of those runs (where the wall time goes);
+``hotspots``  cProfile of one sweep of a tenth of those runs (where the wall time goes);
 ``simulate``  one ``proxsmc.simulate`` against python-control 0.10 and a plain Python loop,
               both with a pure-Python RK4 plant (``benchmarks/python_loops.py``);
 ``stiff``     a sweep of the stiff 0.2 kg PMA with the engine of this tree against the old
@@ -69,7 +69,7 @@ PROFILES = {
                   runs_duration=0.1, dur_grid=[0.5, 1.0, 2.0], dur_runs=128,
                   first_start=False),
 }
-PARTS = ("accuracy", "batch", "profile", "simulate", "stiff", "step", "scaling", "first_start")
+PARTS = ("accuracy", "batch", "hotspots", "simulate", "stiff", "step", "scaling", "first_start")
 DIST_FREQUENCY = 2.0  # Hz, the sine disturbance of the batch sweep
 BATCH_VARY = {"plant.mass": ("uniform", 8.0, 12.0),
               "disturbance.amplitude": ("uniform", 0.0, 2.0)}
@@ -361,11 +361,17 @@ def old_commit() -> str:
     return out.stdout.strip() or "HEAD"
 
 
-def snapshot(commit: str, dest: Path) -> Path:
-    """``src/`` of ``commit`` (git archive) under ``dest``; returns the src folder."""
-    arc = subprocess.run(["git", "archive", commit, "src"], cwd=ROOT, capture_output=True,
-                         check=True)
-    subprocess.run(["tar", "-x", "-C", str(dest)], input=arc.stdout, check=True)
+def snapshot(commit: str) -> Path:
+    """``src/`` of ``commit`` (git archive) under ``build/old-engine/<commit>``, kept: the
+    compile cache finds its kernels again next time (numba keys them by file path)."""
+    full = subprocess.run(["git", "rev-parse", commit], cwd=ROOT, capture_output=True,
+                          text=True, check=True).stdout.strip()
+    dest = ROOT / "build" / "old-engine" / full[:12]
+    if not (dest / "src" / "proxsmc" / "__init__.py").is_file():
+        dest.mkdir(parents=True, exist_ok=True)
+        arc = subprocess.run(["git", "archive", full, "src"], cwd=ROOT, capture_output=True,
+                             check=True)
+        subprocess.run(["tar", "-x", "-C", str(dest)], input=arc.stdout, check=True)
     return dest / "src"
 
 
@@ -385,13 +391,12 @@ def _stiff_child(p, src: Path | None) -> dict:
 def bench_stiff(p, commit) -> dict:
     l0 = load()
     new_t, old_t = [], []
-    with tempfile.TemporaryDirectory() as d:
-        src = snapshot(commit, Path(d))
-        for _ in range(p["stiff_rounds"]):
-            new = _stiff_child(p, None)
-            old = _stiff_child(p, src)
-            new_t.append(new["seconds"])
-            old_t.append(old["seconds"])
+    src = snapshot(commit)
+    for _ in range(p["stiff_rounds"]):
+        new = _stiff_child(p, None)
+        old = _stiff_child(p, src)
+        new_t.append(new["seconds"])
+        old_t.append(old["seconds"])
     a, b = np.array(new["metrics"]), np.array(old["metrics"])
     gap = np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-300), axis=0)
     return dict(runs=p["stiff_runs"], duration=p["stiff_duration"], commit=commit,
@@ -584,7 +589,7 @@ def _part(part, p, args, acc):
         return lambda: bench_accuracy(p)
     if part == "batch":
         return lambda: bench_batch(p, acc)
-    if part == "profile":
+    if part == "hotspots":
         return lambda: bench_profile(p)
     if part == "simulate":
         return lambda: bench_simulate(p, acc)
