@@ -123,6 +123,7 @@ def _batch(b, res) -> list[str]:
             f"; the aim {_verdict(b['ratio'], BATCH_AIM)}") + f". The kernel alone: "
          f"{b['kernel_ratio']:.2f}. Against the yardstick at the positions-only setting "
          f"({b['ns_pos']} substeps) the sweep does {b['ratio_pos']:.2f}.", "",
+         _limits(b), "",
          f"The yardstick reproduces the sweep's metrics (largest relative difference over "
          f"all runs): {gaps}; samples where the measurement guard would have been needed "
          f"(position out of range): {b['out_of_range']}. Load {_load(b['loads'])}; CPU "
@@ -139,6 +140,26 @@ def _profile(pr) -> list[str]:
         L.append(f"| `{r['where']}` | {r['calls']} | {r['tottime']:.3f} s | "
                  f"{r['cumtime']:.3f} s |")
     return L + ["", f"Load {_load(pr['loads'])}; CPU steal {_pct(pr.get('steal'))}.", ""]
+
+
+def _limits(b) -> str:
+    """Where the sweep's time goes, from the measured parts (generated, not typed)."""
+    t, n, k = b["t"], b["runs"], b["kernel_runs"]
+    kernel_share = (t["kernel"] / k) / (t["sweep"] / n)
+    counts = {}
+    for key, v in b["engine_choice"].items():
+        method, sub = key.split(" x ")
+        counts.setdefault(method, []).extend([int(sub)] * v)
+    subs = [x for v in counts.values() for x in v]
+    mean_sub = sum(subs) / len(subs) if subs else float("nan")
+    methods = "/".join(sorted(counts))
+    return (f"Where the time goes: the kernel alone takes {100 * kernel_share:.0f} % of the "
+            f"sweep's time per run (the rest is building the runs, their substep choice and "
+            f"the table: see the profile below); the engine steps {methods} with "
+            f"{mean_sub:.1f} substeps a period on average where the yardstick needs "
+            f"{b['ns']} for the same accuracy, {mean_sub / b['ns']:.2f}x the plant work; the "
+            f"kernel alone does {b['kernel_ratio']:.2f} of the yardstick's throughput, "
+            f"{b['kernel_ratio'] * mean_sub / b['ns']:.2f} per substep.")
 
 
 def _simulate(s) -> list[str]:
@@ -250,7 +271,7 @@ def _first(fs) -> list[str]:
 def render(res: dict) -> str:
     L = _header(res)
     for part, fn in (("accuracy", _accuracy), ("batch", lambda b: _batch(b, res)),
-                     ("profile", _profile), ("simulate", _simulate), ("stiff", _stiff),
+                     ("hotspots", _profile), ("simulate", _simulate), ("stiff", _stiff),
                      ("step", _step),
                      ("scaling", _scaling), ("first_start", _first)):
         if part in res:

@@ -610,6 +610,9 @@ def measure(parts, p, args) -> dict:
                                      positions=args.yard_substeps[1])
     t0 = time.perf_counter()
     c_all, l_all = cpu_times(), load()
+    res["machine"] = machine()  # again at the end (the threading layer is known then)
+    res["load_start_end"] = [l_all, l_all]
+    res["seconds"] = 0.0
     for part in PARTS:
         if part not in parts:
             continue
