@@ -45,6 +45,7 @@ from proxsmc import (
     SMC,
     CallablePlant,
     MassSpringDamper,
+    ParameterError,
     Sensor,
     Sine,
     SMCBoundaryLayer,
@@ -58,7 +59,24 @@ pytestmark = pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
 
 
 
+def _prepared(figure: str, case: Case):
+    """The case's prepared run, or None when it is refused before it starts with a clear
+    ``ParameterError`` (a setup the engine cannot integrate, e.g. a maglev starting at the
+    magnet, where b is infinite): counted as refused, not as a run.  Any other exception
+    is an escape."""
+    try:
+        return prepare(case.plant, case.controller, case.reference, **case.options())
+    except ParameterError:
+        FIGURES.add(figure, refused_setups=1)
+        return None
+    except Exception:
+        FIGURES.add(figure, escaped_exceptions=1)
+        raise
+
+
 def _simulate_checked(figure: str, case: Case):
+    if _prepared(figure, case) is None:
+        return None
     try:
         res = simulate(case.plant, case.controller, case.reference, **case.options())
     except Exception:
@@ -87,9 +105,13 @@ def test_batch_runs_keep_every_guard(data, plant_kind, ctrl_kind, T, N, velocity
     """Several random runs (shared plant type, law, T, N) through the batch engine
     (``simulate_runs``: the lockstep kernel, runs grouped by their compiled kernel): the
     guards hold in each, and each run equals its single-run simulation bit for bit."""
-    batch = [data.draw(cases(plant_kind, ctrl_kind, T, N, velocity)) for _ in range(B)]
+    drawn = [data.draw(cases(plant_kind, ctrl_kind, T, N, velocity)) for _ in range(B)]
+    prepared = [(c, _prepared("batch", c)) for c in drawn]
+    batch = [c for c, r in prepared if r is not None]
+    runs = [r for _, r in prepared if r is not None]
+    if not runs:
+        return
     try:
-        runs = [prepare(c.plant, c.controller, c.reference, **c.options()) for c in batch]
         met, trajs = simulate_runs(runs, record=True)
     except Exception:
         FIGURES.add("batch", escaped_exceptions=1)
@@ -121,9 +143,13 @@ def test_lockstep_batches_keep_the_guards(data, plant_kind, ctrl_kind, T, N, vel
     lockstep kernel: at every sample of every run the output is finite and inside the
     limits, the coupling bound holds, every invalid measurement is refused, no exception
     escapes; the first run also equals its own ``simulate`` bit for bit."""
-    batch = [data.draw(cases(plant_kind, ctrl_kind, T, N, velocity)) for _ in range(B)]
+    drawn = [data.draw(cases(plant_kind, ctrl_kind, T, N, velocity)) for _ in range(B)]
+    prepared = [(c, _prepared("lockstep", c)) for c in drawn]
+    batch = [c for c, r in prepared if r is not None]
+    runs = [r for _, r in prepared if r is not None]
+    if not runs:
+        return
     try:
-        runs = [prepare(c.plant, c.controller, c.reference, **c.options()) for c in batch]
         met, trajs = simulate_runs(runs, record=True)
     except Exception:
         FIGURES.add("lockstep", escaped_exceptions=1)
@@ -357,7 +383,7 @@ def test_singular_initial_state_does_not_escape():
     """A maglev run starting at the magnet (q0 = 0, where b = -k/(m q^2) is infinite) must
     run (and report ``diverged``) or be refused with a ParameterError, not raise
     numpy's LinAlgError from the automatic substep choice."""
-    from proxsmc import Constant, MagLev, ParameterError
+    from proxsmc import Constant, MagLev
 
     try:
         res = simulate(MagLev(), EPSMC(T=1e-3, KP=1e4, KD=200.0, H=10.0, Gamma=20.0),

@@ -57,6 +57,8 @@ LABELS = {
     "fault_samples": "samples with a fault active", "fault_log_errors": "fault-log errors",
     "changed_before_start": "columns changed before a fault started",
     "escaped_exceptions": "exceptions escaping a run",
+    "refused_setups": "random setups refused before running with a clear `ParameterError` "
+                      "(e.g. a maglev starting at the magnet: b infinite)",
     "diverged": "runs that diverged (plant state non-finite; reported in the metrics)",
     "integrator_failures": "sample intervals where the integrator did not converge",
     "excluded_known_bug": "examples skipped: known bug (xfail test)",
@@ -104,7 +106,8 @@ PROMISES = [
     ("No exception escapes a run",
      "Random plants, gains, references, initial states and fault schedules: every run "
      "completes (a diverging plant is reported by the `diverged` metric, not raised).",
-     ("runs", "escaped_exceptions", "diverged", "integrator_failures", "excluded_known_bug")),
+     ("runs", "escaped_exceptions", "refused_setups", "diverged", "integrator_failures",
+      "excluded_known_bug")),
 ]
 INPUTS = {
     "bad_scenarios": "bad scenario tables (every kind the issue lists, every table)",
