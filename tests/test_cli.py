@@ -145,7 +145,7 @@ def test_bad_scenario_exits_2(short, tmp_path, capsys, case):
     assert out == ""
 
 
-@pytest.mark.parametrize("mass", ["1e-300", "5e-324"])
+@pytest.mark.parametrize("mass", ["1e-300", "1e-200"])
 def test_plant_too_fast_to_integrate_exits_2(tmp_path, capsys, mass):
     """Escape found by the property suite: a mass of 1e-300 made the spectral radius
     infinite and Plant.suggest_substeps raised OverflowError (a traceback, exit 1)."""

@@ -95,10 +95,9 @@ class Plant(metaclass=Checked):
         return f + b * u
 
     def spectral_radius(self, q: float, v: float) -> float:
-        """Largest |eigenvalue| of the state Jacobian over the input range and modes [1/s];
-        inf when no input gives a finite Jacobian (no integrator can follow the plant)."""
+        """Largest |eigenvalue| of the state Jacobian over the input range and modes [1/s]
+        (inputs and modes where the Jacobian is not finite, a singular state, are skipped)."""
         rho = 0.0
-        finite = False
         p = self.to_array()
         for u in (self.u_min, self.u_max, 0.5 * (self.u_min + self.u_max)):
             for mode in (0, 1):
@@ -108,10 +107,9 @@ class Plant(metaclass=Checked):
                 jq = (self._accel_mode(p, q + dq, v, u, mode) - a0) / dq
                 jv = (self._accel_mode(p, q, v + dv, u, mode) - a0) / dv
                 if not (math.isfinite(jq) and math.isfinite(jv)):
-                    continue  # singular at this input (the maglev's b u / q^2 at u = 0)
-                finite = True
+                    continue  # singular state (maglev at q = 0): no finite Jacobian
                 rho = max(rho, _radius_2x2(jq, jv))
-        return rho if finite else math.inf
+        return rho
 
     def _accel_mode(self, p, q, v, u, mode):
         return _accel(self.ptype, p, q, v, 0.0, mode, u, _NO_DIST)

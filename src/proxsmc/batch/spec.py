@@ -30,7 +30,8 @@ from .plan import Plan, WarningTally, collect_warnings, make_plan, scenario_with
 
 __all__ = ["SweepSpec", "make_spec", "run_chunk", "CHUNK_WORK", "MAX_CHUNK", "MIN_CHUNK"]
 
-CHUNK_WORK = 4_000_000  # integrator substeps per chunk: a few seconds on one core
+CHUNK_WORK = 400_000_000  # RK4 substeps per chunk: about a second on one core
+RADAU_COST = 40  # one Radau substep (Newton iterations, switch search) in RK4 substeps
 MIN_CHUNK, MAX_CHUNK = 16, 4096
 CHUNK_BYTES = 256 * 2**20  # bound on the per-run large arrays held for one chunk
 MAX_CORNERS = 64
@@ -233,7 +234,7 @@ def _validate(spec: SweepSpec) -> None:
 
 def _default_chunk(sc: Scenario, plan: Plan) -> int:
     run = sc.run()
-    work = max(run.N * run.substeps, 1)
+    work = max(run.N * run.substeps * (RADAU_COST if run.integrator == "radau" else 1), 1)
     n = max(CHUNK_WORK // work, 1)
     if plan.per_run_bytes:
         n = min(n, max(CHUNK_BYTES // plan.per_run_bytes, 1))

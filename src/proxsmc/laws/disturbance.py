@@ -29,12 +29,24 @@ def disturbance_at(kind, t, dp):
 
 
 @jit(inline=True)
+def sine_phase(t, dp):
+    """The sine's phase at t: 2 pi a1 t + a2 (shared by runs with one frequency and phase)."""
+    return 2.0 * math.pi * dp[D_A1] * t + dp[D_A2]
+
+
+@jit(inline=True)
+def sine_value(s, dp):
+    """The sine disturbance from s = sin(phase): a0 s + a3."""
+    return dp[D_A0] * s + dp[D_A3]
+
+
+@jit(inline=True)
 def disturbance_kind(kind, t, dp):
     """d(t). constant: a0; sine: a0 sin(2 pi a1 t + a2) + a3; step: a1 before t = a0, a2 after."""
     if kind == CONSTANT:
         return dp[D_A0]
     if kind == SINE:
-        return dp[D_A0] * math.sin(2.0 * math.pi * dp[D_A1] * t + dp[D_A2]) + dp[D_A3]
+        return sine_value(math.sin(sine_phase(t, dp)), dp)
     if kind == STEP:
         return dp[D_A2] if t >= dp[D_A0] else dp[D_A1]
     return 0.0

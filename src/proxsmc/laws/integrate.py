@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import math
 
+from numba import literally  # compile per value of an argument (the value in pure Python)
+
 from .._jit import jit
 from .disturbance import DYNAMIC, disturbance_at
 from .plants import mode_of, plant_fb, plant_switch
@@ -71,8 +73,7 @@ def accel(ptype, pp, q, v, t, mode, u, dp):
 @jit(inline=True)
 def accel_k(ptype, dk, pp, q, v, t, mode, u, dp):
     """Eq. (1) with the disturbance of kind ``dk`` (see disturbance_at)."""
-    f, b = plant_fb(ptype, q, v, t, mode, pp)
-    return f + b * u + disturbance_at(dk, t, dp)
+    return _fbud(ptype, pp, q, v, t, mode, u, disturbance_at(dk, t, dp))
 
 
 @jit(inline=True)
@@ -93,23 +94,42 @@ def _acc(ptype, dk, pp, q, v, t, mode, ui, dp):
 @jit(inline=True)
 def rk4_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
     """One classical RK4 substep of length h from (q0, v0), mode frozen, input ``ui`` (see
-    input_at); (q1, v1).  Straight-line arithmetic: no branch, no allocation, so a kernel
-    stepping many runs in lockstep vectorizes it (and a GPU backend can reuse it)."""
+    input_at); (q1, v1)."""
     th = t0 + 0.5 * h
     t1 = t0 + h
-    a1 = _acc(ptype, dk, pp, q0, v0, t0, mode, ui, dp)
+    return rk4_core(ptype, pp, q0, v0, t0, h, mode, input_at(t0, ui), input_at(th, ui),
+                    input_at(t1, ui), disturbance_at(dk, t0, dp), disturbance_at(dk, th, dp),
+                    disturbance_at(dk, t1, dp))
+
+
+@jit(inline=True)
+def rk4_core(ptype, pp, q0, v0, t0, h, mode, u0, uh, u1, d0, dh, d1):
+    """RK4 on q'' = f + b u + d with the input and the disturbance given at the substep's
+    start, middle and end (they depend on time only).  Straight-line arithmetic: no branch,
+    no allocation, so a kernel stepping many runs in lockstep vectorizes it (and a GPU
+    backend can reuse it)."""
+    th = t0 + 0.5 * h
+    t1 = t0 + h
+    a1 = _fbud(ptype, pp, q0, v0, t0, mode, u0, d0)
     q2 = q0 + 0.5 * h * v0
     v2 = v0 + 0.5 * h * a1
-    a2 = _acc(ptype, dk, pp, q2, v2, th, mode, ui, dp)
+    a2 = _fbud(ptype, pp, q2, v2, th, mode, uh, dh)
     q3 = q0 + 0.5 * h * v2
     v3 = v0 + 0.5 * h * a2
-    a3 = _acc(ptype, dk, pp, q3, v3, th, mode, ui, dp)
+    a3 = _fbud(ptype, pp, q3, v3, th, mode, uh, dh)
     q4 = q0 + h * v3
     v4 = v0 + h * a3
-    a4 = _acc(ptype, dk, pp, q4, v4, t1, mode, ui, dp)
+    a4 = _fbud(ptype, pp, q4, v4, t1, mode, u1, d1)
     q1 = q0 + h * (RK_W1 * v0 + RK_W2 * v2 + RK_W2 * v3 + RK_W1 * v4)
     v1 = v0 + h * (RK_W1 * a1 + RK_W2 * a2 + RK_W2 * a3 + RK_W1 * a4)
     return q1, v1
+
+
+@jit(inline=True)
+def _fbud(ptype, pp, q, v, t, mode, u, d):
+    """Eq. (1) with the disturbance value d given."""
+    f, b = plant_fb(ptype, q, v, t, mode, pp)
+    return f + b * u + d
 
 
 @jit
@@ -223,6 +243,7 @@ def _radau(ptype, dk, pp, q0, v0, t0, h, mode, u, dp, jac):
 @jit
 def substep(method, ptype, dk, pp, q, v, t, h, mode, u, dp, jac):
     """One substep of ``method`` in a frozen mode: (q1, v1, converged, jac)."""
+    literally(method)  # compiled per method: an RK4 kernel does not compile Radau
     if method == RK4:
         q1, v1 = rk4_step(ptype, dk, pp, q, v, t, h, mode, u, dp)
         return q1, v1, True, jac
@@ -234,6 +255,7 @@ def advance(method, ptype, dk, pp, q, v, t, h, u, dp, jac):
     """Integrate over [t, t + h] with input ``u = (u_set, u_delta, t_ref, 1/tau)`` (see
     input_at) by ``method``, locating mode switches exactly; ``jac`` as in _radau. Returns
     (q, v, ok, jac)."""
+    literally(method)
     left = h
     ok = True
     for _ in range(MAX_SWITCHES):
@@ -304,6 +326,7 @@ def hold(method, ptype, dk, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
     """One sample period T in nsub equal substeps of ``method`` (RK4 or RADAU), the input
     held at ``u_set`` or reaching the plant through a first-order lag of time constant tau
     (0: none) from ``u_start``; switches located. Returns (q, v, converged)."""
+    literally(method)
     if tau > 0.0 and u_start != u_set:
         ui = (u_set, u_start - u_set, t, 1.0 / tau)
     else:

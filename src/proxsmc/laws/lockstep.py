@@ -33,8 +33,9 @@ import numpy as np
 
 from proxsmc._jit import jit
 from proxsmc.laws.controllers import N_SIG, N_STATE, controller_reset, controller_step
+from proxsmc.laws.disturbance import D_A1, D_A2, disturbance_at, sine_phase, sine_value
 from proxsmc.laws.disturbance import NONE as D_NONE
-from proxsmc.laws.disturbance import disturbance_at
+from proxsmc.laws.disturbance import SINE as D_SINE
 from proxsmc.laws.engine import (
     F_DELAY,
     F_LOAD,
@@ -55,7 +56,7 @@ from proxsmc.laws.engine import (
     metrics_finish,
     metrics_start,
 )
-from proxsmc.laws.integrate import NO_JAC, RK4, advance, hold, rk4_step
+from proxsmc.laws.integrate import NO_JAC, RK4, advance, hold, rk4_core
 from proxsmc.laws.plants import PMA, mode_of, plant_has_modes, plant_switch
 from proxsmc.laws.sensing import N_VSTATE, VEL_TRUE, velocity_measure
 
@@ -158,6 +159,7 @@ def run_lanes(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_
     BV = np.zeros((B, nbuf))
     for j in range(B):
         metrics_start(acc[j])
+    shared = _sine_shared(D)
     alive = B
     for k in range(N + 1):
         t = k * T
@@ -235,7 +237,8 @@ def run_lanes(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_
                 if not ok:
                     fails[j] += 1.0
         else:
-            _rk4_lanes(P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp, dp)
+            _rk4_lanes(P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp, dp,
+                       shared)
         for j in range(B):
             if not dead[j] and not (math.isfinite(q[j]) and math.isfinite(v[j])):
                 dead[j] = True
@@ -250,22 +253,39 @@ def run_lanes(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_
         metrics_finish(acc[j], N, T, met_par[j], fails[j], 1.0 if dead[j] else 0.0, met[j])
 
 
-@jit
-def _rk4_lanes(P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp, dp):
+@jit(inline=True)
+def _rk4_lanes(P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp, dp, shared):
     """The plant of every lane over one sample period by nsub RK4 substeps, the lane loop
     innermost (vectorized); a substep whose end is in another mode is redone by
-    ``advance``, which locates the switch."""
+    ``advance``, which locates the switch.  ``shared``: every lane's sine disturbance has the
+    same frequency and phase, so its sine is evaluated once for all lanes."""
     B = q.shape[0]
     h = T / nsub
+    s0 = sh = s1 = 0.0
     for i in range(nsub):
         ts = t + i * h
+        th = ts + 0.5 * h
+        t1 = ts + h
+        if DTYPE == D_SINE and shared:
+            s0 = math.sin(sine_phase(ts, D[:, 0]))
+            sh = math.sin(sine_phase(th, D[:, 0]))
+            s1 = math.sin(sine_phase(t1, D[:, 0]))
         for j in range(B):
             p = P[:, j]
+            dj = D[:, j]
+            if DTYPE == D_SINE and shared:
+                d0 = sine_value(s0, dj)
+                dh = sine_value(sh, dj)
+                d1 = sine_value(s1, dj)
+            else:
+                d0 = disturbance_at(DTYPE, ts, dj)
+                dh = disturbance_at(DTYPE, th, dj)
+                d1 = disturbance_at(DTYPE, t1, dj)
             q0 = q[j]
             v0 = v[j]
+            u = U[j]
             mode = mode_of(plant_switch(PTYPE, q0, v0, p))
-            q1, v1 = rk4_step(PTYPE, DTYPE, p, q0, v0, ts, h, mode, (U[j], 0.0, ts, 0.0),
-                              D[:, j])
+            q1, v1 = rk4_core(PTYPE, p, q0, v0, ts, h, mode, u, u, u, d0, dh, d1)
             q_start[j] = q0
             v_start[j] = v0
             q[j] = q1
@@ -276,6 +296,15 @@ def _rk4_lanes(P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp, d
                 if crossed[j] and not dead[j]:
                     q[j], v[j], _, _ = advance(RK4, PTYPE, DTYPE, pp[j], q_start[j], v_start[j],
                                                ts, h, (U[j], 0.0, ts, 0.0), dp[j], NO_JAC)
+
+
+@jit(inline=True)
+def _sine_shared(D):
+    """Whether every lane's sine has the frequency and phase of the first."""
+    for j in range(D.shape[1]):
+        if D[D_A1, j] != D[D_A1, 0] or D[D_A2, j] != D[D_A2, 0]:
+            return False
+    return True
 
 
 def _run_blocks(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_load, traj,
