@@ -94,12 +94,16 @@ class Plant(metaclass=Checked):
         f, b = self.fb(q, v, t)
         return f + b * u
 
-    def spectral_radius(self, q: float, v: float) -> float:
+    def spectral_radius(self, q: float, v: float, p: np.ndarray | None = None,
+                        u_lim: tuple[float, float] | None = None) -> float:
         """Largest |eigenvalue| of the state Jacobian over the input range and modes [1/s]
-        (inputs and modes where the Jacobian is not finite, a singular state, are skipped)."""
+        (inputs and modes where the Jacobian is not finite, a singular state, are skipped).
+        ``p`` and ``u_lim``: another parameter vector and input range of this plant type (a
+        sweep's run, without building the plant)."""
         rho = 0.0
-        p = self.to_array()
-        for u in (self.u_min, self.u_max, 0.5 * (self.u_min + self.u_max)):
+        p = self.to_array() if p is None else p
+        lo, hi = (self.u_min, self.u_max) if u_lim is None else u_lim
+        for u in (lo, hi, 0.5 * (lo + hi)):
             for mode in (0, 1):
                 a0 = self._accel_mode(p, q, v, u, mode)
                 dq = 1e-7 * (1.0 + abs(q))
@@ -121,21 +125,23 @@ class Plant(metaclass=Checked):
         return _substeps(T, self._finite_radius(T, q, v), RADAU_HRHO)
 
     def choose_integrator(self, T: float, q: float, v: float = 0.0, integrator: str = "auto",
-                          substeps: int | None = None) -> tuple[str, int]:
+                          substeps: int | None = None, p: np.ndarray | None = None,
+                          u_lim: tuple[float, float] | None = None) -> tuple[str, int]:
         """The integrator and substeps of a run of sample period T [s] from (q [q-unit],
         v [q-unit/s]): ``(method, substeps)``, method ``"rk4"`` or ``"radau"``.
 
         ``"auto"`` takes explicit RK4 where the plant is not stiff: at its default substeps
         (h * rho <= RK4_HRHO, at most RK4_MAX_SUBSTEPS) or at the given ones (h * rho <=
         RK4_HRHO); else the L-stable Radau IIA (default substeps :meth:`suggest_substeps`).
-        ``"rk4"`` / ``"radau"`` force a method; RK4 is refused beyond its stability limit."""
+        ``"rk4"`` / ``"radau"`` force a method; RK4 is refused beyond its stability limit.
+        ``p``, ``u_lim``: as in :meth:`spectral_radius`."""
         if integrator not in INTEGRATORS:
             from .params import suggest
 
             raise ParameterError(f"simulation.integrator must be one of "
                                  f"{', '.join(INTEGRATORS)}, got {integrator!r}"
                                  + suggest(str(integrator), INTEGRATORS))
-        rho = self._finite_radius(T, q, v)
+        rho = self._finite_radius(T, q, v, p, u_lim)
         if integrator == "auto":
             if substeps is None:
                 n = _substeps(T, rho, RK4_HRHO)
@@ -153,12 +159,13 @@ class Plant(metaclass=Checked):
                                  f"substeps")
         return "rk4", n
 
-    def _finite_radius(self, T: float, q: float, v: float) -> float:
+    def _finite_radius(self, T: float, q: float, v: float, p=None, u_lim=None) -> float:
         """The spectral radius, refused (ParameterError naming the plant's parameters) when
         it or T * rho is not finite: no integrator step can follow such a plant."""
-        rho = self.spectral_radius(q, v)
+        rho = self.spectral_radius(q, v, p, u_lim)
         if not (math.isfinite(rho) and math.isfinite(T * rho)):
-            values = ", ".join(f"{k}={getattr(self, k)!r}" for k in self.layout)
+            vals = [getattr(self, k) for k in self.layout] if p is None else list(p)
+            values = ", ".join(f"{k}={x!r}" for k, x in zip(self.layout, vals, strict=True))
             raise ParameterError(f"plant ({self.type_name}): its dynamics are too fast to "
                                  f"integrate at q={q!r}, qdot={v!r} (spectral radius of the "
                                  f"state Jacobian {rho!r} 1/s); check the plant parameters "

@@ -172,15 +172,21 @@ class Plan:
         integ = [(bkey.method, bsub)] * n
         if self.substep_keys:
             at = _offset(base, "nsub")
+            pp = slice(_offset(base, "pp"), _offset(base, "pp") + len(base.vectors["pp"]))
+            ul = _offset(base, "ulim")
             seen: dict[tuple, tuple[int, int]] = {}
             integrator = self.scenario.simulation.get("integrator", "auto")
             given = self.scenario.simulation.get("substeps")
+            run = self.base_run
             for i in range(n):
                 pv = tuple(_plain(values[k][i]) for k in self.substep_keys)
                 if pv not in seen:
-                    fields = {k.split(".", 1)[1]: v for k, v in
-                              zip(self.substep_keys, pv, strict=True)}
-                    seen[pv] = _default_substeps(self.base_run, fields, integrator, given)
+                    # the plant's own choice from the run's parameter vector and input range,
+                    # which the column path holds equal to those of the run's plant (_probe)
+                    method, nsub = run.plant.choose_integrator(
+                        run.T, run.q0, run.qdot0, integrator, given, p=flat[i, pp],
+                        u_lim=(flat[i, ul], flat[i, ul + 1]))
+                    seen[pv] = (METHODS[method], nsub)
                 integ[i] = seen[pv]
                 flat[i, at] = integ[i][1]
         by: dict[tuple[int, int], list[int]] = {}

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, py
 from .plants import mode_of, plant_fb, plant_switch
 
 EPSMC, PSMC, SMC, SMC_BL, PID = 0, 1, 2, 3, 4
@@ -267,6 +267,13 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
     if sig[SIG_INVALID] == 0.0:
         s[ST_ULAST] = u
     return u
+
+
+# the same two functions inlined into their caller at numba's level (the lockstep kernel:
+# its loop over lanes then pays no call and keeps the law's state in registers; about a
+# third faster per sample, at some compile time)
+controller_step_inline = jit(py(controller_step), inline=True)
+controller_reset_inline = jit(py(controller_reset), inline=True)
 
 
 def new_state():

@@ -32,7 +32,9 @@ import numba
 import numpy as np
 
 from proxsmc._jit import jit
-from proxsmc.laws.controllers import N_SIG, N_STATE, controller_reset, controller_step
+from proxsmc.laws.controllers import N_SIG, N_STATE
+from proxsmc.laws.controllers import controller_reset_inline as controller_reset
+from proxsmc.laws.controllers import controller_step_inline as controller_step
 from proxsmc.laws.disturbance import D_A1, D_A2, disturbance_at, sine_phase, sine_value
 from proxsmc.laws.disturbance import NONE as D_NONE
 from proxsmc.laws.disturbance import SINE as D_SINE
