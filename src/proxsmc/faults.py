@@ -16,7 +16,8 @@ duration for "until the end") and its own parameters::
     load_change = { start = 5.0, duration = 2.0, mass = 12.0 }
 
 Noise bursts, spikes and dropouts are drawn here, seeded, into the measurement
-noise; the others act in the simulation loop (:func:`proxsmc.laws.engine.run_one`).
+noise; the others act in the simulation loop (:mod:`proxsmc.laws.lockstep`, whose
+kernels for runs without faults have no fault code).
 The trajectory's ``faults`` column is the bit mask of the faults active at each
 sample (:data:`FAULT_BITS`).
 """

@@ -2,8 +2,9 @@
 
 At ``t_k = k T`` the controller reads the measurement and the reference and
 computes ``u_k``; the actuator saturates it to ``[u_min, u_max]`` and holds
-it until ``t_{k+1}`` while the plant integrates (Radau IIA, see
-:mod:`proxsmc.laws.integrate`).  The result holds every sample ``k = 0..N``.
+it until ``t_{k+1}`` while the plant integrates (explicit RK4 or Radau IIA by the plant's
+stiffness, see :mod:`proxsmc.laws.integrate`).  The result holds every sample ``k = 0..N``.
+One run is the lockstep kernel of :mod:`proxsmc.laws.lockstep` with one lane.
 """
 
 from __future__ import annotations

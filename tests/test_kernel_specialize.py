@@ -1,0 +1,63 @@
+"""The specialized lockstep kernels: which kernel a run gets, what it compiles in, and that
+one kernel gives the same bits for a run alone and among others."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import proxsmc
+from proxsmc.batch.kernel import simulate_runs
+from proxsmc.batch.plan import scenario_with
+from proxsmc.laws import integrate
+from proxsmc.laws.specialize import KernelKey, _source, module_for
+from proxsmc.simulate import execute, kernel_key
+
+
+def _run(name, **values):
+    return scenario_with(proxsmc.load_scenario(name), {"simulation.duration": 0.05,
+                                                       **values}).run()
+
+
+def test_key_follows_the_run():
+    plain = _run("pma-tracking")
+    k = kernel_key(plain, plain.arrays()["noise"])
+    assert (k.ptype, k.mtype, k.method, k.noise, k.faults) == (0, 0, integrate.RK4, False,
+                                                                False)
+    noisy = _run("pma-tracking", **{"sensor.noise_q": 1e-5})
+    assert kernel_key(noisy, noisy.arrays()["noise"]).noise
+    faulty = _run("pma-tracking", **{"faults.delay.start": 0.01, "faults.delay.samples": 2})
+    assert kernel_key(faulty, faulty.arrays()["noise"]).faults
+    stiff = _run("pma-tracking", **{"plant.mass": 0.2, "reference.offset": 0.040,
+                                    "reference.amplitude": 0.001})
+    assert kernel_key(stiff, stiff.arrays()["noise"]).method == integrate.RADAU
+    radau = _run("pma-tracking", **{"simulation.integrator": "radau"})
+    assert radau.integrator == "radau"
+
+
+def test_generated_module_has_the_key_as_constants():
+    key = KernelKey(ptype=1, mtype=1, ctype=2, dtype=0, method=integrate.RK4, vel=1,
+                    noise=False, faults=False)
+    text = _source(key)
+    assert "PTYPE = 1\nMTYPE = 1\nCTYPE = 2\nDTYPE = 0\nMETHOD = 1\nVEL = 1\n" in text
+    assert "NOISE = False\nFAULTS = False\n" in text
+    mod = module_for(key)
+    assert (mod.PTYPE, mod.CTYPE, mod.VEL, mod.FAULTS) == (1, 2, 1, False)
+    assert module_for(key) is mod  # imported once per process
+
+
+@pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
+def test_runs_together_equal_runs_alone_bit_for_bit():
+    """Mixed kernels and substep counts in one call: each run's trajectory and metrics are
+    those of the same run simulated alone, exactly."""
+    runs = [_run("pma-tracking", **{"plant.mass": m}) for m in (8.0, 9.5, 12.0)]
+    runs += [_run("pma-tracking", **{"plant.mass": 10.0, "disturbance.type": "sine",
+                                     "disturbance.amplitude": a, "disturbance.frequency": 2.0})
+             for a in (0.5, 1.5)]
+    runs += [_run("pendulum-tracking"), _run("msd-tracking"),
+             _run("msd-tracking", **{"faults.delay.start": 0.01, "faults.delay.samples": 3})]
+    met, trajs = simulate_runs(runs, record=True)
+    for r, m, tr in zip(runs, met, trajs, strict=True):
+        alone, alone_m = execute(r)
+        assert np.array_equal(alone, tr, equal_nan=True)
+        assert np.array_equal(alone_m, m, equal_nan=True)
