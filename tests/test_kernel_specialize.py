@@ -61,3 +61,38 @@ def test_runs_together_equal_runs_alone_bit_for_bit():
         alone, alone_m = execute(r)
         assert np.array_equal(alone, tr, equal_nan=True)
         assert np.array_equal(alone_m, m, equal_nan=True)
+
+
+@pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
+@pytest.mark.parametrize("name,values", [
+    ("pma-tracking", {"disturbance.type": "sine", "disturbance.amplitude": 1.0,
+                      "disturbance.frequency": 2.0}),
+    ("pma-tracking", {"plant.mass": 0.2, "reference.offset": 0.040,
+                      "reference.amplitude": 0.001}),
+    ("pendulum-tracking", {"controller": None}),
+    ("msd-tracking", {"sensor.noise_q": 1e-5, "faults.delay.start": 0.01,
+                      "faults.delay.samples": 2}),
+])
+def test_specialized_kernel_equals_the_generic_one_bitwise(name, values):
+    """The generic kernel (run-time dispatch, lane-by-lane integrator) and a specialized
+    one (constants, the vectorized RK4 loop) are one source: the same bits, several lanes
+    with different parameters."""
+    from proxsmc.batch.kernel import group_rows, row_of
+    from proxsmc.laws import engine as E
+    from proxsmc.laws.specialize import kernel
+
+    values = {k: v for k, v in values.items() if v is not None}
+    runs = [_run(name, **values, **{"controller.Gamma": g}) for g in (5.0, 20.0, 80.0)]
+    (g,) = group_rows([row_of(r) for r in runs])
+    key, T, N, nsub = g.shape
+    out = {}
+    for mode in ("generic", "specialized"):
+        v = g.vectors
+        traj = np.empty((g.size, N + 1, E.N_COL))
+        met = np.empty((g.size, E.N_MET))
+        kernel(key, mode=mode)(key.kind(), v["pp"], v["mp"], v["cp"], v["dp"], v["sp"], g.ref,
+                               v["x0"], T, N, int(nsub), g.noise, v["ulim"], v["met_par"],
+                               g.fp, g.pp_load, traj, met)
+        out[mode] = (traj, met)
+    assert np.array_equal(out["generic"][0], out["specialized"][0], equal_nan=True)
+    assert np.array_equal(out["generic"][1], out["specialized"][1], equal_nan=True)

@@ -26,6 +26,7 @@ from safety_cases import (
     PERIODS,
     PLANT_KINDS,
     PMA_GAINS,
+    VELOCITIES,
     Case,
     cases,
     check_run,
@@ -99,8 +100,7 @@ def test_random_closed_loops_keep_every_guard(case):
 @examples(0.4)
 @given(data=st.data(), plant_kind=st.sampled_from(PLANT_KINDS),
        ctrl_kind=st.sampled_from(CONTROLLER_KINDS), T=st.sampled_from(PERIODS),
-       N=st.integers(20, 200), velocity=st.sampled_from(("true", "difference")),
-       B=st.integers(2, 4))
+       N=st.integers(20, 200), velocity=st.sampled_from(VELOCITIES), B=st.integers(2, 4))
 def test_batch_runs_keep_every_guard(data, plant_kind, ctrl_kind, T, N, velocity, B):
     """Several random runs (shared plant type, law, T, N) through the batch engine
     (``simulate_runs``: the lockstep kernel, runs grouped by their compiled kernel): the

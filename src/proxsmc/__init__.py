@@ -7,7 +7,7 @@ simulator whose plant integration is checked against tight-tolerance Radau.
 """
 
 from .batch import sweep
-from .controllers import CONTROLLERS, EPSMC, PID, PSMC, SMC, Controller, SMCBoundaryLayer
+from .controllers import CONTROLLERS, EPSMC, PID, PSMC, SMC, STSMC, Controller, SMCBoundaryLayer
 from .disturbances import (
                            CallableDisturbance,
                            ConstantDisturbance,
@@ -22,15 +22,27 @@ from .plants import PLANTS, PMA, CallablePlant, MagLev, MassSpringDamper, Pendul
 from .references import REFERENCES, Constant, MinJerk, Multisine, Reference, Samples, Sine, Step
 from .scenario import Scenario, example_names, load_scenario
 from .simulate import SimulationResult, simulate
+from .tuning import suggest_gains, tune
 
 __version__ = "0.1.0"
 
+_LAZY = {"identify", "design_excitation", "FitResult"}  # proxsmc.identification: scipy-heavy
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        from . import identification
+
+        return getattr(identification, name)
+    raise AttributeError(f"module 'proxsmc' has no attribute '{name}'")
+
 __all__ = [
-    "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "PID", "Controller", "CONTROLLERS",
+    "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "STSMC", "PID", "Controller", "CONTROLLERS",
     "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant", "UserPlant", "Plant",
     "PLANTS", "Sine", "Constant", "Step", "Multisine", "MinJerk", "Samples", "Reference",
     "REFERENCES", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",
     "CallableDisturbance", "Sensor", "Scenario", "load_scenario", "example_names", "simulate",
     "SimulationResult", "sweep", "ParameterError", "ScenarioError", "RangeWarning", "SIGNALS",
-    "COLUMNS", "METRICS",
+    "COLUMNS", "METRICS", "tune", "suggest_gains", "identify", "design_excitation",
+    "FitResult",
 ]

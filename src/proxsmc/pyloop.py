@@ -12,9 +12,9 @@ from __future__ import annotations
 import builtins
 import types
 
-from .laws import controllers, disturbance, engine, integrate, lockstep, plants, sensing
+from .laws import controllers, disturbance, engine, integrate, lockstep, plants, sensors
 
-_MODULES = (plants, disturbance, sensing, integrate, controllers, engine, lockstep)
+_MODULES = (plants, disturbance, sensors, integrate, controllers, engine, lockstep)
 USER_PLANT = plants.USER
 USER_MODEL = plants.USER - 1
 
@@ -59,13 +59,18 @@ def python_laws(plant=None, model=None, dist=None) -> dict:
 
 
 def python_kernel(run, key):
-    """The lockstep loop of :mod:`proxsmc.laws.lockstep` as pure Python for a run with
-    user-defined parts (same arguments as the compiled kernel), specialized on ``key``
-    except for the plant, model and disturbance, which dispatch to the user's objects."""
+    """The generic lockstep loop of :mod:`proxsmc.laws.lockstep` as pure Python, for a run
+    with user-defined parts (same arguments as the compiled kernel; pass ``kind`` with the
+    user types: see :func:`user_kind`)."""
     ns = python_laws(run.plant, run.model, run.disturbance)
-    consts = key.constants()
-    consts["PTYPE"] = run.plant.ptype if run.plant.compiled else USER_PLANT
-    consts["MTYPE"] = run.model.ptype if run.model.compiled else USER_MODEL
-    consts["DTYPE"] = disturbance.DYNAMIC
-    ns.update(consts)
+    ns["GENERIC"] = True
     return ns["run_lanes"]
+
+
+def user_kind(run, key):
+    """``key.kind()`` with the plant, model and disturbance of user-defined parts."""
+    kind = key.kind()
+    kind[0] = run.plant.ptype if run.plant.compiled else USER_PLANT
+    kind[1] = run.model.ptype if run.model.compiled else USER_MODEL
+    kind[3] = disturbance.DYNAMIC
+    return kind

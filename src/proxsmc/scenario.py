@@ -2,7 +2,9 @@
 
 Tables: ``[plant]``, ``[model]`` (optional overrides of ``[plant]`` for the
 controller's nominal model), ``[controller]``, ``[reference]``,
-``[simulation]`` and the optional ``[disturbance]`` and ``[sensor]``.  Keys
+``[simulation]`` and the optional ``[disturbance]`` and ``[sensor]``; or, for an
+open-loop run, ``[input]`` in place of ``[controller]`` and ``[reference]``
+(:mod:`proxsmc.openloop`).  Keys
 are the parameter names of the classes (``proxsmc.plants``,
 ``proxsmc.controllers``...).  Unknown keys, wrong types and impossible values
 are refused with a :class:`ScenarioError` naming the table and key.
@@ -18,6 +20,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .controllers import CONTROLLERS
 from .disturbances import DISTURBANCES, Sensor
 from .faults import Faults
@@ -29,7 +33,7 @@ __all__ = ["Scenario", "load_scenario", "scenario_from_dict", "example_names", "
            "to_toml", "SIMULATION_KEYS"]
 
 TABLES = ("plant", "model", "controller", "reference", "simulation", "disturbance", "sensor",
-          "faults")
+          "faults", "input")
 REQUIRED = ("plant", "controller", "reference", "simulation")
 # [simulation] keys: name -> (doc, required)
 SIMULATION_KEYS = {
@@ -110,6 +114,11 @@ class Scenario:
     # -- building ---------------------------------------------------------------
     def build(self):
         doc = self.tables
+        if "input" in doc:  # open loop: an input file instead of controller and reference
+            from .openloop import build_open_loop
+
+            self._run = build_open_loop(self)
+            return
         for name in doc:
             if name not in TABLES:
                 raise ScenarioError(f"unknown table [{name}]" + suggest(name, TABLES)
@@ -168,6 +177,7 @@ class Scenario:
         self.simulation = sim
         try:
             self._run = self._prepare()
+            self._check_estimator()
         except ScenarioError:
             raise
         except ParameterError as exc:
@@ -186,6 +196,18 @@ class Scenario:
                        substeps=sim.get("substeps"), settle_band=sim.get("settle_band", 0.02),
                        integrator=sim.get("integrator", "auto"),
                        faults=self.faults)
+
+    def _check_estimator(self):
+        """The TDE condition ``0 < b / b_bar < 2`` of the true plant over the reference's
+        range (an :class:`proxsmc.controllers.EstimatorWarning` where it fails)."""
+        ctrl = self.controller
+        if getattr(ctrl, "estimator", "model") != "tde":
+            return
+        ref = self._run.ref_array()
+        q = np.linspace(float(np.min(ref[0])), float(np.max(ref[0])), 11)
+        vmax = float(np.max(np.abs(ref[1])))
+        v = np.linspace(-vmax, vmax, 5) if vmax > 0.0 else np.zeros(1)
+        ctrl.check_tde_condition(self.plant, q, v, "the plant [plant]")
 
     def run(self):
         """The prepared :class:`proxsmc.simulate.Run`."""

@@ -174,6 +174,7 @@ class Run:
         noise = self.faults.noise(self.sensor.noise(self.N + 1), self.times())
         return dict(pp=self.plant.to_array(), mp=self.model.to_array(),
                     cp=self.controller.to_array(), dp=self.disturbance.to_array(),
+                    sp=self.sensor.to_array(self.T),
                     ref=self.ref_array(), noise=noise, met_par=self.metric_params(),
                     fp=self.faults.vector(), pp_load=self.faults.load_plant(self.plant).to_array())
 
@@ -235,6 +236,7 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
     if not 0 < settle_band < 1:
         raise ParameterError(f"simulation.settle_band must be in (0, 1), got {settle_band!r}")
     T = controller.T
+    sensor.check_period(T)
     ratio = duration / T
     if not math.isfinite(ratio) or ratio > MAX_SAMPLES:
         raise ParameterError(f"simulation.duration ({duration!r} s) is {ratio:.3g} sample "
@@ -273,13 +275,12 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
 def kernel_key(run: Run, noise: np.ndarray):
     """The compile-time choices of ``run``'s kernel (see :mod:`proxsmc.laws.specialize`)."""
     from .laws.integrate import METHODS
-    from .laws.sensing import VELOCITY_MODES
     from .laws.specialize import KernelKey
 
     fp = run.faults.vector()
     return KernelKey(ptype=run.plant.ptype, mtype=run.model.ptype, ctype=run.controller.ctype,
                      dtype=int(run.disturbance.to_array()[0]), method=METHODS[run.integrator],
-                     vel=VELOCITY_MODES[run.sensor.velocity], noise=bool(noise.shape[1]),
+                     vel=run.sensor.mode, noise=bool(noise.shape[1]),
                      faults=bool(np.isfinite(fp[0:2 * E.N_FKIND:2]).any()))
 
 
@@ -293,15 +294,17 @@ def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:
         from .laws.specialize import kernel
 
         fn = kernel(key)
+        kind = key.kind()
     else:
-        from .pyloop import python_kernel
+        from .pyloop import python_kernel, user_kind
 
         fn = python_kernel(run, key)
+        kind = user_kind(run, key)
     x0 = np.array([[run.q0, run.qdot0]])
     ulim = np.array([[run.plant.u_min, run.plant.u_max]])
-    fn(a["pp"][None], a["mp"][None], a["cp"][None], a["dp"][None], a["ref"][None], x0, run.T,
-       run.N, run.substeps, a["noise"][None], ulim, a["met_par"][None], a["fp"][None],
-       a["pp_load"][None], traj, met)
+    fn(kind, a["pp"][None], a["mp"][None], a["cp"][None], a["dp"][None], a["sp"][None],
+       a["ref"][None], x0, run.T, run.N, run.substeps, a["noise"][None], ulim,
+       a["met_par"][None], a["fp"][None], a["pp_load"][None], traj, met)
     return (traj[0] if record else traj.reshape(0, E.N_COL)), met[0]
 
 
@@ -351,5 +354,7 @@ def simulate(scenario_or_plant, controller: Controller | None = None,
         if controller is not None or reference is not None or options:
             raise ParameterError("simulate(scenario) takes no other arguments")
         run = sc.run()
+        if getattr(run, "open_loop", False):  # an [input] file drives the plant
+            return run.simulate()
     traj, met = execute(run, record=True)
     return result_from(run, traj, met)

@@ -28,7 +28,7 @@ from ..simulate import Run, kernel_key
 __all__ = ["VECTORS", "RunRow", "row_of", "Group", "group_rows", "run_group", "simulate_runs"]
 
 # the per-run parameter vectors of the kernel, in the order of the flattened row
-VECTORS = ("pp", "mp", "cp", "dp", "x0", "nsub", "ulim", "met_par", "fp", "pp_load")
+VECTORS = ("pp", "mp", "cp", "dp", "sp", "x0", "nsub", "ulim", "met_par", "fp", "pp_load")
 
 
 @dataclass
@@ -78,7 +78,8 @@ def row_of(run: Run, cache: ArrayCache | None = None) -> RunRow:
     cache = cache or ArrayCache()
     vectors = dict(
         pp=run.plant.to_array(), mp=run.model.to_array(), cp=run.controller.to_array(),
-        dp=run.disturbance.to_array(), x0=np.array([run.q0, run.qdot0]),
+        dp=run.disturbance.to_array(), sp=run.sensor.to_array(run.T),
+        x0=np.array([run.q0, run.qdot0]),
         nsub=np.array([float(run.substeps)]),
         ulim=np.array([run.plant.u_min, run.plant.u_max]), met_par=run.metric_params(),
         fp=run.faults.vector(), pp_load=run.faults.load_plant(run.plant).to_array())
@@ -159,9 +160,10 @@ def run_group(g: Group, record: bool = False) -> tuple[np.ndarray, np.ndarray | 
     B = g.size
     traj = np.empty((B, N + 1, E.N_COL)) if record else np.empty((0, N + 1, E.N_COL))
     met = np.empty((B, E.N_MET))
-    fn = kernel(key, parallel=B > LANES_SERIAL)
-    fn(v["pp"], v["mp"], v["cp"], v["dp"], g.ref, v["x0"], T, N, int(nsub), g.noise, v["ulim"],
-       v["met_par"], g.fp, g.pp_load, traj, met)
+    parallel = B > LANES_SERIAL and not record
+    fn = kernel(key, parallel=parallel, lanes=B)
+    fn(key.kind(), v["pp"], v["mp"], v["cp"], v["dp"], v["sp"], g.ref, v["x0"], T, N,
+       int(nsub), g.noise, v["ulim"], v["met_par"], g.fp, g.pp_load, traj, met)
     return met, (traj if record else None)
 
 

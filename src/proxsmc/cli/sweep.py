@@ -8,7 +8,7 @@ import sys
 import warnings
 
 from . import UserError
-from .simulate import output_dir, writing
+from .simulate import closed_loop_scenario, output_dir, writing
 
 HELP = "run a scenario over varied parameters (Monte Carlo, grids); resumable"
 DESCRIPTION = """\
@@ -69,18 +69,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _vary(args) -> dict:
-    from ..batch import parse_vary_arg
+    from ..batch.distributions import parse_vary_args
 
     if not args.vary:
         raise UserError("give at least one --vary KEY=KIND:ARGS (e.g. "
                         "--vary plant.mass=uniform:8:12)")
-    vary = {}
-    for text in args.vary:
-        key, dist = parse_vary_arg(text)
-        if key in vary:
-            raise UserError(f"--vary {key} given twice")
-        vary[key] = dist
-    return vary
+    return parse_vary_args(args.vary)
 
 
 def _keep(text: str | None, df) -> list[int]:
@@ -115,7 +109,6 @@ def _print_warnings(caught) -> None:
 
 def run(args) -> int:
     from ..batch import make_spec, run_sweep, summarize
-    from ..scenario import load_scenario
     from ..simulate import atomic_write
 
     vary = _vary(args)
@@ -129,7 +122,7 @@ def run(args) -> int:
         raise UserError(f"--chunk-size must be >= 1, got {args.chunk_size}")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        scenario = load_scenario(args.scenario)
+        scenario = closed_loop_scenario(args.scenario, "sweep")
         spec = make_spec(scenario, vary, samples=args.samples, seed=args.seed,
                          chunk_size=args.chunk_size)
     _print_warnings(caught)

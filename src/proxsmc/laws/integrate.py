@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import math
 
-from numba import literally  # compile per value of an argument (the value in pure Python)
-
 from .._jit import jit
 from .disturbance import DYNAMIC, disturbance_at
 from .plants import mode_of, plant_fb, plant_switch
@@ -243,7 +241,6 @@ def _radau(ptype, dk, pp, q0, v0, t0, h, mode, u, dp, jac):
 @jit
 def substep(method, ptype, dk, pp, q, v, t, h, mode, u, dp, jac):
     """One substep of ``method`` in a frozen mode: (q1, v1, converged, jac)."""
-    literally(method)  # compiled per method: an RK4 kernel does not compile Radau
     if method == RK4:
         q1, v1 = rk4_step(ptype, dk, pp, q, v, t, h, mode, u, dp)
         return q1, v1, True, jac
@@ -255,7 +252,6 @@ def advance(method, ptype, dk, pp, q, v, t, h, u, dp, jac):
     """Integrate over [t, t + h] with input ``u = (u_set, u_delta, t_ref, 1/tau)`` (see
     input_at) by ``method``, locating mode switches exactly; ``jac`` as in _radau. Returns
     (q, v, ok, jac)."""
-    literally(method)
     left = h
     ok = True
     for _ in range(MAX_SWITCHES):
@@ -326,7 +322,6 @@ def hold(method, ptype, dk, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
     """One sample period T in nsub equal substeps of ``method`` (RK4 or RADAU), the input
     held at ``u_set`` or reaching the plant through a first-order lag of time constant tau
     (0: none) from ``u_start``; switches located. Returns (q, v, converged)."""
-    literally(method)
     if tau > 0.0 and u_start != u_set:
         ui = (u_set, u_start - u_set, t, 1.0 / tau)
     else:

@@ -32,9 +32,14 @@ import numba
 import numpy as np
 
 from proxsmc._jit import jit
-from proxsmc.laws.controllers import N_SIG, N_STATE
-from proxsmc.laws.controllers import controller_reset_inline as controller_reset
-from proxsmc.laws.controllers import controller_step_inline as controller_step
+from proxsmc.laws.controllers import (
+    N_SIG,
+    N_STATE,
+    controller_reset,
+    controller_reset_inline,
+    controller_step,
+    controller_step_inline,
+)
 from proxsmc.laws.disturbance import D_A1, D_A2, disturbance_at, sine_phase, sine_value
 from proxsmc.laws.disturbance import NONE as D_NONE
 from proxsmc.laws.disturbance import SINE as D_SINE
@@ -60,9 +65,10 @@ from proxsmc.laws.engine import (
 )
 from proxsmc.laws.integrate import NO_JAC, RK4, advance, hold, rk4_core
 from proxsmc.laws.plants import PMA, mode_of, plant_has_modes, plant_switch
-from proxsmc.laws.sensing import N_VSTATE, VEL_TRUE, velocity_measure
+from proxsmc.laws.sensors import N_SSTATE, VEL_TRUE, velocity_measure
 
 # --- specialization (set per kernel by proxsmc.laws.specialize) ---
+GENERIC = True  # True: every choice below is read from the kernel's ``kind`` argument
 PTYPE = PMA
 MTYPE = PMA
 CTYPE = 0
@@ -123,16 +129,28 @@ def _faulty_actuator(fp, T, k, u, fs):
 
 
 @jit
-def run_lanes(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_load, traj,
-              met):
+def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_load,
+              traj, met):
     """Simulate B runs (rows of the parameter arrays) k = 0..N in lockstep; write the
     metrics (B, N_MET) and, if ``traj`` has B rows, the trajectories (B, N+1, N_COL).
+
+    ``kind`` (int64: plant, model, law, disturbance types, integrator, velocity mode, noise,
+    faults; :meth:`proxsmc.laws.specialize.KernelKey.kind`) is read by the generic kernel;
+    a specialized one has these as constants and ignores it.
 
     ``ref`` (3, N+1 samples), ``noise`` (2, N+1 or 0), ``fp`` and ``pp_load`` have a leading
     size of 1 (shared) or B.  Measurement chain at t_k: true state + noise -> quantization ->
     stuck sensor -> delay -> velocity measurement.  Actuator chain: controller -> saturation
     -> rate limit -> held, through the valve lag if active; during a load change the plant's
     parameters are ``pp_load``."""
+    ptype = kind[0] if GENERIC else PTYPE
+    mtype = kind[1] if GENERIC else MTYPE
+    ctype = kind[2] if GENERIC else CTYPE
+    dtype = kind[3] if GENERIC else DTYPE
+    method = kind[4] if GENERIC else METHOD
+    vel = kind[5] if GENERIC else VEL
+    has_noise = (kind[6] != 0) if GENERIC else NOISE
+    faults = (kind[7] != 0) if GENERIC else FAULTS
     B = pp.shape[0]
     record = traj.shape[0] == B
     q = x0[:, 0].copy()
@@ -141,7 +159,7 @@ def run_lanes(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_
     D = np.ascontiguousarray(dp.T)
     U = np.zeros(B)
     S = np.zeros((B, N_STATE))
-    VS = np.zeros((B, N_VSTATE))
+    SS = np.zeros((B, N_SSTATE))
     sig = np.empty(N_SIG)
     acc = np.empty((B, N_ACC))
     fails = np.zeros(B)
@@ -152,7 +170,7 @@ def run_lanes(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_
     FS = np.full((B, N_FSTATE), math.nan)
     FS[:, FS_UPREV] = 0.0
     NB = np.ones(B, dtype=np.int64)  # delay buffer length of each lane
-    if FAULTS:
+    if faults:
         for j in range(B):
             fj = 0 if fp.shape[0] == 1 else j
             NB[j] = min(max(int(fp[fj, FP_DELAY_N]), 0), MAX_DELAY) + 1
@@ -171,12 +189,12 @@ def run_lanes(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_
                 continue
             qm = q[j]
             vm = v[j]
-            if NOISE:
+            if has_noise:
                 ni = 0 if noise.shape[0] == 1 else j
                 qm += noise[ni, 0, k]
                 vm += noise[ni, 1, k]
-            if FAULTS:
-                fj = 0 if fp.shape[0] == 1 else j
+            fj = 0 if fp.shape[0] == 1 else j
+            if faults:
                 mask = 0
                 for kind in range(N_FKIND):
                     if fault_on(fp[fj], kind, t, T):
@@ -184,17 +202,23 @@ def run_lanes(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_
                 FS[j, FS_MASK] = mask
                 qm, vm = _faulty_measurement(fp[fj], T, k, qm, vm, FS[j], BQ[j, :NB[j]],
                                              BV[j, :NB[j]])
-            vm = velocity_measure(VEL, k, qm, vm, T, VS[j])
+            vm = velocity_measure(k, vel, qm, vm, T, sp[j], SS[j])
             ri = 0 if ref.shape[0] == 1 else j
             qd = ref[ri, 0, k]
             qd_d = ref[ri, 1, k]
             qd_dd = ref[ri, 2, k]
-            if k == 0:
-                controller_reset(CTYPE, qm, vm, cp[j], S[j])
-            uc = controller_step(CTYPE, t, qm, vm, qd, qd_d, qd_dd, MTYPE, mp[j], cp[j], S[j],
-                                 sig)
+            if GENERIC:  # calls (compiled once, shared with Controller.step)
+                if k == 0:
+                    controller_reset(ctype, qm, vm, cp[j], S[j])
+                uc = controller_step(ctype, t, qm, vm, qd, qd_d, qd_dd, mtype, mp[j], cp[j],
+                                     S[j], sig)
+            else:  # inlined: no call, constants folded
+                if k == 0:
+                    controller_reset_inline(ctype, qm, vm, cp[j], S[j])
+                uc = controller_step_inline(ctype, t, qm, vm, qd, qd_d, qd_dd, mtype, mp[j],
+                                            cp[j], S[j], sig)
             u = min(max(uc, ulim[j, 0]), ulim[j, 1])
-            if FAULTS:
+            if faults:
                 u = _faulty_actuator(fp[fj], T, k, u, FS[j])
             U[j] = u
             metrics_add(acc[j], k, q[j], qd, u, sig, ulim[j, 0], ulim[j, 1], T, met_par[j])
@@ -208,39 +232,41 @@ def run_lanes(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_
                 row[5] = qd_d
                 row[6] = qd_dd
                 row[7] = qd - q[j]
-                row[8] = disturbance_at(DTYPE, t, dp[j])
+                row[8] = disturbance_at(dtype, t, dp[j])
                 row[9] = qm
                 row[10] = vm
-                row[11] = FS[j, FS_UVALVE] if FAULTS else u
-                row[12] = FS[j, FS_MASK] if FAULTS else 0.0
+                row[11] = FS[j, FS_UVALVE] if faults else u
+                row[12] = FS[j, FS_MASK] if faults else 0.0
                 for i in range(N_SIG):
                     row[N_BASE + i] = sig[i]
         if k == N:
             break
         # (B) the plant over [t_k, t_k+1]
-        if FAULTS or METHOD != RK4 or PTYPE < 0:
+        # lane by lane through the integrator (the generic kernel; a stiff or a faulty run),
+        # else the vectorized RK4 loop: the same substeps and switch search, the same bits
+        if GENERIC or faults or method != RK4 or ptype < 0:
             for j in range(B):
                 if dead[j]:
                     continue
                 ppk = pp[j]
                 tau = 0.0
                 u_start = U[j]
-                if FAULTS:
+                if faults:
                     mask = int(FS[j, FS_MASK])
                     if mask & (1 << F_LOAD):
                         ppk = pp_load[0] if pp_load.shape[0] == 1 else pp_load[j]
                     if mask & (1 << F_VALVE):
                         tau = fp[0 if fp.shape[0] == 1 else j, FP_VALVE_TAU]
                         u_start = FS[j, FS_UVALVE]
-                q[j], v[j], ok = hold(METHOD, PTYPE, DTYPE, ppk, q[j], v[j], t, T, nsub, U[j],
+                q[j], v[j], ok = hold(method, ptype, dtype, ppk, q[j], v[j], t, T, nsub, U[j],
                                       u_start, tau, dp[j])
-                if FAULTS and tau > 0.0:
+                if faults and tau > 0.0:
                     FS[j, FS_UVALVE] = U[j] + (FS[j, FS_UVALVE] - U[j]) * math.exp(-T / tau)
                 if not ok:
                     fails[j] += 1.0
         else:
-            _rk4_lanes(P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp, dp,
-                       shared)
+            _rk4_lanes(ptype, dtype, P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead,
+                       pp, dp, shared)
         for j in range(B):
             if not dead[j] and not (math.isfinite(q[j]) and math.isfinite(v[j])):
                 dead[j] = True
@@ -256,7 +282,8 @@ def run_lanes(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_
 
 
 @jit(inline=True)
-def _rk4_lanes(P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp, dp, shared):
+def _rk4_lanes(ptype, dtype, P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp,
+               dp, shared):
     """The plant of every lane over one sample period by nsub RK4 substeps, the lane loop
     innermost (vectorized); a substep whose end is in another mode is redone by
     ``advance``, which locates the switch.  ``shared``: every lane's sine disturbance has the
@@ -268,35 +295,35 @@ def _rk4_lanes(P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp, d
         ts = t + i * h
         th = ts + 0.5 * h
         t1 = ts + h
-        if DTYPE == D_SINE and shared:
+        if dtype == D_SINE and shared:
             s0 = math.sin(sine_phase(ts, D[:, 0]))
             sh = math.sin(sine_phase(th, D[:, 0]))
             s1 = math.sin(sine_phase(t1, D[:, 0]))
         for j in range(B):
             p = P[:, j]
             dj = D[:, j]
-            if DTYPE == D_SINE and shared:
+            if dtype == D_SINE and shared:
                 d0 = sine_value(s0, dj)
                 dh = sine_value(sh, dj)
                 d1 = sine_value(s1, dj)
             else:
-                d0 = disturbance_at(DTYPE, ts, dj)
-                dh = disturbance_at(DTYPE, th, dj)
-                d1 = disturbance_at(DTYPE, t1, dj)
+                d0 = disturbance_at(dtype, ts, dj)
+                dh = disturbance_at(dtype, th, dj)
+                d1 = disturbance_at(dtype, t1, dj)
             q0 = q[j]
             v0 = v[j]
             u = U[j]
-            mode = mode_of(plant_switch(PTYPE, q0, v0, p))
-            q1, v1 = rk4_core(PTYPE, p, q0, v0, ts, h, mode, u, u, u, d0, dh, d1)
+            mode = mode_of(plant_switch(ptype, q0, v0, p))
+            q1, v1 = rk4_core(ptype, p, q0, v0, ts, h, mode, u, u, u, d0, dh, d1)
             q_start[j] = q0
             v_start[j] = v0
             q[j] = q1
             v[j] = v1
-            crossed[j] = mode_of(plant_switch(PTYPE, q1, v1, p)) != mode
-        if plant_has_modes(PTYPE):
+            crossed[j] = mode_of(plant_switch(ptype, q1, v1, p)) != mode
+        if plant_has_modes(ptype):
             for j in range(B):
                 if crossed[j] and not dead[j]:
-                    q[j], v[j], _, _ = advance(RK4, PTYPE, DTYPE, pp[j], q_start[j], v_start[j],
+                    q[j], v[j], _, _ = advance(RK4, ptype, dtype, pp[j], q_start[j], v_start[j],
                                                ts, h, (U[j], 0.0, ts, 0.0), dp[j], NO_JAC)
 
 
@@ -309,22 +336,27 @@ def _sine_shared(D):
     return True
 
 
-def _run_blocks(pp, mp, cp, dp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_load, traj,
-                met):
-    """run_lanes over blocks of LANES runs, the blocks spread over the cores."""
+def _run_blocks(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_par, fp,
+                pp_load, traj, met):
+    """run_lanes over blocks of LANES runs, the blocks spread over the cores (metrics only:
+    ``traj`` empty).  Each block gets C-contiguous copies, so run_lanes is the very
+    function (same types, same compiled code) that one run alone goes through."""
     B = pp.shape[0]
     nblk = (B + LANES - 1) // LANES
-    record = traj.shape[0] == B
     for b in numba.prange(nblk):
         lo = b * LANES
         hi = min(lo + LANES, B)
-        r = ref if ref.shape[0] == 1 else ref[lo:hi]
-        nz = noise if noise.shape[0] == 1 else noise[lo:hi]
-        f = fp if fp.shape[0] == 1 else fp[lo:hi]
-        pl = pp_load if pp_load.shape[0] == 1 else pp_load[lo:hi]
-        tr = traj[lo:hi] if record else traj[0:0]
-        run_lanes(pp[lo:hi], mp[lo:hi], cp[lo:hi], dp[lo:hi], r, x0[lo:hi], T, N, nsub, nz,
-                  ulim[lo:hi], met_par[lo:hi], f, pl, tr, met[lo:hi])
+        r = ref if ref.shape[0] == 1 else np.ascontiguousarray(ref[lo:hi])
+        nz = noise if noise.shape[0] == 1 else np.ascontiguousarray(noise[lo:hi])
+        f = fp if fp.shape[0] == 1 else np.ascontiguousarray(fp[lo:hi])
+        pl = pp_load if pp_load.shape[0] == 1 else np.ascontiguousarray(pp_load[lo:hi])
+        m = np.empty((hi - lo, met.shape[1]))
+        run_lanes(kind, np.ascontiguousarray(pp[lo:hi]), np.ascontiguousarray(mp[lo:hi]),
+                  np.ascontiguousarray(cp[lo:hi]), np.ascontiguousarray(dp[lo:hi]),
+                  np.ascontiguousarray(sp[lo:hi]), r, np.ascontiguousarray(x0[lo:hi]), T, N,
+                  nsub, nz, np.ascontiguousarray(ulim[lo:hi]),
+                  np.ascontiguousarray(met_par[lo:hi]), f, pl, traj, m)
+        met[lo:hi] = m
 
 
 run_blocks = jit(_run_blocks, parallel=True)

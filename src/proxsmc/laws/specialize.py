@@ -1,11 +1,19 @@
 """Kernels specialized per plant, model, law, disturbance, integrator and feature set.
 
-:func:`kernel` returns the lockstep loop of :mod:`proxsmc.laws.lockstep` compiled for one
-:class:`KernelKey`: a copy of the template with its specialization block set to the key is
-written once into the cache folder (which is keyed by the laws' sources, see
-:mod:`proxsmc._jit`) and imported, so numba compiles it with the key's values as
-constants and caches it on disk like any other law.  Only the kernels a process uses are
-compiled, when first used.
+:func:`kernel` returns the lockstep loop of :mod:`proxsmc.laws.lockstep` for one
+:class:`KernelKey`, either
+
+- *generic*: the template module itself (``GENERIC = True``), which reads the key from its
+  ``kind`` argument and dispatches at run time: one compile serves every run; or
+- *specialized*: a copy of the template with its specialization block set to the key,
+  written once into the cache folder (keyed by the laws' sources, see
+  :mod:`proxsmc._jit`) and imported, so numba compiles it with the key's values as
+  constants (dispatch folded, unused features compiled out) and caches it on disk.
+
+Both are the same source, without fastmath: they give the same bits.  ``PROXSMC_KERNELS``
+chooses: ``auto`` (default: specialized for calls of at least :data:`SPECIALIZE_LANES`
+runs, where the compile pays, else generic), ``generic`` or ``specialized``.  Only the
+kernels a process uses are compiled, when first used.
 """
 
 from __future__ import annotations
@@ -20,7 +28,12 @@ from pathlib import Path
 from .. import _jit
 from . import lockstep
 
-__all__ = ["KernelKey", "kernel", "module_for"]
+__all__ = ["KernelKey", "kernel", "module_for", "SPECIALIZE_LANES"]
+
+SPECIALIZE_LANES = 256
+KERNELS = os.environ.get("PROXSMC_KERNELS", "auto")
+if KERNELS not in ("auto", "generic", "specialized"):
+    raise ValueError(f"PROXSMC_KERNELS must be auto, generic or specialized, got {KERNELS!r}")
 
 _BLOCK = re.compile(r"# --- specialization .*?# --- end of specialization ---", re.S)
 _MODULES: dict = {}
@@ -46,8 +59,15 @@ class KernelKey:
         return (f"p{n(self.ptype)}_m{n(self.mtype)}_c{n(self.ctype)}_d{n(self.dtype)}"
                 f"_i{self.method}_v{self.vel}_n{int(self.noise)}_f{int(self.faults)}")
 
+    def kind(self):
+        """The key as the kernel's ``kind`` argument (what the generic kernel reads)."""
+        import numpy as np
+
+        return np.array([self.ptype, self.mtype, self.ctype, self.dtype, self.method,
+                         self.vel, int(self.noise), int(self.faults)], dtype=np.int64)
+
     def block(self) -> str:
-        return ("# --- specialization (generated) ---\n"
+        return ("# --- specialization (generated) ---\nGENERIC = False\n"
                 f"PTYPE = {self.ptype}\nMTYPE = {self.mtype}\nCTYPE = {self.ctype}\n"
                 f"DTYPE = {self.dtype}\nMETHOD = {self.method}\nVEL = {self.vel}\n"
                 f"NOISE = {self.noise}\nFAULTS = {self.faults}\n"
@@ -90,9 +110,12 @@ def module_for(key: KernelKey):
     return mod
 
 
-def kernel(key: KernelKey, parallel: bool = False):
-    """The lockstep kernel of ``key``: ``run_lanes`` (one thread; what ``simulate`` uses)
-    or ``run_blocks`` (blocks of lanes over the cores; what a sweep uses).  Same
-    arguments, same results."""
-    mod = module_for(key)
+def kernel(key: KernelKey, parallel: bool = False, lanes: int = 1, mode: str | None = None):
+    """The lockstep kernel for ``lanes`` runs of ``key``: ``run_lanes`` (one thread; what
+    ``simulate`` uses) or ``run_blocks`` (blocks of lanes over the cores; what a sweep
+    uses), generic or specialized (``mode``, default ``PROXSMC_KERNELS``).  Same arguments
+    (``key.kind()`` first), same results."""
+    mode = mode or KERNELS
+    special = mode == "specialized" or (mode == "auto" and lanes >= SPECIALIZE_LANES)
+    mod = module_for(key) if special else lockstep
     return mod.run_blocks if parallel else mod.run_lanes

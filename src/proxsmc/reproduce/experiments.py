@@ -1,4 +1,4 @@
-"""The four experiments of ``proxsmc reproduce``, each built from shipped scenario files.
+"""The experiments of ``proxsmc reproduce``, each built from shipped scenario files.
 
 1. tracking (Sect. 4 of the paper): ``reproduce-tracking-printed`` /
    ``reproduce-tracking-tuned``, the extended PSMC against SMC with the same
@@ -8,7 +8,11 @@
 3. robustness: ``reproduce-robustness-*`` (model off by -20 % / +20 % load, a
    sinusoidal disturbance), with each controller of experiment 2;
 4. Theorems 1 and 2: :func:`proxsmc.analysis.verify` on ``verify-default``,
-   ``verify-disturbance`` and ``verify-saturated``.
+   ``verify-disturbance`` and ``verify-saturated``;
+5. beyond the paper (:mod:`.modelfree`): estimators of f + d, super-twisting and velocity
+   from position on the robustness cases and a noisy sensor.
+6. tuning: the paper's scenario tuned by ``proxsmc tune`` (:mod:`.tuning`; needs Optuna,
+   left out without it).
 
 Everything reported comes out of these runs; nothing here holds a result.
 """
@@ -37,7 +41,7 @@ SAFETY_CONTROLLERS = CONTROLLERS + ("pid-windup",)
 LABELS = {"epsmc": "EPSMC (paper)", "psmc": "PSMC (Kikuuwe)", "smc": "SMC",
           "smc-bl": "SMC, boundary layer", "pid": "PID", "pid-windup": "PID, no anti-windup"}
 PROXY = ("epsmc", "psmc")
-EXPERIMENTS = ("tracking", "safety", "robustness", "theorems")
+EXPERIMENTS = ("tracking", "safety", "robustness", "theorems", "modelfree", "tuning")
 ROBUSTNESS_CASES = {"light-model": "model load -20 % (8 kg)",
                     "heavy-model": "model load +20 % (12 kg)",
                     "disturbance": "disturbance d(t), exact model"}
@@ -247,21 +251,44 @@ def _verify_figures(rep) -> dict[str, Any]:
     return out
 
 
+def run_modelfree(quick: bool, say: Progress) -> Experiment:
+    from .modelfree import run_modelfree as run
+
+    return run(quick, say)
+
+
+def run_tuning(quick: bool, say: Progress, trials: int | None = None) -> Experiment:
+    from .tuning import run_tuning as run
+
+    return run(quick, say, trials)
+
+
 RUNNERS = {"tracking": run_tracking, "safety": run_safety, "robustness": run_robustness,
-           "theorems": run_theorems}
+           "theorems": run_theorems, "modelfree": run_modelfree,
+           "tuning": run_tuning}
 
 
-def run_all(quick: bool = False, progress: Progress | None = None) -> list[Experiment]:
-    """Run the four experiments in order; ``progress(line)`` is told what runs next."""
+def run_all(quick: bool = False, progress: Progress | None = None,
+            tune_trials: int | None = None) -> list[Experiment]:
+    """Run the experiments in order; ``progress(line)`` is told what runs next.
+    ``tune_trials``: the trial budget of the tuning experiment (0 leaves it out; None: its
+    default)."""
+    from .tuning import left_out
+
     out = []
-    n = len(EXPERIMENTS)
-    for i, key in enumerate(EXPERIMENTS, start=1):
+    why = left_out(tune_trials)
+    if why and progress:
+        progress(f"experiment 6 (tuning) {why}")
+    keys = [k for k in EXPERIMENTS if k != "tuning" or not why]
+    n = len(keys)
+    for i, key in enumerate(keys, start=1):
         def say(msg, i=i):
             if progress:
                 progress(f"[{i}/{n}] {msg}...")
 
         t0 = time.perf_counter()
-        ex = RUNNERS[key](quick, say)
+        extra = {"trials": tune_trials} if key == "tuning" else {}
+        ex = RUNNERS[key](quick, say, **extra)
         ex.elapsed = time.perf_counter() - t0
         out.append(ex)
     return out
