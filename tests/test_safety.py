@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from reliability import FIGURES, examples, reliability_session  # noqa: F401
+from reliability import FIGURES, PROFILE, examples, reliability_session  # noqa: F401
 from safety_cases import (
     CONTROLLER_KINDS,
     PERIODS,
@@ -165,6 +165,44 @@ def test_lockstep_batches_keep_the_guards(data, plant_kind, ctrl_kind, T, N, vel
                 not np.array_equal(single, trajs[0], equal_nan=True)
                 or not np.array_equal(single_met, met[0], equal_nan=True))
         record_and_assert(FIGURES, "lockstep", counts, repr(case))
+
+
+@pytest.mark.skipif(PROFILE == "ci", reason="compiles a dozen specialized kernels: the "
+                    "thorough profile's job (CI covers the same template through the generic "
+                    "kernel and tests/test_kernel_specialize.py holds the two bitwise equal)")
+@examples(0.06)
+@given(data=st.data(), ctrl_kind=st.sampled_from(("epsmc", "psmc")), N=st.integers(20, 200),
+       B=st.integers(*LOCKSTEP_RUNS))
+def test_specialized_lockstep_batches_keep_the_guards(data, ctrl_kind, N, B):
+    """The same guards through the SPECIALIZED lockstep kernels (compiled per plant, law,
+    integrator, noise and faults; what big sweeps use), forced for any batch size: random
+    PMA runs under EPSMC or PSMC, T = 1 ms, with and without noise and faults."""
+    from proxsmc.laws import specialize
+
+    batch = [data.draw(cases("pma", ctrl_kind, 1e-3, N, "true")) for _ in range(B)]
+    prepared = [(c, _prepared("specialized", c)) for c in batch]
+    batch = [c for c, r in prepared if r is not None]
+    runs = [r for _, r in prepared if r is not None]
+    if not runs:
+        return
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(specialize, "KERNELS", "specialized")
+        try:
+            met, trajs = simulate_runs(runs, record=True)
+        except Exception:
+            FIGURES.add("specialized", escaped_exceptions=1)
+            raise
+    for i, case in enumerate(batch):
+        metrics = dict(zip(E.METRICS, met[i], strict=True))
+        counts = check_run_fast(case.plant, case.controller, data_of(trajs[i]), metrics)
+        counts["batches"] = int(i == 0)
+        counts["with_faults"] = int(bool(case.fault_table))
+        if i == 0:  # the generic kernel (what execute uses for one run) gives the same bits
+            single, single_met = execute(runs[0])
+            counts["batch_vs_single_mismatches"] = int(
+                not np.array_equal(single, trajs[0], equal_nan=True)
+                or not np.array_equal(single_met, met[0], equal_nan=True))
+        record_and_assert(FIGURES, "specialized", counts, repr(case))
 
 
 # -- the scalar path ----------------------------------------------------------------------

@@ -30,6 +30,9 @@ PATHS = {
     "lockstep": ("lockstep batches", "random batches of 24-64 runs through the lockstep "
                  "kernel (`batch.kernel.simulate_runs`), with and without faults, every "
                  "sample checked with numpy (no scalar replay)"),
+    "specialized": ("specialized lockstep", "random batches of 24-64 PMA runs (EPSMC, "
+                    "PSMC) through the SPECIALIZED lockstep kernels (forced for any batch "
+                    "size; thorough profile only), with and without noise and faults"),
     "scalar": ("Controller.step", "random measurement sequences through `Controller.step` "
                "from Python (scalar path)"),
     "python_path": ("pure Python", "user-defined plants and models (pure-Python loop), the "
@@ -217,13 +220,15 @@ def render(doc: dict) -> str:
           f"{fm.get('cases', 0):,} in the fault matrix.", ""]
     lock = f.get("lockstep", {}).get("counts", {})
     if lock:
+        spec = f.get("specialized", {}).get("counts", {})
         total = sim.get("runs", 0) + f.get("batch", {}).get("counts", {}).get("runs", 0) \
-            + lock.get("runs", 0)
+            + lock.get("runs", 0) + spec.get("runs", 0)
         L += [f"Lockstep batches: {lock.get('runs', 0):,} runs in {lock.get('batches', 0):,} "
               f"batches ({lock.get('with_faults', 0):,} of them with a fault schedule), "
-              f"{lock.get('samples', 0):,} samples. Random closed loops through the "
-              f"compiled engine (`simulate`, the batch engine and the lockstep batches) in "
-              f"all: **{total:,}**.", ""]
+              f"{lock.get('samples', 0):,} samples; through the specialized kernels: "
+              f"{spec.get('runs', 0):,} runs in {spec.get('batches', 0):,} batches. Random "
+              f"closed loops through the compiled engine (`simulate`, the batch engine, the "
+              f"generic and the specialized lockstep kernels) in all: **{total:,}**.", ""]
     L += ["Columns of the tables below:", ""]
     L += [f"- **{head}**: {text}" for name, (head, text) in PATHS.items() if name in f]
     L.append("")
