@@ -102,7 +102,8 @@ def _batch(b, res) -> list[str]:
          f"disturbance (2 Hz), varying `plant.mass` uniform 8..12 kg and "
          f"`disturbance.amplitude` uniform 0..2 m/s^2, in {res['profile']['rounds']} "
          "interleaved rounds (in each: the sweep, the yardstick on its runs at both "
-         "settings, the kernel alone on a quarter of them and the yardstick on those; times "
+         "settings, the kernel alone on one sweep chunk of them, grouped as the sweep groups "
+         "it, and the yardstick on those; times "
          f"summed over the rounds). The yardstick at {b['ns']} substeps{assumed}. "
          f"proxsmc's engine chose (integrator x substeps, 40 sampled runs): {choice}.", "",
          "| what | time | runs/s | control steps/s | yardstick / this |",

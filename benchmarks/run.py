@@ -221,8 +221,9 @@ def _metric_gap(out, df) -> dict:
 
 def bench_batch(p, acc) -> dict:
     """Rounds of: the sweep and the yardstick on its runs (at the contract's substeps and
-    at the positions-only substeps); the kernel alone on a quarter of them and the
-    yardstick on those.  Every kind is timed in every round: all see the same load."""
+    at the positions-only substeps); the kernel alone on one sweep chunk of them (grouped
+    as the sweep groups a chunk: same kernels) and the yardstick on those.  Every kind is
+    timed in every round: all see the same load."""
     import proxsmc
     from proxsmc.batch import make_spec
     from proxsmc.batch.kernel import run_group
@@ -232,7 +233,8 @@ def bench_batch(p, acc) -> dict:
     sc = batch_scenario()
     run = sc.run()
     per = p["batch_runs"] // p["rounds"]
-    sub = max(per // 4, 1)
+    # the kernel alone on one sweep chunk's worth of runs: grouped as the sweep groups them
+    sub = max(min(per, make_spec(sc, BATCH_VARY, samples=per).chunk_size), 1)
     small = proxsmc.sweep(batch_scenario(0.05), BATCH_VARY, samples=4, seed=99)  # warm up
     for n in {ns, ns_pos}:
         yard_run(batch_scenario(0.05).run(), small["plant.mass"], small["disturbance.amplitude"],
