@@ -338,14 +338,17 @@ def _sine_shared(D):
 
 def _run_blocks(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_par, fp,
                 pp_load, traj, met):
-    """run_lanes over blocks of LANES runs, the blocks spread over the cores (metrics only:
+    """run_lanes over blocks of at most LANES runs (fewer when there are fewer runs than
+    LANES per thread, so that every core gets some), spread over the cores (metrics only:
     ``traj`` empty).  Each block gets C-contiguous copies, so run_lanes is the very
     function (same types, same compiled code) that one run alone goes through."""
     B = pp.shape[0]
-    nblk = (B + LANES - 1) // LANES
+    nthr = numba.get_num_threads()
+    size = min(LANES, max(1, (B + nthr - 1) // nthr))
+    nblk = (B + size - 1) // size
     for b in numba.prange(nblk):
-        lo = b * LANES
-        hi = min(lo + LANES, B)
+        lo = b * size
+        hi = min(lo + size, B)
         r = ref if ref.shape[0] == 1 else np.ascontiguousarray(ref[lo:hi])
         nz = noise if noise.shape[0] == 1 else np.ascontiguousarray(noise[lo:hi])
         f = fp if fp.shape[0] == 1 else np.ascontiguousarray(fp[lo:hi])
