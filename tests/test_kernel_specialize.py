@@ -96,3 +96,31 @@ def test_specialized_kernel_equals_the_generic_one_bitwise(name, values):
         out[mode] = (traj, met)
     assert np.array_equal(out["generic"][0], out["specialized"][0], equal_nan=True)
     assert np.array_equal(out["generic"][1], out["specialized"][1], equal_nan=True)
+
+
+def test_parallel_kernels_are_cached_on_disk(monkeypatch):
+    """The kernels a sweep calls must be cacheable: a function numba cannot cache (e.g. one
+    calling ``numba.get_num_threads()``, a dynamic global) compiles again in every process
+    (a regression that cost ~7 s at each fresh sweep). After a sweep, each kernel it used
+    has an index file in the cache folder (written only for cacheable functions)."""
+    import os
+    import warnings
+
+    from proxsmc._jit import DISABLED
+    from proxsmc.laws import lockstep, specialize
+
+    if DISABLED:
+        pytest.skip("PROXSMC_DISABLE_JIT: nothing is compiled")
+    sc = proxsmc.load_scenario("pma-tracking")
+    sc = scenario_with(sc, {"simulation.duration": 0.01})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        proxsmc.sweep(sc, vary={"controller.KP": ("uniform", 3e4, 5e4)}, samples=70, seed=0)
+        monkeypatch.setattr(specialize, "KERNELS", "specialized")
+        proxsmc.sweep(sc, vary={"controller.KP": ("uniform", 3e4, 5e4)}, samples=70, seed=0)
+    used = [lockstep.run_blocks] + [m.run_blocks for m in specialize._MODULES.values()]
+    for fn in used:
+        if not fn.signatures:
+            continue
+        index = fn._cache._cache_file._index_path
+        assert os.path.exists(index), f"{fn.py_func.__module__}.{fn.__name__} is not cached"

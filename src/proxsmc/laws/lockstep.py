@@ -80,6 +80,7 @@ FAULTS = False
 # --- end of specialization ---
 
 LANES = 64  # lanes per block of the parallel kernel (a block's state stays in the caches)
+MIN_BLOCKS = 16  # blocks a parallel call is split into at least (when it has the runs)
 # per-lane fault state
 FS_STUCK_Q, FS_STUCK_V, FS_UVALVE, FS_UPREV, FS_MASK = range(5)
 N_FSTATE = 5
@@ -338,13 +339,14 @@ def _sine_shared(D):
 
 def _run_blocks(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_par, fp,
                 pp_load, traj, met):
-    """run_lanes over blocks of at most LANES runs (fewer when there are fewer runs than
-    LANES per thread, so that every core gets some), spread over the cores (metrics only:
+    """run_lanes over blocks of at most LANES runs (fewer when there are fewer than
+    LANES * MIN_BLOCKS runs, so that every core gets some), spread over the cores (metrics only:
     ``traj`` empty).  Each block gets C-contiguous copies, so run_lanes is the very
     function (same types, same compiled code) that one run alone goes through."""
     B = pp.shape[0]
-    nthr = numba.get_num_threads()
-    size = min(LANES, max(1, (B + nthr - 1) // nthr))
+    # at least MIN_BLOCKS blocks, so every thread of up to MIN_BLOCKS gets lanes (not
+    # numba.get_num_threads(): it would make this function uncacheable, a compile per process)
+    size = min(LANES, max(1, (B + MIN_BLOCKS - 1) // MIN_BLOCKS))
     nblk = (B + size - 1) // size
     for b in numba.prange(nblk):
         lo = b * size
