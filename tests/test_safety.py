@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from reliability import FIGURES, examples, reliability_session  # noqa: F401
+from reliability import FIGURES, PROFILE, examples, reliability_session  # noqa: F401
 from safety_cases import (
     CONTROLLER_KINDS,
     PERIODS,
@@ -30,6 +30,7 @@ from safety_cases import (
     Case,
     cases,
     check_run,
+    check_run_fast,
     check_signals,
     controllers,
     data_of,
@@ -45,20 +46,38 @@ from proxsmc import (
     SMC,
     CallablePlant,
     MassSpringDamper,
+    ParameterError,
     Sensor,
     Sine,
     SMCBoundaryLayer,
 )
+from proxsmc.batch.kernel import simulate_runs
 from proxsmc.faults import Faults
 from proxsmc.laws import engine as E
-from proxsmc.laws.sensors import VELOCITY_MODES
 from proxsmc.simulate import execute, prepare, simulate
 
 pytestmark = pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
 
 
 
+def _prepared(figure: str, case: Case):
+    """The case's prepared run, or None when it is refused before it starts with a clear
+    ``ParameterError`` (a setup the engine cannot integrate, e.g. a maglev starting at the
+    magnet, where b is infinite): counted as refused, not as a run.  Any other exception
+    is an escape."""
+    try:
+        return prepare(case.plant, case.controller, case.reference, **case.options())
+    except ParameterError:
+        FIGURES.add(figure, refused_setups=1)
+        return None
+    except Exception:
+        FIGURES.add(figure, escaped_exceptions=1)
+        raise
+
+
 def _simulate_checked(figure: str, case: Case):
+    if _prepared(figure, case) is None:
+        return None
     try:
         res = simulate(case.plant, case.controller, case.reference, **case.options())
     except Exception:
@@ -83,48 +102,107 @@ def test_random_closed_loops_keep_every_guard(case):
        ctrl_kind=st.sampled_from(CONTROLLER_KINDS), T=st.sampled_from(PERIODS),
        N=st.integers(20, 200), velocity=st.sampled_from(VELOCITIES), B=st.integers(2, 4))
 def test_batch_runs_keep_every_guard(data, plant_kind, ctrl_kind, T, N, velocity, B):
-    """Several random runs (shared plant type, law, T, N) through ``run_batch``: the guards
-    hold in each, and each run equals its single-run simulation bit for bit."""
-    batch = [data.draw(cases(plant_kind, ctrl_kind, T, N, velocity)) for _ in range(B)]
+    """Several random runs (shared plant type, law, T, N) through the batch engine
+    (``simulate_runs``: the lockstep kernel, runs grouped by their compiled kernel): the
+    guards hold in each, and each run equals its single-run simulation bit for bit."""
+    drawn = [data.draw(cases(plant_kind, ctrl_kind, T, N, velocity)) for _ in range(B)]
+    prepared = [(c, _prepared("batch", c)) for c in drawn]
+    batch = [c for c, r in prepared if r is not None]
+    runs = [r for _, r in prepared if r is not None]
+    if not runs:
+        return
     try:
-        runs = [prepare(c.plant, c.controller, c.reference, **c.options()) for c in batch]
-        arrays = [r.arrays() for r in runs]
-    except Exception:
-        FIGURES.add("batch", escaped_exceptions=1)
-        raise
-    for a in arrays:  # runs with and without sensor noise side by side
-        if a["noise"].shape[1] == 0:
-            a["noise"] = np.zeros((2, N + 1))
-
-    def stack(key):
-        return np.ascontiguousarray(np.stack([a[key] for a in arrays]))
-
-    traj = np.empty((B, N + 1, E.N_COL))
-    met = np.empty((B, E.N_MET))
-    x0 = np.array([[r.q0, r.qdot0] for r in runs])
-    nsub = np.array([r.substeps for r in runs], dtype=np.int64)
-    ulim = np.array([[r.plant.u_min, r.plant.u_max] for r in runs])
-    vel = VELOCITY_MODES[velocity]
-    r0 = runs[0]
-    try:
-        E.run_batch(r0.plant.ptype, stack("pp"), r0.model.ptype, stack("mp"),
-                    r0.controller.ctype, stack("cp"), stack("dp"), stack("ref"), x0, T, N, nsub,
-                    vel, stack("sp"), stack("noise"), ulim, stack("met_par"), stack("fp"),
-                    stack("pp_load"), traj, met)
+        met, trajs = simulate_runs(runs, record=True)
     except Exception:
         FIGURES.add("batch", escaped_exceptions=1)
         raise
     for i, (case, run) in enumerate(zip(batch, runs, strict=True)):
         metrics = dict(zip(E.METRICS, met[i], strict=True))
-        counts = check_run(case.plant, case.controller, data_of(traj[i]), metrics,
+        counts = check_run(case.plant, case.controller, data_of(trajs[i]), metrics,
                            case.fault_table)
         single, single_met = execute(run)
         counts["batch_vs_single_mismatches"] = int(
-            not np.array_equal(single, traj[i], equal_nan=True)
+            not np.array_equal(single, trajs[i], equal_nan=True)
             or not np.array_equal(single_met, met[i], equal_nan=True))
         counts["batches"] = int(i == 0)
         record_and_assert(FIGURES, "batch", counts, repr(case))
         assert counts["batch_vs_single_mismatches"] == 0
+
+
+LOCKSTEP_RUNS = (24, 64)  # runs per batch of the lockstep property
+
+
+@examples(0.35)
+@given(data=st.data(), plant_kind=st.sampled_from(PLANT_KINDS),
+       ctrl_kind=st.sampled_from(CONTROLLER_KINDS), T=st.sampled_from(PERIODS),
+       N=st.integers(20, 200), velocity=st.sampled_from(("true", "difference")),
+       B=st.integers(*LOCKSTEP_RUNS))
+def test_lockstep_batches_keep_the_guards(data, plant_kind, ctrl_kind, T, N, velocity, B):
+    """Many random runs a batch (random plants of one type, gains, limits, policies, model
+    errors, references, initial states, sensors, with and without faults) through the
+    lockstep kernel: at every sample of every run the output is finite and inside the
+    limits, the coupling bound holds, every invalid measurement is refused, no exception
+    escapes; the first run also equals its own ``simulate`` bit for bit."""
+    drawn = [data.draw(cases(plant_kind, ctrl_kind, T, N, velocity)) for _ in range(B)]
+    prepared = [(c, _prepared("lockstep", c)) for c in drawn]
+    batch = [c for c, r in prepared if r is not None]
+    runs = [r for _, r in prepared if r is not None]
+    if not runs:
+        return
+    try:
+        met, trajs = simulate_runs(runs, record=True)
+    except Exception:
+        FIGURES.add("lockstep", escaped_exceptions=1)
+        raise
+    for i, case in enumerate(batch):
+        metrics = dict(zip(E.METRICS, met[i], strict=True))
+        counts = check_run_fast(case.plant, case.controller, data_of(trajs[i]), metrics)
+        counts["batches"] = int(i == 0)
+        counts["with_faults"] = int(bool(case.fault_table))
+        if i == 0:
+            single, single_met = execute(runs[0])
+            counts["batch_vs_single_mismatches"] = int(
+                not np.array_equal(single, trajs[0], equal_nan=True)
+                or not np.array_equal(single_met, met[0], equal_nan=True))
+        record_and_assert(FIGURES, "lockstep", counts, repr(case))
+
+
+@pytest.mark.skipif(PROFILE == "ci", reason="compiles a dozen specialized kernels: the "
+                    "thorough profile's job (CI covers the same template through the generic "
+                    "kernel and tests/test_kernel_specialize.py holds the two bitwise equal)")
+@examples(0.06)
+@given(data=st.data(), ctrl_kind=st.sampled_from(("epsmc", "psmc")), N=st.integers(20, 200),
+       B=st.integers(*LOCKSTEP_RUNS))
+def test_specialized_lockstep_batches_keep_the_guards(data, ctrl_kind, N, B):
+    """The same guards through the SPECIALIZED lockstep kernels (compiled per plant, law,
+    integrator, noise and faults; what big sweeps use), forced for any batch size: random
+    PMA runs under EPSMC or PSMC, T = 1 ms, with and without noise and faults."""
+    from proxsmc.laws import specialize
+
+    batch = [data.draw(cases("pma", ctrl_kind, 1e-3, N, "true")) for _ in range(B)]
+    prepared = [(c, _prepared("specialized", c)) for c in batch]
+    batch = [c for c, r in prepared if r is not None]
+    runs = [r for _, r in prepared if r is not None]
+    if not runs:
+        return
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(specialize, "KERNELS", "specialized")
+        try:
+            met, trajs = simulate_runs(runs, record=True)
+        except Exception:
+            FIGURES.add("specialized", escaped_exceptions=1)
+            raise
+    for i, case in enumerate(batch):
+        metrics = dict(zip(E.METRICS, met[i], strict=True))
+        counts = check_run_fast(case.plant, case.controller, data_of(trajs[i]), metrics)
+        counts["batches"] = int(i == 0)
+        counts["with_faults"] = int(bool(case.fault_table))
+        if i == 0:  # the generic kernel (what execute uses for one run) gives the same bits
+            single, single_met = execute(runs[0])
+            counts["batch_vs_single_mismatches"] = int(
+                not np.array_equal(single, trajs[0], equal_nan=True)
+                or not np.array_equal(single_met, met[0], equal_nan=True))
+        record_and_assert(FIGURES, "specialized", counts, repr(case))
 
 
 # -- the scalar path ----------------------------------------------------------------------
@@ -343,7 +421,7 @@ def test_singular_initial_state_does_not_escape():
     """A maglev run starting at the magnet (q0 = 0, where b = -k/(m q^2) is infinite) must
     run (and report ``diverged``) or be refused with a ParameterError, not raise
     numpy's LinAlgError from the automatic substep choice."""
-    from proxsmc import Constant, MagLev, ParameterError
+    from proxsmc import Constant, MagLev
 
     try:
         res = simulate(MagLev(), EPSMC(T=1e-3, KP=1e4, KD=200.0, H=10.0, Gamma=20.0),

@@ -24,7 +24,15 @@ RENDER_COMMAND = "python tools/write_reliability.py"
 # the paths through which the controllers were exercised: column header, description
 PATHS = {
     "simulate": ("simulate", "random closed loops through `proxsmc.simulate` (compiled loop)"),
-    "batch": ("run_batch", "random batches of runs through `laws.engine.run_batch`"),
+    "batch": ("batch", "random batches of runs through the batch engine "
+              "(`batch.kernel.simulate_runs`), each replayed through `Controller.step` and "
+              "compared bit for bit with its single run"),
+    "lockstep": ("lockstep batches", "random batches of 24-64 runs through the lockstep "
+                 "kernel (`batch.kernel.simulate_runs`), with and without faults, every "
+                 "sample checked with numpy (no scalar replay)"),
+    "specialized": ("specialized lockstep", "random batches of 24-64 PMA runs (EPSMC, "
+                    "PSMC) through the SPECIALIZED lockstep kernels (forced for any batch "
+                    "size; thorough profile only), with and without noise and faults"),
     "scalar": ("Controller.step", "random measurement sequences through `Controller.step` "
                "from Python (scalar path)"),
     "python_path": ("pure Python", "user-defined plants and models (pure-Python loop), the "
@@ -52,10 +60,13 @@ LABELS = {
     "fault_samples": "samples with a fault active", "fault_log_errors": "fault-log errors",
     "changed_before_start": "columns changed before a fault started",
     "escaped_exceptions": "exceptions escaping a run",
+    "refused_setups": "random setups refused before running with a clear `ParameterError` "
+                      "(e.g. a maglev starting at the magnet: b infinite)",
     "diverged": "runs that diverged (plant state non-finite; reported in the metrics)",
     "integrator_failures": "sample intervals where the integrator did not converge",
     "excluded_known_bug": "examples skipped: known bug (xfail test)",
     "saturated": "saturated samples",
+    "with_faults": "runs with a fault schedule", "batches": "batches",
 }
 VIOLATIONS = ("nonfinite_outputs", "out_of_range_outputs", "unflagged_invalid",
               "policy_violations", "state_corruptions", "metric_mismatches",
@@ -98,7 +109,8 @@ PROMISES = [
     ("No exception escapes a run",
      "Random plants, gains, references, initial states and fault schedules: every run "
      "completes (a diverging plant is reported by the `diverged` metric, not raised).",
-     ("runs", "escaped_exceptions", "diverged", "integrator_failures", "excluded_known_bug")),
+     ("runs", "escaped_exceptions", "refused_setups", "diverged", "integrator_failures",
+      "excluded_known_bug")),
 ]
 INPUTS = {
     "bad_scenarios": "bad scenario tables (every kind the issue lists, every table)",
@@ -171,7 +183,9 @@ def render(doc: dict) -> str:
          "(`PROXSMC_HYPOTHESIS_PROFILE=thorough` runs "
          "the same properties with many more random examples.)", "",
          "## This run", "",
-         f"- command: `{doc['command']}`",
+         f"- command: `PROXSMC_HYPOTHESIS_PROFILE={doc['profile']} {doc['command']}`",
+         f"- wall time: {doc['wall_s'] / 60:.1f} min" if "wall_s" in doc else
+         "- wall time: not recorded",
          f"- date: {doc['created']}; commit {doc['commit'] or 'unknown'}",
          f"- hypothesis profile `{doc['profile']}` (base max_examples {doc['max_examples']} "
          f"per property, scaled per test), hypothesis {doc['hypothesis']}, "
@@ -204,6 +218,17 @@ def render(doc: dict) -> str:
           f"law (EPSMC, PSMC, SMC, SMC-BL, PID), random gains, limits, policies, model "
           f"errors, references, initial states, sensors and fault schedules. Fault cases: "
           f"{fm.get('cases', 0):,} in the fault matrix.", ""]
+    lock = f.get("lockstep", {}).get("counts", {})
+    if lock:
+        spec = f.get("specialized", {}).get("counts", {})
+        total = sim.get("runs", 0) + f.get("batch", {}).get("counts", {}).get("runs", 0) \
+            + lock.get("runs", 0) + spec.get("runs", 0)
+        L += [f"Lockstep batches: {lock.get('runs', 0):,} runs in {lock.get('batches', 0):,} "
+              f"batches ({lock.get('with_faults', 0):,} of them with a fault schedule), "
+              f"{lock.get('samples', 0):,} samples; through the specialized kernels: "
+              f"{spec.get('runs', 0):,} runs in {spec.get('batches', 0):,} batches. Random "
+              f"closed loops through the compiled engine (`simulate`, the batch engine, the "
+              f"generic and the specialized lockstep kernels) in all: **{total:,}**.", ""]
     L += ["Columns of the tables below:", ""]
     L += [f"- **{head}**: {text}" for name, (head, text) in PATHS.items() if name in f]
     L.append("")

@@ -1,0 +1,126 @@
+"""The specialized lockstep kernels: which kernel a run gets, what it compiles in, and that
+one kernel gives the same bits for a run alone and among others."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import proxsmc
+from proxsmc.batch.kernel import simulate_runs
+from proxsmc.batch.plan import scenario_with
+from proxsmc.laws import integrate
+from proxsmc.laws.specialize import KernelKey, _source, module_for
+from proxsmc.simulate import execute, kernel_key
+
+
+def _run(name, **values):
+    return scenario_with(proxsmc.load_scenario(name), {"simulation.duration": 0.05,
+                                                       **values}).run()
+
+
+def test_key_follows_the_run():
+    plain = _run("pma-tracking")
+    k = kernel_key(plain, plain.arrays()["noise"])
+    assert (k.ptype, k.mtype, k.method, k.noise, k.faults) == (0, 0, integrate.RK4, False,
+                                                                False)
+    noisy = _run("pma-tracking", **{"sensor.noise_q": 1e-5})
+    assert kernel_key(noisy, noisy.arrays()["noise"]).noise
+    faulty = _run("pma-tracking", **{"faults.delay.start": 0.01, "faults.delay.samples": 2})
+    assert kernel_key(faulty, faulty.arrays()["noise"]).faults
+    stiff = _run("pma-tracking", **{"plant.mass": 0.2, "reference.offset": 0.040,
+                                    "reference.amplitude": 0.001})
+    assert kernel_key(stiff, stiff.arrays()["noise"]).method == integrate.RADAU
+    radau = _run("pma-tracking", **{"simulation.integrator": "radau"})
+    assert radau.integrator == "radau"
+
+
+def test_generated_module_has_the_key_as_constants():
+    key = KernelKey(ptype=1, mtype=1, ctype=2, dtype=0, method=integrate.RK4, vel=1,
+                    noise=False, faults=False)
+    text = _source(key)
+    assert "PTYPE = 1\nMTYPE = 1\nCTYPE = 2\nDTYPE = 0\nMETHOD = 1\nVEL = 1\n" in text
+    assert "NOISE = False\nFAULTS = False\n" in text
+    mod = module_for(key)
+    assert (mod.PTYPE, mod.CTYPE, mod.VEL, mod.FAULTS) == (1, 2, 1, False)
+    assert module_for(key) is mod  # imported once per process
+
+
+@pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
+def test_runs_together_equal_runs_alone_bit_for_bit():
+    """Mixed kernels and substep counts in one call: each run's trajectory and metrics are
+    those of the same run simulated alone, exactly."""
+    runs = [_run("pma-tracking", **{"plant.mass": m}) for m in (8.0, 9.5, 12.0)]
+    runs += [_run("pma-tracking", **{"plant.mass": 10.0, "disturbance.type": "sine",
+                                     "disturbance.amplitude": a, "disturbance.frequency": 2.0})
+             for a in (0.5, 1.5)]
+    runs += [_run("pendulum-tracking"), _run("msd-tracking"),
+             _run("msd-tracking", **{"faults.delay.start": 0.01, "faults.delay.samples": 3})]
+    met, trajs = simulate_runs(runs, record=True)
+    for r, m, tr in zip(runs, met, trajs, strict=True):
+        alone, alone_m = execute(r)
+        assert np.array_equal(alone, tr, equal_nan=True)
+        assert np.array_equal(alone_m, m, equal_nan=True)
+
+
+@pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
+@pytest.mark.parametrize("name,values", [
+    ("pma-tracking", {"disturbance.type": "sine", "disturbance.amplitude": 1.0,
+                      "disturbance.frequency": 2.0}),
+    ("pma-tracking", {"plant.mass": 0.2, "reference.offset": 0.040,
+                      "reference.amplitude": 0.001}),
+    ("pendulum-tracking", {"controller": None}),
+    ("msd-tracking", {"sensor.noise_q": 1e-5, "faults.delay.start": 0.01,
+                      "faults.delay.samples": 2}),
+])
+def test_specialized_kernel_equals_the_generic_one_bitwise(name, values):
+    """The generic kernel (run-time dispatch, lane-by-lane integrator) and a specialized
+    one (constants, the vectorized RK4 loop) are one source: the same bits, several lanes
+    with different parameters."""
+    from proxsmc.batch.kernel import group_rows, row_of
+    from proxsmc.laws import engine as E
+    from proxsmc.laws.specialize import kernel
+
+    values = {k: v for k, v in values.items() if v is not None}
+    runs = [_run(name, **values, **{"controller.Gamma": g}) for g in (5.0, 20.0, 80.0)]
+    (g,) = group_rows([row_of(r) for r in runs])
+    key, T, N, nsub = g.shape
+    out = {}
+    for mode in ("generic", "specialized"):
+        v = g.vectors
+        traj = np.empty((g.size, N + 1, E.N_COL))
+        met = np.empty((g.size, E.N_MET))
+        kernel(key, mode=mode)(key.kind(), v["pp"], v["mp"], v["cp"], v["dp"], v["sp"], g.ref,
+                               v["x0"], T, N, int(nsub), g.noise, v["ulim"], v["met_par"],
+                               g.fp, g.pp_load, traj, met)
+        out[mode] = (traj, met)
+    assert np.array_equal(out["generic"][0], out["specialized"][0], equal_nan=True)
+    assert np.array_equal(out["generic"][1], out["specialized"][1], equal_nan=True)
+
+
+def test_parallel_kernels_are_cached_on_disk(monkeypatch):
+    """The kernels a sweep calls must be cacheable: a function numba cannot cache (e.g. one
+    calling ``numba.get_num_threads()``, a dynamic global) compiles again in every process
+    (a regression that cost ~7 s at each fresh sweep). After a sweep, each kernel it used
+    has an index file in the cache folder (written only for cacheable functions)."""
+    import os
+    import warnings
+
+    from proxsmc._jit import DISABLED
+    from proxsmc.laws import lockstep, specialize
+
+    if DISABLED:
+        pytest.skip("PROXSMC_DISABLE_JIT: nothing is compiled")
+    sc = proxsmc.load_scenario("pma-tracking")
+    sc = scenario_with(sc, {"simulation.duration": 0.01})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        proxsmc.sweep(sc, vary={"controller.KP": ("uniform", 3e4, 5e4)}, samples=70, seed=0)
+        monkeypatch.setattr(specialize, "KERNELS", "specialized")
+        proxsmc.sweep(sc, vary={"controller.KP": ("uniform", 3e4, 5e4)}, samples=70, seed=0)
+    used = [lockstep.run_blocks] + [m.run_blocks for m in specialize._MODULES.values()]
+    for fn in used:
+        if not fn.signatures:
+            continue
+        index = fn._cache._cache_file._index_path
+        assert os.path.exists(index), f"{fn.py_func.__module__}.{fn.__name__} is not cached"
