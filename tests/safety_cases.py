@@ -47,6 +47,7 @@ MASS_KEY = {"pma": "mass", "pendulum": "m", "maglev": "m", "msd": "m"}
 # where references and initial positions are drawn (inside each plant's declared q_range)
 NOMINAL = {"pendulum": (-1.5, 1.5), "maglev": (0.004, 0.03), "msd": (-0.5, 0.5)}
 COL = {name: i for i, name in enumerate(E.COLUMNS)}
+TINY = np.finfo(float).tiny  # smallest normal float: below it rounding errors are absolute
 # tuned gains of every law for the PMA tracking example (T = 1 ms)
 PMA_GAINS = {
     "epsmc": (EPSMC, dict(KP=4e4, KD=400.0, H=5.0, Gamma=20.0)),
@@ -370,7 +371,9 @@ def check_signals(ctrl, d: dict, sig: dict, u: np.ndarray) -> dict[str, float]:
                 real = ctrl.KP * (p - q) + ctrl.KD * (pd - v)
                 scale = ctrl.KP * (np.abs(p) + np.abs(q)) + ctrl.KD * (
                     np.abs(pd) + np.abs(v) + 2 * np.abs(p) / ctrl.T) + ctrl.Gamma
-                viol += int(np.sum(np.abs(real - cpl[has]) > 1e-10 * scale))
+                # + tiny: in the subnormal range rounding is absolute, not relative (found by
+                # the thorough profile: q' = 2.2e-313 gave |real - logged| = 1.4e-321)
+                viol += int(np.sum(np.abs(real - cpl[has]) > 1e-10 * scale + TINY))
     counts["coupling_violations"] = viol
     counts["bound_checked"] = int(np.sum(has)) if bound is not None else 0
     counts["_coupling_ratio"] = ratio
@@ -487,7 +490,9 @@ def check_run_fast(plant, ctrl, data: dict, metrics: dict) -> dict[str, float]:
                 real = ctrl.KP * (p - q) + ctrl.KD * (pd - v)
                 scale = ctrl.KP * (np.abs(p) + np.abs(q)) + ctrl.KD * (
                     np.abs(pd) + np.abs(v) + 2 * np.abs(p) / ctrl.T) + ctrl.Gamma
-                viol += int(np.sum(np.abs(real - cpl[has]) > 1e-10 * scale))
+                # + tiny: in the subnormal range rounding is absolute, not relative (found by
+                # the thorough profile: q' = 2.2e-313 gave |real - logged| = 1.4e-321)
+                viol += int(np.sum(np.abs(real - cpl[has]) > 1e-10 * scale + TINY))
     bad = measurement_invalid(d, ctrl.model)
     refused = d["invalid"] == 1.0
     counts.update(
