@@ -23,6 +23,7 @@ from proxsmc import (
     PMA,
     PSMC,
     SMC,
+    STSMC,
     Constant,
     MagLev,
     MassSpringDamper,
@@ -40,7 +41,7 @@ from proxsmc.laws.controllers import SIGNALS
 from proxsmc.laws.sensors import VELOCITY_MODES
 
 PLANT_KINDS = ("pma", "pendulum", "maglev", "msd")
-CONTROLLER_KINDS = ("epsmc", "psmc", "smc", "smc-bl", "pid")
+CONTROLLER_KINDS = ("epsmc", "psmc", "smc", "smc-bl", "stsmc", "pid")
 PERIODS = (2.5e-4, 5e-4, 1e-3, 2e-3, 5e-3)
 VELOCITIES = tuple(VELOCITY_MODES)  # true, difference, filtered, levant
 MASS_KEY = {"pma": "mass", "pendulum": "m", "maglev": "m", "msd": "m"}
@@ -139,6 +140,19 @@ def controllers(draw, plant, kind=None, T=None):
         common["u_safe"] = draw(st.floats(plant.u_min, plant.u_max))
     if draw(st.booleans()):
         common["b_min"] = plant.b_min_default * draw(loguniform(1e-2, 1e2))
+    if kind != "pid" and not (kind == "psmc") and draw(st.booleans()):
+        # an estimator of f + d instead of the model (issue 13)
+        common["estimator"] = draw(st.sampled_from(("tde", "rbf")))
+        if common["estimator"] == "rbf":
+            common.update(rbf_v_max=S * draw(loguniform(0.1, 100.0)), rbf_q_min=lo,
+                          rbf_q_max=hi, rbf_gain=draw(loguniform(1e-3, 1e6)),
+                          rbf_w_max=draw(loguniform(1e-3, 1e4)))
+        if common["estimator"] == "tde" and draw(st.booleans()):
+            common["tde_cutoff"] = draw(st.floats(0.5, 0.45 / T))
+    if kind == "stsmc":
+        return STSMC(**common, H=draw(loguniform(0.1, 100.0)), k1=draw(loguniform(1e-2, 1e3)),
+                     k2=draw(loguniform(1e-2, 1e5)),
+                     discretization=draw(st.sampled_from(("implicit", "explicit"))))
     if kind == "epsmc":
         kp = _zero_or(draw, loguniform(1.0, 1e6))
         kd = draw(loguniform(1e-2, 1e4)) if kp == 0.0 else _zero_or(draw, loguniform(1e-2, 1e4))
