@@ -7,8 +7,8 @@ near zero is clamped and counted; the EPSMC coupling ``|K_P (p-q) + K_D (p'-q')|
 and the PSMC ``|tau| <= F`` hold at every sample, faults included; no exception escapes.
 
 Three paths: ``Controller.step`` from Python (scalar), ``proxsmc.simulate`` (the compiled
-loop) and ``proxsmc.laws.engine.run_batch`` (many runs side by side); the pure-Python
-loop of user-defined plants as a fourth.  Every run is also replayed through the scalar
+loop) and the batch engine ``proxsmc.batch.kernel.simulate_runs`` (many runs side by
+side); the pure-Python loop of user-defined plants as a fourth.  Every run is also replayed through the scalar
 path (:func:`safety_cases.replay`), which must give the loop's outputs bit for bit.
 """
 

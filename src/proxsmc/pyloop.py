@@ -54,7 +54,6 @@ def python_laws(plant=None, model=None, dist=None) -> dict:
     ns["disturbance_kind"] = disturbance_kind
     ns["plant_fb"] = plant_fb
     ns["plant_switch"] = plant_switch
-    ns["run_batch"] = ns["_run_batch"]
     return ns
 
 

@@ -72,7 +72,7 @@ class ArrayCache:
 
 
 def row_of(run: Run, cache: ArrayCache | None = None) -> RunRow:
-    """The kernel's view of one prepared run (what ``execute`` passes to ``run_one``)."""
+    """The kernel's view of one prepared run (what ``execute`` passes to the lockstep kernel)."""
     if not run.compiled:
         raise ParameterError("the batch engine runs built-in (compiled) plants, models and "
                              "disturbances only; simulate user-defined ones one at a time")
