@@ -8,8 +8,9 @@ and the PSMC ``|tau| <= F`` hold at every sample, faults included; no exception 
 
 Three paths: ``Controller.step`` from Python (scalar), ``proxsmc.simulate`` (the compiled
 loop) and the batch engine ``proxsmc.batch.kernel.simulate_runs`` (many runs side by
-side); the pure-Python loop of user-defined plants as a fourth.  Every run is also replayed through the scalar
-path (:func:`safety_cases.replay`), which must give the loop's outputs bit for bit.
+side); the pure-Python loop of user-defined plants as a fourth.  Every run is also
+replayed through the scalar path (:func:`safety_cases.replay`), which must give the loop's
+outputs bit for bit.
 """
 
 from __future__ import annotations
