@@ -40,17 +40,22 @@ if not DISABLED:
     numba.config.CACHE_DIR = CACHE_DIR
 
 
-def jit(func=None, *, parallel: bool = False, inline: bool = False):
+def jit(func=None, *, parallel: bool = False, inline: bool = False, nrt: bool = True):
     """Compile ``func`` with numba (nopython, cached; no fastmath: exact IEEE results).
 
     ``inline=True`` inlines the function into its callers at numba's level (for the small
-    laws called in the integrator's inner loop: their calls then cost nothing)."""
+    laws called in the integrator's inner loop: their calls then cost nothing).
+    ``nrt=False`` compiles without numba's reference counting (a function that allocates
+    nothing, e.g. a loop over lanes that takes a view of each lane's vectors: without it,
+    every view costs two atomic reference count updates and a loop with them does not
+    vectorize)."""
 
     def wrap(f):
         if DISABLED:
             return f
+        opts = {} if nrt else {"_nrt": False}
         return numba.njit(cache=True, parallel=parallel, error_model="numpy",
-                          inline="always" if inline else "never")(f)
+                          inline="always" if inline else "never", **opts)(f)
 
     return wrap(func) if func is not None else wrap
 

@@ -39,6 +39,8 @@ from proxsmc.laws.controllers import (
     controller_reset_inline,
     controller_step,
     controller_step_inline,
+    fmax,
+    fmin,
 )
 from proxsmc.laws.disturbance import D_A1, D_A2, disturbance_at, sine_phase, sine_value
 from proxsmc.laws.disturbance import NONE as D_NONE
@@ -77,6 +79,7 @@ METHOD = RK4
 VEL = VEL_TRUE
 NOISE = False
 FAULTS = False
+EST = 0
 # --- end of specialization ---
 
 LANES = 64  # lanes per block of the parallel kernel (a block's state stays in the caches)
@@ -84,6 +87,32 @@ MIN_BLOCKS = 16  # blocks a parallel call is split into at least (when it has th
 # per-lane fault state
 FS_STUCK_Q, FS_STUCK_V, FS_UVALVE, FS_UPREV, FS_MASK = range(5)
 N_FSTATE = 5
+
+
+@jit(inline=True)
+def _lane_major(X, j):
+    """Lane j's vector of a (B, n) array (the generic kernel's layout: what the compiled
+    ``controller_step`` takes)."""
+    return X[j]
+
+
+@jit(inline=True)
+def _entry_major(X, j):
+    """Lane j's vector of an (n, B) array (a specialized kernel's layout: structure of
+    arrays, the lane loops read consecutive lanes from each row, so they vectorize)."""
+    return X[:, j]
+
+
+_lane = _lane_major if GENERIC else _entry_major
+
+
+@jit(inline=True)
+def _rows(W, o, X):
+    """Rows o.. of the work block W filled with the columns of X (B, n): X entry-major."""
+    for j in range(X.shape[0]):
+        for i in range(X.shape[1]):
+            W[o + i, j] = X[j, i]
+    return W[o:o + X.shape[1]]
 
 
 @jit(inline=True)
@@ -122,7 +151,7 @@ def _faulty_actuator(fp, T, k, u, fs):
     mask = int(fs[FS_MASK])
     if k > 0 and mask & (1 << F_RATE):
         du = fp[FP_RATE] * T
-        u = min(max(u, fs[FS_UPREV] - du), fs[FS_UPREV] + du)
+        u = fmin(fmax(u, fs[FS_UPREV] - du), fs[FS_UPREV] + du)
     if math.isnan(fs[FS_UVALVE]) or not mask & (1 << F_VALVE):
         fs[FS_UVALVE] = u
     fs[FS_UPREV] = u
@@ -158,11 +187,45 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     v = x0[:, 1].copy()
     P = np.ascontiguousarray(pp.T)
     D = np.ascontiguousarray(dp.T)
-    U = np.zeros(B)
-    S = np.zeros((B, N_STATE))
-    SS = np.zeros((B, N_SSTATE))
-    sig = np.empty(N_SIG)
-    acc = np.empty((B, N_ACC))
+    R = np.empty((3, B))  # the reference at t_k of each lane
+    if GENERIC:  # lane-major vectors (``_lane``): each lane's as controller_step takes them
+        U = np.zeros(B)
+        QM = np.empty(B)
+        VM = np.empty(B)
+        S = np.zeros((B, N_STATE))
+        SS = np.zeros((B, N_SSTATE))
+        SIG = np.empty((B, N_SIG))
+        ACC = np.empty((B, N_ACC))
+        CP = cp
+        MP = mp
+        SP = sp
+        UL = ulim
+        MPAR = met_par
+    else:  # entry-major: one work block, a row per entry (one base pointer: the lane loops
+        # need no alias checks between their arrays, and vectorize)
+        W = np.zeros((3 + N_STATE + N_SSTATE + N_SIG + N_ACC + cp.shape[1] + mp.shape[1]
+                      + sp.shape[1] + ulim.shape[1] + met_par.shape[1], B))
+        U = W[0]
+        QM = W[1]
+        VM = W[2]
+        o = 3
+        S = W[o:o + N_STATE]
+        o += N_STATE
+        SS = W[o:o + N_SSTATE]
+        o += N_SSTATE
+        SIG = W[o:o + N_SIG]
+        o += N_SIG
+        ACC = W[o:o + N_ACC]
+        o += N_ACC
+        CP = _rows(W, o, cp)
+        o += cp.shape[1]
+        MP = _rows(W, o, mp)
+        o += mp.shape[1]
+        SP = _rows(W, o, sp)
+        o += sp.shape[1]
+        UL = _rows(W, o, ulim)
+        o += ulim.shape[1]
+        MPAR = _rows(W, o, met_par)
     fails = np.zeros(B)
     dead = np.zeros(B, dtype=np.bool_)
     q_start = np.empty(B)
@@ -179,67 +242,25 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     BQ = np.zeros((B, nbuf))
     BV = np.zeros((B, nbuf))
     for j in range(B):
-        metrics_start(acc[j])
+        metrics_start(_lane(ACC, j))
     shared = _sine_shared(D)
     alive = B
     for k in range(N + 1):
         t = k * T
-        # (A) measurement, controller, actuator, metrics: lane by lane
-        for j in range(B):
-            if dead[j]:
-                continue
-            qm = q[j]
-            vm = v[j]
-            if has_noise:
-                ni = 0 if noise.shape[0] == 1 else j
-                qm += noise[ni, 0, k]
-                vm += noise[ni, 1, k]
-            fj = 0 if fp.shape[0] == 1 else j
-            if faults:
-                mask = 0
-                for kind in range(N_FKIND):
-                    if fault_on(fp[fj], kind, t, T):
-                        mask |= 1 << kind
-                FS[j, FS_MASK] = mask
-                qm, vm = _faulty_measurement(fp[fj], T, k, qm, vm, FS[j], BQ[j, :NB[j]],
-                                             BV[j, :NB[j]])
-            vm = velocity_measure(k, vel, qm, vm, T, sp[j], SS[j])
-            ri = 0 if ref.shape[0] == 1 else j
-            qd = ref[ri, 0, k]
-            qd_d = ref[ri, 1, k]
-            qd_dd = ref[ri, 2, k]
-            if GENERIC:  # calls (compiled once, shared with Controller.step)
-                if k == 0:
-                    controller_reset(ctype, qm, vm, cp[j], S[j])
-                uc = controller_step(ctype, t, qm, vm, qd, qd_d, qd_dd, mtype, mp[j], cp[j],
-                                     S[j], sig)
-            else:  # inlined: no call, constants folded
-                if k == 0:
-                    controller_reset_inline(ctype, qm, vm, cp[j], S[j])
-                uc = controller_step_inline(ctype, t, qm, vm, qd, qd_d, qd_dd, mtype, mp[j],
-                                            cp[j], S[j], sig)
-            u = min(max(uc, ulim[j, 0]), ulim[j, 1])
-            if faults:
-                u = _faulty_actuator(fp[fj], T, k, u, FS[j])
-            U[j] = u
-            metrics_add(acc[j], k, q[j], qd, u, sig, ulim[j, 0], ulim[j, 1], T, met_par[j])
-            if record:
-                row = traj[j, k]
-                row[0] = t
-                row[1] = q[j]
-                row[2] = v[j]
-                row[3] = u
-                row[4] = qd
-                row[5] = qd_d
-                row[6] = qd_dd
-                row[7] = qd - q[j]
-                row[8] = disturbance_at(dtype, t, dp[j])
-                row[9] = qm
-                row[10] = vm
-                row[11] = FS[j, FS_UVALVE] if faults else u
-                row[12] = FS[j, FS_MASK] if faults else 0.0
-                for i in range(N_SIG):
-                    row[N_BASE + i] = sig[i]
+        # (A) measurement, controller, actuator, metrics: a loop over the lanes each
+        _measure_lanes(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB, SP, SS,
+                       ref, dead, QM, VM, R)
+        if k == 0:
+            for j in range(B):
+                if GENERIC:
+                    controller_reset(ctype, QM[j], VM[j], _lane(CP, j), _lane(S, j))
+                else:
+                    controller_reset_inline(ctype, QM[j], VM[j], _lane(CP, j), _lane(S, j))
+        _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL, fp, FS,
+                       dead, U)
+        _metric_lanes(k, T, q, R, U, SIG, UL, MPAR, dead, ACC)
+        if record:
+            _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, traj)
         if k == N:
             break
         # (B) the plant over [t_k, t_k+1]
@@ -279,7 +300,98 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
         if alive == 0:
             break
     for j in range(B):
-        metrics_finish(acc[j], N, T, met_par[j], fails[j], 1.0 if dead[j] else 0.0, met[j])
+        metrics_finish(_lane(ACC, j), N, T, _lane(MPAR, j), fails[j], 1.0 if dead[j] else 0.0,
+                       met[j])
+
+
+@jit(nrt=False)
+def _measure_lanes(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB, SP, SS, ref,
+                   dead, QM, VM, R):
+    """The measurement chain of every live lane at t_k: true state + noise -> quantization ->
+    stuck sensor -> delay -> velocity measurement, into QM, VM; the reference into R."""
+    t = k * T
+    for j in range(q.shape[0]):
+        if dead[j]:
+            continue
+        qm = q[j]
+        vm = v[j]
+        if has_noise:
+            ni = 0 if noise.shape[0] == 1 else j
+            qm += noise[ni, 0, k]
+            vm += noise[ni, 1, k]
+        if faults:
+            fj = 0 if fp.shape[0] == 1 else j
+            mask = 0
+            for kind in range(N_FKIND):
+                if fault_on(fp[fj], kind, t, T):
+                    mask |= 1 << kind
+            FS[j, FS_MASK] = mask
+            qm, vm = _faulty_measurement(fp[fj], T, k, qm, vm, FS[j], BQ[j, :NB[j]],
+                                         BV[j, :NB[j]])
+        QM[j] = qm
+        VM[j] = velocity_measure(k, vel, qm, vm, T, _lane(SP, j), _lane(SS, j))
+        ri = 0 if ref.shape[0] == 1 else j
+        R[0, j] = ref[ri, 0, k]
+        R[1, j] = ref[ri, 1, k]
+        R[2, j] = ref[ri, 2, k]
+
+
+@jit(nrt=False)
+def _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL, fp, FS, dead,
+                   U):
+    """The controller of every live lane at t_k, its output saturated (and through the
+    actuator faults) into U, its signals into SIG."""
+    for j in range(QM.shape[0]):
+        if dead[j]:
+            continue
+        if GENERIC:  # a call (compiled once, shared with Controller.step)
+            uc = controller_step(ctype, t, QM[j], VM[j], R[0, j], R[1, j], R[2, j], mtype,
+                                 _lane(MP, j), _lane(CP, j), _lane(S, j), _lane(SIG, j))
+        else:  # inlined: no call, constants folded (the estimator's too)
+            uc = controller_step_inline(ctype, EST, t, QM[j], VM[j], R[0, j], R[1, j], R[2, j],
+                                        mtype, _lane(MP, j), _lane(CP, j), _lane(S, j),
+                                        _lane(SIG, j))
+        ul = _lane(UL, j)
+        u = fmin(fmax(uc, ul[0]), ul[1])
+        if faults:
+            u = _faulty_actuator(fp[0 if fp.shape[0] == 1 else j], T, k, u, FS[j])
+        U[j] = u
+
+
+@jit(nrt=False)
+def _metric_lanes(k, T, q, R, U, SIG, UL, MPAR, dead, ACC):
+    """Account sample k of every live lane (a loop of its own, so it vectorizes too)."""
+    for j in range(q.shape[0]):
+        if dead[j]:
+            continue
+        ul = _lane(UL, j)
+        metrics_add(_lane(ACC, j), k, q[j], R[0, j], U[j], _lane(SIG, j), ul[0], ul[1], T,
+                    _lane(MPAR, j))
+
+
+@jit(nrt=False)
+def _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, traj):
+    """Sample k of every live lane's trajectory."""
+    for j in range(q.shape[0]):
+        if dead[j]:
+            continue
+        row = traj[j, k]
+        row[0] = t
+        row[1] = q[j]
+        row[2] = v[j]
+        row[3] = U[j]
+        row[4] = R[0, j]
+        row[5] = R[1, j]
+        row[6] = R[2, j]
+        row[7] = R[0, j] - q[j]
+        row[8] = disturbance_at(dtype, t, dp[j])
+        row[9] = QM[j]
+        row[10] = VM[j]
+        row[11] = FS[j, FS_UVALVE] if faults else U[j]
+        row[12] = FS[j, FS_MASK] if faults else 0.0
+        sig = _lane(SIG, j)
+        for i in range(N_SIG):
+            row[N_BASE + i] = sig[i]
 
 
 @jit(inline=True)
