@@ -107,6 +107,15 @@ _lane = _lane_major if GENERIC else _entry_major
 
 
 @jit(inline=True)
+def _row_length(B):
+    """Row length of the work block for B lanes: B rounded up to whole cache lines, an odd
+    number of them (rows a power of two apart in memory would share the same cache sets:
+    the controller loop ran 2.5x slower at B = 512 than at B = 520)."""
+    n = (B + 7) // 8
+    return 8 * (n if n % 2 == 1 else n + 1)
+
+
+@jit(inline=True)
 def _rows(W, o, X):
     """Rows o.. of the work block W filled with the columns of X (B, n): X entry-major."""
     for j in range(X.shape[0]):
@@ -204,7 +213,7 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     else:  # entry-major: one work block, a row per entry (one base pointer: the lane loops
         # need no alias checks between their arrays, and vectorize)
         W = np.zeros((3 + N_STATE + N_SSTATE + N_SIG + N_ACC + cp.shape[1] + mp.shape[1]
-                      + sp.shape[1] + ulim.shape[1] + met_par.shape[1], B))
+                      + sp.shape[1] + ulim.shape[1] + met_par.shape[1], _row_length(B)))
         U = W[0]
         QM = W[1]
         VM = W[2]
@@ -341,7 +350,7 @@ def _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL,
                    U):
     """The controller of every live lane at t_k, its output saturated (and through the
     actuator faults) into U, its signals into SIG."""
-    for j in range(QM.shape[0]):
+    for j in range(dead.shape[0]):
         if dead[j]:
             continue
         if GENERIC:  # a call (compiled once, shared with Controller.step)
