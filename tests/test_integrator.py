@@ -236,16 +236,22 @@ def test_light_pma_agrees_with_radau_interval_by_interval():
 # ---------------------------------------------------------------------------------------
 # the explicit method: choice by stiffness, order, the kink, a broken weight
 
-def test_auto_chooses_rk4_where_not_stiff_and_radau_where_stiff():
+def test_auto_chooses_exact_where_affine_rk4_where_not_stiff_and_radau_where_stiff():
     heavy = PMA.from_preset("reynolds2003", mass=10.0)
     light = PMA.from_preset("reynolds2003", mass=0.2)
-    method, n = heavy.choose_integrator(T, 0.034)
+    # an affine plant with its input held: the exact step, heavy or stiff
+    assert heavy.choose_integrator(T, 0.034) == ("exact", heavy.exact_substeps(T, 0.034))
+    assert light.choose_integrator(T, 0.040) == ("exact", light.exact_substeps(T, 0.040))
+    assert heavy.choose_integrator(T, 0.034, substeps=3) == ("exact", 3)
+    # not allowed by the run (a valve lag): RK4 or Radau by stiffness
+    method, n = heavy.choose_integrator(T, 0.034, exact=False)
     rho = heavy.spectral_radius(0.034, 0.0)
     assert method == "rk4" and T * rho / n <= 0.04 < T * rho / (n - 1)
-    assert light.choose_integrator(T, 0.040) == ("radau", light.suggest_substeps(T, 0.040))
+    assert light.choose_integrator(T, 0.040, exact=False) == (
+        "radau", light.suggest_substeps(T, 0.040))
     # given substeps: RK4 only where h * rho stays small, else the L-stable method
-    assert heavy.choose_integrator(T, 0.034, substeps=1)[0] == "radau"
-    assert heavy.choose_integrator(T, 0.034, substeps=64) == ("rk4", 64)
+    assert heavy.choose_integrator(T, 0.034, substeps=1, exact=False)[0] == "radau"
+    assert heavy.choose_integrator(T, 0.034, substeps=64, exact=False) == ("rk4", 64)
     assert heavy.choose_integrator(T, 0.034, integrator="radau") == (
         "radau", heavy.suggest_substeps(T, 0.034))
     with pytest.raises(ParameterError, match="unstable"):
@@ -262,7 +268,7 @@ def test_the_run_records_the_integrator_it_ran(name):
     assert r.integrator == {"method": method, "substeps": n}
     assert r.scenario["simulation"]["integrator"] == method
     _, light = _light_pma_run(duration=0.01)
-    assert light.integrator["method"] == "radau"
+    assert light.integrator["method"] == "exact"
 
 
 @pytest.mark.parametrize("q0,v0,u", SWITCH_CASES)
@@ -322,3 +328,152 @@ def test_a_broken_rk4_weight_fails_the_accuracy_check():
         q, v, _ = ns["hold"](integrate.RK4, plant.ptype, -2, pp, q0, v0, 0.0, T, 16, u, u, 0.0,
                              dp)
         assert bool(abs(v - v_ex) <= 1e-8 * max(abs(v0), abs(v_ex))) is ok
+
+
+# ---------------------------------------------------------------------------------------
+# the exact step of affine plants (PMA, mass-spring-damper)
+
+def _expm_oracle(cq, cv, h):
+    from scipy.linalg import expm
+
+    return expm(np.array([[0.0, 1.0], [cq, cv]]) * h)
+
+
+# (cq, cv, h): over- and underdamped, both sides of the series' reach, stiff, unstable
+PROPAGATOR_CASES = [(-2500.0, -660.0, 1e-3), (-3000.0, -20.0, 1e-3), (-3000.0, -20.0, 1e-2),
+                    (-1e6, -1.0, 1e-3), (-1e5, -4e4, 1e-3), (-1e8, -1e5, 1e-3),
+                    (500.0, 10.0, 1e-3), (-1e3, 1e3, 1e-3), (-4e6, -4e3, 1e-3),
+                    (-1e6, -2e3, 1e-3 / 1.0000001)]
+
+
+@pytest.mark.parametrize("cq,cv,h", PROPAGATOR_CASES)
+def test_propagator_matches_the_matrix_exponential(cq, cv, h):
+    """exp(A h) of both forms (series, closed) against scipy's expm."""
+    ex = _expm_oracle(cq, cv, h)
+    got = np.array(integrate.propagator(cq, cv, h)).reshape(2, 2)
+    scale = np.abs(ex).max()
+    assert np.abs(got - ex).max() <= 1e-13 * scale, (got, ex)
+    closed = np.array(integrate.propagator_matrix(*integrate.propagator_closed(cq, cv, h), cq,
+                                                  cv)).reshape(2, 2)
+    assert np.abs(closed - ex).max() <= 1e-13 * scale
+    if integrate.series_ok(cq, cv, h):
+        series = np.array(integrate.propagator_matrix(*integrate.propagator_series(cq, cv, h),
+                                                      cq, cv)).reshape(2, 2)
+        assert np.abs(series - ex).max() <= 1e-14 * scale
+
+
+def test_propagator_series_reaches_its_bounds():
+    """The series is used up to |z| = Z_SERIES and |mu h| = MUH_SERIES, and stays exact
+    there (the worst corner of its domain)."""
+    h = 1e-3
+    for z in (integrate.Z_SERIES, -integrate.Z_SERIES):
+        for muh in (integrate.MUH_SERIES, -integrate.MUH_SERIES):
+            cv = 2.0 * muh / h
+            cq = z / (h * h) - (0.5 * cv) ** 2
+            assert integrate.series_ok(cq, cv, h)
+            ex = _expm_oracle(cq, cv, h)
+            series = np.array(integrate.propagator_matrix(
+                *integrate.propagator_series(cq, cv, h), cq, cv)).reshape(2, 2)
+            assert np.abs(series - ex).max() <= 2e-15 * np.abs(ex).max()
+
+
+@pytest.mark.parametrize("q0,v0,u", SWITCH_CASES)
+def test_exact_interval_matches_exact_flow_across_the_damping_switch(q0, v0, u):
+    """One held interval by the exact step (one substep: the switch located inside it)
+    against the oracle's expm + brentq flow."""
+    plant = PMA.from_preset("reynolds2003", mass=10.0)
+    pp, dp = plant.to_array(), NoDisturbance().to_array()
+    Ti = 0.01 if abs(v0) > 0.01 else T
+    q_ex, v_ex = piecewise_affine_exact(plant, q0, v0, u, Ti)
+    assert np.sign(v_ex) == -np.sign(v0)
+    for nsub in (1, 3):
+        q, v, ok = integrate.hold(integrate.EXACT, plant.ptype, integrate.DYNAMIC, pp, q0, v0,
+                                  0.0, Ti, nsub, u, u, 0.0, dp)
+        assert ok
+        scale_v = max(abs(v0), abs(v_ex))
+        assert abs(v - v_ex) <= 1e-11 * scale_v
+        assert abs(q - q_ex) <= 1e-11 * scale_v * Ti
+
+
+def _ivp_interval(plant, q0, v0, u, t0, h, dist):
+    from scipy.integrate import solve_ivp
+
+    mode = plant.mode(q0, v0)
+    pp = plant.to_array()
+
+    def rhs(t, x):
+        return [x[1], integrate.accel(plant.ptype, pp, x[0], x[1], t, mode, u, dist.to_array())]
+
+    sol = solve_ivp(rhs, (t0, t0 + h), [q0, v0], method="DOP853", rtol=1e-13, atol=1e-16)
+    return sol.y[0, -1], sol.y[1, -1]
+
+
+@pytest.mark.parametrize("dist", [
+    NoDisturbance(), SineDisturbance(amplitude=2.0, frequency=3.0, phase=0.3, offset=0.1),
+    SineDisturbance(amplitude=50.0, frequency=400.0),
+], ids=["none", "sine", "fast-sine"])
+@pytest.mark.parametrize("mass", [10.0, 0.2])
+def test_exact_step_matches_a_tight_integration(dist, mass):
+    """The forced response (constant and sine parts) in one mode, light and heavy loads."""
+    plant = PMA.from_preset("reynolds2003", mass=mass)
+    pp, dp = plant.to_array(), dist.to_array()
+    q0, v0, u, t0, h = 0.036, 0.004, 450.0, 0.137, 5e-4
+    q1, v1, ok = integrate.exact_step(plant.ptype, integrate.DYNAMIC, pp, q0, v0, t0, h, 1,
+                                      (u, 0.0, t0, 0.0), dp)
+    assert ok
+    q_ex, v_ex = _ivp_interval(plant, q0, v0, u, t0, h, dist)
+    assert abs(q1 - q_ex) <= 1e-13 + 1e-11 * abs(q_ex - q0)
+    assert abs(v1 - v_ex) <= 1e-11 * max(abs(v0), abs(v_ex))
+
+
+def test_exact_step_crosses_a_disturbance_step_inside():
+    from proxsmc.disturbances import StepDisturbance
+
+    plant = MassSpringDamper(m=1.0, c=2.0, k=2e4, u_min=-1e4, u_max=1e4)
+    dist = StepDisturbance(time=0.0104, before=0.0, after=30.0)
+    pp, dp = plant.to_array(), dist.to_array()
+    q1, v1, ok = integrate.exact_step(plant.ptype, integrate.DYNAMIC, pp, 0.01, 0.5, 0.01,
+                                      1e-3, 1, (3.0, 0.0, 0.01, 0.0), dp)
+    assert ok
+    qa, va = _ivp_interval(plant, 0.01, 0.5, 3.0, 0.01, 4e-4, NoDisturbance())
+    qb, vb = _ivp_interval(plant, qa, va, 3.0 + 30.0, 0.0104, 6e-4, NoDisturbance())
+    assert abs(q1 - qb) <= 1e-14 and abs(v1 - vb) <= 1e-12
+
+
+def test_exact_step_refuses_what_it_cannot_do():
+    """No equilibrium (k = 0) or an input through a lag: flagged, RK4 taken instead."""
+    free = MassSpringDamper(m=1.0, c=2.0, k=0.0, u_min=-1e4, u_max=1e4)
+    dp = NoDisturbance().to_array()
+    q1, v1, ok = integrate.exact_step(free.ptype, integrate.DYNAMIC, free.to_array(), 0.0, 1.0,
+                                      0.0, 1e-3, 1, (1.0, 0.0, 0.0, 0.0), dp)
+    assert not ok and np.isfinite(q1) and np.isfinite(v1)
+    pma = PMA.from_preset("reynolds2003", mass=10.0)
+    _, _, ok = integrate.exact_step(pma.ptype, integrate.DYNAMIC, pma.to_array(), 0.035, 0.0,
+                                    0.0, 1e-3, 1, (400.0, 10.0, 0.0, 200.0), dp)
+    assert not ok
+    with pytest.raises(ParameterError, match="no equilibrium"):
+        free.choose_integrator(T, 0.0, integrator="exact")
+    with pytest.raises(ParameterError, match="not affine"):
+        make_loop("pendulum").plant.choose_integrator(T, 0.0, integrator="exact")
+    with pytest.raises(ParameterError, match="valve"):
+        pma.choose_integrator(T, 0.035, integrator="exact", exact=False)
+    assert free.choose_integrator(T, 0.0)[0] == "rk4"
+
+
+def test_exact_runs_agree_with_radau_on_the_stiff_light_pma_continuously():
+    """The stiff 0.2 kg PMA by the exact step, replayed continuously by scipy Radau (no
+    restart at each interval, unlike the Radau-integrator test above)."""
+    plant, r = _light_pma_run(duration=0.05)
+    assert r.integrator["method"] == "exact"
+    rep = radau_replay(plant, r)
+    assert max(_agreement(r, rep)) <= AGREE
+
+
+@pytest.mark.parametrize("name", ["pma-10kg", "pma-sine-disturbance", "msd"])
+def test_forced_rk4_still_agrees_with_radau_replay(name):
+    """RK4 stays available (and accurate) for the affine plants where exact is the default."""
+    plant, ctrl, ref, dist = _case(name)
+    r = simulate(plant, ctrl, ref, duration=0.3, disturbance=dist, integrator="rk4")
+    assert r.integrator["method"] == "rk4"
+    err = _agreement(r, radau_replay(plant, r, disturbance=dist))
+    assert max(err) <= AGREE, err

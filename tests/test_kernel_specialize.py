@@ -22,7 +22,7 @@ def _run(name, **values):
 def test_key_follows_the_run():
     plain = _run("pma-tracking")
     k = kernel_key(plain, plain.arrays()["noise"])
-    assert (k.ptype, k.mtype, k.method, k.noise, k.faults) == (0, 0, integrate.RK4, False,
+    assert (k.ptype, k.mtype, k.method, k.noise, k.faults) == (0, 0, integrate.EXACT, False,
                                                                 False)
     noisy = _run("pma-tracking", **{"sensor.noise_q": 1e-5})
     assert kernel_key(noisy, noisy.arrays()["noise"]).noise
@@ -30,9 +30,14 @@ def test_key_follows_the_run():
     assert kernel_key(faulty, faulty.arrays()["noise"]).faults
     stiff = _run("pma-tracking", **{"plant.mass": 0.2, "reference.offset": 0.040,
                                     "reference.amplitude": 0.001})
-    assert kernel_key(stiff, stiff.arrays()["noise"]).method == integrate.RADAU
-    radau = _run("pma-tracking", **{"simulation.integrator": "radau"})
-    assert radau.integrator == "radau"
+    assert kernel_key(stiff, stiff.arrays()["noise"]).method == integrate.EXACT
+    valve = _run("pma-tracking", **{"plant.mass": 0.2, "reference.offset": 0.040,
+                                    "reference.amplitude": 0.001, "faults.valve.start": 0.0,
+                                    "faults.valve.duration": 0.5, "faults.valve.tau": 0.005})
+    assert kernel_key(valve, valve.arrays()["noise"]).method == integrate.RADAU
+    for name in ("radau", "rk4"):
+        forced = _run("pma-tracking", **{"simulation.integrator": name})
+        assert forced.integrator == name
 
 
 def test_generated_module_has_the_key_as_constants():

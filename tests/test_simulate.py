@@ -214,8 +214,10 @@ def test_callable_plant_reproduces_the_builtin_pma(ref, switching):
     user = _callable_pma(pma, switching)
     assert not user.compiled
     ctrl = EPSMC(T=T, KP=4e4, KD=400.0, H=5.0, Gamma=20.0)
-    a = simulate(pma, ctrl, ref, duration=0.3)
+    # the user plant cannot take the exact step: the built-in one runs RK4 as the user's does
+    a = simulate(pma, ctrl, ref, duration=0.3, integrator="rk4")
     b = simulate(user, ctrl, ref, duration=0.3, substeps=a.scenario["simulation"]["substeps"])
+    assert b.integrator == a.integrator
     for name in ("q", "qdot", "u", "p", "coupling"):
         np.testing.assert_allclose(b[name], a[name], rtol=1e-12,
                                    atol=1e-12 * np.ptp(a[name]), err_msg=name)
@@ -258,9 +260,10 @@ class Duffing(UserPlant):
 def test_user_plant_subclass_equals_the_builtin_plant():
     loop = make_loop("msd")
     ctrl = PSMC(T=T, **loop.psmc)
-    a = simulate(loop.plant, ctrl, loop.refs["multisine"], duration=0.3)
+    a = simulate(loop.plant, ctrl, loop.refs["multisine"], duration=0.3, integrator="rk4")
     b = simulate(MSDWrapper(), ctrl, loop.refs["multisine"], duration=0.3,
                  substeps=a.scenario["simulation"]["substeps"])
+    assert b.integrator == a.integrator
     for name in ("q", "qdot", "u", "coupling"):
         np.testing.assert_allclose(b[name], a[name], rtol=1e-12, atol=1e-12 * np.ptp(a[name]))
 
@@ -302,7 +305,7 @@ def test_python_path_runs_the_same_velocity_estimator(sensor):
     pma = PMA.from_preset("reynolds2003", mass=10.0)
     ctrl = EPSMC(T=T, KP=4e4, KD=400.0, H=5.0, Gamma=20.0)
     ref = Sine(amplitude=0.002, frequency=1.0, offset=0.034, phase=-0.5 * math.pi)
-    a = simulate(pma, ctrl, ref, duration=0.2, sensor=sensor)
+    a = simulate(pma, ctrl, ref, duration=0.2, sensor=sensor, integrator="rk4")
     b = simulate(_callable_pma(pma), ctrl, ref, duration=0.2, sensor=sensor,
                  substeps=a.scenario["simulation"]["substeps"])
     for name in ("q", "qdot_meas", "u"):

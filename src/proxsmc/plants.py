@@ -100,9 +100,15 @@ class Plant(metaclass=Checked):
         (inputs and modes where the Jacobian is not finite, a singular state, are skipped).
         ``p`` and ``u_lim``: another parameter vector and input range of this plant type (a
         sweep's run, without building the plant)."""
-        rho = 0.0
+        return max((_radius_2x2(jq, jv) for jq, jv in self._jacobians(q, v, p, u_lim)),
+                   default=0.0)
+
+    def _jacobians(self, q, v, p=None, u_lim=None):
+        """(dq''/dq, dq''/dq') at the input range's ends and middle, in both modes (finite
+        ones only)."""
         p = self.to_array() if p is None else p
         lo, hi = (self.u_min, self.u_max) if u_lim is None else u_lim
+        out = []
         for u in (lo, hi, 0.5 * (lo + hi)):
             for mode in (0, 1):
                 a0 = self._accel_mode(p, q, v, u, mode)
@@ -110,10 +116,15 @@ class Plant(metaclass=Checked):
                 dv = 1e-7 * (1.0 + abs(v))
                 jq = (self._accel_mode(p, q + dq, v, u, mode) - a0) / dq
                 jv = (self._accel_mode(p, q, v + dv, u, mode) - a0) / dv
-                if not (math.isfinite(jq) and math.isfinite(jv)):
-                    continue  # singular state (maglev at q = 0): no finite Jacobian
-                rho = max(rho, _radius_2x2(jq, jv))
-        return rho
+                if math.isfinite(jq) and math.isfinite(jv):
+                    out.append((jq, jv))  # else a singular state (maglev at q = 0)
+        return out
+
+    @property
+    def affine(self) -> bool:
+        """Whether q'' is affine in (q, q') within a mode at a held input (PMA,
+        mass-spring-damper): then the exact integrator applies."""
+        return self.ptype >= 0 and bool(L.plant_linear(self.ptype))
 
     def _accel_mode(self, p, q, v, u, mode):
         return _accel(self.ptype, p, q, v, 0.0, mode, u, _NO_DIST)
@@ -126,15 +137,20 @@ class Plant(metaclass=Checked):
 
     def choose_integrator(self, T: float, q: float, v: float = 0.0, integrator: str = "auto",
                           substeps: int | None = None, p: np.ndarray | None = None,
-                          u_lim: tuple[float, float] | None = None) -> tuple[str, int]:
+                          u_lim: tuple[float, float] | None = None,
+                          exact: bool = True) -> tuple[str, int]:
         """The integrator and substeps of a run of sample period T [s] from (q [q-unit],
-        v [q-unit/s]): ``(method, substeps)``, method ``"rk4"`` or ``"radau"``.
+        v [q-unit/s]): ``(method, substeps)``, method ``"exact"``, ``"rk4"`` or ``"radau"``.
 
-        ``"auto"`` takes explicit RK4 where the plant is not stiff: at its default substeps
-        (h * rho <= RK4_HRHO, at most RK4_MAX_SUBSTEPS) or at the given ones (h * rho <=
-        RK4_HRHO); else the L-stable Radau IIA (default substeps :meth:`suggest_substeps`).
-        ``"rk4"`` / ``"radau"`` force a method; RK4 is refused beyond its stability limit.
-        ``p``, ``u_lim``: as in :meth:`spectral_radius`."""
+        ``exact``: the run allows the exact step (its input is held: no valve lag; a
+        built-in disturbance).  ``"auto"`` takes the exact step where it applies (an affine
+        plant with an equilibrium over the whole input range: PMA, mass-spring-damper with
+        k > 0), at :meth:`exact_substeps` or the given substeps; else explicit RK4 where the
+        plant is not stiff: at its default substeps (h * rho <= RK4_HRHO, at most
+        RK4_MAX_SUBSTEPS) or at the given ones (h * rho <= RK4_HRHO); else the L-stable
+        Radau IIA (default substeps :meth:`suggest_substeps`).  ``"exact"``, ``"rk4"``,
+        ``"radau"`` force a method; exact is refused where it does not apply, RK4 beyond its
+        stability limit.  ``p``, ``u_lim``: as in :meth:`spectral_radius`."""
         if integrator not in INTEGRATORS:
             from .params import suggest
 
@@ -142,6 +158,15 @@ class Plant(metaclass=Checked):
                                  f"{', '.join(INTEGRATORS)}, got {integrator!r}"
                                  + suggest(str(integrator), INTEGRATORS))
         rho = self._finite_radius(T, q, v, p, u_lim)
+        if integrator in ("auto", "exact"):
+            why = self._exact_refusal(q, v, p, u_lim) if exact else (
+                "the run's input is not held (valve lag) or its disturbance is not built in")
+            if why is None:
+                return "exact", substeps if substeps is not None else self.exact_substeps(
+                    T, q, v, p, u_lim)
+            if integrator == "exact":
+                raise ParameterError(f"simulation.integrator = 'exact' does not apply: {why}; "
+                                     f"use 'auto', 'rk4' or 'radau'")
         if integrator == "auto":
             if substeps is None:
                 n = _substeps(T, rho, RK4_HRHO)
@@ -158,6 +183,24 @@ class Plant(metaclass=Checked):
                                  f"{RK4_STABLE_HRHO}); use 'radau' (stiff plant) or more "
                                  f"substeps")
         return "rk4", n
+
+    def _exact_refusal(self, q, v, p=None, u_lim=None) -> str | None:
+        """Why the exact step does not apply to this plant (None: it does)."""
+        if not self.affine:
+            return f"the {self.type_name or 'user-defined'} plant is not affine in its state"
+        jqs = [jq for jq, _ in self._jacobians(q, v, p, u_lim)]
+        if not jqs or not (all(j < 0.0 for j in jqs) or all(j > 0.0 for j in jqs)):
+            return "the plant has no equilibrium over the whole input range (dq''/dq = 0)"
+        return None
+
+    def exact_substeps(self, T: float, q: float, v: float = 0.0, p=None, u_lim=None) -> int:
+        """Substeps per period of the exact step: it is exact over any length, so they only
+        bound the phase the plant's own oscillation turns through in one (EXACT_PHASE rad,
+        so a damping switch, where q' changes sign, is seen at the end of the substep it
+        falls in): ceil(T * max |Im eigenvalue| / EXACT_PHASE), 1..2000."""
+        omega = max((_oscillation_2x2(jq, jv) for jq, jv in self._jacobians(q, v, p, u_lim)),
+                    default=0.0)
+        return _substeps(T, omega, EXACT_PHASE)
 
     def _finite_radius(self, T: float, q: float, v: float, p=None, u_lim=None) -> float:
         """The spectral radius, refused (ParameterError naming the plant's parameters) when
@@ -185,7 +228,8 @@ class Plant(metaclass=Checked):
         return None
 
 
-INTEGRATORS = ("auto", "rk4", "radau")
+INTEGRATORS = ("auto", "exact", "rk4", "radau")
+EXACT_PHASE = 0.5  # exact step: radians of the plant's oscillation per substep, at most
 RADAU_HRHO = 0.15  # Radau IIA substep: h * rho
 RK4_HRHO = 0.04  # RK4 substep: h * rho (1e-8 of the PMA velocity range needs < 0.05)
 RK4_MAX_SUBSTEPS = 50  # beyond, the plant counts as stiff: Radau
@@ -195,6 +239,12 @@ RK4_STABLE_HRHO = 2.5  # RK4's real stability limit is 2.785
 def _substeps(T: float, rho: float, hrho: float) -> int:
     """ceil(T rho / hrho) in 1..2000 (T rho finite: see Plant._finite_radius)."""
     return int(min(max(math.ceil(T * rho / hrho), 1), 2000))
+
+
+def _oscillation_2x2(jq: float, jv: float) -> float:
+    """|Im| of the eigenvalues of [[0, 1], [jq, jv]] (0 for real ones) [1/s]."""
+    disc = jv * jv + 4.0 * jq
+    return 0.5 * math.sqrt(-disc) if disc < 0.0 else 0.0
 
 
 def _radius_2x2(jq: float, jv: float) -> float:

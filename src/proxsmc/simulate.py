@@ -58,7 +58,7 @@ class SimulationResult:
     ``result["q"]`` (or ``result.data["q"]``) is a signal; ``result.time`` the
     sample times; ``result.metrics`` the metrics of :data:`proxsmc.METRICS`;
     ``result.scenario`` the full resolved scenario (a dict, TOML-ready);
-    ``result.integrator`` the plant integrator that ran (``{"method": "rk4" or "radau",
+    ``result.integrator`` the plant integrator that ran (``{"method": "exact", "rk4" or "radau",
     "substeps": n}``, also in ``scenario["simulation"]`` and in ``metrics.json``).
     """
 
@@ -146,7 +146,7 @@ class Run:
     settle_band: float
     N: int
     faults: Faults = field(default_factory=Faults)
-    integrator: str = "radau"  # the resolved method: "rk4" or "radau"
+    integrator: str = "radau"  # the resolved method: "exact", "rk4" or "radau"
 
     @property
     def T(self) -> float:
@@ -252,7 +252,10 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
     if substeps is not None and (isinstance(substeps, bool) or not isinstance(substeps, int)
                                  or substeps < 1):
         raise ParameterError(f"simulation.substeps must be a positive integer, got {substeps!r}")
-    method, substeps = plant.choose_integrator(T, float(q0), float(qdot0), integrator, substeps)
+    if faults is not None and not isinstance(faults, Faults):
+        raise ParameterError(f"faults must be a Faults schedule, got {type(faults).__name__}")
+    method, substeps = plant.choose_integrator(T, float(q0), float(qdot0), integrator, substeps,
+                                               exact=exact_allowed(disturbance, faults))
     qd = reference.evaluate(np.arange(N + 1) * T)[0]
     bad = plant.check_range(qd)
     if bad is not None:
@@ -264,12 +267,16 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
         warnings.warn(f"reference spans [{np.min(qd):.6g}, {np.max(qd):.6g}] {unit}, outside the "
                       f"plant's operating range [{bad[0]:.6g}, {bad[1]:.6g}] {unit}",
                       RangeWarning, stacklevel=3)
-    if faults is not None and not isinstance(faults, Faults):
-        raise ParameterError(f"faults must be a Faults schedule, got {type(faults).__name__}")
     return Run(plant=plant, model=controller.model, controller=controller, reference=reference,
                disturbance=disturbance, sensor=sensor, duration=float(duration), q0=float(q0),
                qdot0=float(qdot0), substeps=int(substeps), settle_band=float(settle_band), N=N,
                faults=faults if faults is not None else Faults(), integrator=method)
+
+
+def exact_allowed(disturbance: Disturbance, faults: Faults | None) -> bool:
+    """Whether a run's plant input is held and its disturbance built in, as the exact step
+    needs (no valve lag: behind it the input changes within a period)."""
+    return disturbance.compiled and (faults is None or "valve" not in faults.items)
 
 
 def kernel_key(run: Run, noise: np.ndarray):

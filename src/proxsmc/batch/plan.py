@@ -29,6 +29,7 @@ import numpy as np
 from ..laws.integrate import METHODS
 from ..params import ScenarioError, suggest
 from ..scenario import TABLES, Scenario
+from ..simulate import exact_allowed
 from .kernel import VECTORS, ArrayCache, Group, group_rows, row_of
 
 __all__ = ["scenario_with", "Plan", "make_plan", "WarningTally", "collect_warnings"]
@@ -52,8 +53,9 @@ def _default_substeps(run, plant_values: dict, integrator: str = "auto",
     """The (integrator code, substeps) ``prepare`` gives a run whose plant differs by
     ``plant_values``: those the plant itself chooses (checked against the scenario at the
     probe values, see _probe)."""
-    method, n = run.plant.replace(**plant_values).choose_integrator(run.T, run.q0, run.qdot0,
-                                                                    integrator, substeps)
+    method, n = run.plant.replace(**plant_values).choose_integrator(
+        run.T, run.q0, run.qdot0, integrator, substeps,
+        exact=exact_allowed(run.disturbance, run.faults))
     return METHODS[method], n
 
 
@@ -185,7 +187,8 @@ class Plan:
                     # which the column path holds equal to those of the run's plant (_probe)
                     method, nsub = run.plant.choose_integrator(
                         run.T, run.q0, run.qdot0, integrator, given, p=flat[i, pp],
-                        u_lim=(flat[i, ul], flat[i, ul + 1]))
+                        u_lim=(flat[i, ul], flat[i, ul + 1]),
+                        exact=exact_allowed(run.disturbance, run.faults))
                     seen[pv] = (METHODS[method], nsub)
                 integ[i] = seen[pv]
                 flat[i, at] = integ[i][1]

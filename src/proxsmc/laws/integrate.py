@@ -26,11 +26,23 @@ from __future__ import annotations
 import math
 
 from .._jit import jit
-from .disturbance import DYNAMIC, disturbance_at
-from .plants import mode_of, plant_fb, plant_switch
+from .disturbance import (
+    CONSTANT,
+    D_A0,
+    D_A1,
+    D_A2,
+    D_A3,
+    D_TYPE,
+    DYNAMIC,
+    SINE,
+    STEP,
+    disturbance_at,
+    sine_phase,
+)
+from .plants import mode_of, plant_fb, plant_linear, plant_switch
 
-RADAU, RK4 = 0, 1
-METHODS = {"radau": RADAU, "rk4": RK4}
+RADAU, RK4, EXACT = 0, 1, 2
+METHODS = {"radau": RADAU, "rk4": RK4, "exact": EXACT}
 # classical RK4 weights (1/6, 1/3, 1/3, 1/6): named so a test can break one
 RK_W1 = 1.0 / 6.0
 RK_W2 = 1.0 / 3.0
@@ -244,6 +256,9 @@ def substep(method, ptype, dk, pp, q, v, t, h, mode, u, dp, jac):
     if method == RK4:
         q1, v1 = rk4_step(ptype, dk, pp, q, v, t, h, mode, u, dp)
         return q1, v1, True, jac
+    if method == EXACT:
+        q1, v1, ok = exact_step(ptype, dk, pp, q, v, t, h, mode, u, dp)
+        return q1, v1, ok, jac
     return _radau(ptype, dk, pp, q, v, t, h, mode, u, dp, jac)
 
 
@@ -333,3 +348,201 @@ def hold(method, ptype, dk, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
         q, v, conv, jac = advance(method, ptype, dk, pp, q, v, t + i * h, h, ui, dp, jac)
         ok = ok and conv
     return q, v, ok
+
+
+# --- the exact step of a plant affine in the state (plants.plant_linear) -----------------
+#
+# Within a mode and at a held input, q'' = c0 + cq q + cv q' + d(t): x' = A x + (0, c0 + d)
+# with A = [[0, 1], [cq, cv]].  Over a substep of length h the solution is
+# x(t0 + h) = x*(t0 + h) + E (x(t0) - x*(t0)), E = exp(A h) and x* a particular solution:
+# the equilibrium of the constant part plus, for a sine disturbance, the steady
+# oscillation it forces.  Cayley-Hamilton gives E = exp(mu h) (C I + h S (A - mu I)) with
+# mu = cv / 2, z = (mu^2 + cq) h^2, C = cosh(sqrt z), S = sinh(sqrt z) / sqrt z (cos and
+# sin for z < 0), entire functions of z: their series where |z| and |mu h| are small
+# (straight-line arithmetic, so a lockstep kernel vectorizes it), the closed forms beyond.
+Z_SERIES = 1.0  # |z| up to which C and S are summed as series (terms to z^10: error < 1e-19)
+MUH_SERIES = 0.5  # |mu h| up to which exp(mu h) is a series (terms to x^17: error < 1e-20)
+
+
+@jit(inline=True)
+def linear_coeffs(ptype, pp, t, mode, u):
+    """(c0, cq, cv) of q'' = c0 + cq q + cv q' (no disturbance) at held input u, evaluated
+    from the plant's own law (exact to rounding for an affine plant)."""
+    a0 = _fbud(ptype, pp, 0.0, 0.0, t, mode, u, 0.0)
+    cq = _fbud(ptype, pp, 1.0, 0.0, t, mode, u, 0.0) - a0
+    cv = _fbud(ptype, pp, 0.0, 1.0, t, mode, u, 0.0) - a0
+    return a0, cq, cv
+
+
+@jit(inline=True)
+def series_ok(cq, cv, h):
+    """Whether :func:`propagator_series` applies (else :func:`propagator_closed`)."""
+    mu = 0.5 * cv
+    z = (mu * mu + cq) * h * h
+    return abs(z) <= Z_SERIES and abs(mu * h) <= MUH_SERIES
+
+
+@jit(inline=True)
+def propagator_series(cq, cv, h):
+    """exp(mu h) C and exp(mu h) h S (see above) by their series (Horner); no branch."""
+    mu = 0.5 * cv
+    z = (mu * mu + cq) * h * h
+    x = mu * h
+    c = 1.0 + z / 380.0  # C = sum z^k / (2k)!, k <= 10
+    c = 1.0 + z / 306.0 * c
+    c = 1.0 + z / 240.0 * c
+    c = 1.0 + z / 182.0 * c
+    c = 1.0 + z / 132.0 * c
+    c = 1.0 + z / 90.0 * c
+    c = 1.0 + z / 56.0 * c
+    c = 1.0 + z / 30.0 * c
+    c = 1.0 + z / 12.0 * c
+    c = 1.0 + z / 2.0 * c
+    sn = 1.0 + z / 420.0  # S = sum z^k / (2k+1)!, k <= 10
+    sn = 1.0 + z / 342.0 * sn
+    sn = 1.0 + z / 272.0 * sn
+    sn = 1.0 + z / 210.0 * sn
+    sn = 1.0 + z / 156.0 * sn
+    sn = 1.0 + z / 110.0 * sn
+    sn = 1.0 + z / 72.0 * sn
+    sn = 1.0 + z / 42.0 * sn
+    sn = 1.0 + z / 20.0 * sn
+    sn = 1.0 + z / 6.0 * sn
+    e = 1.0 + x / 17.0  # exp(x) = sum x^k / k!, k <= 17
+    for k in range(16, 0, -1):
+        e = 1.0 + x / k * e
+    return e * c, e * sn * h
+
+
+@jit(inline=True)
+def propagator_closed(cq, cv, h):
+    """exp(mu h) C and exp(mu h) h S in closed form, for any z (stiff plants included: the
+    real eigenvalues are formed without cancellation, the exponentials taken apart)."""
+    mu = 0.5 * cv
+    disc = mu * mu + cq
+    if disc > 0.0:
+        s = math.sqrt(disc)
+        if s * h <= 1.0:
+            g = math.exp(mu * h)
+            return g * math.cosh(s * h), g * math.sinh(s * h) / s
+        # eigenvalues mu +- s; the one of smaller magnitude from their product (-cq)
+        big = mu - s if mu < 0.0 else mu + s
+        small = -cq / big
+        ea = math.exp(small * h)
+        eb = math.exp(big * h)
+        if mu < 0.0:  # mu + s = small
+            return 0.5 * (ea + eb), (ea - eb) / (2.0 * s)
+        return 0.5 * (ea + eb), (eb - ea) / (2.0 * s)
+    g = math.exp(mu * h)
+    if disc < 0.0:
+        s = math.sqrt(-disc)
+        return g * math.cos(s * h), g * math.sin(s * h) / s
+    return g, g * h
+
+
+@jit(inline=True)
+def propagator(cq, cv, h):
+    """(E11, E12, E21, E22) of E = exp(A h), A = [[0, 1], [cq, cv]]."""
+    if series_ok(cq, cv, h):
+        ec, es = propagator_series(cq, cv, h)
+    else:
+        ec, es = propagator_closed(cq, cv, h)
+    return propagator_matrix(ec, es, cq, cv)
+
+
+@jit(inline=True)
+def propagator_matrix(ec, es, cq, cv):
+    """E = exp(mu h) C I + exp(mu h) h S (A - mu I) from (ec, es) = (exp(mu h) C,
+    exp(mu h) h S)."""
+    mu = 0.5 * cv
+    return ec - es * mu, es, es * cq, ec + es * mu
+
+
+@jit(inline=True)
+def propagate(E, qs0, vs0, qs1, vs1, q, v):
+    """x(t1) = x*(t1) + E (x(t0) - x*(t0)), x* = (qs, vs) at t0 and t1."""
+    dq = q - qs0
+    dv = v - vs0
+    return qs1 + (E[0] * dq + E[1] * dv), vs1 + (E[2] * dq + E[3] * dv)
+
+
+@jit(inline=True)
+def sine_response(cq, cv, amp, w):
+    """Coefficients (a, b) of the steady response to ``amp sin(theta)``, theta = w t + phase:
+    q = a sin(theta) - b cos(theta), q' = w (a cos(theta) + b sin(theta)); (NaN, NaN) at an
+    undamped resonance."""
+    dr = -(w * w + cq)
+    di = -w * cv
+    n = dr * dr + di * di
+    if n == 0.0:
+        return math.nan, math.nan
+    k = amp / n
+    return k * dr, k * di
+
+
+@jit(inline=True)
+def sine_at(ra, rb, w, sn, cs):
+    """The steady sine response (q, q') from its coefficients and sin/cos of the phase."""
+    return ra * sn - rb * cs, w * (ra * cs + rb * sn)
+
+
+@jit(inline=True)
+def _held_value(kind, t0, h, dp):
+    """The disturbance's constant part over [t0, t0 + h) (STEP: the value after t0)."""
+    if kind == CONSTANT:
+        return dp[D_A0]
+    if kind == SINE:
+        return dp[D_A3]
+    if kind == STEP:
+        return dp[D_A2] if t0 >= dp[D_A0] else dp[D_A1]
+    return 0.0
+
+
+@jit
+def exact_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
+    """The exact flow of an affine plant over [t0, t0 + h], mode frozen, input held (``ui``
+    as in input_at, without a lag); a step disturbance's jump inside is stepped across.
+    Returns (q1, v1, ok): ok False (and RK4 taken) where the step does not apply: an input
+    through a lag, a plant not affine, no equilibrium (cq = 0) or an undamped resonance."""
+    kind = dp[D_TYPE] if dk == DYNAMIC else dk
+    if kind == STEP and t0 < dp[D_A0] < t0 + h:
+        first = dp[D_A0] - t0
+        q1, v1, ok1 = _exact_piece(ptype, kind, pp, q0, v0, t0, first, mode, ui, dp)
+        q2, v2, ok2 = _exact_piece(ptype, kind, pp, q1, v1, dp[D_A0], h - first, mode, ui, dp)
+        return q2, v2, ok1 and ok2
+    return _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
+
+
+@jit(inline=True)
+def exact_forcing(ptype, kind, pp, t0, h, mode, u, dp):
+    """What the exact step needs besides E: the equilibrium qc of the constant part and the
+    sine response's (ra, rb, w); qc or ra non-finite where the step does not apply."""
+    c0, cq, cv = linear_coeffs(ptype, pp, t0, mode, u)
+    qc = -(c0 + _held_value(kind, t0, h, dp)) / cq
+    ra = rb = w = 0.0
+    if kind == SINE:
+        w = 2.0 * math.pi * dp[D_A1]
+        ra, rb = sine_response(cq, cv, dp[D_A0], w)
+    return cq, cv, qc, ra, rb, w
+
+
+@jit(inline=True)
+def _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
+    cq, cv, qc, ra, rb, w = exact_forcing(ptype, kind, pp, t0, h, mode, ui[0], dp)
+    if ui[1] != 0.0 or not plant_linear(ptype) or not (math.isfinite(qc) and math.isfinite(ra)):
+        q1, v1 = rk4_step(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
+        return q1, v1, False
+    E = propagator(cq, cv, h)
+    qs0 = qs1 = qc
+    vs0 = vs1 = 0.0
+    if kind == SINE:
+        ph0 = sine_phase(t0, dp)
+        ph1 = sine_phase(t0 + h, dp)
+        a, b = sine_at(ra, rb, w, math.sin(ph0), math.cos(ph0))
+        qs0 += a
+        vs0 = b
+        a, b = sine_at(ra, rb, w, math.sin(ph1), math.cos(ph1))
+        qs1 += a
+        vs1 = b
+    q1, v1 = propagate(E, qs0, vs0, qs1, vs1, q0, v0)
+    return q1, v1, True

@@ -40,6 +40,7 @@ from proxsmc.laws.controllers import (
     controller_step,
     controller_step_inline,
 )
+from proxsmc.laws.disturbance import CONSTANT as D_CONSTANT
 from proxsmc.laws.disturbance import D_A1, D_A2, disturbance_at, sine_phase, sine_value
 from proxsmc.laws.disturbance import NONE as D_NONE
 from proxsmc.laws.disturbance import SINE as D_SINE
@@ -63,7 +64,22 @@ from proxsmc.laws.engine import (
     metrics_finish,
     metrics_start,
 )
-from proxsmc.laws.integrate import NO_JAC, RK4, advance, hold, rk4_core
+from proxsmc.laws.integrate import (
+    EXACT,
+    NO_JAC,
+    RADAU,
+    RK4,
+    advance,
+    exact_forcing,
+    hold,
+    propagate,
+    propagator_closed,
+    propagator_matrix,
+    propagator_series,
+    rk4_core,
+    series_ok,
+    sine_at,
+)
 from proxsmc.laws.plants import PMA, mode_of, plant_has_modes, plant_switch
 from proxsmc.laws.sensors import N_SSTATE, VEL_TRUE, velocity_measure
 
@@ -181,6 +197,7 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     for j in range(B):
         metrics_start(acc[j])
     shared = _sine_shared(D)
+    X = np.zeros((N_X, B))  # the exact step's per-lane work rows (one block: no aliasing)
     alive = B
     for k in range(N + 1):
         t = k * T
@@ -245,7 +262,11 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
         # (B) the plant over [t_k, t_k+1]
         # lane by lane through the integrator (the generic kernel; a stiff or a faulty run),
         # else the vectorized RK4 loop: the same substeps and switch search, the same bits
-        if GENERIC or faults or method != RK4 or ptype < 0:
+        vector = not (GENERIC or faults or method == RADAU or ptype < 0)
+        if method == EXACT and not (dtype == D_NONE or dtype == D_CONSTANT
+                                    or (dtype == D_SINE and shared)):
+            vector = False
+        if not vector:
             for j in range(B):
                 if dead[j]:
                     continue
@@ -265,6 +286,8 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
                     FS[j, FS_UVALVE] = U[j] + (FS[j, FS_UVALVE] - U[j]) * math.exp(-T / tau)
                 if not ok:
                     fails[j] += 1.0
+        elif method == EXACT:
+            _exact_lanes(ptype, dtype, P, D, X, q, v, U, t, T, nsub, dead, fails, pp, dp)
         else:
             _rk4_lanes(ptype, dtype, P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead,
                        pp, dp, shared)
@@ -326,6 +349,103 @@ def _rk4_lanes(ptype, dtype, P, D, q, v, U, t, T, nsub, q_start, v_start, crosse
                 if crossed[j] and not dead[j]:
                     q[j], v[j], _, _ = advance(RK4, ptype, dtype, pp[j], q_start[j], v_start[j],
                                                ts, h, (U[j], 0.0, ts, 0.0), dp[j], NO_JAC)
+
+
+# rows of the exact step's work block: E, the particular solution's coefficients, the mode,
+# whether the closed form is needed, and the substep from which the lane goes on alone
+# (-1: none)
+X_E11, X_E12, X_E21, X_E22, X_QC, X_RA, X_RB, X_MODE, X_CLOSED, X_ALONE = range(10)
+N_X = 10
+
+
+@jit(inline=True)
+def _exact_lanes(ptype, dtype, P, D, X, q, v, U, t, T, nsub, dead, fails, pp, dp):
+    """The plant of every lane over one sample period by nsub exact substeps
+    (:func:`proxsmc.laws.integrate.exact_step`), the lane loop innermost: E = exp(A h) and
+    the particular solution once per sample (their series: no call, so LLVM vectorizes;
+    the rare lanes that need the closed form get it after), then each substep for all lanes.
+    A lane whose mode changes in a substep, or where the step does not apply, goes on alone
+    from that substep's start through ``advance`` (switch located), which is also what
+    ``hold`` does for it: the same bits as the lane-by-lane kernel."""
+    B = q.shape[0]
+    h = T / nsub
+    w = 2.0 * math.pi * D[D_A1, 0] if dtype == D_SINE else 0.0
+    for j in range(B):
+        p = P[:, j]
+        mode = mode_of(plant_switch(ptype, q[j], v[j], p))
+        cq, cv, qc, ra, rb, _ = exact_forcing(ptype, dtype, p, t, h, mode, U[j], D[:, j])
+        ec, es = propagator_series(cq, cv, h)
+        e11, e12, e21, e22 = propagator_matrix(ec, es, cq, cv)
+        X[X_E11, j] = e11
+        X[X_E12, j] = e12
+        X[X_E21, j] = e21
+        X[X_E22, j] = e22
+        X[X_QC, j] = qc
+        X[X_RA, j] = ra
+        X[X_RB, j] = rb
+        X[X_MODE, j] = mode
+        X[X_CLOSED, j] = 0.0 if series_ok(cq, cv, h) else 1.0
+        # the step does not apply (no equilibrium, resonance) or the lane is dead: alone
+        X[X_ALONE, j] = -1.0 if math.isfinite(qc) and math.isfinite(ra) and not dead[j] else 0.0
+    for j in range(B):
+        if X[X_CLOSED, j] != 0.0 and X[X_ALONE, j] < 0.0:
+            p = P[:, j]
+            cq, cv, _, _, _, _ = exact_forcing(ptype, dtype, p, t, h, int(X[X_MODE, j]), U[j],
+                                               D[:, j])
+            ec, es = propagator_closed(cq, cv, h)
+            e11, e12, e21, e22 = propagator_matrix(ec, es, cq, cv)
+            X[X_E11, j] = e11
+            X[X_E12, j] = e12
+            X[X_E21, j] = e21
+            X[X_E22, j] = e22
+    s1 = c1 = 0.0
+    if dtype == D_SINE:
+        ph = sine_phase(t, D[:, 0])
+        s1 = math.sin(ph)
+        c1 = math.cos(ph)
+    for i in range(nsub):
+        s0 = s1
+        c0 = c1
+        ts = t + i * h
+        if dtype == D_SINE:
+            ph = sine_phase(ts + h, D[:, 0])
+            s1 = math.sin(ph)
+            c1 = math.cos(ph)
+        for j in range(B):
+            qs0 = qs1 = X[X_QC, j]
+            vs0 = vs1 = 0.0
+            if dtype == D_SINE:
+                a, b = sine_at(X[X_RA, j], X[X_RB, j], w, s0, c0)
+                qs0 += a
+                vs0 = b
+                a, b = sine_at(X[X_RA, j], X[X_RB, j], w, s1, c1)
+                qs1 += a
+                vs1 = b
+            E = (X[X_E11, j], X[X_E12, j], X[X_E21, j], X[X_E22, j])
+            q0 = q[j]
+            v0 = v[j]
+            q1, v1 = propagate(E, qs0, vs0, qs1, vs1, q0, v0)
+            alone = X[X_ALONE, j]
+            crossed = mode_of(plant_switch(ptype, q1, v1, P[:, j])) != X[X_MODE, j]
+            # a lane going on alone keeps the state of the start of its first such substep
+            keep = alone < 0.0 and not crossed
+            X[X_ALONE, j] = i if alone < 0.0 and crossed else alone
+            q[j] = q1 if keep else q0
+            v[j] = v1 if keep else v0
+    for j in range(B):
+        if X[X_ALONE, j] >= 0.0 and not dead[j]:
+            first = int(X[X_ALONE, j])
+            qj = q[j]
+            vj = v[j]
+            ok = True
+            for i in range(first, nsub):
+                qj, vj, conv, _ = advance(EXACT, ptype, dtype, pp[j], qj, vj, t + i * h, h,
+                                          (U[j], 0.0, t, 0.0), dp[j], NO_JAC)
+                ok = ok and conv
+            q[j] = qj
+            v[j] = vj
+            if not ok:
+                fails[j] += 1.0
 
 
 @jit(inline=True)

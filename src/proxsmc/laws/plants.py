@@ -96,5 +96,12 @@ def plant_has_modes(ptype):
 
 
 @jit(inline=True)
+def plant_linear(ptype):
+    """Whether q'' = f + b u is affine in (q, q') within a mode at a held u (the PMA, the
+    mass-spring-damper): then the exact integrator applies (laws.integrate.exact_step)."""
+    return ptype == PMA or ptype == MSD
+
+
+@jit(inline=True)
 def mode_of(s):
     return 1 if s >= 0.0 else 0
