@@ -173,8 +173,9 @@ def test_column_path_equals_scenario_path_and_scalar():
 @pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
 def test_substeps_follow_the_plant_per_run():
     """Without [simulation] substeps every run gets the plant's own default substeps, on
-    both paths; a column path that kept the scenario's substeps would not be exact."""
-    sc = _short("pma-tracking", 0.1)
+    both paths; a column path that kept the scenario's substeps would not be exact.  (RK4:
+    the exact step takes one substep at every mass.)"""
+    sc = scenario_with(_short("pma-tracking", 0.1), {"simulation.integrator": "rk4"})
     vary = {"plant.mass": ("grid", [3.0, 8.0, 12.0])}
     spec = make_spec(sc, vary)
     plan = spec.get_plan()

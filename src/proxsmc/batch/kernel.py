@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..laws import engine as E
-from ..laws.integrate import RK4
+from ..laws.integrate import RADAU
 from ..laws.specialize import kernel
 from ..params import ParameterError
 from ..simulate import Run, kernel_key
@@ -161,9 +161,9 @@ def run_group(g: Group, record: bool = False) -> tuple[np.ndarray, np.ndarray | 
     B = g.size
     traj = np.empty((B, N + 1, E.N_COL)) if record else np.empty((0, N + 1, E.N_COL))
     met = np.empty((B, E.N_MET))
-    # lane-by-lane runs (stiff, faulty) gain from threads at any size; lockstep RK4 ones
+    # lane-by-lane runs (Radau, faulty) gain from threads at any size; lockstep ones
     # above LANES_SERIAL
-    lane_by_lane = key.method != RK4 or key.faults
+    lane_by_lane = key.method == RADAU or key.faults
     parallel = not record and B > 1 and (lane_by_lane or B > LANES_SERIAL)
     fn = kernel(key, parallel=parallel, lanes=B)
     fn(key.kind(), v["pp"], v["mp"], v["cp"], v["dp"], v["sp"], g.ref, v["x0"], T, N,

@@ -382,35 +382,64 @@ def series_ok(cq, cv, h):
     return abs(z) <= Z_SERIES and abs(mu * h) <= MUH_SERIES
 
 
+# the series' coefficients 1/(2k)!, 1/(2k+1)!, 1/k! (multiplied: a division per term would
+# cost more than the rest of the step)
+_IC = tuple(1.0 / math.factorial(2 * k) for k in range(11))
+_IS = tuple(1.0 / math.factorial(2 * k + 1) for k in range(11))
+_IE = tuple(1.0 / math.factorial(k) for k in range(18))
+IC0, IC1, IC2, IC3, IC4, IC5, IC6, IC7, IC8, IC9, IC10 = _IC
+IS0, IS1, IS2, IS3, IS4, IS5, IS6, IS7, IS8, IS9, IS10 = _IS
+(IE0, IE1, IE2, IE3, IE4, IE5, IE6, IE7, IE8, IE9, IE10, IE11, IE12, IE13, IE14, IE15, IE16,
+ IE17) = _IE
+
+
 @jit(inline=True)
 def propagator_series(cq, cv, h):
-    """exp(mu h) C and exp(mu h) h S (see above) by their series (Horner); no branch."""
+    """exp(mu h) C and exp(mu h) h S (see above) by their series (Horner); no branch, no
+    division."""
     mu = 0.5 * cv
     z = (mu * mu + cq) * h * h
     x = mu * h
-    c = 1.0 + z / 380.0  # C = sum z^k / (2k)!, k <= 10
-    c = 1.0 + z / 306.0 * c
-    c = 1.0 + z / 240.0 * c
-    c = 1.0 + z / 182.0 * c
-    c = 1.0 + z / 132.0 * c
-    c = 1.0 + z / 90.0 * c
-    c = 1.0 + z / 56.0 * c
-    c = 1.0 + z / 30.0 * c
-    c = 1.0 + z / 12.0 * c
-    c = 1.0 + z / 2.0 * c
-    sn = 1.0 + z / 420.0  # S = sum z^k / (2k+1)!, k <= 10
-    sn = 1.0 + z / 342.0 * sn
-    sn = 1.0 + z / 272.0 * sn
-    sn = 1.0 + z / 210.0 * sn
-    sn = 1.0 + z / 156.0 * sn
-    sn = 1.0 + z / 110.0 * sn
-    sn = 1.0 + z / 72.0 * sn
-    sn = 1.0 + z / 42.0 * sn
-    sn = 1.0 + z / 20.0 * sn
-    sn = 1.0 + z / 6.0 * sn
-    e = 1.0 + x / 17.0  # exp(x) = sum x^k / k!, k <= 17
-    for k in range(16, 0, -1):
-        e = 1.0 + x / k * e
+    c = IC10
+    c = c * z + IC9
+    c = c * z + IC8
+    c = c * z + IC7
+    c = c * z + IC6
+    c = c * z + IC5
+    c = c * z + IC4
+    c = c * z + IC3
+    c = c * z + IC2
+    c = c * z + IC1
+    c = c * z + IC0
+    sn = IS10
+    sn = sn * z + IS9
+    sn = sn * z + IS8
+    sn = sn * z + IS7
+    sn = sn * z + IS6
+    sn = sn * z + IS5
+    sn = sn * z + IS4
+    sn = sn * z + IS3
+    sn = sn * z + IS2
+    sn = sn * z + IS1
+    sn = sn * z + IS0
+    e = IE17
+    e = e * x + IE16
+    e = e * x + IE15
+    e = e * x + IE14
+    e = e * x + IE13
+    e = e * x + IE12
+    e = e * x + IE11
+    e = e * x + IE10
+    e = e * x + IE9
+    e = e * x + IE8
+    e = e * x + IE7
+    e = e * x + IE6
+    e = e * x + IE5
+    e = e * x + IE4
+    e = e * x + IE3
+    e = e * x + IE2
+    e = e * x + IE1
+    e = e * x + IE0
     return e * c, e * sn * h
 
 

@@ -73,7 +73,6 @@ from proxsmc.laws.integrate import (
     exact_forcing,
     hold,
     propagate,
-    propagator_closed,
     propagator_matrix,
     propagator_series,
     rk4_core,
@@ -197,7 +196,7 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     for j in range(B):
         metrics_start(acc[j])
     shared = _sine_shared(D)
-    X = np.zeros((N_X, B))  # the exact step's per-lane work rows (one block: no aliasing)
+    alone = np.empty(B)  # the exact step: the substep from which a lane goes on alone
     alive = B
     for k in range(N + 1):
         t = k * T
@@ -287,7 +286,7 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
                 if not ok:
                     fails[j] += 1.0
         elif method == EXACT:
-            _exact_lanes(ptype, dtype, P, D, X, q, v, U, t, T, nsub, dead, fails, pp, dp)
+            _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp)
         else:
             _rk4_lanes(ptype, dtype, P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead,
                        pp, dp, shared)
@@ -351,53 +350,21 @@ def _rk4_lanes(ptype, dtype, P, D, q, v, U, t, T, nsub, q_start, v_start, crosse
                                                ts, h, (U[j], 0.0, ts, 0.0), dp[j], NO_JAC)
 
 
-# rows of the exact step's work block: E, the particular solution's coefficients, the mode,
-# whether the closed form is needed, and the substep from which the lane goes on alone
-# (-1: none)
-X_E11, X_E12, X_E21, X_E22, X_QC, X_RA, X_RB, X_MODE, X_CLOSED, X_ALONE = range(10)
-N_X = 10
-
-
 @jit(inline=True)
-def _exact_lanes(ptype, dtype, P, D, X, q, v, U, t, T, nsub, dead, fails, pp, dp):
+def _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp):
     """The plant of every lane over one sample period by nsub exact substeps
-    (:func:`proxsmc.laws.integrate.exact_step`), the lane loop innermost: E = exp(A h) and
-    the particular solution once per sample (their series: no call, so LLVM vectorizes;
-    the rare lanes that need the closed form get it after), then each substep for all lanes.
-    A lane whose mode changes in a substep, or where the step does not apply, goes on alone
-    from that substep's start through ``advance`` (switch located), which is also what
-    ``hold`` does for it: the same bits as the lane-by-lane kernel."""
+    (:func:`proxsmc.laws.integrate.exact_step`), the lane loop innermost and fused (the
+    coefficients, E = exp(A h) by its series, the particular solution and the step: no call,
+    few store streams, so LLVM vectorizes it).  A lane where the series does not reach
+    (a stiff plant: the closed form), the step does not apply, or the mode changes within the
+    substep, is marked in ``alone`` and goes on alone from that substep's start through
+    ``advance`` (closed form, switch located), which is what ``hold`` does for it: the same
+    bits as the lane-by-lane kernel."""
     B = q.shape[0]
     h = T / nsub
     w = 2.0 * math.pi * D[D_A1, 0] if dtype == D_SINE else 0.0
     for j in range(B):
-        p = P[:, j]
-        mode = mode_of(plant_switch(ptype, q[j], v[j], p))
-        cq, cv, qc, ra, rb, _ = exact_forcing(ptype, dtype, p, t, h, mode, U[j], D[:, j])
-        ec, es = propagator_series(cq, cv, h)
-        e11, e12, e21, e22 = propagator_matrix(ec, es, cq, cv)
-        X[X_E11, j] = e11
-        X[X_E12, j] = e12
-        X[X_E21, j] = e21
-        X[X_E22, j] = e22
-        X[X_QC, j] = qc
-        X[X_RA, j] = ra
-        X[X_RB, j] = rb
-        X[X_MODE, j] = mode
-        X[X_CLOSED, j] = 0.0 if series_ok(cq, cv, h) else 1.0
-        # the step does not apply (no equilibrium, resonance) or the lane is dead: alone
-        X[X_ALONE, j] = -1.0 if math.isfinite(qc) and math.isfinite(ra) and not dead[j] else 0.0
-    for j in range(B):
-        if X[X_CLOSED, j] != 0.0 and X[X_ALONE, j] < 0.0:
-            p = P[:, j]
-            cq, cv, _, _, _, _ = exact_forcing(ptype, dtype, p, t, h, int(X[X_MODE, j]), U[j],
-                                               D[:, j])
-            ec, es = propagator_closed(cq, cv, h)
-            e11, e12, e21, e22 = propagator_matrix(ec, es, cq, cv)
-            X[X_E11, j] = e11
-            X[X_E12, j] = e12
-            X[X_E21, j] = e21
-            X[X_E22, j] = e22
+        alone[j] = -1.0
     s1 = c1 = 0.0
     if dtype == D_SINE:
         ph = sine_phase(t, D[:, 0])
@@ -406,39 +373,42 @@ def _exact_lanes(ptype, dtype, P, D, X, q, v, U, t, T, nsub, dead, fails, pp, dp
     for i in range(nsub):
         s0 = s1
         c0 = c1
-        ts = t + i * h
         if dtype == D_SINE:
-            ph = sine_phase(ts + h, D[:, 0])
+            ph = sine_phase(t + i * h + h, D[:, 0])
             s1 = math.sin(ph)
             c1 = math.cos(ph)
         for j in range(B):
-            qs0 = qs1 = X[X_QC, j]
-            vs0 = vs1 = 0.0
-            if dtype == D_SINE:
-                a, b = sine_at(X[X_RA, j], X[X_RB, j], w, s0, c0)
-                qs0 += a
-                vs0 = b
-                a, b = sine_at(X[X_RA, j], X[X_RB, j], w, s1, c1)
-                qs1 += a
-                vs1 = b
-            E = (X[X_E11, j], X[X_E12, j], X[X_E21, j], X[X_E22, j])
+            p = P[:, j]
             q0 = q[j]
             v0 = v[j]
+            mode = mode_of(plant_switch(ptype, q0, v0, p))
+            cq, cv, qc, ra, rb, _ = exact_forcing(ptype, dtype, p, t, h, mode, U[j], D[:, j])
+            ec, es = propagator_series(cq, cv, h)
+            E = propagator_matrix(ec, es, cq, cv)
+            qs0 = qs1 = qc
+            vs0 = vs1 = 0.0
+            if dtype == D_SINE:
+                a, b = sine_at(ra, rb, w, s0, c0)
+                qs0 += a
+                vs0 = b
+                a, b = sine_at(ra, rb, w, s1, c1)
+                qs1 += a
+                vs1 = b
             q1, v1 = propagate(E, qs0, vs0, qs1, vs1, q0, v0)
-            alone = X[X_ALONE, j]
-            crossed = mode_of(plant_switch(ptype, q1, v1, P[:, j])) != X[X_MODE, j]
+            fits = series_ok(cq, cv, h) and math.isfinite(qc) and math.isfinite(ra)
+            same = mode_of(plant_switch(ptype, q1, v1, p)) == mode
+            was = alone[j]
+            keep = was < 0.0 and fits and same
             # a lane going on alone keeps the state of the start of its first such substep
-            keep = alone < 0.0 and not crossed
-            X[X_ALONE, j] = i if alone < 0.0 and crossed else alone
+            alone[j] = was if (was >= 0.0 or keep) else i
             q[j] = q1 if keep else q0
             v[j] = v1 if keep else v0
     for j in range(B):
-        if X[X_ALONE, j] >= 0.0 and not dead[j]:
-            first = int(X[X_ALONE, j])
+        if alone[j] >= 0.0 and not dead[j]:
             qj = q[j]
             vj = v[j]
             ok = True
-            for i in range(first, nsub):
+            for i in range(int(alone[j]), nsub):
                 qj, vj, conv, _ = advance(EXACT, ptype, dtype, pp[j], qj, vj, t + i * h, h,
                                           (U[j], 0.0, t, 0.0), dp[j], NO_JAC)
                 ok = ok and conv
