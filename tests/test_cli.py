@@ -87,7 +87,7 @@ def test_simulate_json_and_table(short, capsys):
     ref = proxsmc.simulate(proxsmc.load_scenario(short)).metrics
     rc, out, _ = _run(capsys, "simulate", short, "--json")
     doc = json.loads(out)
-    assert doc.pop("integrator")["method"] in ("rk4", "radau")
+    assert doc.pop("integrator")["method"] in ("exact", "rk4", "radau")
     assert rc == 0 and _metrics_equal(doc, ref)
     rc, out, _ = _run(capsys, "simulate", short)
     assert rc == 0

@@ -441,21 +441,18 @@ def test_exact_step_crosses_a_disturbance_step_inside():
 
 
 def test_exact_step_refuses_what_it_cannot_do():
-    """No equilibrium (k = 0) or an input through a lag: flagged, RK4 taken instead."""
+    """No equilibrium (k = 0): flagged, RK4 taken instead."""
     free = MassSpringDamper(m=1.0, c=2.0, k=0.0, u_min=-1e4, u_max=1e4)
     dp = NoDisturbance().to_array()
     q1, v1, ok = integrate.exact_step(free.ptype, integrate.DYNAMIC, free.to_array(), 0.0, 1.0,
                                       0.0, 1e-3, 1, (1.0, 0.0, 0.0, 0.0), dp)
     assert not ok and np.isfinite(q1) and np.isfinite(v1)
     pma = PMA.from_preset("reynolds2003", mass=10.0)
-    _, _, ok = integrate.exact_step(pma.ptype, integrate.DYNAMIC, pma.to_array(), 0.035, 0.0,
-                                    0.0, 1e-3, 1, (400.0, 10.0, 0.0, 200.0), dp)
-    assert not ok
     with pytest.raises(ParameterError, match="no equilibrium"):
         free.choose_integrator(T, 0.0, integrator="exact")
     with pytest.raises(ParameterError, match="not affine"):
         make_loop("pendulum").plant.choose_integrator(T, 0.0, integrator="exact")
-    with pytest.raises(ParameterError, match="valve"):
+    with pytest.raises(ParameterError, match="not built in"):
         pma.choose_integrator(T, 0.035, integrator="exact", exact=False)
     assert free.choose_integrator(T, 0.0)[0] == "rk4"
 
@@ -477,3 +474,26 @@ def test_forced_rk4_still_agrees_with_radau_replay(name):
     assert r.integrator["method"] == "rk4"
     err = _agreement(r, radau_replay(plant, r, disturbance=dist))
     assert max(err) <= AGREE, err
+
+
+@pytest.mark.parametrize("mass", [10.0, 0.2])
+def test_exact_method_behind_a_valve_lag_matches_a_tight_integration(mass):
+    """The input moving through a first-order lag within the interval (no closed form):
+    RK4 or Radau substeps by h * rho, against DOP853 on the same lagged input."""
+    from scipy.integrate import solve_ivp
+
+    plant = PMA.from_preset("reynolds2003", mass=mass)
+    pp, dp = plant.to_array(), NoDisturbance().to_array()
+    q0, v0, t0, u_set, u_start, tau = 0.036, 0.004, 0.2, 450.0, 300.0, 0.02
+    q1, v1, ok = integrate.hold(integrate.EXACT, plant.ptype, integrate.DYNAMIC, pp, q0, v0,
+                                t0, T, 1, u_set, u_start, tau, dp)
+    assert ok
+
+    def rhs(t, x):
+        u = u_set + (u_start - u_set) * np.exp(-(t - t0) / tau)
+        f, b = plant.fb(x[0], x[1])
+        return [x[1], f + b * u]
+
+    sol = solve_ivp(rhs, (t0, t0 + T), [q0, v0], method="DOP853", rtol=1e-13, atol=1e-16)
+    assert abs(q1 - sol.y[0, -1]) <= 1e-7 * abs(sol.y[0, -1] - q0)
+    assert abs(v1 - sol.y[1, -1]) <= 1e-8 * max(abs(v0), abs(sol.y[1, -1]))

@@ -34,7 +34,7 @@ def test_key_follows_the_run():
     valve = _run("pma-tracking", **{"plant.mass": 0.2, "reference.offset": 0.040,
                                     "reference.amplitude": 0.001, "faults.valve.start": 0.0,
                                     "faults.valve.duration": 0.5, "faults.valve.tau": 0.005})
-    assert kernel_key(valve, valve.arrays()["noise"]).method == integrate.RADAU
+    assert kernel_key(valve, valve.arrays()["noise"]).method == integrate.EXACT
     for name in ("radau", "rk4"):
         forced = _run("pma-tracking", **{"simulation.integrator": name})
         assert forced.integrator == name

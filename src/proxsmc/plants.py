@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from .laws import integrate as _I
 from .laws import plants as L
 from .laws.integrate import accel as _accel
 from .params import Checked, ParameterError, check_fields, param
@@ -142,10 +143,10 @@ class Plant(metaclass=Checked):
         """The integrator and substeps of a run of sample period T [s] from (q [q-unit],
         v [q-unit/s]): ``(method, substeps)``, method ``"exact"``, ``"rk4"`` or ``"radau"``.
 
-        ``exact``: the run allows the exact step (its input is held: no valve lag; a
-        built-in disturbance).  ``"auto"`` takes the exact step where it applies (an affine
-        plant with an equilibrium over the whole input range: PMA, mass-spring-damper with
-        k > 0), at :meth:`exact_substeps` or the given substeps; else explicit RK4 where the
+        ``exact``: the run allows the exact step (a built-in disturbance).  ``"auto"``
+        takes the exact step where it applies (an affine plant with an equilibrium over the
+        whole input range: PMA, mass-spring-damper with k > 0), at :meth:`exact_substeps`
+        or the given substeps; else explicit RK4 where the
         plant is not stiff: at its default substeps (h * rho <= RK4_HRHO, at most
         RK4_MAX_SUBSTEPS) or at the given ones (h * rho <= RK4_HRHO); else the L-stable
         Radau IIA (default substeps :meth:`suggest_substeps`).  ``"exact"``, ``"rk4"``,
@@ -160,7 +161,7 @@ class Plant(metaclass=Checked):
         rho = self._finite_radius(T, q, v, p, u_lim)
         if integrator in ("auto", "exact"):
             why = self._exact_refusal(q, v, p, u_lim) if exact else (
-                "the run's input is not held (valve lag) or its disturbance is not built in")
+                "the run's disturbance is not built in")
             if why is None:
                 return "exact", substeps if substeps is not None else self.exact_substeps(
                     T, q, v, p, u_lim)
@@ -230,15 +231,15 @@ class Plant(metaclass=Checked):
 
 INTEGRATORS = ("auto", "exact", "rk4", "radau")
 EXACT_PHASE = 0.5  # exact step: radians of the plant's oscillation per substep, at most
-RADAU_HRHO = 0.15  # Radau IIA substep: h * rho
-RK4_HRHO = 0.04  # RK4 substep: h * rho (1e-8 of the PMA velocity range needs < 0.05)
-RK4_MAX_SUBSTEPS = 50  # beyond, the plant counts as stiff: Radau
+RADAU_HRHO = _I.RADAU_HRHO  # Radau IIA substep: h * rho
+RK4_HRHO = _I.RK4_HRHO  # RK4 substep: h * rho
+RK4_MAX_SUBSTEPS = _I.RK4_MAX_SUBSTEPS  # beyond, the plant counts as stiff: Radau
 RK4_STABLE_HRHO = 2.5  # RK4's real stability limit is 2.785
 
 
 def _substeps(T: float, rho: float, hrho: float) -> int:
     """ceil(T rho / hrho) in 1..2000 (T rho finite: see Plant._finite_radius)."""
-    return int(min(max(math.ceil(T * rho / hrho), 1), 2000))
+    return int(min(max(math.ceil(T * rho / hrho), 1), _I.MAX_SUBSTEPS))
 
 
 def _oscillation_2x2(jq: float, jv: float) -> float:
@@ -248,12 +249,8 @@ def _oscillation_2x2(jq: float, jv: float) -> float:
 
 
 def _radius_2x2(jq: float, jv: float) -> float:
-    """Spectral radius of [[0, 1], [jq, jv]]: the roots of l^2 - jv l - jq = 0."""
-    disc = jv * jv + 4.0 * jq
-    if disc >= 0.0:
-        r = math.sqrt(disc)
-        return 0.5 * max(abs(jv + r), abs(jv - r))
-    return math.sqrt(-jq)  # complex pair: |l|^2 = l l* = -jq
+    """Spectral radius of [[0, 1], [jq, jv]] (the integrator's own rule)."""
+    return float(_I.radius_2x2(jq, jv))
 
 
 # ---------------------------------------------------------------------------------------

@@ -41,7 +41,8 @@ SIMULATION_KEYS = {
     "q0": ("initial position [q-unit] (default: the reference at t = 0)", False),
     "qdot0": ("initial velocity [q-unit/s] (default 0)", False),
     "substeps": ("integrator substeps per sample period (default: chosen from the plant)", False),
-    "integrator": ("plant integrator: auto (by stiffness), rk4 or radau (default auto)", False),
+    "integrator": ("plant integrator: auto (exact for an affine plant with a held input, else "
+                   "by stiffness), exact, rk4 or radau (default auto)", False),
     "settle_band": ("settling band, fraction of the step size (default 0.02)", False),
 }
 

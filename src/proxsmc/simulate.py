@@ -274,9 +274,10 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
 
 
 def exact_allowed(disturbance: Disturbance, faults: Faults | None) -> bool:
-    """Whether a run's plant input is held and its disturbance built in, as the exact step
-    needs (no valve lag: behind it the input changes within a period)."""
-    return disturbance.compiled and (faults is None or "valve" not in faults.items)
+    """Whether a run allows the exact step: a built-in disturbance (whose forced response it
+    has in closed form; behind a valve lag it steps RK4 or Radau, see
+    :func:`proxsmc.laws.integrate.moving_input_step`)."""
+    return disturbance.compiled
 
 
 def kernel_key(run: Run, noise: np.ndarray):

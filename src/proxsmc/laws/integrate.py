@@ -1,10 +1,12 @@
-"""Plant integration between samples: explicit RK4 or 3-stage Radau IIA (order 5, L-stable).
+"""Plant integration between samples: the exact step, explicit RK4 or 3-stage Radau IIA.
 
-Two methods, chosen per run by the plant's stiffness (:meth:`proxsmc.plants.Plant.
-choose_integrator`): classical RK4 (order 4; :func:`rk4_step`) where the substep times the
-spectral radius is small, Radau IIA (below) where the plant is stiff.  ``method`` (RK4 or
-RADAU) and ``dk`` (the disturbance kind, or DYNAMIC) are the first arguments of the
-general functions; a specialized kernel passes them as compile-time constants.
+Three methods, chosen per run (:meth:`proxsmc.plants.Plant.choose_integrator`): the exact
+flow (:func:`exact_step`, below) for a plant affine in its state within a mode under a held
+input (the PMA, the mass-spring-damper), stiff or not; else classical RK4 (order 4;
+:func:`rk4_step`) where the substep times the spectral radius is small, Radau IIA (order 5,
+L-stable) where the plant is stiff.  ``method`` (EXACT, RK4 or RADAU) and ``dk`` (the
+disturbance kind, or DYNAMIC) are the first arguments of the general functions; a
+specialized kernel passes them as compile-time constants.
 
 The input is held (zero-order hold) over a sample period ``T``, split into
 ``n`` equal substeps.  Each substep solves the collocation equations by a
@@ -72,6 +74,11 @@ B33 = A31 * A13 + A32 * A23 + A33 * A33
 
 MAX_NEWTON = 30
 MAX_SWITCHES = 8
+# substep rules (h * spectral radius), also what proxsmc.plants chooses by
+RADAU_HRHO = 0.15  # Radau IIA substep
+RK4_HRHO = 0.04  # RK4 substep (1e-8 of the PMA velocity range needs < 0.05)
+RK4_MAX_SUBSTEPS = 50  # beyond, the plant counts as stiff: Radau
+MAX_SUBSTEPS = 2000
 
 
 @jit(inline=True)
@@ -531,8 +538,9 @@ def _held_value(kind, t0, h, dp):
 def exact_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
     """The exact flow of an affine plant over [t0, t0 + h], mode frozen, input held (``ui``
     as in input_at, without a lag); a step disturbance's jump inside is stepped across.
-    Returns (q1, v1, ok): ok False (and RK4 taken) where the step does not apply: an input
-    through a lag, a plant not affine, no equilibrium (cq = 0) or an undamped resonance."""
+    An input moving through a lag has no closed form: :func:`moving_input_step`.  Returns
+    (q1, v1, ok): ok False (and one RK4 step taken) where the step does not apply: a plant
+    not affine, no equilibrium (cq = 0) or an undamped resonance."""
     kind = dp[D_TYPE] if dk == DYNAMIC else dk
     if kind == STEP and t0 < dp[D_A0] < t0 + h:
         first = dp[D_A0] - t0
@@ -556,7 +564,44 @@ def exact_forcing(ptype, kind, pp, t0, h, mode, u, dp):
 
 
 @jit(inline=True)
+def radius_2x2(jq, jv):
+    """Spectral radius of [[0, 1], [jq, jv]]: the roots of l^2 - jv l - jq = 0 [1/s]."""
+    disc = jv * jv + 4.0 * jq
+    if disc >= 0.0:
+        r = math.sqrt(disc)
+        return 0.5 * max(abs(jv + r), abs(jv - r))
+    return math.sqrt(-jq)  # complex pair: |l|^2 = l l* = -jq
+
+
+@jit
+def moving_input_step(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
+    """A substep of the exact method whose input moves within it (behind a valve lag): no
+    closed form, so RK4 or, where that would take more than RK4_MAX_SUBSTEPS, Radau, their
+    substeps by the rules above from the spectral radius over the input's range in it."""
+    rho = 0.0
+    for u in (input_at(t0, ui), ui[0]):  # the lag moves u monotonically towards u_set
+        _, jq, jv = linear_coeffs(ptype, pp, t0, mode, u)
+        rho = max(rho, radius_2x2(jq, jv))
+    n = math.ceil(h * rho / RK4_HRHO) if math.isfinite(h * rho) else MAX_SUBSTEPS + 1
+    q, v, ok = q0, v0, True
+    if n <= RK4_MAX_SUBSTEPS:
+        n = max(n, 1)
+        for i in range(n):
+            q, v = rk4_step(ptype, kind, pp, q, v, t0 + i * (h / n), h / n, mode, ui, dp)
+        return q, v, ok
+    n = int(min(max(math.ceil(h * rho / RADAU_HRHO), 1), MAX_SUBSTEPS))
+    jac = NO_JAC
+    for i in range(n):
+        q, v, conv, jac = _radau(ptype, kind, pp, q, v, t0 + i * (h / n), h / n, mode, ui, dp,
+                                 jac)
+        ok = ok and conv
+    return q, v, ok
+
+
+@jit(inline=True)
 def _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
+    if ui[1] != 0.0 and plant_linear(ptype):
+        return moving_input_step(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
     cq, cv, qc, ra, rb, w = exact_forcing(ptype, kind, pp, t0, h, mode, ui[0], dp)
     if ui[1] != 0.0 or not plant_linear(ptype) or not (math.isfinite(qc) and math.isfinite(ra)):
         q1, v1 = rk4_step(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
