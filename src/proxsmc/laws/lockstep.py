@@ -79,7 +79,7 @@ from proxsmc.laws.integrate import (
     series_ok,
     sine_at,
 )
-from proxsmc.laws.plants import PMA, mode_of, plant_has_modes, plant_switch
+from proxsmc.laws.plants import PMA, mode_of, plant_switch
 from proxsmc.laws.sensors import N_SSTATE, VEL_TRUE, velocity_measure
 
 # --- specialization (set per kernel by proxsmc.laws.specialize) ---
@@ -180,9 +180,6 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     acc = np.empty((B, N_ACC))
     fails = np.zeros(B)
     dead = np.zeros(B, dtype=np.bool_)
-    q_start = np.empty(B)
-    v_start = np.empty(B)
-    crossed = np.zeros(B, dtype=np.bool_)
     FS = np.full((B, N_FSTATE), math.nan)
     FS[:, FS_UPREV] = 0.0
     NB = np.ones(B, dtype=np.int64)  # delay buffer length of each lane
@@ -196,7 +193,7 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     for j in range(B):
         metrics_start(acc[j])
     shared = _sine_shared(D)
-    alone = np.empty(B)  # the exact step: the substep from which a lane goes on alone
+    alone = np.empty(B)  # the substep from which a lane goes on alone (a switch inside)
     alive = B
     for k in range(N + 1):
         t = k * T
@@ -288,8 +285,7 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
         elif method == EXACT:
             _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp)
         else:
-            _rk4_lanes(ptype, dtype, P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead,
-                       pp, dp, shared)
+            _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, pp, dp, shared)
         for j in range(B):
             if not dead[j] and not (math.isfinite(q[j]) and math.isfinite(v[j])):
                 dead[j] = True
@@ -305,15 +301,18 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
 
 
 @jit(inline=True)
-def _rk4_lanes(ptype, dtype, P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp,
-               dp, shared):
+def _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, pp, dp, shared):
     """The plant of every lane over one sample period by nsub RK4 substeps, the lane loop
-    innermost (vectorized); a substep whose end is in another mode is redone by
-    ``advance``, which locates the switch.  ``shared``: every lane's sine disturbance has the
-    same frequency and phase, so its sine is evaluated once for all lanes."""
+    innermost (vectorized: straight-line code, stores to q, v and ``alone`` only); a lane
+    whose mode changes within a substep keeps that substep's start state and goes on alone
+    from there through ``advance`` (which locates the switch), as ``hold`` does for it.
+    ``shared``: every lane's sine disturbance has the same frequency and phase, so its sine
+    is evaluated once for all lanes."""
     B = q.shape[0]
     h = T / nsub
     s0 = sh = s1 = 0.0
+    for j in range(B):
+        alone[j] = -1.0
     for i in range(nsub):
         ts = t + i * h
         th = ts + 0.5 * h
@@ -338,16 +337,20 @@ def _rk4_lanes(ptype, dtype, P, D, q, v, U, t, T, nsub, q_start, v_start, crosse
             u = U[j]
             mode = mode_of(plant_switch(ptype, q0, v0, p))
             q1, v1 = rk4_core(ptype, p, q0, v0, ts, h, mode, u, u, u, d0, dh, d1)
-            q_start[j] = q0
-            v_start[j] = v0
-            q[j] = q1
-            v[j] = v1
-            crossed[j] = mode_of(plant_switch(ptype, q1, v1, p)) != mode
-        if plant_has_modes(ptype):
-            for j in range(B):
-                if crossed[j] and not dead[j]:
-                    q[j], v[j], _, _ = advance(RK4, ptype, dtype, pp[j], q_start[j], v_start[j],
-                                               ts, h, (U[j], 0.0, ts, 0.0), dp[j], NO_JAC)
+            was = alone[j]
+            keep = was < 0.0 and mode_of(plant_switch(ptype, q1, v1, p)) == mode
+            alone[j] = was if (was >= 0.0 or keep) else i
+            q[j] = q1 if keep else q0
+            v[j] = v1 if keep else v0
+    for j in range(B):
+        if alone[j] >= 0.0 and not dead[j]:
+            qj = q[j]
+            vj = v[j]
+            for i in range(int(alone[j]), nsub):
+                qj, vj, _, _ = advance(RK4, ptype, dtype, pp[j], qj, vj, t + i * h, h,
+                                       (U[j], 0.0, t, 0.0), dp[j], NO_JAC)
+            q[j] = qj
+            v[j] = vj
 
 
 @jit(inline=True)
