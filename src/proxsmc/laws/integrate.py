@@ -1,10 +1,12 @@
-"""Plant integration between samples: explicit RK4 or 3-stage Radau IIA (order 5, L-stable).
+"""Plant integration between samples: the exact step, explicit RK4 or 3-stage Radau IIA.
 
-Two methods, chosen per run by the plant's stiffness (:meth:`proxsmc.plants.Plant.
-choose_integrator`): classical RK4 (order 4; :func:`rk4_step`) where the substep times the
-spectral radius is small, Radau IIA (below) where the plant is stiff.  ``method`` (RK4 or
-RADAU) and ``dk`` (the disturbance kind, or DYNAMIC) are the first arguments of the
-general functions; a specialized kernel passes them as compile-time constants.
+Three methods, chosen per run (:meth:`proxsmc.plants.Plant.choose_integrator`): the exact
+flow (:func:`exact_step`, below) for a plant affine in its state within a mode under a held
+input (the PMA, the mass-spring-damper), stiff or not; else classical RK4 (order 4;
+:func:`rk4_step`) where the substep times the spectral radius is small, Radau IIA (order 5,
+L-stable) where the plant is stiff.  ``method`` (EXACT, RK4 or RADAU) and ``dk`` (the
+disturbance kind, or DYNAMIC) are the first arguments of the general functions; a
+specialized kernel passes them as compile-time constants.
 
 The input is held (zero-order hold) over a sample period ``T``, split into
 ``n`` equal substeps.  Each substep solves the collocation equations by a
@@ -26,11 +28,23 @@ from __future__ import annotations
 import math
 
 from .._jit import jit
-from .disturbance import DYNAMIC, disturbance_at
-from .plants import mode_of, plant_fb, plant_switch
+from .disturbance import (
+    CONSTANT,
+    D_A0,
+    D_A1,
+    D_A2,
+    D_A3,
+    D_TYPE,
+    DYNAMIC,
+    SINE,
+    STEP,
+    disturbance_at,
+    sine_phase,
+)
+from .plants import mode_of, plant_fb, plant_linear, plant_switch
 
-RADAU, RK4 = 0, 1
-METHODS = {"radau": RADAU, "rk4": RK4}
+RADAU, RK4, EXACT = 0, 1, 2
+METHODS = {"radau": RADAU, "rk4": RK4, "exact": EXACT}
 # classical RK4 weights (1/6, 1/3, 1/3, 1/6): named so a test can break one
 RK_W1 = 1.0 / 6.0
 RK_W2 = 1.0 / 3.0
@@ -60,6 +74,11 @@ B33 = A31 * A13 + A32 * A23 + A33 * A33
 
 MAX_NEWTON = 30
 MAX_SWITCHES = 8
+# substep rules (h * spectral radius), also what proxsmc.plants chooses by
+RADAU_HRHO = 0.15  # Radau IIA substep
+RK4_HRHO = 0.04  # RK4 substep (1e-8 of the PMA velocity range needs < 0.05)
+RK4_MAX_SUBSTEPS = 50  # beyond, the plant counts as stiff: Radau
+MAX_SUBSTEPS = 2000
 
 
 @jit(inline=True)
@@ -244,6 +263,9 @@ def substep(method, ptype, dk, pp, q, v, t, h, mode, u, dp, jac):
     if method == RK4:
         q1, v1 = rk4_step(ptype, dk, pp, q, v, t, h, mode, u, dp)
         return q1, v1, True, jac
+    if method == EXACT:
+        q1, v1, ok = exact_step(ptype, dk, pp, q, v, t, h, mode, u, dp)
+        return q1, v1, ok, jac
     return _radau(ptype, dk, pp, q, v, t, h, mode, u, dp, jac)
 
 
@@ -333,3 +355,268 @@ def hold(method, ptype, dk, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
         q, v, conv, jac = advance(method, ptype, dk, pp, q, v, t + i * h, h, ui, dp, jac)
         ok = ok and conv
     return q, v, ok
+
+
+# --- the exact step of a plant affine in the state (plants.plant_linear) -----------------
+#
+# Within a mode and at a held input, q'' = c0 + cq q + cv q' + d(t): x' = A x + (0, c0 + d)
+# with A = [[0, 1], [cq, cv]].  Over a substep of length h the solution is
+# x(t0 + h) = x*(t0 + h) + E (x(t0) - x*(t0)), E = exp(A h) and x* a particular solution:
+# the equilibrium of the constant part plus, for a sine disturbance, the steady
+# oscillation it forces.  Cayley-Hamilton gives E = exp(mu h) (C I + h S (A - mu I)) with
+# mu = cv / 2, z = (mu^2 + cq) h^2, C = cosh(sqrt z), S = sinh(sqrt z) / sqrt z (cos and
+# sin for z < 0), entire functions of z: their series where |z| and |mu h| are small
+# (straight-line arithmetic, so a lockstep kernel vectorizes it), the closed forms beyond.
+Z_SERIES = 1.0  # |z| up to which C and S are summed as series (terms to z^10: error < 1e-19)
+MUH_SERIES = 0.5  # |mu h| up to which exp(mu h) is a series (terms to x^17: error < 1e-20)
+
+
+@jit(inline=True)
+def linear_coeffs(ptype, pp, t, mode, u):
+    """(c0, cq, cv) of q'' = c0 + cq q + cv q' (no disturbance) at held input u, evaluated
+    from the plant's own law (exact to rounding for an affine plant)."""
+    a0 = _fbud(ptype, pp, 0.0, 0.0, t, mode, u, 0.0)
+    cq = _fbud(ptype, pp, 1.0, 0.0, t, mode, u, 0.0) - a0
+    cv = _fbud(ptype, pp, 0.0, 1.0, t, mode, u, 0.0) - a0
+    return a0, cq, cv
+
+
+@jit(inline=True)
+def series_ok(cq, cv, h):
+    """Whether :func:`propagator_series` applies (else :func:`propagator_closed`)."""
+    mu = 0.5 * cv
+    z = (mu * mu + cq) * h * h
+    return abs(z) <= Z_SERIES and abs(mu * h) <= MUH_SERIES
+
+
+# the series' coefficients 1/(2k)!, 1/(2k+1)!, 1/k! (multiplied: a division per term would
+# cost more than the rest of the step)
+_IC = tuple(1.0 / math.factorial(2 * k) for k in range(11))
+_IS = tuple(1.0 / math.factorial(2 * k + 1) for k in range(11))
+_IE = tuple(1.0 / math.factorial(k) for k in range(18))
+IC0, IC1, IC2, IC3, IC4, IC5, IC6, IC7, IC8, IC9, IC10 = _IC
+IS0, IS1, IS2, IS3, IS4, IS5, IS6, IS7, IS8, IS9, IS10 = _IS
+(IE0, IE1, IE2, IE3, IE4, IE5, IE6, IE7, IE8, IE9, IE10, IE11, IE12, IE13, IE14, IE15, IE16,
+ IE17) = _IE
+
+
+@jit(inline=True)
+def propagator_series(cq, cv, h):
+    """exp(mu h) C and exp(mu h) h S (see above) by their series (Horner); no branch, no
+    division."""
+    mu = 0.5 * cv
+    z = (mu * mu + cq) * h * h
+    x = mu * h
+    c = IC10
+    c = c * z + IC9
+    c = c * z + IC8
+    c = c * z + IC7
+    c = c * z + IC6
+    c = c * z + IC5
+    c = c * z + IC4
+    c = c * z + IC3
+    c = c * z + IC2
+    c = c * z + IC1
+    c = c * z + IC0
+    sn = IS10
+    sn = sn * z + IS9
+    sn = sn * z + IS8
+    sn = sn * z + IS7
+    sn = sn * z + IS6
+    sn = sn * z + IS5
+    sn = sn * z + IS4
+    sn = sn * z + IS3
+    sn = sn * z + IS2
+    sn = sn * z + IS1
+    sn = sn * z + IS0
+    e = IE17
+    e = e * x + IE16
+    e = e * x + IE15
+    e = e * x + IE14
+    e = e * x + IE13
+    e = e * x + IE12
+    e = e * x + IE11
+    e = e * x + IE10
+    e = e * x + IE9
+    e = e * x + IE8
+    e = e * x + IE7
+    e = e * x + IE6
+    e = e * x + IE5
+    e = e * x + IE4
+    e = e * x + IE3
+    e = e * x + IE2
+    e = e * x + IE1
+    e = e * x + IE0
+    return e * c, e * sn * h
+
+
+@jit(inline=True)
+def propagator_closed(cq, cv, h):
+    """exp(mu h) C and exp(mu h) h S in closed form, for any z (stiff plants included: the
+    real eigenvalues are formed without cancellation, the exponentials taken apart)."""
+    mu = 0.5 * cv
+    disc = mu * mu + cq
+    if disc > 0.0:
+        s = math.sqrt(disc)
+        if s * h <= 1.0:
+            g = math.exp(mu * h)
+            return g * math.cosh(s * h), g * math.sinh(s * h) / s
+        # eigenvalues mu +- s; the one of smaller magnitude from their product (-cq)
+        big = mu - s if mu < 0.0 else mu + s
+        small = -cq / big
+        ea = math.exp(small * h)
+        eb = math.exp(big * h)
+        if mu < 0.0:  # mu + s = small
+            return 0.5 * (ea + eb), (ea - eb) / (2.0 * s)
+        return 0.5 * (ea + eb), (eb - ea) / (2.0 * s)
+    g = math.exp(mu * h)
+    if disc < 0.0:
+        s = math.sqrt(-disc)
+        return g * math.cos(s * h), g * math.sin(s * h) / s
+    return g, g * h
+
+
+@jit(inline=True)
+def propagator(cq, cv, h):
+    """(E11, E12, E21, E22) of E = exp(A h), A = [[0, 1], [cq, cv]]."""
+    if series_ok(cq, cv, h):
+        ec, es = propagator_series(cq, cv, h)
+    else:
+        ec, es = propagator_closed(cq, cv, h)
+    return propagator_matrix(ec, es, cq, cv)
+
+
+@jit(inline=True)
+def propagator_matrix(ec, es, cq, cv):
+    """E = exp(mu h) C I + exp(mu h) h S (A - mu I) from (ec, es) = (exp(mu h) C,
+    exp(mu h) h S)."""
+    mu = 0.5 * cv
+    return ec - es * mu, es, es * cq, ec + es * mu
+
+
+@jit(inline=True)
+def propagate(E, qs0, vs0, qs1, vs1, q, v):
+    """x(t1) = x*(t1) + E (x(t0) - x*(t0)), x* = (qs, vs) at t0 and t1."""
+    dq = q - qs0
+    dv = v - vs0
+    return qs1 + (E[0] * dq + E[1] * dv), vs1 + (E[2] * dq + E[3] * dv)
+
+
+@jit(inline=True)
+def sine_response(cq, cv, amp, w):
+    """Coefficients (a, b) of the steady response to ``amp sin(theta)``, theta = w t + phase:
+    q = a sin(theta) - b cos(theta), q' = w (a cos(theta) + b sin(theta)); (NaN, NaN) at an
+    undamped resonance."""
+    dr = -(w * w + cq)
+    di = -w * cv
+    n = dr * dr + di * di
+    if n == 0.0:
+        return math.nan, math.nan
+    k = amp / n
+    return k * dr, k * di
+
+
+@jit(inline=True)
+def sine_at(ra, rb, w, sn, cs):
+    """The steady sine response (q, q') from its coefficients and sin/cos of the phase."""
+    return ra * sn - rb * cs, w * (ra * cs + rb * sn)
+
+
+@jit(inline=True)
+def _held_value(kind, t0, h, dp):
+    """The disturbance's constant part over [t0, t0 + h) (STEP: the value after t0)."""
+    if kind == CONSTANT:
+        return dp[D_A0]
+    if kind == SINE:
+        return dp[D_A3]
+    if kind == STEP:
+        return dp[D_A2] if t0 >= dp[D_A0] else dp[D_A1]
+    return 0.0
+
+
+@jit
+def exact_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
+    """The exact flow of an affine plant over [t0, t0 + h], mode frozen, input held (``ui``
+    as in input_at, without a lag); a step disturbance's jump inside is stepped across.
+    An input moving through a lag has no closed form: :func:`moving_input_step`.  Returns
+    (q1, v1, ok): ok False (and one RK4 step taken) where the step does not apply: a plant
+    not affine, no equilibrium (cq = 0) or an undamped resonance."""
+    kind = dp[D_TYPE] if dk == DYNAMIC else dk
+    if kind == STEP and t0 < dp[D_A0] < t0 + h:
+        first = dp[D_A0] - t0
+        q1, v1, ok1 = _exact_piece(ptype, kind, pp, q0, v0, t0, first, mode, ui, dp)
+        q2, v2, ok2 = _exact_piece(ptype, kind, pp, q1, v1, dp[D_A0], h - first, mode, ui, dp)
+        return q2, v2, ok1 and ok2
+    return _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
+
+
+@jit(inline=True)
+def exact_forcing(ptype, kind, pp, t0, h, mode, u, dp):
+    """What the exact step needs besides E: the equilibrium qc of the constant part and the
+    sine response's (ra, rb, w); qc or ra non-finite where the step does not apply."""
+    c0, cq, cv = linear_coeffs(ptype, pp, t0, mode, u)
+    qc = -(c0 + _held_value(kind, t0, h, dp)) / cq
+    ra = rb = w = 0.0
+    if kind == SINE:
+        w = 2.0 * math.pi * dp[D_A1]
+        ra, rb = sine_response(cq, cv, dp[D_A0], w)
+    return cq, cv, qc, ra, rb, w
+
+
+@jit(inline=True)
+def radius_2x2(jq, jv):
+    """Spectral radius of [[0, 1], [jq, jv]]: the roots of l^2 - jv l - jq = 0 [1/s]."""
+    disc = jv * jv + 4.0 * jq
+    if disc >= 0.0:
+        r = math.sqrt(disc)
+        return 0.5 * max(abs(jv + r), abs(jv - r))
+    return math.sqrt(-jq)  # complex pair: |l|^2 = l l* = -jq
+
+
+@jit
+def moving_input_step(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
+    """A substep of the exact method whose input moves within it (behind a valve lag): no
+    closed form, so RK4 or, where that would take more than RK4_MAX_SUBSTEPS, Radau, their
+    substeps by the rules above from the spectral radius over the input's range in it."""
+    rho = 0.0
+    for u in (input_at(t0, ui), ui[0]):  # the lag moves u monotonically towards u_set
+        _, jq, jv = linear_coeffs(ptype, pp, t0, mode, u)
+        rho = max(rho, radius_2x2(jq, jv))
+    n = math.ceil(h * rho / RK4_HRHO) if math.isfinite(h * rho) else MAX_SUBSTEPS + 1
+    q, v, ok = q0, v0, True
+    if n <= RK4_MAX_SUBSTEPS:
+        n = max(n, 1)
+        for i in range(n):
+            q, v = rk4_step(ptype, kind, pp, q, v, t0 + i * (h / n), h / n, mode, ui, dp)
+        return q, v, ok
+    n = int(min(max(math.ceil(h * rho / RADAU_HRHO), 1), MAX_SUBSTEPS))
+    jac = NO_JAC
+    for i in range(n):
+        q, v, conv, jac = _radau(ptype, kind, pp, q, v, t0 + i * (h / n), h / n, mode, ui, dp,
+                                 jac)
+        ok = ok and conv
+    return q, v, ok
+
+
+@jit(inline=True)
+def _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
+    if ui[1] != 0.0 and plant_linear(ptype):
+        return moving_input_step(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
+    cq, cv, qc, ra, rb, w = exact_forcing(ptype, kind, pp, t0, h, mode, ui[0], dp)
+    if ui[1] != 0.0 or not plant_linear(ptype) or not (math.isfinite(qc) and math.isfinite(ra)):
+        q1, v1 = rk4_step(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
+        return q1, v1, False
+    E = propagator(cq, cv, h)
+    qs0 = qs1 = qc
+    vs0 = vs1 = 0.0
+    if kind == SINE:
+        ph0 = sine_phase(t0, dp)
+        ph1 = sine_phase(t0 + h, dp)
+        a, b = sine_at(ra, rb, w, math.sin(ph0), math.cos(ph0))
+        qs0 += a
+        vs0 = b
+        a, b = sine_at(ra, rb, w, math.sin(ph1), math.cos(ph1))
+        qs1 += a
+        vs1 = b
+    q1, v1 = propagate(E, qs0, vs0, qs1, vs1, q0, v0)
+    return q1, v1, True

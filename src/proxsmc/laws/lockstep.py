@@ -42,6 +42,7 @@ from proxsmc.laws.controllers import (
     fmax,
     fmin,
 )
+from proxsmc.laws.disturbance import CONSTANT as D_CONSTANT
 from proxsmc.laws.disturbance import D_A1, D_A2, disturbance_at, sine_phase, sine_value
 from proxsmc.laws.disturbance import NONE as D_NONE
 from proxsmc.laws.disturbance import SINE as D_SINE
@@ -65,8 +66,22 @@ from proxsmc.laws.engine import (
     metrics_finish,
     metrics_start,
 )
-from proxsmc.laws.integrate import NO_JAC, RK4, advance, hold, rk4_core
-from proxsmc.laws.plants import PMA, mode_of, plant_has_modes, plant_switch
+from proxsmc.laws.integrate import (
+    EXACT,
+    NO_JAC,
+    RADAU,
+    RK4,
+    advance,
+    exact_forcing,
+    hold,
+    propagate,
+    propagator_matrix,
+    propagator_series,
+    rk4_core,
+    series_ok,
+    sine_at,
+)
+from proxsmc.laws.plants import PMA, mode_of, plant_switch
 from proxsmc.laws.sensors import N_SSTATE, VEL_TRUE, velocity_measure
 
 # --- specialization (set per kernel by proxsmc.laws.specialize) ---
@@ -237,9 +252,6 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
         MPAR = _rows(W, o, met_par)
     fails = np.zeros(B)
     dead = np.zeros(B, dtype=np.bool_)
-    q_start = np.empty(B)
-    v_start = np.empty(B)
-    crossed = np.zeros(B, dtype=np.bool_)
     FS = np.full((B, N_FSTATE), math.nan)
     FS[:, FS_UPREV] = 0.0
     NB = np.ones(B, dtype=np.int64)  # delay buffer length of each lane
@@ -253,6 +265,7 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     for j in range(B):
         metrics_start(_lane(ACC, j))
     shared = _sine_shared(D)
+    alone = np.empty(B)  # the substep from which a lane goes on alone (a switch inside)
     alive = B
     for k in range(N + 1):
         t = k * T
@@ -275,7 +288,11 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
         # (B) the plant over [t_k, t_k+1]
         # lane by lane through the integrator (the generic kernel; a stiff or a faulty run),
         # else the vectorized RK4 loop: the same substeps and switch search, the same bits
-        if GENERIC or faults or method != RK4 or ptype < 0:
+        vector = not (GENERIC or faults or method == RADAU or ptype < 0)
+        if method == EXACT and not (dtype == D_NONE or dtype == D_CONSTANT
+                                    or (dtype == D_SINE and shared)):
+            vector = False
+        if not vector:
             for j in range(B):
                 if dead[j]:
                     continue
@@ -295,9 +312,10 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
                     FS[j, FS_UVALVE] = U[j] + (FS[j, FS_UVALVE] - U[j]) * math.exp(-T / tau)
                 if not ok:
                     fails[j] += 1.0
+        elif method == EXACT:
+            _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp)
         else:
-            _rk4_lanes(ptype, dtype, P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead,
-                       pp, dp, shared)
+            _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, pp, dp, shared)
         for j in range(B):
             if not dead[j] and not (math.isfinite(q[j]) and math.isfinite(v[j])):
                 dead[j] = True
@@ -404,15 +422,18 @@ def _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, tr
 
 
 @jit(inline=True)
-def _rk4_lanes(ptype, dtype, P, D, q, v, U, t, T, nsub, q_start, v_start, crossed, dead, pp,
-               dp, shared):
+def _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, pp, dp, shared):
     """The plant of every lane over one sample period by nsub RK4 substeps, the lane loop
-    innermost (vectorized); a substep whose end is in another mode is redone by
-    ``advance``, which locates the switch.  ``shared``: every lane's sine disturbance has the
-    same frequency and phase, so its sine is evaluated once for all lanes."""
+    innermost (vectorized: straight-line code, stores to q, v and ``alone`` only); a lane
+    whose mode changes within a substep keeps that substep's start state and goes on alone
+    from there through ``advance`` (which locates the switch), as ``hold`` does for it.
+    ``shared``: every lane's sine disturbance has the same frequency and phase, so its sine
+    is evaluated once for all lanes."""
     B = q.shape[0]
     h = T / nsub
     s0 = sh = s1 = 0.0
+    for j in range(B):
+        alone[j] = -1.0
     for i in range(nsub):
         ts = t + i * h
         th = ts + 0.5 * h
@@ -437,16 +458,88 @@ def _rk4_lanes(ptype, dtype, P, D, q, v, U, t, T, nsub, q_start, v_start, crosse
             u = U[j]
             mode = mode_of(plant_switch(ptype, q0, v0, p))
             q1, v1 = rk4_core(ptype, p, q0, v0, ts, h, mode, u, u, u, d0, dh, d1)
-            q_start[j] = q0
-            v_start[j] = v0
-            q[j] = q1
-            v[j] = v1
-            crossed[j] = mode_of(plant_switch(ptype, q1, v1, p)) != mode
-        if plant_has_modes(ptype):
-            for j in range(B):
-                if crossed[j] and not dead[j]:
-                    q[j], v[j], _, _ = advance(RK4, ptype, dtype, pp[j], q_start[j], v_start[j],
-                                               ts, h, (U[j], 0.0, ts, 0.0), dp[j], NO_JAC)
+            was = alone[j]
+            keep = was < 0.0 and mode_of(plant_switch(ptype, q1, v1, p)) == mode
+            alone[j] = was if (was >= 0.0 or keep) else i
+            q[j] = q1 if keep else q0
+            v[j] = v1 if keep else v0
+    for j in range(B):
+        if alone[j] >= 0.0 and not dead[j]:
+            qj = q[j]
+            vj = v[j]
+            for i in range(int(alone[j]), nsub):
+                qj, vj, _, _ = advance(RK4, ptype, dtype, pp[j], qj, vj, t + i * h, h,
+                                       (U[j], 0.0, t, 0.0), dp[j], NO_JAC)
+            q[j] = qj
+            v[j] = vj
+
+
+@jit(inline=True)
+def _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp):
+    """The plant of every lane over one sample period by nsub exact substeps
+    (:func:`proxsmc.laws.integrate.exact_step`), the lane loop innermost and fused (the
+    coefficients, E = exp(A h) by its series, the particular solution and the step: no call,
+    few store streams, so LLVM vectorizes it).  A lane where the series does not reach
+    (a stiff plant: the closed form), the step does not apply, or the mode changes within the
+    substep, is marked in ``alone`` and goes on alone from that substep's start through
+    ``advance`` (closed form, switch located), which is what ``hold`` does for it: the same
+    bits as the lane-by-lane kernel."""
+    B = q.shape[0]
+    h = T / nsub
+    w = 2.0 * math.pi * D[D_A1, 0] if dtype == D_SINE else 0.0
+    for j in range(B):
+        alone[j] = -1.0
+    s1 = c1 = 0.0
+    if dtype == D_SINE:
+        ph = sine_phase(t, D[:, 0])
+        s1 = math.sin(ph)
+        c1 = math.cos(ph)
+    for i in range(nsub):
+        s0 = s1
+        c0 = c1
+        if dtype == D_SINE:
+            ph = sine_phase(t + i * h + h, D[:, 0])
+            s1 = math.sin(ph)
+            c1 = math.cos(ph)
+        for j in range(B):
+            p = P[:, j]
+            q0 = q[j]
+            v0 = v[j]
+            mode = mode_of(plant_switch(ptype, q0, v0, p))
+            cq, cv, qc, ra, rb, _ = exact_forcing(ptype, dtype, p, t, h, mode, U[j], D[:, j])
+            ec, es = propagator_series(cq, cv, h)
+            E = propagator_matrix(ec, es, cq, cv)
+            qs0 = qs1 = qc
+            vs0 = vs1 = 0.0
+            if dtype == D_SINE:
+                a, b = sine_at(ra, rb, w, s0, c0)
+                qs0 += a
+                vs0 = b
+                a, b = sine_at(ra, rb, w, s1, c1)
+                qs1 += a
+                vs1 = b
+            q1, v1 = propagate(E, qs0, vs0, qs1, vs1, q0, v0)
+            fits = series_ok(cq, cv, h) and math.isfinite(qc) and math.isfinite(ra)
+            same = mode_of(plant_switch(ptype, q1, v1, p)) == mode
+            was = alone[j]
+            keep = was < 0.0 and fits and same
+            # a lane going on alone keeps the state of the start of its first such substep
+            alone[j] = was if (was >= 0.0 or keep) else i
+            q[j] = q1 if keep else q0
+            v[j] = v1 if keep else v0
+    for j in range(B):
+        if alone[j] >= 0.0 and not dead[j]:
+            qj = q[j]
+            vj = v[j]
+            ok = True
+            for i in range(int(alone[j]), nsub):
+                qj, vj, conv, _ = advance(EXACT, ptype, dtype, pp[j], qj, vj, t + i * h, h,
+                                          (U[j], 0.0, t, 0.0), dp[j], NO_JAC)
+                ok = ok and conv
+            q[j] = qj
+            v[j] = vj
+            if not ok:
+                fails[j] += 1.0
 
 
 @jit(inline=True)
