@@ -40,17 +40,42 @@ if not DISABLED:
     numba.config.CACHE_DIR = CACHE_DIR
 
 
-def jit(func=None, *, parallel: bool = False, inline: bool = False):
+KERNELS_PACKAGE = "proxsmc._kernels"  # where proxsmc.laws.specialize imports its kernels
+_INNER: set = set()  # (module, qualname) of the functions compiled with inner=True
+
+
+def _inline_here(expr, caller, callee) -> bool:
+    """numba's inlining decision for an ``inline="kernel"`` law at one call site: inline into
+    a specialized kernel (its types are constants there, the other branches fold away) or
+    into an ``inner=True`` function; elsewhere keep the call."""
+    fid = caller.func_id
+    return (fid.modname.startswith(KERNELS_PACKAGE + ".")
+            or (fid.modname, fid.func_qualname) in _INNER)
+
+
+def jit(func=None, *, parallel: bool = False, inline: bool | str = False, inner: bool = False):
     """Compile ``func`` with numba (nopython, cached; no fastmath: exact IEEE results).
 
-    ``inline=True`` inlines the function into its callers at numba's level (for the small
-    laws called in the integrator's inner loop: their calls then cost nothing)."""
+    ``inline``: False, a call (compiled once; LLVM may still inline it); True, inlined into
+    every caller at numba's level (the small laws of the inner loops: their calls then cost
+    nothing, but each call site compiles their body again); ``"kernel"``, for a dispatch over
+    types (plant, disturbance kind) called at many sites: inlined at numba's level only into
+    the specialized kernels (:mod:`proxsmc.laws.specialize`, where its types are constants)
+    and into ``inner=True`` functions, a call elsewhere (the generic kernel, the Radau
+    iteration, the controller), so the first start does not compile every plant at every
+    call site.  ``inner=True``: an inner loop of the generic kernel (the RK4 substep), into
+    which the ``"kernel"`` laws are inlined too.  Inlining never changes a result (no
+    fastmath): only compile time and speed."""
+    if inline not in (False, True, "kernel"):
+        raise ValueError(f"inline must be False, True or 'kernel', got {inline!r}")
 
     def wrap(f):
         if DISABLED:
             return f
-        return numba.njit(cache=True, parallel=parallel, error_model="numpy",
-                          inline="always" if inline else "never")(f)
+        if inner:
+            _INNER.add((f.__module__, f.__qualname__))
+        how = {False: "never", True: "always", "kernel": _inline_here}[inline]
+        return numba.njit(cache=True, parallel=parallel, error_model="numpy", inline=how)(f)
 
     return wrap(func) if func is not None else wrap
 

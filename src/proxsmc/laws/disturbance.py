@@ -19,7 +19,7 @@ def disturbance(t, dp):
     return disturbance_kind(dp[D_TYPE], t, dp)
 
 
-@jit(inline=True)
+@jit(inline="kernel")
 def disturbance_at(kind, t, dp):
     """d(t) for a kernel specialized on ``kind`` (a compile-time constant; DYNAMIC: the
     kind the vector names, the only way a user-defined disturbance is reached)."""
@@ -40,7 +40,7 @@ def sine_value(s, dp):
     return dp[D_A0] * s + dp[D_A3]
 
 
-@jit(inline=True)
+@jit(inline="kernel")
 def disturbance_kind(kind, t, dp):
     """d(t). constant: a0; sine: a0 sin(2 pi a1 t + a2) + a3; step: a1 before t = a0, a2 after."""
     if kind == CONSTANT:

@@ -89,7 +89,7 @@ def _acc(ptype, dk, pp, q, v, t, mode, ui, dp):
     return accel_k(ptype, dk, pp, q, v, t, mode, input_at(t, ui), dp)
 
 
-@jit(inline=True)
+@jit(inline=True, inner=True)
 def rk4_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
     """One classical RK4 substep of length h from (q0, v0), mode frozen, input ``ui`` (see
     input_at); (q1, v1)."""
@@ -100,7 +100,7 @@ def rk4_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
                     disturbance_at(dk, t1, dp))
 
 
-@jit(inline=True)
+@jit(inline=True, inner=True)
 def rk4_core(ptype, pp, q0, v0, t0, h, mode, u0, uh, u1, d0, dh, d1):
     """RK4 on q'' = f + b u + d with the input and the disturbance given at the substep's
     start, middle and end (they depend on time only).  Straight-line arithmetic: no branch,

@@ -67,7 +67,7 @@ def msd_fb(q, v, p):
     return (-p[MSD_K] * q - p[MSD_C] * v) / m, 1.0 / m
 
 
-@jit(inline=True)
+@jit(inline="kernel")
 def plant_fb(ptype, q, v, t, mode, p):
     """Registry dispatch: ``(f, b)`` of built-in plant ``ptype``."""
     if ptype == PMA:

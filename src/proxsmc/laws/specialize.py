@@ -101,7 +101,7 @@ def module_for(key: KernelKey):
             os.replace(tmp, path)
         else:
             tmp.unlink()
-    name = f"proxsmc._kernels.{key.slug()}"
+    name = f"{_jit.KERNELS_PACKAGE}.{key.slug()}"
     spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
