@@ -171,11 +171,12 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     FS = np.full((B, N_FSTATE), math.nan)
     FS[:, FS_UPREV] = 0.0
     NB = np.ones(B, dtype=np.int64)  # delay buffer length of each lane
+    nbuf = 1  # their maximum (a loop: NB.max() alone compiles for 0.4 s on a first start)
     if faults:
         for j in range(B):
             fj = 0 if fp.shape[0] == 1 else j
             NB[j] = min(max(int(fp[fj, FP_DELAY_N]), 0), MAX_DELAY) + 1
-    nbuf = NB.max()
+            nbuf = max(nbuf, NB[j])
     BQ = np.zeros((B, nbuf))
     BV = np.zeros((B, nbuf))
     for j in range(B):
