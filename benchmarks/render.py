@@ -154,13 +154,16 @@ def _limits(b) -> str:
     subs = [x for v in counts.values() for x in v]
     mean_sub = sum(subs) / len(subs) if subs else float("nan")
     methods = "/".join(sorted(counts))
+    plant = (f"the engine steps {methods} with {mean_sub:.1f} substeps a period on average "
+             f"where the yardstick needs {b['ns']} RK4 substeps for the same accuracy")
+    if methods == "exact":
+        plant = (f"the engine takes the exact step ({mean_sub:.1f} substeps a period: no "
+                 f"truncation error) where the yardstick needs {b['ns']} RK4 substeps for "
+                 "1e-8")
     return (f"Where the time goes: the kernel alone takes {100 * kernel_share:.0f} % of the "
             f"sweep's time per run (the rest is building the runs, their substep choice and "
-            f"the table: see the profile below); the engine steps {methods} with "
-            f"{mean_sub:.1f} substeps a period on average where the yardstick needs "
-            f"{b['ns']} for the same accuracy, {mean_sub / b['ns']:.2f}x the plant work; the "
-            f"kernel alone does {b['kernel_ratio']:.2f} of the yardstick's throughput, "
-            f"{b['kernel_ratio'] * mean_sub / b['ns']:.2f} per substep.")
+            f"the table: see the profile below); {plant}; the kernel alone does "
+            f"{b['kernel_ratio']:.2f} of the yardstick's throughput.")
 
 
 def _simulate(s) -> list[str]:

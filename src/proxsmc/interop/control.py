@@ -147,7 +147,8 @@ def plant_to_nlsys(plant: Plant, T: float, *, substeps: int,
     name : str, optional
         System name.
     integrator : str
-        ``"radau"`` (default) or ``"rk4"`` (what ``simulate`` ran: ``Run.integrator``).
+        ``"radau"`` (default), ``"rk4"`` or ``"exact"`` (what ``simulate`` ran:
+        ``Run.integrator``; ``docs/integrators.md``).
 
     Returns
     -------
