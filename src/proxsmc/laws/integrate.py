@@ -534,7 +534,7 @@ def _held_value(kind, t0, h, dp):
     return 0.0
 
 
-@jit
+@jit(inner=True)
 def exact_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
     """The exact flow of an affine plant over [t0, t0 + h], mode frozen, input held (``ui``
     as in input_at, without a lag); a step disturbance's jump inside is stepped across.
