@@ -31,7 +31,7 @@ import math
 import numba
 import numpy as np
 
-from proxsmc._jit import jit
+from proxsmc._jit import jit, py
 from proxsmc.laws.controllers import (
     N_SIG,
     N_STATE,
@@ -39,8 +39,6 @@ from proxsmc.laws.controllers import (
     controller_reset_inline,
     controller_step,
     controller_step_inline,
-    fmax,
-    fmin,
 )
 from proxsmc.laws.disturbance import D_A1, D_A2, disturbance_at, sine_phase, sine_value
 from proxsmc.laws.disturbance import NONE as D_NONE
@@ -79,7 +77,6 @@ METHOD = RK4
 VEL = VEL_TRUE
 NOISE = False
 FAULTS = False
-EST = 0
 # --- end of specialization ---
 
 LANES = 64  # lanes per block of the parallel kernel (a block's state stays in the caches)
@@ -160,7 +157,7 @@ def _faulty_actuator(fp, T, k, u, fs):
     mask = int(fs[FS_MASK])
     if k > 0 and mask & (1 << F_RATE):
         du = fp[FP_RATE] * T
-        u = fmin(fmax(u, fs[FS_UPREV] - du), fs[FS_UPREV] + du)
+        u = min(max(u, fs[FS_UPREV] - du), fs[FS_UPREV] + du)
     if math.isnan(fs[FS_UVALVE]) or not mask & (1 << F_VALVE):
         fs[FS_UVALVE] = u
     fs[FS_UPREV] = u
@@ -182,14 +179,7 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     stuck sensor -> delay -> velocity measurement.  Actuator chain: controller -> saturation
     -> rate limit -> held, through the valve lag if active; during a load change the plant's
     parameters are ``pp_load``."""
-    ptype = kind[0] if GENERIC else PTYPE
-    mtype = kind[1] if GENERIC else MTYPE
-    ctype = kind[2] if GENERIC else CTYPE
-    dtype = kind[3] if GENERIC else DTYPE
-    method = kind[4] if GENERIC else METHOD
-    vel = kind[5] if GENERIC else VEL
-    has_noise = (kind[6] != 0) if GENERIC else NOISE
-    faults = (kind[7] != 0) if GENERIC else FAULTS
+    ptype, mtype, ctype, dtype, method, vel, has_noise, faults = _choices(kind)
     B = pp.shape[0]
     record = traj.shape[0] == B
     q = x0[:, 0].copy()
@@ -257,19 +247,14 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     for k in range(N + 1):
         t = k * T
         # (A) measurement, controller, actuator, metrics: a loop over the lanes each
-        _measure_lanes(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB, SP, SS,
-                       ref, dead, QM, VM, R)
-        if k == 0:
-            for j in range(B):
-                if GENERIC:
-                    controller_reset(ctype, QM[j], VM[j], _lane(CP, j), _lane(S, j))
-                else:
-                    controller_reset_inline(ctype, QM[j], VM[j], _lane(CP, j), _lane(S, j))
-        _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL, fp, FS,
-                       dead, U)
-        _metric_lanes(k, T, q, R, U, SIG, UL, MPAR, dead, ACC)
-        if record:
-            _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, traj)
+        # (a function of its own without reference counting in a specialized kernel; inlined
+        # in the generic one, whose compile time it would double)
+        if GENERIC:
+            _sample_lanes_inline(k, T, kind, record, q, v, noise, ref, fp, FS, BQ, BV, NB, dp,
+                                 dead, QM, VM, R, U, CP, MP, SP, UL, MPAR, S, SS, SIG, ACC, traj)
+        else:
+            _sample_lanes(k, T, kind, record, q, v, noise, ref, fp, FS, BQ, BV, NB, dp, dead, QM,
+                          VM, R, U, CP, MP, SP, UL, MPAR, S, SS, SIG, ACC, traj)
         if k == N:
             break
         # (B) the plant over [t_k, t_k+1]
@@ -313,7 +298,44 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
                        met[j])
 
 
-@jit(nrt=False)
+@jit(inline=True)
+def _choices(kind):
+    """(plant, model, law, disturbance, integrator, velocity mode, noise, faults): read from
+    ``kind`` by the generic kernel, the constants of a specialized one."""
+    if GENERIC:
+        return (kind[0], kind[1], kind[2], kind[3], kind[4], kind[5], kind[6] != 0,
+                kind[7] != 0)
+    return PTYPE, MTYPE, CTYPE, DTYPE, METHOD, VEL, NOISE, FAULTS
+
+
+@jit(inline=True)
+def _sample_lanes_inline(k, T, kind, record, q, v, noise, ref, fp, FS, BQ, BV, NB, dp, dead, QM,
+                         VM, R, U, CP, MP, SP, UL, MPAR, S, SS, SIG, ACC, traj):
+    """Part (A) of sample k for every live lane, in loops over the lanes: measurement,
+    controller (reset at k = 0), actuator, metrics, trajectory."""
+    _, mtype, ctype, dtype, _, vel, has_noise, faults = _choices(kind)
+    t = k * T
+    _measure_lanes(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB, SP, SS, ref,
+                   dead, QM, VM, R)
+    if k == 0:
+        for j in range(dead.shape[0]):
+            if GENERIC:
+                controller_reset(ctype, QM[j], VM[j], _lane(CP, j), _lane(S, j))
+            else:
+                controller_reset_inline(ctype, QM[j], VM[j], _lane(CP, j), _lane(S, j))
+    _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL, fp, FS, dead,
+                   U)
+    _metric_lanes(k, T, q, R, U, SIG, UL, MPAR, dead, ACC)
+    if record:
+        _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, traj)
+
+
+# compiled without reference counting: a lane view (``_lane``) then costs no atomic updates
+# (the specialized kernel's part (A) ran 1.5x faster per lane and sample)
+_sample_lanes = jit(py(_sample_lanes_inline), nrt=False)
+
+
+@jit(inline=True)
 def _measure_lanes(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB, SP, SS, ref,
                    dead, QM, VM, R):
     """The measurement chain of every live lane at t_k: true state + noise -> quantization ->
@@ -345,7 +367,7 @@ def _measure_lanes(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB
         R[2, j] = ref[ri, 2, k]
 
 
-@jit(nrt=False)
+@jit(inline=True)
 def _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL, fp, FS, dead,
                    U):
     """The controller of every live lane at t_k, its output saturated (and through the
@@ -356,18 +378,18 @@ def _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL,
         if GENERIC:  # a call (compiled once, shared with Controller.step)
             uc = controller_step(ctype, t, QM[j], VM[j], R[0, j], R[1, j], R[2, j], mtype,
                                  _lane(MP, j), _lane(CP, j), _lane(S, j), _lane(SIG, j))
-        else:  # inlined: no call, constants folded (the estimator's too)
-            uc = controller_step_inline(ctype, EST, t, QM[j], VM[j], R[0, j], R[1, j], R[2, j],
+        else:  # inlined: no call, constants folded
+            uc = controller_step_inline(ctype, t, QM[j], VM[j], R[0, j], R[1, j], R[2, j],
                                         mtype, _lane(MP, j), _lane(CP, j), _lane(S, j),
                                         _lane(SIG, j))
         ul = _lane(UL, j)
-        u = fmin(fmax(uc, ul[0]), ul[1])
+        u = min(max(uc, ul[0]), ul[1])
         if faults:
             u = _faulty_actuator(fp[0 if fp.shape[0] == 1 else j], T, k, u, FS[j])
         U[j] = u
 
 
-@jit(nrt=False)
+@jit(inline=True)
 def _metric_lanes(k, T, q, R, U, SIG, UL, MPAR, dead, ACC):
     """Account sample k of every live lane (a loop of its own, so it vectorizes too)."""
     for j in range(q.shape[0]):
@@ -378,7 +400,7 @@ def _metric_lanes(k, T, q, R, U, SIG, UL, MPAR, dead, ACC):
                     _lane(MPAR, j))
 
 
-@jit(nrt=False)
+@jit(inline=True)
 def _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, traj):
     """Sample k of every live lane's trajectory."""
     for j in range(q.shape[0]):
