@@ -274,7 +274,6 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
 
 def kernel_key(run: Run, noise: np.ndarray):
     """The compile-time choices of ``run``'s kernel (see :mod:`proxsmc.laws.specialize`)."""
-    from .controllers import ESTIMATORS
     from .laws.integrate import METHODS
     from .laws.specialize import KernelKey
 
@@ -282,8 +281,7 @@ def kernel_key(run: Run, noise: np.ndarray):
     return KernelKey(ptype=run.plant.ptype, mtype=run.model.ptype, ctype=run.controller.ctype,
                      dtype=int(run.disturbance.to_array()[0]), method=METHODS[run.integrator],
                      vel=run.sensor.mode, noise=bool(noise.shape[1]),
-                     faults=bool(np.isfinite(fp[0:2 * E.N_FKIND:2]).any()),
-                     est=ESTIMATORS[getattr(run.controller, "estimator", "model")])
+                     faults=bool(np.isfinite(fp[0:2 * E.N_FKIND:2]).any()))
 
 
 def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:

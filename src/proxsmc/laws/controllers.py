@@ -68,19 +68,6 @@ N_SIG = len(SIGNALS)
 
 
 @jit(inline=True)
-def fmin(a, b):
-    """``min(a, b)`` (the same value, NaN and signed zeros included) as a select that LLVM
-    vectorizes in a loop over lanes (the builtin's lowering keeps such a loop scalar)."""
-    return b if b < a else a
-
-
-@jit(inline=True)
-def fmax(a, b):
-    """``max(a, b)``, vectorizable (see :func:`fmin`)."""
-    return b if b > a else a
-
-
-@jit(inline=True)
 def implicit_sgn_solve(x0, xstar, alpha, bound):
     """Unique solution of ``alpha (x - x0) in bound * Sgn(xstar - x)``, alpha > 0.
 
@@ -97,7 +84,7 @@ def implicit_sgn_solve(x0, xstar, alpha, bound):
     if d < -lim:
         return x0 - lim, -bound
     force = alpha * d
-    return xstar, fmin(fmax(force, -bound), bound)
+    return xstar, min(max(force, -bound), bound)
 
 
 @jit(inline=True)
@@ -172,7 +159,7 @@ def smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, boundary):
     h = c[S_H]
     sq = qd_d - v + h * (qd - q)
     if boundary:
-        sw = fmin(fmax(sq / c[S_PHI], -1.0), 1.0)
+        sw = min(max(sq / c[S_PHI], -1.0), 1.0)
     else:
         sw = 1.0 if sq > 0.0 else (-1.0 if sq < 0.0 else 0.0)
     sig[SIG_SIGMA_Q] = sq
@@ -353,15 +340,15 @@ def rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig):
 
 
 @jit(inline=True)
-def estimate(ctype, est, t, q, v, qd, qd_d, fh, bh, c, s, sig):
-    """(f_hat + d_hat, b_hat) of estimator ``est`` (``c[X_EST]``, not EST_MODEL): b_hat = b_bar
-    (constant, or the model's guarded b_hat when X_BBAR is NaN)."""
+def estimate(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig):
+    """(f_hat + d_hat, b_hat) of estimator X_EST (not EST_MODEL): b_hat = b_bar (constant, or
+    the model's guarded b_hat when X_BBAR is NaN)."""
     bb = c[X_BBAR]
     if math.isnan(bb):
         bb = bh
-    if est == EST_TDE:
+    if c[X_EST] == EST_TDE:
         return tde_estimate(t, v, fh, bb, c, s), bb
-    if est == EST_RBF:
+    if c[X_EST] == EST_RBF:
         return rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig), bb
     return math.nan, bb
 
@@ -434,13 +421,6 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
     With an estimator (``c[X_EST]`` not EST_MODEL) the law receives the estimate of f + d and
     b_bar in place of the model's f_hat, b_hat (:func:`estimate`).
     """
-    return controller_core(ctype, c[X_EST], t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig)
-
-
-@jit(inline=True)
-def controller_core(ctype, est, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
-    """:func:`controller_step` with the estimator kind ``est`` (``c[X_EST]``) an argument, so
-    that a kernel specialized on it compiles the other estimators out."""
     for i in range(N_SIG):
         sig[i] = math.nan
     sig[SIG_INVALID] = 0.0
@@ -457,8 +437,8 @@ def controller_core(ctype, est, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
         mode = mode_of(plant_switch(mtype, q, v, mp))
         fh, bh_raw = plant_fb(mtype, q, v, t, mode, mp)
         bh, clamped = guard_b(bh_raw, c[C_BSIGN], c[C_BMIN])
-        if est != EST_MODEL:
-            fh, bh = estimate(ctype, est, t, q, v, qd, qd_d, fh, bh, c, s, sig)
+        if c[X_EST] != EST_MODEL:
+            fh, bh = estimate(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig)
         s[ST_FEST] = fh  # the estimate of f + d at the last valid sample (TDE: the held one)
         u = controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)
         sig[SIG_UCMD] = u
@@ -495,10 +475,10 @@ def controller_core(ctype, est, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
     return u
 
 
-# controller_step's body and controller_reset inlined into their caller at numba's level (the
-# specialized lockstep kernel: its loop over lanes then pays no call, keeps the law's state in
-# registers and, with the law and estimator constants, vectorizes)
-controller_step_inline = controller_core
+# the same two functions inlined into their caller at numba's level (the lockstep kernel:
+# its loop over lanes then pays no call and keeps the law's state in registers; about a
+# third faster per sample, at some compile time)
+controller_step_inline = jit(py(controller_step), inline=True)
 controller_reset_inline = jit(py(controller_reset), inline=True)
 
 

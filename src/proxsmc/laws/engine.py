@@ -19,7 +19,6 @@ from .controllers import (
     SIG_COUPLING,
     SIG_INVALID,
     SIGNALS,
-    fmax,
 )
 from .sensors import (  # noqa: F401  (the velocity modes, re-exported for the callers)
     N_SPARAM,
@@ -102,17 +101,17 @@ def metrics_add(acc, k, q, qd, u, sig, u_min, u_max, T, met_par):
     e = qd - q
     acc[A_NK] += 1.0
     acc[A_SSE] += e * e
-    acc[A_MAXE] = fmax(acc[A_MAXE], abs(e))
+    acc[A_MAXE] = max(acc[A_MAXE], abs(e))
     acc[A_IAE] += abs(e) * T
     if k > 0:
         acc[A_TV] += abs(u - acc[A_UPREV])
     acc[A_UPREV] = u
-    acc[A_MAXU] = fmax(acc[A_MAXU], abs(u))
+    acc[A_MAXU] = max(acc[A_MAXU], abs(u))
     if u <= u_min or u >= u_max:
         acc[A_NSAT] += 1.0
     c = sig[SIG_COUPLING]
     if not math.isnan(c):
-        acc[A_PEAKC] = abs(c) if math.isnan(acc[A_PEAKC]) else fmax(acc[A_PEAKC], abs(c))
+        acc[A_PEAKC] = abs(c) if math.isnan(acc[A_PEAKC]) else max(acc[A_PEAKC], abs(c))
     if sig[SIG_BCLAMP] == 1.0:
         acc[A_NBCL] += 1.0
     if sig[SIG_INVALID] == 1.0:
@@ -121,7 +120,7 @@ def metrics_add(acc, k, q, qd, u, sig, u_min, u_max, T, met_par):
     delta = met_par[MP_DELTA]
     if not math.isnan(target) and delta != 0.0:
         sdir = 1.0 if delta > 0.0 else -1.0
-        acc[A_OVER] = fmax(acc[A_OVER], sdir * (q - target))
+        acc[A_OVER] = max(acc[A_OVER], sdir * (q - target))
         if abs(q - target) > met_par[MP_BAND] * abs(delta):
             acc[A_LASTOUT] = k
 

@@ -51,33 +51,31 @@ class KernelKey:
     vel: int
     noise: bool
     faults: bool
-    est: int = 0  # estimator of f + d (controllers.EST_*: model, tde, rbf)
 
     def slug(self) -> str:
         def n(x):
             return str(x).replace("-", "m")
 
         return (f"p{n(self.ptype)}_m{n(self.mtype)}_c{n(self.ctype)}_d{n(self.dtype)}"
-                f"_i{self.method}_v{self.vel}_n{int(self.noise)}_f{int(self.faults)}_e{self.est}")
+                f"_i{self.method}_v{self.vel}_n{int(self.noise)}_f{int(self.faults)}")
 
     def kind(self):
         """The key as the kernel's ``kind`` argument (what the generic kernel reads)."""
         import numpy as np
 
         return np.array([self.ptype, self.mtype, self.ctype, self.dtype, self.method,
-                         self.vel, int(self.noise), int(self.faults), self.est], dtype=np.int64)
+                         self.vel, int(self.noise), int(self.faults)], dtype=np.int64)
 
     def block(self) -> str:
         return ("# --- specialization (generated) ---\nGENERIC = False\n"
                 f"PTYPE = {self.ptype}\nMTYPE = {self.mtype}\nCTYPE = {self.ctype}\n"
                 f"DTYPE = {self.dtype}\nMETHOD = {self.method}\nVEL = {self.vel}\n"
-                f"NOISE = {self.noise}\nFAULTS = {self.faults}\nEST = {self.est}\n"
+                f"NOISE = {self.noise}\nFAULTS = {self.faults}\n"
                 "# --- end of specialization ---")
 
     def constants(self) -> dict:
         return dict(PTYPE=self.ptype, MTYPE=self.mtype, CTYPE=self.ctype, DTYPE=self.dtype,
-                    METHOD=self.method, VEL=self.vel, NOISE=self.noise, FAULTS=self.faults,
-                    EST=self.est)
+                    METHOD=self.method, VEL=self.vel, NOISE=self.noise, FAULTS=self.faults)
 
 
 def _source(key: KernelKey) -> str:
