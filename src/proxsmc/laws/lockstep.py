@@ -247,14 +247,24 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     for k in range(N + 1):
         t = k * T
         # (A) measurement, controller, actuator, metrics: a loop over the lanes each
-        # (a function of its own without reference counting in a specialized kernel; inlined
-        # in the generic one, whose compile time it would double)
+        # (inlined in the generic kernel, whose compile time separate functions would double;
+        # in a specialized kernel each loop is a function of its own without reference
+        # counting: measured fastest, 20% faster than one function for all four)
         if GENERIC:
-            _sample_lanes_inline(k, T, kind, record, q, v, noise, ref, fp, FS, BQ, BV, NB, dp,
-                                 dead, QM, VM, R, U, CP, MP, SP, UL, MPAR, S, SS, SIG, ACC, traj)
-        else:
             _sample_lanes(k, T, kind, record, q, v, noise, ref, fp, FS, BQ, BV, NB, dp, dead, QM,
                           VM, R, U, CP, MP, SP, UL, MPAR, S, SS, SIG, ACC, traj)
+        else:
+            _measure_lanes_nrt(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB, SP,
+                               SS, ref, dead, QM, VM, R)
+            if k == 0:
+                for j in range(B):
+                    controller_reset_inline(ctype, QM[j], VM[j], _lane(CP, j), _lane(S, j))
+            _control_lanes_nrt(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL, fp,
+                               FS, dead, U)
+            _metric_lanes_nrt(k, T, q, R, U, SIG, UL, MPAR, dead, ACC)
+            if record:
+                _record_lanes_nrt(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead,
+                                  traj)
         if k == N:
             break
         # (B) the plant over [t_k, t_k+1]
@@ -309,7 +319,7 @@ def _choices(kind):
 
 
 @jit(inline=True)
-def _sample_lanes_inline(k, T, kind, record, q, v, noise, ref, fp, FS, BQ, BV, NB, dp, dead, QM,
+def _sample_lanes(k, T, kind, record, q, v, noise, ref, fp, FS, BQ, BV, NB, dp, dead, QM,
                          VM, R, U, CP, MP, SP, UL, MPAR, S, SS, SIG, ACC, traj):
     """Part (A) of sample k for every live lane, in loops over the lanes: measurement,
     controller (reset at k = 0), actuator, metrics, trajectory."""
@@ -328,11 +338,6 @@ def _sample_lanes_inline(k, T, kind, record, q, v, noise, ref, fp, FS, BQ, BV, N
     _metric_lanes(k, T, q, R, U, SIG, UL, MPAR, dead, ACC)
     if record:
         _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, traj)
-
-
-# compiled without reference counting: a lane view (``_lane``) then costs no atomic updates
-# (the specialized kernel's part (A) ran 1.5x faster per lane and sample)
-_sample_lanes = jit(py(_sample_lanes_inline), nrt=False)
 
 
 @jit(inline=True)
@@ -508,3 +513,12 @@ def _run_blocks(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_
 
 
 run_blocks = jit(_run_blocks, parallel=True)
+
+
+# the lane loops of a specialized kernel, compiled without reference counting: a lane view
+# (``_lane``) then costs no atomic updates (part (A) of the PMA + epsmc kernel: about 85 -> 40
+# ns per lane and sample)
+_measure_lanes_nrt = jit(py(_measure_lanes), nrt=False)
+_control_lanes_nrt = jit(py(_control_lanes), nrt=False)
+_metric_lanes_nrt = jit(py(_metric_lanes), nrt=False)
+_record_lanes_nrt = jit(py(_record_lanes), nrt=False)
