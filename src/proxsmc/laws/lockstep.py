@@ -247,9 +247,9 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     for k in range(N + 1):
         t = k * T
         # (A) measurement, controller, actuator, metrics: a loop over the lanes each
-        # (inlined in the generic kernel, whose compile time separate functions would double;
-        # in a specialized kernel each loop is a function of its own without reference
-        # counting: measured fastest, 20% faster than one function for all four)
+        # (inlined in the generic kernel: as separate functions they doubled the compile time
+        # of its first start; in a specialized kernel each loop is a function of its own,
+        # compiled without reference counting)
         if GENERIC:
             _sample_lanes(k, T, kind, record, q, v, noise, ref, fp, FS, BQ, BV, NB, dp, dead, QM,
                           VM, R, U, CP, MP, SP, UL, MPAR, S, SS, SIG, ACC, traj)
