@@ -441,12 +441,15 @@ def test_exact_step_crosses_a_disturbance_step_inside():
 
 
 def test_exact_step_refuses_what_it_cannot_do():
-    """No equilibrium (k = 0): flagged, RK4 taken instead."""
+    """No equilibrium (k = 0): no closed form, Radau substeps instead (accurate); forcing
+    'exact' on such a plant, a plant that is not affine, or a disturbance that is not built
+    in is refused."""
     free = MassSpringDamper(m=1.0, c=2.0, k=0.0, u_min=-1e4, u_max=1e4)
     dp = NoDisturbance().to_array()
     q1, v1, ok = integrate.exact_step(free.ptype, integrate.DYNAMIC, free.to_array(), 0.0, 1.0,
                                       0.0, 1e-3, 1, (1.0, 0.0, 0.0, 0.0), dp)
-    assert not ok and np.isfinite(q1) and np.isfinite(v1)
+    q_ex, v_ex = _ivp_interval(free, 0.0, 1.0, 1.0, 0.0, 1e-3, NoDisturbance())
+    assert ok and abs(q1 - q_ex) <= 1e-13 and abs(v1 - v_ex) <= 1e-10
     pma = PMA.from_preset("reynolds2003", mass=10.0)
     with pytest.raises(ParameterError, match="no equilibrium"):
         free.choose_integrator(T, 0.0, integrator="exact")
@@ -479,7 +482,7 @@ def test_forced_rk4_still_agrees_with_radau_replay(name):
 @pytest.mark.parametrize("mass", [10.0, 0.2])
 def test_exact_method_behind_a_valve_lag_matches_a_tight_integration(mass):
     """The input moving through a first-order lag within the interval (no closed form):
-    RK4 or Radau substeps by h * rho, against DOP853 on the same lagged input."""
+    Radau substeps by h * rho, against DOP853 on the same lagged input."""
     from scipy.integrate import solve_ivp
 
     plant = PMA.from_preset("reynolds2003", mass=mass)

@@ -275,8 +275,8 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
 
 def exact_allowed(disturbance: Disturbance, faults: Faults | None) -> bool:
     """Whether a run allows the exact step: a built-in disturbance (whose forced response it
-    has in closed form; behind a valve lag it steps RK4 or Radau, see
-    :func:`proxsmc.laws.integrate.moving_input_step`)."""
+    has in closed form; behind a valve lag it steps Radau, see
+    :func:`proxsmc.laws.integrate.radau_by_radius`)."""
     return disturbance.compiled
 
 

@@ -534,13 +534,13 @@ def _held_value(kind, t0, h, dp):
     return 0.0
 
 
-@jit(inner=True)
+@jit
 def exact_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
     """The exact flow of an affine plant over [t0, t0 + h], mode frozen, input held (``ui``
     as in input_at, without a lag); a step disturbance's jump inside is stepped across.
-    An input moving through a lag has no closed form: :func:`moving_input_step`.  Returns
-    (q1, v1, ok): ok False (and one RK4 step taken) where the step does not apply: a plant
-    not affine, no equilibrium (cq = 0) or an undamped resonance."""
+    Where it has no closed form (an input moving through a lag, no equilibrium (cq = 0), an
+    undamped resonance) the substep is Radau's (:func:`radau_by_radius`).  Returns
+    (q1, v1, converged)."""
     kind = dp[D_TYPE] if dk == DYNAMIC else dk
     if kind == STEP and t0 < dp[D_A0] < t0 + h:
         first = dp[D_A0] - t0
@@ -574,22 +574,19 @@ def radius_2x2(jq, jv):
 
 
 @jit
-def moving_input_step(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
-    """A substep of the exact method whose input moves within it (behind a valve lag): no
-    closed form, so RK4 or, where that would take more than RK4_MAX_SUBSTEPS, Radau, their
-    substeps by the rules above from the spectral radius over the input's range in it."""
+def radau_by_radius(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
+    """A substep of the exact method where it has no closed form (an input moving within it
+    behind a valve lag, a plant without an equilibrium, an undamped resonance): Radau IIA
+    substeps by h * rho <= RADAU_HRHO, rho the spectral radius over the input's range in it.
+    Returns (q1, v1, converged)."""
     rho = 0.0
-    for u in (input_at(t0, ui), ui[0]):  # the lag moves u monotonically towards u_set
+    for u in (input_at(t0, ui), ui[0]):  # a lag moves u monotonically towards u_set
         _, jq, jv = linear_coeffs(ptype, pp, t0, mode, u)
         rho = max(rho, radius_2x2(jq, jv))
-    n = math.ceil(h * rho / RK4_HRHO) if math.isfinite(h * rho) else MAX_SUBSTEPS + 1
+    n = MAX_SUBSTEPS
+    if math.isfinite(h * rho):
+        n = int(min(max(math.ceil(h * rho / RADAU_HRHO), 1), MAX_SUBSTEPS))
     q, v, ok = q0, v0, True
-    if n <= RK4_MAX_SUBSTEPS:
-        n = max(n, 1)
-        for i in range(n):
-            q, v = rk4_step(ptype, kind, pp, q, v, t0 + i * (h / n), h / n, mode, ui, dp)
-        return q, v, ok
-    n = int(min(max(math.ceil(h * rho / RADAU_HRHO), 1), MAX_SUBSTEPS))
     jac = NO_JAC
     for i in range(n):
         q, v, conv, jac = _radau(ptype, kind, pp, q, v, t0 + i * (h / n), h / n, mode, ui, dp,
@@ -598,14 +595,12 @@ def moving_input_step(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
     return q, v, ok
 
 
-@jit(inline=True)
+@jit
 def _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
-    if ui[1] != 0.0 and plant_linear(ptype):
-        return moving_input_step(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
+    """One piece of :func:`exact_step` (a call: compiled once, not inlined at each piece)."""
     cq, cv, qc, ra, rb, w = exact_forcing(ptype, kind, pp, t0, h, mode, ui[0], dp)
     if ui[1] != 0.0 or not plant_linear(ptype) or not (math.isfinite(qc) and math.isfinite(ra)):
-        q1, v1 = rk4_step(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
-        return q1, v1, False
+        return radau_by_radius(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
     E = propagator(cq, cv, h)
     qs0 = qs1 = qc
     vs0 = vs1 = 0.0

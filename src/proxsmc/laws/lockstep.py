@@ -260,58 +260,46 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     alive = B
     for k in range(N + 1):
         t = k * T
-        # (A) measurement, controller, actuator, metrics: a loop over the lanes each
-        # (inlined in the generic kernel: as separate functions they doubled the compile time
-        # of its first start; in a specialized kernel each loop is a function of its own,
-        # compiled without reference counting)
-        if GENERIC:
-            _sample_lanes(k, T, kind, record, q, v, noise, ref, fp, FS, BQ, BV, NB, dp, dead, QM,
-                          VM, R, U, CP, MP, SP, UL, MPAR, S, SS, SIG, ACC, traj)
-        else:
-            _measure_lanes_nrt(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB, SP,
-                               SS, ref, dead, QM, VM, R)
-            if k == 0:
-                for j in range(B):
+        # (A) measurement, controller, actuator, metrics: a loop over the lanes each, a
+        # function of its own compiled without reference counting (each lane view would cost
+        # two atomic updates; in the generic kernel this halves a lone simulate's time, at
+        # about 1.3 s more of its first compile: controller_step is compiled once more, for
+        # callers without reference counting)
+        _measure_lanes_nrt(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB, SP, SS,
+                           ref, dead, QM, VM, R)
+        if k == 0:
+            for j in range(B):
+                if GENERIC:
+                    controller_reset(ctype, QM[j], VM[j], _lane(CP, j), _lane(S, j))
+                else:
                     controller_reset_inline(ctype, QM[j], VM[j], _lane(CP, j), _lane(S, j))
-            _control_lanes_nrt(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL, fp,
-                               FS, dead, U)
-            _metric_lanes_nrt(k, T, q, R, U, SIG, UL, MPAR, dead, ACC)
-            if record:
-                _record_lanes_nrt(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead,
-                                  traj)
+        _control_lanes_nrt(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL, fp, FS,
+                           dead, U)
+        _metric_lanes_nrt(k, T, q, R, U, SIG, UL, MPAR, dead, ACC)
+        if record:
+            _record_lanes_nrt(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, traj)
         if k == N:
             break
-        # (B) the plant over [t_k, t_k+1]
-        # lane by lane through the integrator (the generic kernel; a stiff or a faulty run),
-        # else the vectorized RK4 loop: the same substeps and switch search, the same bits
-        vector = not (GENERIC or faults or method == RADAU or ptype < 0)
-        if method == EXACT and not (dtype == D_NONE or dtype == D_CONSTANT
-                                    or (dtype == D_SINE and shared)):
-            vector = False
-        if not vector:
-            for j in range(B):
-                if dead[j]:
-                    continue
-                ppk = pp[j]
-                tau = 0.0
-                u_start = U[j]
-                if faults:
-                    mask = int(FS[j, FS_MASK])
-                    if mask & (1 << F_LOAD):
-                        ppk = pp_load[0] if pp_load.shape[0] == 1 else pp_load[j]
-                    if mask & (1 << F_VALVE):
-                        tau = fp[0 if fp.shape[0] == 1 else j, FP_VALVE_TAU]
-                        u_start = FS[j, FS_UVALVE]
-                q[j], v[j], ok = hold(method, ptype, dtype, ppk, q[j], v[j], t, T, nsub, U[j],
-                                      u_start, tau, dp[j])
-                if faults and tau > 0.0:
-                    FS[j, FS_UVALVE] = U[j] + (FS[j, FS_UVALVE] - U[j]) * math.exp(-T / tau)
-                if not ok:
-                    fails[j] += 1.0
-        elif method == EXACT:
-            _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp)
+        # (B) the plant over [t_k, t_k+1]: lane by lane through the integrator (the generic
+        # kernel; a Radau or a faulty run), else the vectorized exact or RK4 loop (the same
+        # substeps and switch search, the same bits).  ``if GENERIC`` on the constant itself:
+        # numba prunes the other branch, so the generic kernel does not compile the lane loops
+        if GENERIC:
+            _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, t, T,
+                        nsub, dead, fails)
         else:
-            _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, pp, dp, shared)
+            vector = not (faults or method == RADAU or ptype < 0)
+            if method == EXACT and not (dtype == D_NONE or dtype == D_CONSTANT
+                                        or (dtype == D_SINE and shared)):
+                vector = False
+            if not vector:
+                _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, t,
+                            T, nsub, dead, fails)
+            elif method == EXACT:
+                _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp,
+                             dp)
+            else:
+                _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, pp, dp, shared)
         for j in range(B):
             if not dead[j] and not (math.isfinite(q[j]) and math.isfinite(v[j])):
                 dead[j] = True
@@ -335,28 +323,6 @@ def _choices(kind):
         return (kind[0], kind[1], kind[2], kind[3], kind[4], kind[5], kind[6] != 0,
                 kind[7] != 0)
     return PTYPE, MTYPE, CTYPE, DTYPE, METHOD, VEL, NOISE, FAULTS
-
-
-@jit(inline=True)
-def _sample_lanes(k, T, kind, record, q, v, noise, ref, fp, FS, BQ, BV, NB, dp, dead, QM,
-                         VM, R, U, CP, MP, SP, UL, MPAR, S, SS, SIG, ACC, traj):
-    """Part (A) of sample k for every live lane, in loops over the lanes: measurement,
-    controller (reset at k = 0), actuator, metrics, trajectory."""
-    _, mtype, ctype, dtype, _, vel, has_noise, faults = _choices(kind)
-    t = k * T
-    _measure_lanes(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB, SP, SS, ref,
-                   dead, QM, VM, R)
-    if k == 0:
-        for j in range(dead.shape[0]):
-            if GENERIC:
-                controller_reset(ctype, QM[j], VM[j], _lane(CP, j), _lane(S, j))
-            else:
-                controller_reset_inline(ctype, QM[j], VM[j], _lane(CP, j), _lane(S, j))
-    _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL, fp, FS, dead,
-                   U)
-    _metric_lanes(k, T, q, R, U, SIG, UL, MPAR, dead, ACC)
-    if record:
-        _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, traj)
 
 
 @jit(inline=True)
@@ -447,6 +413,33 @@ def _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, tr
         sig = _lane(SIG, j)
         for i in range(N_SIG):
             row[N_BASE + i] = sig[i]
+
+
+@jit(inline=True)
+def _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, t, T, nsub,
+                dead, fails):
+    """The plant of every live lane over [t, t + T] through the integrator, lane by lane
+    (:func:`proxsmc.laws.integrate.hold`), with the load change's parameters and the valve
+    lag where those faults are active."""
+    for j in range(q.shape[0]):
+        if dead[j]:
+            continue
+        ppk = pp[j]
+        tau = 0.0
+        u_start = U[j]
+        if faults:
+            mask = int(FS[j, FS_MASK])
+            if mask & (1 << F_LOAD):
+                ppk = pp_load[0] if pp_load.shape[0] == 1 else pp_load[j]
+            if mask & (1 << F_VALVE):
+                tau = fp[0 if fp.shape[0] == 1 else j, FP_VALVE_TAU]
+                u_start = FS[j, FS_UVALVE]
+        q[j], v[j], ok = hold(method, ptype, dtype, ppk, q[j], v[j], t, T, nsub, U[j], u_start,
+                              tau, dp[j])
+        if faults and tau > 0.0:
+            FS[j, FS_UVALVE] = U[j] + (FS[j, FS_UVALVE] - U[j]) * math.exp(-T / tau)
+        if not ok:
+            fails[j] += 1.0
 
 
 @jit(inline=True)
