@@ -101,8 +101,7 @@ class Plant(metaclass=Checked):
         (inputs and modes where the Jacobian is not finite, a singular state, are skipped).
         ``p`` and ``u_lim``: another parameter vector and input range of this plant type (a
         sweep's run, without building the plant)."""
-        return max((_radius_2x2(jq, jv) for jq, jv in self._jacobians(q, v, p, u_lim)),
-                   default=0.0)
+        return _largest(_radius_2x2, self._jacobians(q, v, p, u_lim))
 
     def _jacobians(self, q, v, p=None, u_lim=None):
         """(dq''/dq, dq''/dq') at the input range's ends and middle, in both modes (finite
@@ -146,10 +145,10 @@ class Plant(metaclass=Checked):
         ``exact``: the run allows the exact step (a built-in disturbance).  ``"auto"``
         takes the exact step where it applies (an affine plant with an equilibrium over the
         whole input range: PMA, mass-spring-damper with k > 0), at :meth:`exact_substeps`
-        or the given substeps; else explicit RK4 where the
-        plant is not stiff: at its default substeps (h * rho <= RK4_HRHO, at most
-        RK4_MAX_SUBSTEPS) or at the given ones (h * rho <= RK4_HRHO); else the L-stable
-        Radau IIA (default substeps :meth:`suggest_substeps`).  ``"exact"``, ``"rk4"``,
+        or the given substeps; else explicit RK4 where the plant is not stiff: at its
+        default substeps (h * rho <= RK4_HRHO, at most RK4_MAX_SUBSTEPS) or at the given
+        ones (h * rho <= RK4_HRHO); else the L-stable Radau IIA (default substeps
+        :meth:`suggest_substeps`).  ``"exact"``, ``"rk4"``,
         ``"radau"`` force a method; exact is refused where it does not apply, RK4 beyond its
         stability limit.  ``p``, ``u_lim``: as in :meth:`spectral_radius`."""
         if integrator not in INTEGRATORS:
@@ -158,13 +157,13 @@ class Plant(metaclass=Checked):
             raise ParameterError(f"simulation.integrator must be one of "
                                  f"{', '.join(INTEGRATORS)}, got {integrator!r}"
                                  + suggest(str(integrator), INTEGRATORS))
-        rho = self._finite_radius(T, q, v, p, u_lim)
+        jac = self._jacobians(q, v, p, u_lim)  # once: a sweep chooses for every run
+        rho = self._finite_radius(T, q, v, p, u_lim, jac)
         if integrator in ("auto", "exact"):
-            why = self._exact_refusal(q, v, p, u_lim) if exact else (
-                "the run's disturbance is not built in")
+            why = self._exact_refusal(jac) if exact else "the run's disturbance is not built in"
             if why is None:
-                return "exact", substeps if substeps is not None else self.exact_substeps(
-                    T, q, v, p, u_lim)
+                return "exact", (substeps if substeps is not None
+                                 else _substeps(T, _largest(_oscillation_2x2, jac), EXACT_PHASE))
             if integrator == "exact":
                 raise ParameterError(f"simulation.integrator = 'exact' does not apply: {why}; "
                                      f"use 'auto', 'rk4' or 'radau'")
@@ -185,11 +184,12 @@ class Plant(metaclass=Checked):
                                  f"substeps")
         return "rk4", n
 
-    def _exact_refusal(self, q, v, p=None, u_lim=None) -> str | None:
-        """Why the exact step does not apply to this plant (None: it does)."""
+    def _exact_refusal(self, jac) -> str | None:
+        """Why the exact step does not apply to this plant, its Jacobians ``jac`` (None: it
+        does)."""
         if not self.affine:
             return f"the {self.type_name or 'user-defined'} plant is not affine in its state"
-        jqs = [jq for jq, _ in self._jacobians(q, v, p, u_lim)]
+        jqs = [jq for jq, _ in jac]
         if not jqs or not (all(j < 0.0 for j in jqs) or all(j > 0.0 for j in jqs)):
             return "the plant has no equilibrium over the whole input range (dq''/dq = 0)"
         return None
@@ -199,14 +199,16 @@ class Plant(metaclass=Checked):
         bound the phase the plant's own oscillation turns through in one (EXACT_PHASE rad,
         so a damping switch, where q' changes sign, is seen at the end of the substep it
         falls in): ceil(T * max |Im eigenvalue| / EXACT_PHASE), 1..2000."""
-        omega = max((_oscillation_2x2(jq, jv) for jq, jv in self._jacobians(q, v, p, u_lim)),
-                    default=0.0)
-        return _substeps(T, omega, EXACT_PHASE)
+        return _substeps(T, _largest(_oscillation_2x2, self._jacobians(q, v, p, u_lim)),
+                         EXACT_PHASE)
 
-    def _finite_radius(self, T: float, q: float, v: float, p=None, u_lim=None) -> float:
-        """The spectral radius, refused (ParameterError naming the plant's parameters) when
-        it or T * rho is not finite: no integrator step can follow such a plant."""
-        rho = self.spectral_radius(q, v, p, u_lim)
+    def _finite_radius(self, T: float, q: float, v: float, p=None, u_lim=None,
+                       jac=None) -> float:
+        """The spectral radius (from the Jacobians ``jac`` if given), refused
+        (ParameterError naming the plant's parameters) when it or T * rho is not finite: no
+        integrator step can follow such a plant."""
+        rho = (self.spectral_radius(q, v, p, u_lim) if jac is None
+               else _largest(_radius_2x2, jac))
         if not (math.isfinite(rho) and math.isfinite(T * rho)):
             vals = [getattr(self, k) for k in self.layout] if p is None else list(p)
             values = ", ".join(f"{k}={x!r}" for k, x in zip(self.layout, vals, strict=True))
@@ -240,6 +242,11 @@ RK4_STABLE_HRHO = 2.5  # RK4's real stability limit is 2.785
 def _substeps(T: float, rho: float, hrho: float) -> int:
     """ceil(T rho / hrho) in 1..2000 (T rho finite: see Plant._finite_radius)."""
     return int(min(max(math.ceil(T * rho / hrho), 1), _I.MAX_SUBSTEPS))
+
+
+def _largest(fn, jac) -> float:
+    """The largest ``fn(jq, jv)`` over the Jacobians (0 if none)."""
+    return max((fn(jq, jv) for jq, jv in jac), default=0.0)
 
 
 def _oscillation_2x2(jq: float, jv: float) -> float:

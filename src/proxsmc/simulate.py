@@ -255,7 +255,7 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
     if faults is not None and not isinstance(faults, Faults):
         raise ParameterError(f"faults must be a Faults schedule, got {type(faults).__name__}")
     method, substeps = plant.choose_integrator(T, float(q0), float(qdot0), integrator, substeps,
-                                               exact=exact_allowed(disturbance, faults))
+                                               exact=exact_allowed(disturbance))
     qd = reference.evaluate(np.arange(N + 1) * T)[0]
     bad = plant.check_range(qd)
     if bad is not None:
@@ -273,7 +273,7 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
                faults=faults if faults is not None else Faults(), integrator=method)
 
 
-def exact_allowed(disturbance: Disturbance, faults: Faults | None) -> bool:
+def exact_allowed(disturbance: Disturbance) -> bool:
     """Whether a run allows the exact step: a built-in disturbance (whose forced response it
     has in closed form; behind a valve lag it steps Radau, see
     :func:`proxsmc.laws.integrate.radau_by_radius`)."""

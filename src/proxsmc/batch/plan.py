@@ -55,7 +55,7 @@ def _default_substeps(run, plant_values: dict, integrator: str = "auto",
     probe values, see _probe)."""
     method, n = run.plant.replace(**plant_values).choose_integrator(
         run.T, run.q0, run.qdot0, integrator, substeps,
-        exact=exact_allowed(run.disturbance, run.faults))
+        exact=exact_allowed(run.disturbance))
     return METHODS[method], n
 
 
@@ -188,7 +188,7 @@ class Plan:
                     method, nsub = run.plant.choose_integrator(
                         run.T, run.q0, run.qdot0, integrator, given, p=flat[i, pp],
                         u_lim=(flat[i, ul], flat[i, ul + 1]),
-                        exact=exact_allowed(run.disturbance, run.faults))
+                        exact=exact_allowed(run.disturbance))
                     seen[pv] = (METHODS[method], nsub)
                 integ[i] = seen[pv]
                 flat[i, at] = integ[i][1]
