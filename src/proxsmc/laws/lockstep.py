@@ -299,7 +299,8 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
                 _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp,
                              dp)
             else:
-                _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, pp, dp, shared)
+                _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp,
+                           shared)
         for j in range(B):
             if not dead[j] and not (math.isfinite(q[j]) and math.isfinite(v[j])):
                 dead[j] = True
@@ -443,7 +444,7 @@ def _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, 
 
 
 @jit(inline=True)
-def _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, pp, dp, shared):
+def _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp, shared):
     """The plant of every lane over one sample period by nsub RK4 substeps, the lane loop
     innermost (vectorized: straight-line code, stores to q, v and ``alone`` only); a lane
     whose mode changes within a substep keeps that substep's start state and goes on alone
@@ -484,15 +485,7 @@ def _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, pp, dp, sha
             alone[j] = was if (was >= 0.0 or keep) else i
             q[j] = q1 if keep else q0
             v[j] = v1 if keep else v0
-    for j in range(B):
-        if alone[j] >= 0.0 and not dead[j]:
-            qj = q[j]
-            vj = v[j]
-            for i in range(int(alone[j]), nsub):
-                qj, vj, _, _ = advance(RK4, ptype, dtype, pp[j], qj, vj, t + i * h, h,
-                                       (U[j], 0.0, t, 0.0), dp[j], NO_JAC)
-            q[j] = qj
-            v[j] = vj
+    _lanes_alone(RK4, ptype, dtype, alone, q, v, U, t, h, nsub, dead, fails, pp, dp)
 
 
 @jit(inline=True)
@@ -548,13 +541,21 @@ def _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp
             alone[j] = was if (was >= 0.0 or keep) else i
             q[j] = q1 if keep else q0
             v[j] = v1 if keep else v0
-    for j in range(B):
+    _lanes_alone(EXACT, ptype, dtype, alone, q, v, U, t, h, nsub, dead, fails, pp, dp)
+
+
+@jit(inline=True)
+def _lanes_alone(method, ptype, dtype, alone, q, v, U, t, h, nsub, dead, fails, pp, dp):
+    """The live lanes marked in ``alone`` (from the vectorized loops above), on from the start
+    of their marked substep to the end of the period through ``advance`` (the switch
+    located), as ``hold`` does for them; a substep that did not converge counts in fails."""
+    for j in range(q.shape[0]):
         if alone[j] >= 0.0 and not dead[j]:
             qj = q[j]
             vj = v[j]
             ok = True
             for i in range(int(alone[j]), nsub):
-                qj, vj, conv, _ = advance(EXACT, ptype, dtype, pp[j], qj, vj, t + i * h, h,
+                qj, vj, conv, _ = advance(method, ptype, dtype, pp[j], qj, vj, t + i * h, h,
                                           (U[j], 0.0, t, 0.0), dp[j], NO_JAC)
                 ok = ok and conv
             q[j] = qj
