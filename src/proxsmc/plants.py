@@ -163,7 +163,7 @@ class Plant(metaclass=Checked):
             why = self._exact_refusal(jac) if exact else "the run's disturbance is not built in"
             if why is None:
                 return "exact", (substeps if substeps is not None
-                                 else _substeps(T, _largest(_oscillation_2x2, jac), EXACT_PHASE))
+                                 else self.exact_substeps(T, q, v, jac=jac))
             if integrator == "exact":
                 raise ParameterError(f"simulation.integrator = 'exact' does not apply: {why}; "
                                      f"use 'auto', 'rk4' or 'radau'")
@@ -194,21 +194,23 @@ class Plant(metaclass=Checked):
             return "the plant has no equilibrium over the whole input range (dq''/dq = 0)"
         return None
 
-    def exact_substeps(self, T: float, q: float, v: float = 0.0, p=None, u_lim=None) -> int:
+    def exact_substeps(self, T: float, q: float, v: float = 0.0, p=None, u_lim=None,
+                       jac=None) -> int:
         """Substeps per period of the exact step: it is exact over any length, so they only
         bound the phase the plant's own oscillation turns through in one (EXACT_PHASE rad,
         so a damping switch, where q' changes sign, is seen at the end of the substep it
-        falls in): ceil(T * max |Im eigenvalue| / EXACT_PHASE), 1..2000."""
-        return _substeps(T, _largest(_oscillation_2x2, self._jacobians(q, v, p, u_lim)),
-                         EXACT_PHASE)
+        falls in): ceil(T * max |Im eigenvalue| / EXACT_PHASE), 1..2000.  ``jac``: the
+        plant's Jacobians (:meth:`_jacobians`) when already computed."""
+        jac = self._jacobians(q, v, p, u_lim) if jac is None else jac
+        return _substeps(T, _largest(_oscillation_2x2, jac), EXACT_PHASE)
 
     def _finite_radius(self, T: float, q: float, v: float, p=None, u_lim=None,
                        jac=None) -> float:
         """The spectral radius (from the Jacobians ``jac`` if given), refused
         (ParameterError naming the plant's parameters) when it or T * rho is not finite: no
         integrator step can follow such a plant."""
-        rho = (self.spectral_radius(q, v, p, u_lim) if jac is None
-               else _largest(_radius_2x2, jac))
+        jac = self._jacobians(q, v, p, u_lim) if jac is None else jac
+        rho = _largest(_radius_2x2, jac)
         if not (math.isfinite(rho) and math.isfinite(T * rho)):
             vals = [getattr(self, k) for k in self.layout] if p is None else list(p)
             values = ", ".join(f"{k}={x!r}" for k, x in zip(self.layout, vals, strict=True))
