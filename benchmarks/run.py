@@ -219,6 +219,15 @@ def _metric_gap(out, df) -> dict:
     return gaps
 
 
+def warm_sweep():
+    """A short sweep large enough for the kernels the timed sweeps use (the specialized
+    ones: chunks of at least SPECIALIZE_LANES runs), so that no round includes a compile."""
+    import proxsmc
+    from proxsmc.laws.specialize import SPECIALIZE_LANES
+
+    return proxsmc.sweep(batch_scenario(0.05), BATCH_VARY, samples=SPECIALIZE_LANES, seed=99)
+
+
 def bench_batch(p, acc) -> dict:
     """Rounds of: the sweep and the yardstick on its runs (at the contract's substeps and
     at the positions-only substeps); the kernel alone on one sweep chunk of them (grouped
@@ -235,7 +244,7 @@ def bench_batch(p, acc) -> dict:
     per = p["batch_runs"] // p["rounds"]
     # the kernel alone on one sweep chunk's worth of runs: grouped as the sweep groups them
     sub = max(min(per, make_spec(sc, BATCH_VARY, samples=per).chunk_size), 1)
-    small = proxsmc.sweep(batch_scenario(0.05), BATCH_VARY, samples=4, seed=99)  # warm up
+    small = warm_sweep()
     for n in {ns, ns_pos}:
         yard_run(batch_scenario(0.05).run(), small["plant.mass"], small["disturbance.amplitude"],
                  n)
@@ -290,7 +299,7 @@ def bench_profile(p) -> dict:
     import proxsmc
 
     sc = batch_scenario()
-    proxsmc.sweep(batch_scenario(0.05), BATCH_VARY, samples=4, seed=99)
+    warm_sweep()
     runs = max(p["batch_runs"] // 10, 10)
     prof = cProfile.Profile()
     t = time.perf_counter()

@@ -9,6 +9,9 @@ changes in another file; so the cache lives in a folder keyed by a hash of
 every law source file and the numba version (``~/.cache/proxsmc/`` or
 ``$PROXSMC_CACHE_DIR``): any change to a law compiles afresh.
 
+The pipeline is numba's, folding the branches on compile-time constants first
+(:mod:`proxsmc._fold`): a specialized kernel compiles only the branches it takes.
+
 Setting ``PROXSMC_DISABLE_JIT=1`` runs the very same functions as pure
 Python (slow; for debugging).
 """
@@ -24,10 +27,16 @@ import numba
 DISABLED = os.environ.get("PROXSMC_DISABLE_JIT", "") not in ("", "0")
 
 
+def _fold_pipeline():
+    from ._fold import Pipeline  # numba's pipeline folding the branches on constants
+
+    return Pipeline
+
+
 def _cache_dir() -> str:
     h = hashlib.sha256(numba.__version__.encode())
     here = Path(__file__).parent
-    for p in sorted((here / "laws").glob("*.py")) + [Path(__file__)]:
+    for p in sorted((here / "laws").glob("*.py")) + [Path(__file__), here / "_fold.py"]:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     root = os.environ.get("PROXSMC_CACHE_DIR") or os.path.join(
@@ -51,6 +60,9 @@ def _inline_here(expr, caller, callee) -> bool:
     fid = caller.func_id
     return (fid.modname.startswith(KERNELS_PACKAGE + ".")
             or (fid.modname, fid.func_qualname) in _INNER)
+
+
+PIPELINE = None if DISABLED else _fold_pipeline()
 
 
 def jit(func=None, *, parallel: bool = False, inline: bool | str = False, inner: bool = False,
@@ -82,7 +94,7 @@ def jit(func=None, *, parallel: bool = False, inline: bool | str = False, inner:
         how = {False: "never", True: "always", "kernel": _inline_here}[inline]
         opts = {} if nrt else {"_nrt": False}
         return numba.njit(cache=True, parallel=parallel, error_model="numpy", inline=how,
-                          **opts)(f)
+                          pipeline_class=PIPELINE, **opts)(f)
 
     return wrap(func) if func is not None else wrap
 

@@ -194,7 +194,27 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     stuck sensor -> delay -> velocity measurement.  Actuator chain: controller -> saturation
     -> rate limit -> held, through the valve lag if active; during a load change the plant's
     parameters are ``pp_load``."""
-    ptype, mtype, ctype, dtype, method, vel, has_noise, faults = _choices(kind)
+    # the choices: read from ``kind`` by the generic kernel, the constants of a specialized
+    # one (one assignment each, so that numba folds the branches on them before typing, here
+    # and in the functions they are passed to as literals: proxsmc._jit)
+    if GENERIC:
+        ptype = kind[0]
+        mtype = kind[1]
+        ctype = kind[2]
+        dtype = kind[3]
+        method = kind[4]
+        vel = kind[5]
+        has_noise = kind[6] != 0
+        faults = kind[7] != 0
+    else:
+        ptype = PTYPE
+        mtype = MTYPE
+        ctype = CTYPE
+        dtype = DTYPE
+        method = METHOD
+        vel = VEL
+        has_noise = NOISE
+        faults = FAULTS
     B = pp.shape[0]
     record = traj.shape[0] == B
     q = x0[:, 0].copy()
@@ -281,26 +301,26 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
         if k == N:
             break
         # (B) the plant over [t_k, t_k+1]: lane by lane through the integrator (the generic
-        # kernel; a Radau or a faulty run), else the vectorized exact or RK4 loop (the same
-        # substeps and switch search, the same bits).  ``if GENERIC`` on the constant itself:
-        # numba prunes the other branch, so the generic kernel does not compile the lane loops
+        # kernel, a Radau or a faulty run), else the
+        # vectorized exact or RK4 loop (the same substeps and switch search, the same bits).
+        # Every test here is on constants in a specialized kernel: numba folds them
+        # (proxsmc._fold), so a kernel compiles only the branch it takes
         if GENERIC:
             _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, t, T,
                         nsub, dead, fails)
-        else:
-            vector = not (faults or method == RADAU or ptype < 0)
-            if method == EXACT and not (dtype == D_NONE or dtype == D_CONSTANT
-                                        or (dtype == D_SINE and shared)):
-                vector = False
-            if not vector:
-                _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, t,
-                            T, nsub, dead, fails)
-            elif method == EXACT:
+        elif faults or method == RADAU or ptype < 0:  # (each test a constant: folded)
+            _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, t, T,
+                        nsub, dead, fails)
+        elif method == EXACT:
+            if dtype == D_NONE or dtype == D_CONSTANT or (dtype == D_SINE and shared):
                 _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp,
                              dp)
             else:
-                _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp,
-                           shared)
+                _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, t,
+                            T, nsub, dead, fails)
+        else:
+            _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp,
+                       shared)
         for j in range(B):
             if not dead[j] and not (math.isfinite(q[j]) and math.isfinite(v[j])):
                 dead[j] = True
@@ -314,16 +334,6 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     for j in range(B):
         metrics_finish(_lane(ACC, j), N, T, _lane(MPAR, j), fails[j], 1.0 if dead[j] else 0.0,
                        met[j])
-
-
-@jit(inline=True)
-def _choices(kind):
-    """(plant, model, law, disturbance, integrator, velocity mode, noise, faults): read from
-    ``kind`` by the generic kernel, the constants of a specialized one."""
-    if GENERIC:
-        return (kind[0], kind[1], kind[2], kind[3], kind[4], kind[5], kind[6] != 0,
-                kind[7] != 0)
-    return PTYPE, MTYPE, CTYPE, DTYPE, METHOD, VEL, NOISE, FAULTS
 
 
 @jit(inline=True)

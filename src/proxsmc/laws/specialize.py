@@ -8,12 +8,17 @@
 - *specialized*: a copy of the template with its specialization block set to the key,
   written once into the cache folder (keyed by the laws' sources, see
   :mod:`proxsmc._jit`) and imported, so numba compiles it with the key's values as
-  constants (dispatch folded, unused features compiled out) and caches it on disk.
+  constants and caches it on disk.  Its branches on the key are folded before numba types
+  them (:mod:`proxsmc._fold`): it compiles only the plant, law, integrator and features
+  the key uses, about half of what the generic kernel compiles.
 
 Both are the same source, without fastmath: they give the same bits.  ``PROXSMC_KERNELS``
 chooses: ``auto`` (default: specialized for calls of at least :data:`SPECIALIZE_LANES`
-runs, where the compile pays, else generic), ``generic`` or ``specialized``.  Only the
-kernels a process uses are compiled, when first used.
+runs; a smaller call gets the kernel already in the cache, else a specialized one while the
+cache holds fewer than :data:`SPECIALIZE_FIRST`, else the generic one: a first run compiles
+only what it needs, a session of many kinds of runs compiles the generic kernel once),
+``generic`` or ``specialized``.  Only the kernels a process uses are compiled, when first
+used.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from . import lockstep
 __all__ = ["KernelKey", "kernel", "module_for", "SPECIALIZE_LANES"]
 
 SPECIALIZE_LANES = 256
+SPECIALIZE_FIRST = 2  # specialized kernels a cache gets for small calls before the generic one
 KERNELS = os.environ.get("PROXSMC_KERNELS", "auto")
 if KERNELS not in ("auto", "generic", "specialized"):
     raise ValueError(f"PROXSMC_KERNELS must be auto, generic or specialized, got {KERNELS!r}")
@@ -86,15 +92,22 @@ def _source(key: KernelKey) -> str:
     return out
 
 
+def _folder() -> Path:
+    return Path(_jit.CACHE_DIR) / "kernels"
+
+
+def _path(key: KernelKey) -> Path:
+    return _folder() / f"lockstep_{key.slug()}.py"
+
+
 def module_for(key: KernelKey):
     """The specialized module of ``key`` (written to the cache folder on first use)."""
     mod = _MODULES.get(key)
     if mod is not None:
         return mod
-    folder = Path(_jit.CACHE_DIR) / "kernels"
-    path = folder / f"lockstep_{key.slug()}.py"
+    path = _path(key)
     if not path.exists():
-        folder.mkdir(parents=True, exist_ok=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(_source(key))
         if not path.exists():  # another process may have written it meanwhile: keep that
@@ -110,12 +123,37 @@ def module_for(key: KernelKey):
     return mod
 
 
+_GENERIC_MARK = "generic-kernel-used"
+
+
+def _small_call_specialized(key: KernelKey) -> bool:
+    """``auto``'s choice for a call of fewer than SPECIALIZE_LANES runs (a run alone, a small
+    group), from what the cache folder already holds: the key's own kernel if it is there;
+    else the generic one if that is there; else the key's own kernel while the cache holds
+    fewer than SPECIALIZE_FIRST of them (it compiles in about half the time of the generic
+    one: only what the run uses, and it runs faster), and the generic one after that (one
+    compile serves every key from then on)."""
+    if _path(key).exists():
+        return True
+    folder = _folder()
+    if (folder / _GENERIC_MARK).exists():
+        return False
+    if len(list(folder.glob("lockstep_*.py"))) < SPECIALIZE_FIRST:
+        return True
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / _GENERIC_MARK).touch()
+    return False
+
+
 def kernel(key: KernelKey, parallel: bool = False, lanes: int = 1, mode: str | None = None):
     """The lockstep kernel for ``lanes`` runs of ``key``: ``run_lanes`` (one thread; what
     ``simulate`` uses) or ``run_blocks`` (blocks of lanes over the cores; what a sweep
     uses), generic or specialized (``mode``, default ``PROXSMC_KERNELS``).  Same arguments
     (``key.kind()`` first), same results."""
     mode = mode or KERNELS
-    special = mode == "specialized" or (mode == "auto" and lanes >= SPECIALIZE_LANES)
+    if mode == "auto":
+        special = lanes >= SPECIALIZE_LANES or _small_call_specialized(key)
+    else:
+        special = mode == "specialized"
     mod = module_for(key) if special else lockstep
     return mod.run_blocks if parallel else mod.run_lanes
