@@ -129,3 +129,27 @@ def test_parallel_kernels_are_cached_on_disk(monkeypatch):
             continue
         index = fn._cache._cache_file._index_path
         assert os.path.exists(index), f"{fn.py_func.__module__}.{fn.__name__} is not cached"
+
+
+def test_small_calls_get_specialized_kernels_first_then_the_generic_one(monkeypatch, tmp_path):
+    """``auto`` for calls below SPECIALIZE_LANES: the first keys a cache sees get their own
+    kernel (it compiles only what they use), later new keys the generic one (one compile
+    for every key), a key whose kernel is there keeps it; a large call is always
+    specialized.  (Which one is a question of compile time only: they give the same bits.)"""
+    from proxsmc import _jit
+    from proxsmc.laws import lockstep, specialize
+
+    monkeypatch.setattr(_jit, "CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(specialize, "KERNELS", "auto")
+    monkeypatch.setattr(specialize, "_MODULES", {})
+    keys = [KernelKey(0, 0, c, 0, integrate.EXACT, 0, False, False) for c in range(4)]
+    first = [specialize.kernel(k) for k in keys[:specialize.SPECIALIZE_FIRST]]
+    assert all(fn is not lockstep.run_lanes for fn in first)
+    assert specialize.kernel(keys[specialize.SPECIALIZE_FIRST]) is lockstep.run_lanes
+    assert specialize.kernel(keys[-1], parallel=True) is lockstep.run_blocks
+    assert specialize.kernel(keys[0]) is first[0]
+    big = specialize.kernel(keys[-1], lanes=specialize.SPECIALIZE_LANES)
+    assert big is module_for(keys[-1]).run_lanes is not lockstep.run_lanes
+    assert specialize.kernel(keys[-1]) is big  # now in the cache: small calls get it too
+    monkeypatch.setattr(specialize, "KERNELS", "generic")
+    assert specialize.kernel(keys[0]) is lockstep.run_lanes
