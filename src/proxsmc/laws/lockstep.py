@@ -94,8 +94,12 @@ NOISE = False
 FAULTS = False
 # --- end of specialization ---
 
-LANES = 64  # lanes per block of the parallel kernel (a block's state stays in the caches)
-MIN_BLOCKS = 16  # blocks a parallel call is split into at least (when it has the runs)
+# lanes per block of the parallel kernel: each sample of a block has a fixed cost (the calls of
+# the lane loops, the disturbance's sine), so larger blocks pay it less per lane; on the
+# 2-core benchmark machine, 256-lane blocks ran the PMA sweep kernel at 0.65-0.72 of the
+# yardstick over both cores, 64-lane ones at 0.47-0.50 (a 256-lane work block is ~0.3 MB)
+LANES = 256
+MIN_BLOCKS = 4  # blocks a parallel call is split into at least (when it has the runs)
 # per-lane fault state
 FS_STUCK_Q, FS_STUCK_V, FS_UVALVE, FS_UPREV, FS_MASK = range(5)
 N_FSTATE = 5
