@@ -31,6 +31,9 @@ def test_key_follows_the_run():
     stiff = _run("pma-tracking", **{"plant.mass": 0.2, "reference.offset": 0.040,
                                     "reference.amplitude": 0.001})
     assert kernel_key(stiff, stiff.arrays()["noise"]).method == integrate.EXACT
+    assert k.est == 0  # the model's f_hat: no estimator compiled in
+    tde = _run("pma-tracking", **{"controller.estimator": "tde"})
+    assert kernel_key(tde, tde.arrays()["noise"]).est == 1
     valve = _run("pma-tracking", **{"plant.mass": 0.2, "reference.offset": 0.040,
                                     "reference.amplitude": 0.001, "faults.valve.start": 0.0,
                                     "faults.valve.duration": 0.5, "faults.valve.tau": 0.005})
@@ -42,12 +45,12 @@ def test_key_follows_the_run():
 
 def test_generated_module_has_the_key_as_constants():
     key = KernelKey(ptype=1, mtype=1, ctype=2, dtype=0, method=integrate.RK4, vel=1,
-                    noise=False, faults=False)
+                    noise=False, faults=False, est=1)
     text = _source(key)
     assert "PTYPE = 1\nMTYPE = 1\nCTYPE = 2\nDTYPE = 0\nMETHOD = 1\nVEL = 1\n" in text
-    assert "NOISE = False\nFAULTS = False\n" in text
+    assert "NOISE = False\nFAULTS = False\nEST = 1\n" in text
     mod = module_for(key)
-    assert (mod.PTYPE, mod.CTYPE, mod.VEL, mod.FAULTS) == (1, 2, 1, False)
+    assert (mod.PTYPE, mod.CTYPE, mod.VEL, mod.FAULTS, mod.EST) == (1, 2, 1, False, 1)
     assert module_for(key) is mod  # imported once per process
 
 
@@ -75,6 +78,9 @@ def test_runs_together_equal_runs_alone_bit_for_bit():
     ("pma-tracking", {"plant.mass": 0.2, "reference.offset": 0.040,
                       "reference.amplitude": 0.001}),
     ("pendulum-tracking", {"controller": None}),
+    ("pma-tracking", {"controller.estimator": "tde", "controller.tde_cutoff": 50.0}),
+    ("pma-tracking", {"controller.estimator": "rbf", "controller.rbf_v_max": 0.01,
+                      "controller.rbf_gain": 1e4, "controller.rbf_w_max": 50.0}),
     ("msd-tracking", {"sensor.noise_q": 1e-5, "faults.delay.start": 0.01,
                       "faults.delay.samples": 2}),
 ])

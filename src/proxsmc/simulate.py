@@ -23,7 +23,7 @@ from .controllers import Controller
 from .disturbances import Disturbance, NoDisturbance, Sensor
 from .faults import Faults
 from .laws import engine as E
-from .laws.controllers import SIGNALS
+from .laws.controllers import SIGNALS, X_EST
 from .params import ParameterError, finite_number
 from .plants import Plant
 from .references import Reference
@@ -289,7 +289,8 @@ def kernel_key(run: Run, noise: np.ndarray):
     return KernelKey(ptype=run.plant.ptype, mtype=run.model.ptype, ctype=run.controller.ctype,
                      dtype=int(run.disturbance.to_array()[0]), method=METHODS[run.integrator],
                      vel=run.sensor.mode, noise=bool(noise.shape[1]),
-                     faults=bool(np.isfinite(fp[0:2 * E.N_FKIND:2]).any()))
+                     faults=bool(np.isfinite(fp[0:2 * E.N_FKIND:2]).any()),
+                     est=int(run.controller.to_array()[X_EST]))
 
 
 def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:

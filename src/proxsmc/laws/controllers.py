@@ -48,6 +48,7 @@ N_LAW = 7
 (X_EST, X_BBAR, X_CUT, X_NQ, X_NV, X_QLO, X_QHI, X_VMAX, X_GW, X_WMAX, X_PRIOR,
  X_WIDTH) = range(N_HEADER + N_LAW, N_HEADER + N_LAW + 12)
 EST_MODEL, EST_TDE, EST_RBF = 0, 1, 2
+EST_ANY = -1  # controller_step's est: read X_EST from c (a specialized kernel passes its own)
 N_CPARAM = N_HEADER + N_LAW + 12
 
 # state vector: proxy position, proxy rate, integral, last valid output (NaN: none yet),
@@ -340,15 +341,15 @@ def rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig):
 
 
 @jit(inline=True)
-def estimate(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig):
-    """(f_hat + d_hat, b_hat) of estimator X_EST (not EST_MODEL): b_hat = b_bar (constant, or
-    the model's guarded b_hat when X_BBAR is NaN)."""
+def estimate(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig, est):
+    """(f_hat + d_hat, b_hat) of estimator X_EST (not EST_MODEL; ``est``: the same, or
+    EST_ANY): b_hat = b_bar (constant, or the model's guarded b_hat when X_BBAR is NaN)."""
     bb = c[X_BBAR]
     if math.isnan(bb):
         bb = bh
-    if c[X_EST] == EST_TDE:
+    if est == EST_TDE or (est == EST_ANY and c[X_EST] == EST_TDE):
         return tde_estimate(t, v, fh, bb, c, s), bb
-    if c[X_EST] == EST_RBF:
+    if est == EST_RBF or (est == EST_ANY and c[X_EST] == EST_RBF):
         return rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig), bb
     return math.nan, bb
 
@@ -408,7 +409,7 @@ def measurement_valid(t, q, v, qd, qd_d, qd_dd, c):
 
 
 @jit
-def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
+def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig, est=EST_ANY):
     """One sample of a controller: measurement guard, nominal model at the measured state,
     b guard, law, output limits. The output is always finite and inside [u_min, u_max].
 
@@ -419,7 +420,9 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
     their projection ball by construction).
 
     With an estimator (``c[X_EST]`` not EST_MODEL) the law receives the estimate of f + d and
-    b_bar in place of the model's f_hat, b_hat (:func:`estimate`).
+    b_bar in place of the model's f_hat, b_hat (:func:`estimate`).  ``est``: EST_ANY (read
+    ``c[X_EST]``), or the estimator ``c[X_EST]`` holds, passed as a constant by a specialized
+    kernel so that the others are not compiled in (:mod:`proxsmc._fold`).
     """
     for i in range(N_SIG):
         sig[i] = math.nan
@@ -437,8 +440,11 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig):
         mode = mode_of(plant_switch(mtype, q, v, mp))
         fh, bh_raw = plant_fb(mtype, q, v, t, mode, mp)
         bh, clamped = guard_b(bh_raw, c[C_BSIGN], c[C_BMIN])
-        if c[X_EST] != EST_MODEL:
-            fh, bh = estimate(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig)
+        if est == EST_ANY:
+            if c[X_EST] != EST_MODEL:
+                fh, bh = estimate(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig, est)
+        elif est != EST_MODEL:
+            fh, bh = estimate(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig, est)
         s[ST_FEST] = fh  # the estimate of f + d at the last valid sample (TDE: the held one)
         u = controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)
         sig[SIG_UCMD] = u

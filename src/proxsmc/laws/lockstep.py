@@ -33,6 +33,7 @@ import numpy as np
 
 from proxsmc._jit import jit, py
 from proxsmc.laws.controllers import (
+    EST_ANY,
     N_SIG,
     N_STATE,
     controller_reset,
@@ -92,6 +93,7 @@ METHOD = RK4
 VEL = VEL_TRUE
 NOISE = False
 FAULTS = False
+EST = EST_ANY  # the controller's estimator of f + d (EST_ANY: read from its parameters)
 # --- end of specialization ---
 
 # lanes per block of the parallel kernel: each sample of a block has a fixed cost (the calls of
@@ -382,11 +384,11 @@ def _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL,
             continue
         if GENERIC:  # a call (compiled once, shared with Controller.step)
             uc = controller_step(ctype, t, QM[j], VM[j], R[0, j], R[1, j], R[2, j], mtype,
-                                 _lane(MP, j), _lane(CP, j), _lane(S, j), _lane(SIG, j))
+                                 _lane(MP, j), _lane(CP, j), _lane(S, j), _lane(SIG, j), EST)
         else:  # inlined: no call, constants folded
             uc = controller_step_inline(ctype, t, QM[j], VM[j], R[0, j], R[1, j], R[2, j],
                                         mtype, _lane(MP, j), _lane(CP, j), _lane(S, j),
-                                        _lane(SIG, j))
+                                        _lane(SIG, j), EST)
         ul = _lane(UL, j)
         u = min(max(uc, ul[0]), ul[1])
         if faults:

@@ -57,13 +57,15 @@ class KernelKey:
     vel: int
     noise: bool
     faults: bool
+    est: int = -1  # the controller's estimator of f + d (controllers.EST_*; -1: any)
 
     def slug(self) -> str:
         def n(x):
             return str(x).replace("-", "m")
 
         return (f"p{n(self.ptype)}_m{n(self.mtype)}_c{n(self.ctype)}_d{n(self.dtype)}"
-                f"_i{self.method}_v{self.vel}_n{int(self.noise)}_f{int(self.faults)}")
+                f"_i{self.method}_v{self.vel}_n{int(self.noise)}_f{int(self.faults)}"
+                f"_e{n(self.est)}")
 
     def kind(self):
         """The key as the kernel's ``kind`` argument (what the generic kernel reads)."""
@@ -76,12 +78,13 @@ class KernelKey:
         return ("# --- specialization (generated) ---\nGENERIC = False\n"
                 f"PTYPE = {self.ptype}\nMTYPE = {self.mtype}\nCTYPE = {self.ctype}\n"
                 f"DTYPE = {self.dtype}\nMETHOD = {self.method}\nVEL = {self.vel}\n"
-                f"NOISE = {self.noise}\nFAULTS = {self.faults}\n"
+                f"NOISE = {self.noise}\nFAULTS = {self.faults}\nEST = {self.est}\n"
                 "# --- end of specialization ---")
 
     def constants(self) -> dict:
         return dict(PTYPE=self.ptype, MTYPE=self.mtype, CTYPE=self.ctype, DTYPE=self.dtype,
-                    METHOD=self.method, VEL=self.vel, NOISE=self.noise, FAULTS=self.faults)
+                    METHOD=self.method, VEL=self.vel, NOISE=self.noise, FAULTS=self.faults,
+                    EST=self.est)
 
 
 def _source(key: KernelKey) -> str:
