@@ -113,7 +113,8 @@ def test_parallel_kernels_are_cached_on_disk(monkeypatch):
     """The kernels a sweep calls must be cacheable: a function numba cannot cache (e.g. one
     calling ``numba.get_num_threads()``, a dynamic global) compiles again in every process
     (a regression that cost ~7 s at each fresh sweep). After a sweep, each kernel it used
-    has an index file in the cache folder (written only for cacheable functions)."""
+    (run_lanes, which the sweep's threads call block by block) has an index file in the
+    cache folder (written only for cacheable functions)."""
     import os
     import warnings
 
@@ -129,7 +130,7 @@ def test_parallel_kernels_are_cached_on_disk(monkeypatch):
         proxsmc.sweep(sc, vary={"controller.KP": ("uniform", 3e4, 5e4)}, samples=70, seed=0)
         monkeypatch.setattr(specialize, "KERNELS", "specialized")
         proxsmc.sweep(sc, vary={"controller.KP": ("uniform", 3e4, 5e4)}, samples=70, seed=0)
-    used = [lockstep.run_blocks] + [m.run_blocks for m in specialize._MODULES.values()]
+    used = [lockstep.run_lanes] + [m.run_lanes for m in specialize._MODULES.values()]
     for fn in used:
         if not fn.signatures:
             continue
@@ -159,3 +160,38 @@ def test_small_calls_get_specialized_kernels_first_then_the_generic_one(monkeypa
     assert specialize.kernel(keys[-1]) is big  # now in the cache: small calls get it too
     monkeypatch.setattr(specialize, "KERNELS", "generic")
     assert specialize.kernel(keys[0]) is lockstep.run_lanes
+
+
+@pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
+@pytest.mark.parametrize("mode", ["generic", "specialized"])
+def test_blocks_over_threads_equal_one_call_bit_for_bit(mode, monkeypatch):
+    """run_blocks (blocks of lanes on a thread pool) gives each run the bits run_lanes gives
+    it in one call of all runs, for blocks of several sizes."""
+    from proxsmc.batch.kernel import group_rows, row_of
+    from proxsmc.laws import engine as E
+    from proxsmc.laws import lockstep
+    from proxsmc.laws.specialize import kernel
+
+    rng = np.random.default_rng(3)
+    runs = [_run("pma-tracking", **{"plant.mass": float(m), "controller.KP": float(kp),
+                                    "disturbance.type": "sine", "disturbance.amplitude": 1.0,
+                                    "disturbance.frequency": 2.0})
+            for m, kp in zip(rng.uniform(8.0, 12.0, 37), rng.uniform(1e3, 8e4, 37),
+                             strict=True)]
+    (g,) = group_rows([row_of(r) for r in runs])
+    key, T, N, nsub = g.shape
+    v = g.vectors
+    args = (key.kind(), v["pp"], v["mp"], v["cp"], v["dp"], v["sp"], g.ref, v["x0"], T, N,
+            int(nsub), g.noise, v["ulim"], v["met_par"], g.fp, g.pp_load,
+            np.empty((0, N + 1, E.N_COL)))
+    one = np.empty((g.size, E.N_MET))
+    kernel(key, lanes=g.size, mode=mode)(*args, one)
+    fn = kernel(key, parallel=True, lanes=g.size, mode=mode)
+    mod = lockstep if mode == "generic" else module_for(key)
+    assert fn is mod.run_blocks
+    for lanes, blocks in ((lockstep.LANES, lockstep.MIN_BLOCKS), (5, 4), (64, 1)):
+        monkeypatch.setattr(mod, "LANES", lanes)
+        monkeypatch.setattr(mod, "MIN_BLOCKS", blocks)
+        met = np.full((g.size, E.N_MET), -1.0)
+        fn(*args, met)
+        assert np.array_equal(one, met, equal_nan=True)

@@ -66,7 +66,7 @@ PIPELINE = None if DISABLED else _fold_pipeline()
 
 
 def jit(func=None, *, parallel: bool = False, inline: bool | str = False, inner: bool = False,
-        nrt: bool = True):
+        nrt: bool = True, nogil: bool = False):
     """Compile ``func`` with numba (nopython, cached; no fastmath: exact IEEE results).
 
     ``inline``: False, a call (compiled once; LLVM may still inline it); True, inlined into
@@ -82,7 +82,8 @@ def jit(func=None, *, parallel: bool = False, inline: bool | str = False, inner:
     ``nrt=False`` compiles without numba's reference counting (a function that allocates
     nothing, e.g. a loop over lanes that takes a view of each lane's vectors: without it,
     every view costs two atomic reference count updates and a loop with them does not
-    vectorize)."""
+    vectorize).  ``nogil=True``: the compiled function releases the GIL (an entry point
+    that Python threads call side by side)."""
     if inline not in (False, True, "kernel"):
         raise ValueError(f"inline must be False, True or 'kernel', got {inline!r}")
 
@@ -94,7 +95,7 @@ def jit(func=None, *, parallel: bool = False, inline: bool | str = False, inner:
         how = {False: "never", True: "always", "kernel": _inline_here}[inline]
         opts = {} if nrt else {"_nrt": False}
         return numba.njit(cache=True, parallel=parallel, error_model="numpy", inline=how,
-                          pipeline_class=PIPELINE, **opts)(f)
+                          nogil=nogil, pipeline_class=PIPELINE, **opts)(f)
 
     return wrap(func) if func is not None else wrap
 

@@ -171,7 +171,7 @@ def run_group(g: Group, record: bool = False) -> tuple[np.ndarray, np.ndarray | 
     return met, (traj if record else None)
 
 
-LANES_SERIAL = 64  # groups up to this many runs run on one thread (no parallel compile)
+LANES_SERIAL = 64  # groups up to this many runs run on one thread (threads would gain little)
 
 
 def simulate_runs(runs: list[Run], record: bool = False):

@@ -27,6 +27,7 @@ same laws.  A lane's result does not depend on the other lanes: one run simulate
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -185,7 +186,7 @@ def _faulty_actuator(fp, T, k, u, fs):
     return u
 
 
-@jit
+@jit(nogil=True)
 def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_load,
               traj, met):
     """Simulate B runs (rows of the parameter arrays) k = 0..N in lockstep; write the
@@ -589,34 +590,42 @@ def _sine_shared(D):
     return True
 
 
-def _run_blocks(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_par, fp,
-                pp_load, traj, met):
-    """run_lanes over blocks of at most LANES runs (fewer when there are fewer than
-    LANES * MIN_BLOCKS runs, so that every core gets some), spread over the cores (metrics only:
-    ``traj`` empty).  Each block gets C-contiguous copies, so run_lanes is the very
-    function (same types, same compiled code) that one run alone goes through."""
+def run_blocks(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_par, fp,
+               pp_load, traj, met):
+    """run_lanes over blocks of at most LANES runs (fewer when there are fewer than LANES
+    per thread, or per one of MIN_BLOCKS blocks, so that every thread gets some), on
+    ``numba.config.NUMBA_NUM_THREADS`` threads (metrics only: ``traj`` empty).  Each block
+    gets C-contiguous copies, so run_lanes is the very function (same types, same compiled
+    code) that one run alone goes through.  Plain Python threads around the compiled
+    run_lanes, which releases the GIL: no parallel (parfor) kernel to compile, about 5 s of
+    a sweep's first start."""
     B = pp.shape[0]
-    # at least MIN_BLOCKS blocks, so every thread of up to MIN_BLOCKS gets lanes (not
-    # numba.get_num_threads(): it would make this function uncacheable, a compile per process)
-    size = min(LANES, max(1, (B + MIN_BLOCKS - 1) // MIN_BLOCKS))
-    nblk = (B + size - 1) // size
-    for b in numba.prange(nblk):
-        lo = b * size
+    threads = max(1, int(numba.config.NUMBA_NUM_THREADS))
+    size = min(LANES, max(1, -(-B // max(MIN_BLOCKS, threads))))
+
+    def block(lo):
         hi = min(lo + size, B)
-        r = ref if ref.shape[0] == 1 else np.ascontiguousarray(ref[lo:hi])
-        nz = noise if noise.shape[0] == 1 else np.ascontiguousarray(noise[lo:hi])
-        f = fp if fp.shape[0] == 1 else np.ascontiguousarray(fp[lo:hi])
-        pl = pp_load if pp_load.shape[0] == 1 else np.ascontiguousarray(pp_load[lo:hi])
+
+        def rows(a):
+            return a if a.shape[0] == 1 else np.ascontiguousarray(a[lo:hi])
+
         m = np.empty((hi - lo, met.shape[1]))
         run_lanes(kind, np.ascontiguousarray(pp[lo:hi]), np.ascontiguousarray(mp[lo:hi]),
                   np.ascontiguousarray(cp[lo:hi]), np.ascontiguousarray(dp[lo:hi]),
-                  np.ascontiguousarray(sp[lo:hi]), r, np.ascontiguousarray(x0[lo:hi]), T, N,
-                  nsub, nz, np.ascontiguousarray(ulim[lo:hi]),
-                  np.ascontiguousarray(met_par[lo:hi]), f, pl, traj, m)
+                  np.ascontiguousarray(sp[lo:hi]), rows(ref),
+                  np.ascontiguousarray(x0[lo:hi]), T, N, nsub, rows(noise),
+                  np.ascontiguousarray(ulim[lo:hi]), np.ascontiguousarray(met_par[lo:hi]),
+                  rows(fp), rows(pp_load), traj, m)
         met[lo:hi] = m
 
-
-run_blocks = jit(_run_blocks, parallel=True)
+    starts = range(0, B, size)
+    if threads == 1 or len(starts) == 1:
+        for lo in starts:
+            block(lo)
+        return
+    with ThreadPoolExecutor(min(threads, len(starts))) as pool:
+        for f in [pool.submit(block, lo) for lo in starts]:
+            f.result()
 
 
 # the lane loops of a specialized kernel, compiled without reference counting: a lane view
