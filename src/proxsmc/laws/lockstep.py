@@ -383,9 +383,9 @@ def _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL,
     for j in range(dead.shape[0]):
         if dead[j]:
             continue
-        if GENERIC:  # a call (compiled once, shared with Controller.step)
+        if GENERIC:  # a call (compiled once, shared with Controller.step: no est, as it)
             uc = controller_step(ctype, t, QM[j], VM[j], R[0, j], R[1, j], R[2, j], mtype,
-                                 _lane(MP, j), _lane(CP, j), _lane(S, j), _lane(SIG, j), EST)
+                                 _lane(MP, j), _lane(CP, j), _lane(S, j), _lane(SIG, j))
         else:  # inlined: no call, constants folded
             uc = controller_step_inline(ctype, t, QM[j], VM[j], R[0, j], R[1, j], R[2, j],
                                         mtype, _lane(MP, j), _lane(CP, j), _lane(S, j),
