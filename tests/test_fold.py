@@ -10,9 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from proxsmc._jit import DISABLED, jit, py
+from proxsmc._jit import DISABLED, FOLD, jit, py
 
-pytestmark = pytest.mark.skipif(DISABLED, reason="PROXSMC_DISABLE_JIT: nothing is compiled")
+pytestmark = pytest.mark.skipif(DISABLED or not FOLD,
+                                reason="PROXSMC_DISABLE_JIT or PROXSMC_FOLD=0: no folding")
 
 A, B, C = 0, 1, 2
 KIND = B  # a module constant, as a specialized kernel's PTYPE / CTYPE

@@ -62,7 +62,10 @@ def _inline_here(expr, caller, callee) -> bool:
             or (fid.modname, fid.func_qualname) in _INNER)
 
 
-PIPELINE = None if DISABLED else _fold_pipeline()
+# PROXSMC_FOLD=0: numba's own pipeline (the same results, longer compiles; should the folding
+# passes, written against numba's internals of 0.68, not work with another numba)
+FOLD = os.environ.get("PROXSMC_FOLD", "1") != "0"
+PIPELINE = _fold_pipeline() if FOLD and not DISABLED else None
 
 
 def jit(func=None, *, parallel: bool = False, inline: bool | str = False, inner: bool = False,
