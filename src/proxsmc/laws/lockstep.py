@@ -202,8 +202,8 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     -> rate limit -> held, through the valve lag if active; during a load change the plant's
     parameters are ``pp_load``."""
     # the choices: read from ``kind`` by the generic kernel, the constants of a specialized
-    # one (one assignment each, so that numba folds the branches on them before typing, here
-    # and in the functions they are passed to as literals: proxsmc._jit)
+    # one (one assignment each, so that the branches on them are folded before typing, here
+    # and in the functions they are passed to as literals: proxsmc._fold)
     if GENERIC:
         ptype = kind[0]
         mtype = kind[1]
@@ -308,10 +308,9 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
         if k == N:
             break
         # (B) the plant over [t_k, t_k+1]: lane by lane through the integrator (the generic
-        # kernel, a Radau or a faulty run), else the
-        # vectorized exact or RK4 loop (the same substeps and switch search, the same bits).
-        # Every test here is on constants in a specialized kernel: numba folds them
-        # (proxsmc._fold), so a kernel compiles only the branch it takes
+        # kernel, a Radau or a faulty run), else the vectorized exact or RK4 loop (the same
+        # substeps and switch search, the same bits).  Every test here is on constants in a
+        # specialized kernel: they are folded (proxsmc._fold), so it compiles one branch
         if GENERIC:
             _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, t, T,
                         nsub, dead, fails)

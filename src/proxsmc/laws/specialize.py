@@ -9,8 +9,8 @@
   written once into the cache folder (keyed by the laws' sources, see
   :mod:`proxsmc._jit`) and imported, so numba compiles it with the key's values as
   constants and caches it on disk.  Its branches on the key are folded before numba types
-  them (:mod:`proxsmc._fold`): it compiles only the plant, law, integrator and features
-  the key uses, about half of what the generic kernel compiles.
+  them (:mod:`proxsmc._fold`): it compiles only the plant, law, estimator, integrator and
+  features the key uses (the PMA + epsmc run: 11-14 s here, the generic kernel 16-18 s).
 
 Both are the same source, without fastmath: they give the same bits.  ``PROXSMC_KERNELS``
 chooses: ``auto`` (default: specialized for calls of at least :data:`SPECIALIZE_LANES`
@@ -133,9 +133,9 @@ def _small_call_specialized(key: KernelKey) -> bool:
     """``auto``'s choice for a call of fewer than SPECIALIZE_LANES runs (a run alone, a small
     group), from what the cache folder already holds: the key's own kernel if it is there;
     else the generic one if that is there; else the key's own kernel while the cache holds
-    fewer than SPECIALIZE_FIRST of them (it compiles in about half the time of the generic
-    one: only what the run uses, and it runs faster), and the generic one after that (one
-    compile serves every key from then on)."""
+    fewer than SPECIALIZE_FIRST of them (it compiles only what the run uses, in less time
+    than the generic one, and runs faster), and the generic one after that (one compile
+    serves every key from then on)."""
     if _path(key).exists():
         return True
     folder = _folder()
