@@ -150,7 +150,7 @@ def _untyped(state, name="untyped") -> PassManager:
     return out
 
 
-_CALLEE_IR: dict = {}  # (function, literal arguments) -> its folded untyped IR
+_CALLEE_IR: dict = {}  # (function, literal arguments, flags) -> its folded untyped IR
 
 
 class _FoldingWorker(InlineWorker):
@@ -179,7 +179,9 @@ class _FoldingWorker(InlineWorker):
                 ir.Scope.__deepcopy__ = had
 
     def run_untyped_passes_for(self, func, literal_args):
-        key = (func, tuple(literal_args))
+        f = self.flags  # the flags the untyped passes read
+        key = (func, tuple(literal_args), bool(f.auto_parallel.enabled), bool(f.no_rewrites),
+               bool(f.nrt))
         hit = _CALLEE_IR.get(key)
         if hit is None:  # (inline_ir copies the callee's IR before it changes it)
             hit = _CALLEE_IR[key] = self._untyped_ir(func, literal_args)
