@@ -162,6 +162,25 @@ def test_small_calls_get_specialized_kernels_first_then_the_generic_one(monkeypa
     assert specialize.kernel(keys[0]) is lockstep.run_lanes
 
 
+def test_a_job_of_many_kinds_gets_the_generic_kernel_first(monkeypatch, tmp_path):
+    """Within many_kinds() (reproduce, compare) a new key's small call gets the generic
+    kernel even in an empty cache; a key whose kernel the cache holds keeps it; outside,
+    the first keys get their own again."""
+    from proxsmc import _jit
+    from proxsmc.laws import lockstep, specialize
+
+    monkeypatch.setattr(_jit, "CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(specialize, "KERNELS", "auto")
+    monkeypatch.setattr(specialize, "_MODULES", {})
+    a, b = (KernelKey(0, 0, c, 0, integrate.EXACT, 0, False, False) for c in range(2))
+    own = specialize.kernel(a, lanes=specialize.SPECIALIZE_LANES)
+    with specialize.many_kinds():
+        assert specialize.kernel(b) is lockstep.run_lanes
+        assert specialize.kernel(a) is own
+    monkeypatch.setattr(specialize, "_GENERIC_MARK", "another-mark")  # as a fresh cache
+    assert specialize.kernel(b) is not lockstep.run_lanes
+
+
 @pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
 @pytest.mark.parametrize("mode", ["generic", "specialized"])
 def test_blocks_over_threads_equal_one_call_bit_for_bit(mode, monkeypatch):

@@ -236,9 +236,12 @@ def run(args) -> int:
     out = output_dir(args.out)
     runs = build_runs(scenario, names, gains)
     results = {}
-    for name, sc in runs.items():
-        results[name] = simulate(sc)
-        warn_about(results[name], name)
+    from ..laws.specialize import many_kinds
+
+    with many_kinds():  # a kernel key per law: one generic kernel for them all
+        for name, sc in runs.items():
+            results[name] = simulate(sc)
+            warn_about(results[name], name)
     title = args.title or _title(scenario)
     table = metrics_markdown(results, title)
     if out is not None:

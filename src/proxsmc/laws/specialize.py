@@ -16,13 +16,15 @@ Both are the same source, without fastmath: they give the same bits.  ``PROXSMC_
 chooses: ``auto`` (default: specialized for calls of at least :data:`SPECIALIZE_LANES`
 runs; a smaller call gets the kernel already in the cache, else a specialized one while the
 cache holds fewer than :data:`SPECIALIZE_FIRST`, else the generic one: a first run compiles
-only what it needs, a session of many kinds of runs compiles the generic kernel once),
+only what it needs, a session of many kinds of runs compiles the generic kernel once; a job
+known to run many kinds, within :func:`many_kinds`, takes the generic one from the start),
 ``generic`` or ``specialized``.  Only the kernels a process uses are compiled, when first
 used.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
 import re
@@ -33,7 +35,7 @@ from pathlib import Path
 from .. import _jit
 from . import lockstep
 
-__all__ = ["KernelKey", "kernel", "module_for", "SPECIALIZE_LANES"]
+__all__ = ["KernelKey", "kernel", "module_for", "many_kinds", "SPECIALIZE_LANES"]
 
 SPECIALIZE_LANES = 256
 SPECIALIZE_FIRST = 2  # specialized kernels a cache gets for small calls before the generic one
@@ -127,6 +129,20 @@ def module_for(key: KernelKey):
 
 
 _GENERIC_MARK = "generic-kernel-used"
+_MANY_KINDS = [0]  # > 0 inside many_kinds()
+
+
+@contextlib.contextmanager
+def many_kinds():
+    """The scope of a job that runs many kinds of runs (``proxsmc reproduce``, ``compare``):
+    its small calls get the generic kernel from the first one (compiled once for all of
+    them) instead of a specialized kernel for each of its first keys, unless the cache
+    already holds the key's own."""
+    _MANY_KINDS[0] += 1
+    try:
+        yield
+    finally:
+        _MANY_KINDS[0] -= 1
 
 
 def _small_call_specialized(key: KernelKey) -> bool:
@@ -141,7 +157,7 @@ def _small_call_specialized(key: KernelKey) -> bool:
     folder = _folder()
     if (folder / _GENERIC_MARK).exists():
         return False
-    if len(list(folder.glob("lockstep_*.py"))) < SPECIALIZE_FIRST:
+    if not _MANY_KINDS[0] and len(list(folder.glob("lockstep_*.py"))) < SPECIALIZE_FIRST:
         return True
     folder.mkdir(parents=True, exist_ok=True)
     (folder / _GENERIC_MARK).touch()

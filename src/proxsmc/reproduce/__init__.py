@@ -148,7 +148,10 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     meta = _meta(quick)
-    experiments = run_all(quick=quick, progress=say, tune_trials=tune_trials)
+    from ..laws.specialize import many_kinds
+
+    with many_kinds():  # every law, sensor and estimator: one generic kernel for them all
+        experiments = run_all(quick=quick, progress=say, tune_trials=tune_trials)
     png = _figures(experiments, out, say)
     ex = {e.key: e for e in experiments}
     elapsed = time.perf_counter() - t0
