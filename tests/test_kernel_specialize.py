@@ -99,7 +99,7 @@ def test_specialized_kernel_equals_the_generic_one_bitwise(name, values):
     out = {}
     for mode in ("generic", "specialized"):
         v = g.vectors
-        traj = np.empty((g.size, N + 1, E.N_COL))
+        traj = np.empty((g.size, E.N_COL, N + 1))
         met = np.empty((g.size, E.N_MET))
         kernel(key, mode=mode)(key.kind(), v["pp"], v["mp"], v["cp"], v["dp"], v["sp"], g.ref,
                                v["x0"], T, N, int(nsub), g.noise, v["ulim"], v["met_par"],

@@ -296,7 +296,7 @@ def kernel_key(run: Run, noise: np.ndarray):
 def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Run the kernel of one prepared run; returns (trajectory (N+1, n_col), metrics)."""
     a = run.arrays()
-    traj = np.empty((1 if record else 0, run.N + 1, E.N_COL))
+    traj = np.empty((1 if record else 0, E.N_COL, run.N + 1))
     met = np.empty((1, E.N_MET))
     key = kernel_key(run, a["noise"])
     if run.compiled:
@@ -314,7 +314,7 @@ def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:
     fn(kind, a["pp"][None], a["mp"][None], a["cp"][None], a["dp"][None], a["sp"][None],
        a["ref"][None], x0, run.T, run.N, run.substeps, a["noise"][None], ulim,
        a["met_par"][None], a["fp"][None], a["pp_load"][None], traj, met)
-    return (traj[0] if record else traj.reshape(0, E.N_COL)), met[0]
+    return (traj[0].T if record else np.empty((0, E.N_COL))), met[0]
 
 
 def metrics_of(run: Run, data: dict[str, np.ndarray]) -> dict[str, float]:
@@ -338,7 +338,8 @@ def metrics_of(run: Run, data: dict[str, np.ndarray]) -> dict[str, float]:
 
 
 def result_from(run: Run, traj: np.ndarray, met: np.ndarray) -> SimulationResult:
-    data = {name: traj[:, i].copy() for i, name in enumerate(E.COLUMNS)}
+    # each signal a contiguous array (the kernel records them so: no copy then)
+    data = {name: np.ascontiguousarray(traj[:, i]) for i, name in enumerate(E.COLUMNS)}
     metrics = {name: float(met[i]) for i, name in enumerate(E.METRICS)}
     units = {"t": "s", "q": run.plant.units["q"], "u": run.plant.units["u"]}
     return SimulationResult(data=data, metrics=metrics, scenario=run.to_dict(), units=units)

@@ -155,11 +155,11 @@ def group_rows(rows: list[RunRow]) -> list[Group]:
 
 def run_group(g: Group, record: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
     """Run one group through its specialized lockstep kernel: metrics (B, N_MET) and, if
-    ``record``, the trajectories (B, N+1, N_COL)."""
+    ``record``, the trajectories (B, N_COL, N+1)."""
     key, T, N, nsub = g.shape
     v = g.vectors
     B = g.size
-    traj = np.empty((B, N + 1, E.N_COL)) if record else np.empty((0, N + 1, E.N_COL))
+    traj = np.empty((B, E.N_COL, N + 1)) if record else np.empty((0, E.N_COL, N + 1))
     met = np.empty((B, E.N_MET))
     # lane-by-lane runs (Radau, faulty) gain from threads at any size; lockstep ones
     # above LANES_SERIAL
@@ -186,5 +186,5 @@ def simulate_runs(runs: list[Run], record: bool = False):
         met[g.index] = m
         if record:
             for j, i in enumerate(g.index):
-                trajs[i] = tr[j]
+                trajs[i] = tr[j].T  # (N+1, N_COL), each column contiguous
     return (met, trajs) if record else (met, None)

@@ -190,7 +190,8 @@ def _faulty_actuator(fp, T, k, u, fs):
 def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_load,
               traj, met):
     """Simulate B runs (rows of the parameter arrays) k = 0..N in lockstep; write the
-    metrics (B, N_MET) and, if ``traj`` has B rows, the trajectories (B, N+1, N_COL).
+    metrics (B, N_MET) and, if ``traj`` has B rows, the trajectories (B, N_COL, N+1: each
+    signal's samples contiguous).
 
     ``kind`` (int64: plant, model, law, disturbance types, integrator, velocity mode, noise,
     faults; :meth:`proxsmc.laws.specialize.KernelKey.kind`) is read by the generic kernel;
@@ -332,9 +333,9 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
                 dead[j] = True
                 alive -= 1
                 if record:
-                    for kk in range(k + 1, N + 1):
-                        for i in range(traj.shape[2]):
-                            traj[j, kk, i] = math.nan
+                    for i in range(traj.shape[1]):
+                        for kk in range(k + 1, N + 1):
+                            traj[j, i, kk] = math.nan
         if alive == 0:
             break
     for j in range(B):
@@ -413,23 +414,23 @@ def _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, tr
     for j in range(q.shape[0]):
         if dead[j]:
             continue
-        row = traj[j, k]
-        row[0] = t
-        row[1] = q[j]
-        row[2] = v[j]
-        row[3] = U[j]
-        row[4] = R[0, j]
-        row[5] = R[1, j]
-        row[6] = R[2, j]
-        row[7] = R[0, j] - q[j]
-        row[8] = disturbance_at(dtype, t, dp[j])
-        row[9] = QM[j]
-        row[10] = VM[j]
-        row[11] = FS[j, FS_UVALVE] if faults else U[j]
-        row[12] = FS[j, FS_MASK] if faults else 0.0
+        col = traj[j]  # (N_COL, N+1): each signal's samples contiguous
+        col[0, k] = t
+        col[1, k] = q[j]
+        col[2, k] = v[j]
+        col[3, k] = U[j]
+        col[4, k] = R[0, j]
+        col[5, k] = R[1, j]
+        col[6, k] = R[2, j]
+        col[7, k] = R[0, j] - q[j]
+        col[8, k] = disturbance_at(dtype, t, dp[j])
+        col[9, k] = QM[j]
+        col[10, k] = VM[j]
+        col[11, k] = FS[j, FS_UVALVE] if faults else U[j]
+        col[12, k] = FS[j, FS_MASK] if faults else 0.0
         sig = _lane(SIG, j)
         for i in range(N_SIG):
-            row[N_BASE + i] = sig[i]
+            col[N_BASE + i, k] = sig[i]
 
 
 @jit(inline=True)
