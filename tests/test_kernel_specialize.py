@@ -149,6 +149,7 @@ def test_small_calls_get_specialized_kernels_first_then_the_generic_one(monkeypa
     monkeypatch.setattr(_jit, "CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(specialize, "KERNELS", "auto")
     monkeypatch.setattr(specialize, "_MODULES", {})
+    monkeypatch.setattr(specialize, "_CHOSEN", {})
     keys = [KernelKey(0, 0, c, 0, integrate.EXACT, 0, False, False) for c in range(4)]
     first = [specialize.kernel(k) for k in keys[:specialize.SPECIALIZE_FIRST]]
     assert all(fn is not lockstep.run_lanes for fn in first)
@@ -172,12 +173,14 @@ def test_a_job_of_many_kinds_gets_the_generic_kernel_first(monkeypatch, tmp_path
     monkeypatch.setattr(_jit, "CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(specialize, "KERNELS", "auto")
     monkeypatch.setattr(specialize, "_MODULES", {})
+    monkeypatch.setattr(specialize, "_CHOSEN", {})
     a, b = (KernelKey(0, 0, c, 0, integrate.EXACT, 0, False, False) for c in range(2))
     own = specialize.kernel(a, lanes=specialize.SPECIALIZE_LANES)
     with specialize.many_kinds():
         assert specialize.kernel(b) is lockstep.run_lanes
         assert specialize.kernel(a) is own
-    monkeypatch.setattr(specialize, "_GENERIC_MARK", "another-mark")  # as a fresh cache
+    monkeypatch.setattr(specialize, "_GENERIC_MARK", "another-mark")  # as a fresh cache,
+    monkeypatch.setattr(specialize, "_CHOSEN", {})  # in a fresh process
     assert specialize.kernel(b) is not lockstep.run_lanes
 
 

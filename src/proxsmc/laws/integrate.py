@@ -390,7 +390,9 @@ def series_ok(cq, cv, h):
 
 
 # the series' coefficients 1/(2k)!, 1/(2k+1)!, 1/k! (multiplied: a division per term would
-# cost more than the rest of the step)
+# cost more than the rest of the step), as scalars: propagator_series writes its Horner steps
+# out, since a loop over a coefficient tuple compiles to indexed loads that keep the lane loop
+# from vectorizing (measured: the PMA sweep kernel 0.18 -> 0.26 s on 2048 runs, one thread)
 _IC = tuple(1.0 / math.factorial(2 * k) for k in range(11))
 _IS = tuple(1.0 / math.factorial(2 * k + 1) for k in range(11))
 _IE = tuple(1.0 / math.factorial(k) for k in range(18))

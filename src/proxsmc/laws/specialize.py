@@ -145,7 +145,20 @@ def many_kinds():
         _MANY_KINDS[0] -= 1
 
 
+_CHOSEN: dict = {}  # (cache folder, key) -> the choice below, made once per process
+
+
 def _small_call_specialized(key: KernelKey) -> bool:
+    """:func:`_choose_for_small_call`, once per key and cache folder in a process (no file
+    system look-up at every run)."""
+    memo = (_jit.CACHE_DIR, key)
+    hit = _CHOSEN.get(memo)
+    if hit is None:
+        hit = _CHOSEN[memo] = _choose_for_small_call(key)
+    return hit
+
+
+def _choose_for_small_call(key: KernelKey) -> bool:
     """``auto``'s choice for a call of fewer than SPECIALIZE_LANES runs (a run alone, a small
     group), from what the cache folder already holds: the key's own kernel if it is there;
     else the generic one if that is there; else the key's own kernel while the cache holds
@@ -172,6 +185,8 @@ def kernel(key: KernelKey, parallel: bool = False, lanes: int = 1, mode: str | N
     mode = mode or KERNELS
     if mode == "auto":
         special = lanes >= SPECIALIZE_LANES or _small_call_specialized(key)
+        if special:  # the key's kernel is there now: its small calls take it too
+            _CHOSEN[(_jit.CACHE_DIR, key)] = True
     else:
         special = mode == "specialized"
     mod = module_for(key) if special else lockstep
