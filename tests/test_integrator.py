@@ -441,15 +441,10 @@ def test_exact_step_crosses_a_disturbance_step_inside():
 
 
 def test_exact_step_refuses_what_it_cannot_do():
-    """No equilibrium (k = 0): no closed form, Radau substeps instead (accurate); forcing
-    'exact' on such a plant, a plant that is not affine, or a disturbance that is not built
-    in is refused."""
+    """Forcing 'exact' on a plant without an equilibrium over its input range (k = 0), a
+    plant that is not affine, or a disturbance that is not built in is refused (the step
+    itself has closed forms without an equilibrium: the tests below)."""
     free = MassSpringDamper(m=1.0, c=2.0, k=0.0, u_min=-1e4, u_max=1e4)
-    dp = NoDisturbance().to_array()
-    q1, v1, ok = integrate.exact_step(free.ptype, integrate.DYNAMIC, free.to_array(), 0.0, 1.0,
-                                      0.0, 1e-3, 1, (1.0, 0.0, 0.0, 0.0), dp)
-    q_ex, v_ex = _ivp_interval(free, 0.0, 1.0, 1.0, 0.0, 1e-3, NoDisturbance())
-    assert ok and abs(q1 - q_ex) <= 1e-13 and abs(v1 - v_ex) <= 1e-10
     pma = PMA.from_preset("reynolds2003", mass=10.0)
     with pytest.raises(ParameterError, match="no equilibrium"):
         free.choose_integrator(T, 0.0, integrator="exact")
@@ -458,6 +453,88 @@ def test_exact_step_refuses_what_it_cannot_do():
     with pytest.raises(ParameterError, match="not built in"):
         pma.choose_integrator(T, 0.035, integrator="exact", exact=False)
     assert free.choose_integrator(T, 0.0)[0] == "rk4"
+
+
+@pytest.mark.parametrize("c", [2.0, 0.0, 3e4], ids=["damped", "free", "stiff-damping"])
+@pytest.mark.parametrize("dist", [
+    NoDisturbance(), SineDisturbance(amplitude=2.0, frequency=3.0, phase=0.3, offset=0.1),
+    SineDisturbance(amplitude=2.0, frequency=0.0, phase=0.7, offset=-0.4),
+], ids=["none", "sine", "zero-frequency"])
+def test_exact_step_without_an_equilibrium_is_closed_form(c, dist):
+    """k = 0 (cq = 0: no equilibrium), with and without damping and with a sine: the ramp or
+    parabola particular solution, against DOP853 at rtol 1e-13 (and the undamped, undisturbed
+    case against the parabola itself)."""
+    plant = MassSpringDamper(m=2.0, c=c, k=0.0, u_min=-1e4, u_max=1e4)
+    pp, dp = plant.to_array(), dist.to_array()
+    q0, v0, u, t0, h = 0.01, 1.0, 3.0, 0.2, 1e-3
+    _, cq, _ = integrate.linear_coeffs(plant.ptype, pp, t0, 1, u)
+    assert cq == 0.0
+    q1, v1, ok = integrate.exact_step(plant.ptype, integrate.DYNAMIC, pp, q0, v0, t0, h, 1,
+                                      (u, 0.0, t0, 0.0), dp)
+    assert ok
+    q_ex, v_ex = _ivp_interval(plant, q0, v0, u, t0, h, dist)
+    assert abs(q1 - q_ex) <= 1e-15 + 1e-12 * abs(q_ex - q0)
+    assert abs(v1 - v_ex) <= 1e-15 + 1e-12 * max(abs(v0), abs(v_ex))
+    if c == 0.0 and isinstance(dist, NoDisturbance):
+        a = u / plant.m
+        assert abs(q1 - (q0 + v0 * h + 0.5 * a * h * h)) <= 1e-17
+        assert abs(v1 - (v0 + a * h)) <= 1e-15
+
+
+@pytest.mark.parametrize("phase", [0.3, 2.0])
+def test_exact_step_at_an_undamped_resonance_is_closed_form(phase):
+    """c = 0 and a sine at the natural frequency exactly (the steady response does not
+    exist): the secular particular solution -a t cos(theta) / (2 w), against DOP853."""
+    f = 7.0
+    w = 2.0 * np.pi * f
+    plant = MassSpringDamper(m=1.0, c=0.0, k=w * w, u_min=-1e4, u_max=1e4)
+    dist = SineDisturbance(amplitude=5.0, frequency=f, phase=phase, offset=0.2)
+    pp, dp = plant.to_array(), dist.to_array()
+    q0, v0, t0, h = 0.01, 0.3, 0.05, 0.02
+    _, cq, cv = integrate.linear_coeffs(plant.ptype, pp, t0, 1, 0.0)
+    assert np.isnan(integrate.sine_response(cq, cv, 5.0, w)[0])  # resonance, exactly
+    q1, v1, ok = integrate.exact_step(plant.ptype, integrate.DYNAMIC, pp, q0, v0, t0, h, 1,
+                                      (0.0, 0.0, t0, 0.0), dp)
+    assert ok
+    q_ex, v_ex = _ivp_interval(plant, q0, v0, 0.0, t0, h, dist)
+    assert abs(q1 - q_ex) <= 1e-12 * abs(q_ex - q0)
+    assert abs(v1 - v_ex) <= 1e-12 * max(abs(v0), abs(v_ex))
+
+
+def test_a_held_input_exact_step_compiles_no_radau(tmp_path):
+    """The exact method with the input held (every kernel without faults) is closed form
+    throughout: compiling it (a fresh cache, a process of its own) compiles no Radau
+    iteration; only behind a moving input (EXACT_LAG, the valve lag) does it."""
+    import os
+    import subprocess
+    import sys
+
+    code = """if True:
+        import numpy as np
+        from proxsmc._jit import jit
+        from proxsmc.laws import integrate as I
+        from proxsmc.laws.disturbance import NONE
+        from proxsmc.laws.integrate import EXACT, NO_JAC, advance
+        from proxsmc.laws.plants import PMA
+        from proxsmc.plants import PMA as Plant
+
+        @jit
+        def held(pp, dp):  # the constants are globals: literals, as a kernel passes them
+            return advance(EXACT, PMA, NONE, pp, 0.03, 0.1, 0.0, 1e-3, (450.0, 0.0, 0.0, 0.0),
+                           dp, NO_JAC)
+
+        pp = Plant.from_preset("reynolds2003", mass=10.0).to_array()
+        q, v, ok, _ = held(pp, np.zeros(5))
+        assert ok and np.isfinite(q)
+        print(len(I._radau.overloads), len(I.radau_by_radius.overloads))
+    """
+    probe = tmp_path / "probe.py"
+    probe.write_text(code)
+    env = dict(os.environ, PROXSMC_CACHE_DIR=str(tmp_path / "cache"))
+    r = subprocess.run([sys.executable, str(probe)], capture_output=True, text=True, env=env,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.split() == ["0", "0"]
 
 
 def test_exact_runs_agree_with_radau_on_the_stiff_light_pma_continuously():

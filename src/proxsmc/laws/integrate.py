@@ -45,6 +45,10 @@ from .plants import mode_of, plant_fb, plant_linear, plant_switch
 
 RADAU, RK4, EXACT = 0, 1, 2
 METHODS = {"radau": RADAU, "rk4": RK4, "exact": EXACT}
+# the exact method's substep where the input moves within it (behind a valve lag): no closed
+# form, Radau substeps (radau_by_radius); :func:`hold` picks it, so that a kernel whose input
+# is always held (no faults) compiles no Radau iteration at all
+EXACT_LAG = 3
 # classical RK4 weights (1/6, 1/3, 1/3, 1/6): named so a test can break one
 RK_W1 = 1.0 / 6.0
 RK_W2 = 1.0 / 3.0
@@ -266,6 +270,9 @@ def substep(method, ptype, dk, pp, q, v, t, h, mode, u, dp, jac):
     if method == EXACT:
         q1, v1, ok = exact_step(ptype, dk, pp, q, v, t, h, mode, u, dp)
         return q1, v1, ok, jac
+    if method == EXACT_LAG:
+        q1, v1, ok = exact_step(ptype, dk, pp, q, v, t, h, mode, u, dp, True)
+        return q1, v1, ok, jac
     return _radau(ptype, dk, pp, q, v, t, h, mode, u, dp, jac)
 
 
@@ -343,11 +350,19 @@ def hold_interval_lag(ptype, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
 def hold(method, ptype, dk, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
     """One sample period T in nsub equal substeps of ``method`` (RK4 or RADAU), the input
     held at ``u_set`` or reaching the plant through a first-order lag of time constant tau
-    (0: none) from ``u_start``; switches located. Returns (q, v, converged)."""
+    (0: none) from ``u_start``; switches located (the exact method behind a moving input:
+    EXACT_LAG). Returns (q, v, converged)."""
     if tau > 0.0 and u_start != u_set:
         ui = (u_set, u_start - u_set, t, 1.0 / tau)
-    else:
-        ui = (u_set, 0.0, t, 0.0)
+        if method == EXACT:
+            return _substeps_of(EXACT_LAG, ptype, dk, pp, q, v, t, T, nsub, ui, dp)
+        return _substeps_of(method, ptype, dk, pp, q, v, t, T, nsub, ui, dp)
+    return _substeps_of(method, ptype, dk, pp, q, v, t, T, nsub, (u_set, 0.0, t, 0.0), dp)
+
+
+@jit(inline=True)
+def _substeps_of(method, ptype, dk, pp, q, v, t, T, nsub, ui, dp):
+    """hold's nsub substeps of ``method`` over [t, t + T], input ``ui`` (see input_at)."""
     h = T / nsub
     ok = True
     jac = NO_JAC  # one Jacobian per interval and mode (it depends on the held input)
@@ -537,19 +552,21 @@ def _held_value(kind, t0, h, dp):
 
 
 @jit
-def exact_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
-    """The exact flow of an affine plant over [t0, t0 + h], mode frozen, input held (``ui``
-    as in input_at, without a lag); a step disturbance's jump inside is stepped across.
-    Where it has no closed form (an input moving through a lag, no equilibrium (cq = 0), an
-    undamped resonance) the substep is Radau's (:func:`radau_by_radius`).  Returns
-    (q1, v1, converged)."""
+def exact_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp, lagged=False):
+    """The exact flow of an affine plant over [t0, t0 + h], mode frozen, the input held at
+    ``ui[0]``; a step disturbance's jump inside is stepped across.  Closed forms throughout,
+    a plant without an equilibrium (cq = 0) and an undamped resonance included.  ``lagged``
+    (a compile-time constant): the input moves within the substep as ``ui`` says (see
+    input_at; behind a valve lag), which has no closed form: Radau substeps instead
+    (:func:`radau_by_radius`).  Returns (q1, v1, converged)."""
     kind = dp[D_TYPE] if dk == DYNAMIC else dk
     if kind == STEP and t0 < dp[D_A0] < t0 + h:
         first = dp[D_A0] - t0
-        q1, v1, ok1 = _exact_piece(ptype, kind, pp, q0, v0, t0, first, mode, ui, dp)
-        q2, v2, ok2 = _exact_piece(ptype, kind, pp, q1, v1, dp[D_A0], h - first, mode, ui, dp)
+        q1, v1, ok1 = _exact_piece(ptype, kind, pp, q0, v0, t0, first, mode, ui, dp, lagged)
+        q2, v2, ok2 = _exact_piece(ptype, kind, pp, q1, v1, dp[D_A0], h - first, mode, ui, dp,
+                                   lagged)
         return q2, v2, ok1 and ok2
-    return _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
+    return _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp, lagged)
 
 
 @jit(inline=True)
@@ -577,10 +594,9 @@ def radius_2x2(jq, jv):
 
 @jit
 def radau_by_radius(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
-    """A substep of the exact method where it has no closed form (an input moving within it
-    behind a valve lag, a plant without an equilibrium, an undamped resonance): Radau IIA
-    substeps by h * rho <= RADAU_HRHO, rho the spectral radius over the input's range in it.
-    Returns (q1, v1, converged)."""
+    """A substep of the exact method where it has no closed form (the input moving within it
+    behind a valve lag): Radau IIA substeps by h * rho <= RADAU_HRHO, rho the spectral radius
+    over the input's range in it.  Returns (q1, v1, converged)."""
     rho = 0.0
     for u in (input_at(t0, ui), ui[0]):  # a lag moves u monotonically towards u_set
         _, jq, jv = linear_coeffs(ptype, pp, t0, mode, u)
@@ -598,12 +614,18 @@ def radau_by_radius(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
 
 
 @jit
-def _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
+def _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp, lagged):
     """One piece of :func:`exact_step` (a call: compiled once, not inlined at each piece)."""
-    cq, cv, qc, ra, rb, w = exact_forcing(ptype, kind, pp, t0, h, mode, ui[0], dp)
-    if ui[1] != 0.0 or not plant_linear(ptype) or not (math.isfinite(qc) and math.isfinite(ra)):
+    if lagged:  # the input moves within the piece: no closed form
         return radau_by_radius(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
+    if not plant_linear(ptype):  # not affine in the state: the step does not apply (the
+        return math.nan, math.nan, False  # integrator choice refuses it before a run)
+    cq, cv, qc, ra, rb, w = exact_forcing(ptype, kind, pp, t0, h, mode, ui[0], dp)
     E = propagator(cq, cv, h)
+    if not (math.isfinite(qc) and math.isfinite(ra)):  # no equilibrium, or a resonance
+        qs0, vs0, qs1, vs1 = _particular_degenerate(ptype, kind, pp, t0, h, mode, ui[0], dp)
+        q1, v1 = propagate(E, qs0, vs0, qs1, vs1, q0, v0)
+        return q1, v1, math.isfinite(q1) and math.isfinite(v1)
     qs0 = qs1 = qc
     vs0 = vs1 = 0.0
     if kind == SINE:
@@ -617,3 +639,50 @@ def _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
         vs1 = b
     q1, v1 = propagate(E, qs0, vs0, qs1, vs1, q0, v0)
     return q1, v1, True
+
+
+@jit
+def _particular_degenerate(ptype, kind, pp, t0, h, mode, u, dp):
+    """A particular solution x* = (q*, q*') of q'' = c + cq q + cv q' + a sin(theta) at t0
+    and t0 + h (theta = w t + phase; c the constant part, disturbance's included) where the
+    regular one (an equilibrium, the steady sine response) does not exist:
+
+    - no equilibrium (cq = 0): q* = -(c / cv) (t - t0), or c (t - t0)^2 / 2 without
+      damping (cv = 0);
+    - an undamped resonance (cv = 0, w^2 = -cq): q* = -a (t - t0) cos(theta) / (2 w);
+    - a sine of zero frequency is a constant, a sin(phase).
+
+    Returns (q*(t0), q*'(t0), q*(t0 + h), q*'(t0 + h)); NaN where the plant's coefficients
+    are not finite."""
+    c, cq, cv = linear_coeffs(ptype, pp, t0, mode, u)
+    c += _held_value(kind, t0, h, dp)
+    qs0 = vs0 = qs1 = vs1 = 0.0
+    if kind == SINE:
+        amp = dp[D_A0]
+        w = 2.0 * math.pi * dp[D_A1]
+        ph0 = sine_phase(t0, dp)
+        ph1 = sine_phase(t0 + h, dp)
+        ra, rb = sine_response(cq, cv, amp, w)
+        if math.isfinite(ra):  # the steady response (the constant part has no equilibrium)
+            qs0, vs0 = sine_at(ra, rb, w, math.sin(ph0), math.cos(ph0))
+            qs1, vs1 = sine_at(ra, rb, w, math.sin(ph1), math.cos(ph1))
+        elif w != 0.0:  # resonance: cv = 0, cq = -w^2
+            al = -amp / (2.0 * w)
+            vs0 = al * math.cos(ph0)
+            qs1 = al * h * math.cos(ph1)
+            vs1 = al * (math.cos(ph1) - h * w * math.sin(ph1))
+        else:  # zero frequency: a constant
+            c += amp * math.sin(ph0)
+    if cq != 0.0:
+        qc = -c / cq
+        qs0 += qc
+        qs1 += qc
+    elif cv != 0.0:
+        r = -c / cv
+        qs1 += r * h
+        vs0 += r
+        vs1 += r
+    else:
+        qs1 += 0.5 * c * h * h
+        vs1 += c * h
+    return qs0, vs0, qs1, vs1
