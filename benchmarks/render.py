@@ -13,6 +13,11 @@ def _load(loads) -> str:
     return " -> ".join(f"{x[0]:.2f}" for x in loads)
 
 
+def _cpu(m) -> str:
+    """The processor's name, short ("AMD EPYC", "Intel Xeon")."""
+    return " ".join(m["cpu"].replace("(R)", "").replace("Processor", "").split())
+
+
 def _pct(x) -> str:
     return "-" if x is None or x != x else f"{100 * x:.0f} %"
 
@@ -264,12 +269,25 @@ def _scaling(sc) -> list[str]:
 def _first(fs) -> list[str]:
     L = ["### 7. First start", "",
          "Wall time of each command in a fresh process with its own empty compile cache "
-         "(`PROXSMC_CACHE_DIR` a new folder), then the same command again (cache loaded).",
-         "", "| command | first start (compiles) | cached start |", "| --- | --- | --- |"]
+         "(`PROXSMC_CACHE_DIR` a new folder), then the same command again (cache loaded); "
+         "beside it the same for the old engine"
+         + (f" (commit {fs['commit'][:7]}, the engine before the specialized kernels; "
+            "measured right after this one, command by command)" if "old_first" in fs else "")
+         + ".", ""]
+    if "old_first" in fs:
+        L += ["| command | first start (compiles) | cached start | old engine: first | "
+              "old: cached | first start, new / old |", "| --- | --- | --- | --- | --- | --- |"]
+    else:
+        L += ["| command | first start (compiles) | cached start |", "| --- | --- | --- |"]
     for k, cmd in fs["commands"].items():
-        L.append(f"| `{cmd}{' DIR' if cmd.endswith('--out') else ''}` | "
-                 f"{fs['first'][k]:.1f} s | {fs['cached'][k]:.1f} s |")
-    return L + ["", f"CPU steal {_pct(fs.get('steal'))}.", ""]
+        row = (f"| `{cmd}{' DIR' if cmd.endswith('--out') else ''}` | "
+               f"{fs['first'][k]:.1f} s | {fs['cached'][k]:.1f} s |")
+        if "old_first" in fs:
+            row += (f" {fs['old_first'][k]:.1f} s | {fs['old_cached'][k]:.1f} s | "
+                    f"{fs['first'][k] / fs['old_first'][k]:.2f} |")
+        L.append(row)
+    loads = f"load {_load(fs['loads'])}, " if fs.get("loads") else ""
+    return L + ["", f"{loads}CPU steal {_pct(fs.get('steal'))}.".capitalize(), ""]
 
 
 def render(res: dict) -> str:
@@ -319,7 +337,11 @@ def readme_blocks(res: dict) -> dict[str, str]:
              f"{fs['first']['simulate']:.1f} s on an empty cache and "
              f"{fs['cached']['simulate']:.1f} s after, a 100-run `proxsmc sweep` "
              f"{fs['first']['sweep']:.1f} s and {fs['cached']['sweep']:.1f} s, on a shared "
-             "2-core machine.")
+             f"2-core {_cpu(m)}"
+             + (f"; the engine before the specialized kernels took "
+                f"{fs['old_first']['simulate']:.1f} s and {fs['old_first']['sweep']:.1f} s "
+                "on an empty cache, measured beside it" if "old_first" in fs else "")
+             + ".")
     pc = (f"{s['t_sim'] * 1e3:.1f} ms vs {s['t_pc']:.2f} s: **{s['pc_ratio']:.0f}x** "
           f"faster ({_verdict(s['pc_ratio'], PC_TARGET, '{:.0f}x')})" if "t_pc" in s
           else "python-control not installed")
@@ -341,7 +363,7 @@ def readme_blocks(res: dict) -> dict[str, str]:
         rows.append(f"| `Controller.step` from Python, median | {res['step']['median_us']:.2f} us"
                     " | < 3 us |")
     table = [f"Measured by one run of `python benchmarks/run.py` ({m['date']}, commit "
-             f"{m['commit']}, 2-core Xeon shared with other work: load "
+             f"{m['commit']}, 2-core {_cpu(m)} shared with other work: load "
              f"{_load(res['load_start_end'])}, CPU steal {_pct(res.get('steal'))}; full "
              "tables, accuracy and conditions in `BENCHMARKS.md`), on the PMA under EPSMC, "
              "10 s at T = 1 ms:", ""] + rows

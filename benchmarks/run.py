@@ -535,28 +535,37 @@ def _cli() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "proxsmc"]
 
 
-def bench_first_start() -> dict:
+def bench_first_start(commit: str) -> dict:
     """Wall time of each CLI command in a fresh process with its own empty compile cache,
-    then the same command again (cache loaded)."""
-    out: dict[str, list[float]] = {k: [] for k in FIRST_COMMANDS}
+    then the same command again (cache loaded); the same for the old engine (``commit``'s
+    ``src/``), side by side: this engine, then the old one, for each command."""
+    engines = {"new": None, "old": snapshot(commit)}
+    out = {e: {k: [] for k in FIRST_COMMANDS} for e in engines}
+    l0 = load()
     with tempfile.TemporaryDirectory() as d:
         for name, base in FIRST_COMMANDS.items():
-            env = dict(os.environ, PROXSMC_CACHE_DIR=str(Path(d) / f"cache-{name}"),
-                       MPLBACKEND="Agg")
-            for attempt in range(2):
-                args = list(base)
-                if args[-1] == "--out":
-                    args.append(str(Path(d) / f"sweep{attempt}"))
-                t = time.perf_counter()
-                r = subprocess.run(_cli() + args, capture_output=True, text=True, env=env,
-                                   cwd=d, timeout=1800)
-                out[name].append(time.perf_counter() - t)
-                if r.returncode != 0:
-                    raise RuntimeError(f"{args}: {r.stderr[-2000:]}")
-            shutil.rmtree(Path(d) / f"cache-{name}", ignore_errors=True)
+            for eng, src in engines.items():
+                cache = Path(d) / f"cache-{name}-{eng}"
+                env = dict(os.environ, PROXSMC_CACHE_DIR=str(cache), MPLBACKEND="Agg")
+                if src is not None:
+                    env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
+                for attempt in range(2):
+                    args = list(base)
+                    if args[-1] == "--out":
+                        args.append(str(Path(d) / f"sweep-{eng}{attempt}"))
+                    t = time.perf_counter()
+                    r = subprocess.run(_cli() + args, capture_output=True, text=True, env=env,
+                                       cwd=d, timeout=1800)
+                    out[eng][name].append(time.perf_counter() - t)
+                    if r.returncode != 0:
+                        raise RuntimeError(f"{eng} {args}: {r.stderr[-2000:]}")
+                shutil.rmtree(cache, ignore_errors=True)
     return dict(commands={k: " ".join(["proxsmc", *v]) for k, v in FIRST_COMMANDS.items()},
-                first={k: v[0] for k, v in out.items()},
-                cached={k: v[1] for k, v in out.items()})
+                first={k: v[0] for k, v in out["new"].items()},
+                cached={k: v[1] for k, v in out["new"].items()},
+                old_first={k: v[0] for k, v in out["old"].items()},
+                old_cached={k: v[1] for k, v in out["old"].items()}, commit=commit,
+                loads=[l0, load()])
 
 
 # -- report -------------------------------------------------------------------------------------
@@ -610,7 +619,7 @@ def _part(part, p, args, acc):
         return lambda: bench_step(p)
     if part == "scaling":
         return lambda: bench_scaling(p)
-    return bench_first_start
+    return lambda: bench_first_start(args.old_commit or old_commit())
 
 
 def measure(parts, p, args) -> dict:
@@ -659,8 +668,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the raw results here")
     ap.add_argument("--render", metavar="JSON",
                     help="measure nothing: write the tables of a saved --json file")
-    ap.add_argument("--old-commit", help="the old engine of the stiff comparison (default: "
-                    "git merge-base HEAD main)")
+    ap.add_argument("--old-commit", help="the old engine of the stiff and first-start "
+                    "comparisons (default: git merge-base HEAD main)")
     ap.add_argument("--yard-substeps", nargs=2, type=int, metavar=("QV", "Q"),
                     help="the yardstick's substeps (meeting 1e-8 in q and q', in q alone) "
                     "when the accuracy part is not run (default: run it)")

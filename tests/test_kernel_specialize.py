@@ -113,7 +113,7 @@ def test_parallel_kernels_are_cached_on_disk(monkeypatch):
     """The kernels a sweep calls must be cacheable: a function numba cannot cache (e.g. one
     calling ``numba.get_num_threads()``, a dynamic global) compiles again in every process
     (a regression that cost ~7 s at each fresh sweep). After a sweep, each kernel it used
-    (run_lanes, which the sweep's threads call block by block) has an index file in the
+    (_run_lanes, which the sweep's threads call block by block) has an index file in the
     cache folder (written only for cacheable functions)."""
     import os
     import warnings
@@ -130,7 +130,7 @@ def test_parallel_kernels_are_cached_on_disk(monkeypatch):
         proxsmc.sweep(sc, vary={"controller.KP": ("uniform", 3e4, 5e4)}, samples=70, seed=0)
         monkeypatch.setattr(specialize, "KERNELS", "specialized")
         proxsmc.sweep(sc, vary={"controller.KP": ("uniform", 3e4, 5e4)}, samples=70, seed=0)
-    used = [lockstep.run_lanes] + [m.run_lanes for m in specialize._MODULES.values()]
+    used = [lockstep._run_lanes] + [m._run_lanes for m in specialize._MODULES.values()]
     for fn in used:
         if not fn.signatures:
             continue

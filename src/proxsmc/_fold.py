@@ -159,20 +159,38 @@ class _FoldingWorker(InlineWorker):
     copied in)."""
 
     def inline_shared_scope(self, caller_ir, block, i, callee_ir, freevars):
-        """``inline_ir``, with the callee's variable scope copied once for the call instead
-        of once per block.  numba deep-copies each block with a memo of its own, so the
-        whole scope (every variable of the callee) was copied again for every block: the
-        largest single cost of inlining.  The blocks' copies share one copy of the scope
-        (the cached callee IR keeps its own)."""
+        """``inline_ir``, copying less of the callee:
+
+        - its variable scope once for the call instead of once per block.  numba
+          deep-copies each block with a memo of its own, so the whole scope (every variable
+          of the callee) was copied again for every block: the largest single cost of
+          inlining.  The blocks' copies share one copy of the scope (the cached callee IR
+          keeps its own);
+        - its blocks once, not twice: ``inline_ir`` copies them a second time to return an
+          unchanged copy of the callee, which :class:`InlineFolded` does not use (the
+          second copy is the blocks themselves: about 0.5 s of a first start)."""
         import copy
+
+        from numba.core import inline_closurecall
 
         scopes = {id(b.scope): b.scope for b in callee_ir.blocks.values()}
         copies = {k: copy.deepcopy(sc) for k, sc in scopes.items()}
         had = ir.Scope.__dict__.get("__deepcopy__")
         ir.Scope.__deepcopy__ = lambda sc, memo: copies.get(id(sc), sc)
+        n = len(callee_ir.blocks)  # inline_ir's first copy: a deepcopy per block
+        done = [0]
+
+        class _CopyOnce:  # the ``copy`` module as inline_ir sees it, for this call
+            @staticmethod
+            def deepcopy(x, memo=None):
+                done[0] += 1
+                return copy.deepcopy(x, memo) if done[0] <= n else x
+
+        inline_closurecall.copy = _CopyOnce
         try:
             return self.inline_ir(caller_ir, block, i, callee_ir, freevars)
         finally:
+            inline_closurecall.copy = copy
             if had is None:
                 del ir.Scope.__deepcopy__
             else:

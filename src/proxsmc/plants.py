@@ -21,16 +21,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ._jit import py
 from .laws import integrate as _I
 from .laws import plants as L
-from .laws.integrate import accel as _accel
 from .params import Checked, ParameterError, check_fields, param
 
 __all__ = ["Plant", "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant",
            "UserPlant", "PLANTS", "PMA_PRESETS", "make_plant"]
-
-_NO_DIST = np.zeros(5)
-
 
 @dataclass(frozen=True, kw_only=True)
 class Plant(metaclass=Checked):
@@ -105,29 +102,20 @@ class Plant(metaclass=Checked):
 
     def _jacobians(self, q, v, p=None, u_lim=None):
         """(dq''/dq, dq''/dq') at the input range's ends and middle, in both modes (finite
-        ones only)."""
+        ones only: else a singular state, the maglev at q = 0), by forward differences: one
+        compiled call (:func:`proxsmc.laws.integrate.state_jacobians`)."""
         p = self.to_array() if p is None else p
         lo, hi = (self.u_min, self.u_max) if u_lim is None else u_lim
-        out = []
-        for u in (lo, hi, 0.5 * (lo + hi)):
-            for mode in (0, 1):
-                a0 = self._accel_mode(p, q, v, u, mode)
-                dq = 1e-7 * (1.0 + abs(q))
-                dv = 1e-7 * (1.0 + abs(v))
-                jq = (self._accel_mode(p, q + dq, v, u, mode) - a0) / dq
-                jv = (self._accel_mode(p, q, v + dv, u, mode) - a0) / dv
-                if math.isfinite(jq) and math.isfinite(jv):
-                    out.append((jq, jv))  # else a singular state (maglev at q = 0)
-        return out
+        out = np.empty((6, 2))
+        _I.STATE_JACOBIANS[self.ptype](np.ascontiguousarray(p, dtype=np.float64), float(q),
+                                       float(v), float(lo), float(hi), out)
+        return _finite_pairs(out.tolist())
 
     @property
     def affine(self) -> bool:
         """Whether q'' is affine in (q, q') within a mode at a held input (PMA,
         mass-spring-damper): then the exact integrator applies."""
-        return self.ptype >= 0 and bool(L.plant_linear(self.ptype))
-
-    def _accel_mode(self, p, q, v, u, mode):
-        return _accel(self.ptype, p, q, v, 0.0, mode, u, _NO_DIST)
+        return self.ptype >= 0 and bool(py(L.plant_linear)(self.ptype))
 
     def suggest_substeps(self, T: float, q: float, v: float = 0.0) -> int:
         """Substeps per sample period for the Radau integrator: h * rho <= 0.15, 1..2000
@@ -246,6 +234,10 @@ def _substeps(T: float, rho: float, hrho: float) -> int:
     return int(min(max(math.ceil(T * rho / hrho), 1), _I.MAX_SUBSTEPS))
 
 
+def _finite_pairs(pairs) -> list[tuple[float, float]]:
+    return [(jq, jv) for jq, jv in pairs if math.isfinite(jq) and math.isfinite(jv)]
+
+
 def _largest(fn, jac) -> float:
     """The largest ``fn(jq, jv)`` over the Jacobians (0 if none)."""
     return max((fn(jq, jv) for jq, jv in jac), default=0.0)
@@ -258,8 +250,9 @@ def _oscillation_2x2(jq: float, jv: float) -> float:
 
 
 def _radius_2x2(jq: float, jv: float) -> float:
-    """Spectral radius of [[0, 1], [jq, jv]] (the integrator's own rule)."""
-    return float(_I.radius_2x2(jq, jv))
+    """Spectral radius of [[0, 1], [jq, jv]] (the integrator's own rule, as Python: the
+    same arithmetic, nothing to compile)."""
+    return float(py(_I.radius_2x2)(jq, jv))
 
 
 # ---------------------------------------------------------------------------------------
@@ -437,7 +430,20 @@ class UserPlant(Plant):
     def fb(self, q, v, t=0.0):
         return self.fb_mode(q, v, t, self.mode(q, v))
 
-    def _accel_mode(self, p, q, v, u, mode):
+    def _jacobians(self, q, v, p=None, u_lim=None):
+        """As :meth:`Plant._jacobians` (the same differences), from the Python equations."""
+        lo, hi = (self.u_min, self.u_max) if u_lim is None else u_lim
+        dq = 1e-7 * (1.0 + abs(q))
+        dv = 1e-7 * (1.0 + abs(v))
+        out = []
+        for u in (lo, hi, 0.5 * (lo + hi)):
+            for mode in (0, 1):
+                a0 = self._accel_mode(q, v, u, mode)
+                out.append(((self._accel_mode(q + dq, v, u, mode) - a0) / dq,
+                            (self._accel_mode(q, v + dv, u, mode) - a0) / dv))
+        return _finite_pairs(out)
+
+    def _accel_mode(self, q, v, u, mode):
         f, b = self.fb_mode(q, v, 0.0, mode)
         return f + b * u
 

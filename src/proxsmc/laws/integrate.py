@@ -41,7 +41,7 @@ from .disturbance import (
     disturbance_at,
     sine_phase,
 )
-from .plants import mode_of, plant_fb, plant_linear, plant_switch
+from .plants import MAGLEV, MSD, PENDULUM, PMA, mode_of, plant_fb, plant_linear, plant_switch
 
 RADAU, RK4, EXACT = 0, 1, 2
 METHODS = {"radau": RADAU, "rk4": RK4, "exact": EXACT}
@@ -590,6 +590,50 @@ def radius_2x2(jq, jv):
         r = math.sqrt(disc)
         return 0.5 * max(abs(jv + r), abs(jv - r))
     return math.sqrt(-jq)  # complex pair: |l|^2 = l l* = -jq
+
+
+@jit(inline=True)
+def state_jacobians(ptype, pp, q, v, lo, hi, out):
+    """The state Jacobian (dq''/dq, dq''/dq') of built-in plant ``ptype`` at (q, v) by
+    forward differences (steps 1e-7 (1 + |q|) and 1e-7 (1 + |v|)), no disturbance, at the
+    inputs lo, hi and (lo + hi) / 2 in modes 0 and 1: into row 2 i + mode of ``out`` (6, 2),
+    i the input's index.  What :class:`proxsmc.plants.Plant` chooses a run's integrator and
+    substeps from, in one call (a sweep makes it for every run): through
+    :data:`STATE_JACOBIANS`, a function per plant type, so that a first start compiles only
+    its own plant's equations."""
+    dq = 1e-7 * (1.0 + abs(q))
+    dv = 1e-7 * (1.0 + abs(v))
+    for i in range(3):
+        u = lo if i == 0 else (hi if i == 1 else 0.5 * (lo + hi))
+        for mode in range(2):
+            a0 = _fbud(ptype, pp, q, v, 0.0, mode, u, 0.0)
+            out[2 * i + mode, 0] = (_fbud(ptype, pp, q + dq, v, 0.0, mode, u, 0.0) - a0) / dq
+            out[2 * i + mode, 1] = (_fbud(ptype, pp, q, v + dv, 0.0, mode, u, 0.0) - a0) / dv
+
+
+@jit(inner=True)
+def _jacobians_pma(pp, q, v, lo, hi, out):
+    state_jacobians(PMA, pp, q, v, lo, hi, out)
+
+
+@jit(inner=True)
+def _jacobians_pendulum(pp, q, v, lo, hi, out):
+    state_jacobians(PENDULUM, pp, q, v, lo, hi, out)
+
+
+@jit(inner=True)
+def _jacobians_maglev(pp, q, v, lo, hi, out):
+    state_jacobians(MAGLEV, pp, q, v, lo, hi, out)
+
+
+@jit(inner=True)
+def _jacobians_msd(pp, q, v, lo, hi, out):
+    state_jacobians(MSD, pp, q, v, lo, hi, out)
+
+
+# state_jacobians of each built-in plant type: (pp, q, v, lo, hi, out)
+STATE_JACOBIANS = {PMA: _jacobians_pma, PENDULUM: _jacobians_pendulum,
+                   MAGLEV: _jacobians_maglev, MSD: _jacobians_msd}
 
 
 @jit

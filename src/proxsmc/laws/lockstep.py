@@ -17,11 +17,12 @@ the plant over the sample period.  Without faults, an RK4 run's plant update is 
 innermost loop over lanes, straight-line code with the damping mode selected by
 arithmetic, so LLVM vectorizes it; the rare substeps across a mode switch are redone
 after it, lane by lane, by the switch-locating :func:`proxsmc.laws.integrate.advance`.
-A Radau (stiff) or faulty run integrates lane by lane.  No allocation or random draw
-happens inside the time loop (noise is drawn beforehand), and every step is a pure
-per-lane function of its inputs, so a GPU backend (one thread per lane) can reuse the
-same laws.  A lane's result does not depend on the other lanes: one run simulated alone
-(``B = 1``, :func:`proxsmc.simulate`) equals its row in a sweep bit for bit.
+A Radau (stiff) or faulty run integrates lane by lane.  The compiled loop allocates
+nothing (its work arrays come from :func:`workspace`, as a GPU kernel's buffers would) and
+draws no random number (noise is drawn beforehand), and every step is a pure per-lane
+function of its inputs, so a GPU backend (one thread per lane) can reuse the same laws.
+A lane's result does not depend on the other lanes: one run simulated alone (``B = 1``,
+:func:`proxsmc.simulate`) equals its row in a sweep bit for bit.
 """
 
 from __future__ import annotations
@@ -135,15 +136,6 @@ def _row_length(B):
 
 
 @jit(inline=True)
-def _rows(W, o, X):
-    """Rows o.. of the work block W filled with the columns of X (B, n): X entry-major."""
-    for j in range(X.shape[0]):
-        for i in range(X.shape[1]):
-            W[o + i, j] = X[j, i]
-    return W[o:o + X.shape[1]]
-
-
-@jit(inline=True)
 def _faulty_measurement(fp, T, k, qm, vm, fs, buf_q, buf_v):
     """Faults of the measurement chain at sample k (mask in fs): quantization -> stuck ->
     delay. Returns (qm, vm)."""
@@ -186,12 +178,12 @@ def _faulty_actuator(fp, T, k, u, fs):
     return u
 
 
-@jit(nogil=True)
 def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_load,
               traj, met):
     """Simulate B runs (rows of the parameter arrays) k = 0..N in lockstep; write the
     metrics (B, N_MET) and, if ``traj`` has B rows, the trajectories (B, N_COL, N+1: each
-    signal's samples contiguous).
+    signal's samples contiguous).  The compiled loop (:func:`_run_lanes`) allocates nothing:
+    its work arrays are :func:`workspace`'s.
 
     ``kind`` (int64: plant, model, law, disturbance types, integrator, velocity mode, noise,
     faults; :meth:`proxsmc.laws.specialize.KernelKey.kind`) is read by the generic kernel;
@@ -202,6 +194,49 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     stuck sensor -> delay -> velocity measurement.  Actuator chain: controller -> saturation
     -> rate limit -> held, through the valve lag if active; during a load change the plant's
     parameters are ``pp_load``."""
+    faults = kind[7] != 0 if GENERIC else FAULTS
+    _run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_load,
+               traj, met, workspace(faults, pp, mp, cp, dp, sp, x0, ulim, met_par, fp))
+
+
+def workspace(faults, pp, mp, cp, dp, sp, x0, ulim, met_par, fp):
+    """The work arrays of :func:`_run_lanes` for the B runs of ``pp``'s rows, initialized:
+    the state (q, v), the plant and disturbance parameters entry-major (P, D: a row per
+    entry), the references R, the failure counts, dead flags, fault state, delay buffer
+    lengths and buffers, the lanes going on alone; then the generic kernel's lane-major
+    vectors (U, QM, VM, S, SS, SIG, ACC) or a specialized kernel's work block W (a row per
+    entry: U, QM, VM, S, SS, SIG, ACC, then the controller, model, sensor, limit and metric
+    parameters).  Allocated here, not in the compiled loop: numpy's allocation functions
+    compiled for every shape and dtype it asked for were about 1.3 s of a first start."""
+    B = pp.shape[0]
+    FS = np.full((B, N_FSTATE), math.nan)
+    FS[:, FS_UPREV] = 0.0
+    if faults:  # each lane's delay buffer length (MAX_DELAY samples at most)
+        n = np.broadcast_to(fp[:, FP_DELAY_N], (B,))
+        NB = np.clip(n, 0, MAX_DELAY).astype(np.int64) + 1
+    else:
+        NB = np.ones(B, dtype=np.int64)
+    nbuf = int(NB.max()) if B else 1
+    common = (x0[:, 0].copy(), x0[:, 1].copy(), np.ascontiguousarray(pp.T),
+              np.ascontiguousarray(dp.T), np.empty((3, B)), np.zeros(B),
+              np.zeros(B, dtype=np.bool_), FS, NB, np.zeros((B, nbuf)), np.zeros((B, nbuf)),
+              np.empty(B))
+    if GENERIC:
+        return common + (np.zeros(B), np.empty(B), np.empty(B), np.zeros((B, N_STATE)),
+                         np.zeros((B, N_SSTATE)), np.empty((B, N_SIG)), np.empty((B, N_ACC)))
+    parts = (cp, mp, sp, ulim, met_par)
+    o = 3 + N_STATE + N_SSTATE + N_SIG + N_ACC
+    W = np.zeros((o + sum(x.shape[1] for x in parts), py(_row_length)(B)))
+    for x in parts:
+        W[o:o + x.shape[1], :B] = x.T
+        o += x.shape[1]
+    return common + (W,)
+
+
+@jit(nogil=True)
+def _run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_load,
+               traj, met, ws):
+    """:func:`run_lanes` in its work arrays ``ws`` (:func:`workspace`)."""
     # the choices: read from ``kind`` by the generic kernel, the constants of a specialized
     # one (one assignment each, so that the branches on them are folded before typing, here
     # and in the functions they are passed to as literals: proxsmc._fold)
@@ -225,19 +260,26 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
         faults = FAULTS
     B = pp.shape[0]
     record = traj.shape[0] == B
-    q = x0[:, 0].copy()
-    v = x0[:, 1].copy()
-    P = np.ascontiguousarray(pp.T)
-    D = np.ascontiguousarray(dp.T)
-    R = np.empty((3, B))  # the reference at t_k of each lane
+    q = ws[0]
+    v = ws[1]
+    P = ws[2]  # the plant's parameters, entry-major (a row per entry)
+    D = ws[3]  # the disturbance's
+    R = ws[4]  # the reference at t_k of each lane
+    fails = ws[5]
+    dead = ws[6]
+    FS = ws[7]
+    NB = ws[8]  # delay buffer length of each lane
+    BQ = ws[9]
+    BV = ws[10]
+    alone = ws[11]  # the substep from which a lane goes on alone (a switch inside)
     if GENERIC:  # lane-major vectors (``_lane``): each lane's as controller_step takes them
-        U = np.zeros(B)
-        QM = np.empty(B)
-        VM = np.empty(B)
-        S = np.zeros((B, N_STATE))
-        SS = np.zeros((B, N_SSTATE))
-        SIG = np.empty((B, N_SIG))
-        ACC = np.empty((B, N_ACC))
+        U = ws[12]
+        QM = ws[13]
+        VM = ws[14]
+        S = ws[15]
+        SS = ws[16]
+        SIG = ws[17]
+        ACC = ws[18]
         CP = cp
         MP = mp
         SP = sp
@@ -245,8 +287,7 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
         MPAR = met_par
     else:  # entry-major: one work block, a row per entry (one base pointer: the lane loops
         # need no alias checks between their arrays, and vectorize)
-        W = np.zeros((3 + N_STATE + N_SSTATE + N_SIG + N_ACC + cp.shape[1] + mp.shape[1]
-                      + sp.shape[1] + ulim.shape[1] + met_par.shape[1], _row_length(B)))
+        W = ws[12]
         U = W[0]
         QM = W[1]
         VM = W[2]
@@ -259,32 +300,18 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
         o += N_SIG
         ACC = W[o:o + N_ACC]
         o += N_ACC
-        CP = _rows(W, o, cp)
+        CP = W[o:o + cp.shape[1]]
         o += cp.shape[1]
-        MP = _rows(W, o, mp)
+        MP = W[o:o + mp.shape[1]]
         o += mp.shape[1]
-        SP = _rows(W, o, sp)
+        SP = W[o:o + sp.shape[1]]
         o += sp.shape[1]
-        UL = _rows(W, o, ulim)
+        UL = W[o:o + ulim.shape[1]]
         o += ulim.shape[1]
-        MPAR = _rows(W, o, met_par)
-    fails = np.zeros(B)
-    dead = np.zeros(B, dtype=np.bool_)
-    FS = np.full((B, N_FSTATE), math.nan)
-    FS[:, FS_UPREV] = 0.0
-    NB = np.ones(B, dtype=np.int64)  # delay buffer length of each lane
-    nbuf = 1  # their maximum (a loop: NB.max() alone compiles for 0.4 s on a first start)
-    if faults:
-        for j in range(B):
-            fj = 0 if fp.shape[0] == 1 else j
-            NB[j] = min(max(int(fp[fj, FP_DELAY_N]), 0), MAX_DELAY) + 1
-            nbuf = max(nbuf, NB[j])
-    BQ = np.zeros((B, nbuf))
-    BV = np.zeros((B, nbuf))
+        MPAR = W[o:o + met_par.shape[1]]
     for j in range(B):
         metrics_start(_lane(ACC, j))
-    shared = _sine_shared(D)
-    alone = np.empty(B)  # the substep from which a lane goes on alone (a switch inside)
+    shared = _sine_shared(D) if dtype == D_SINE else False  # (a sine's test only)
     alive = B
     for k in range(N + 1):
         t = k * T
