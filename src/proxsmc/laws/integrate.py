@@ -389,11 +389,19 @@ MUH_SERIES = 0.5  # |mu h| up to which exp(mu h) is a series (terms to x^17: err
 @jit(inline=True)
 def linear_coeffs(ptype, pp, t, mode, u):
     """(c0, cq, cv) of q'' = c0 + cq q + cv q' (no disturbance) at held input u, evaluated
-    from the plant's own law (exact to rounding for an affine plant)."""
-    a0 = _fbud(ptype, pp, 0.0, 0.0, t, mode, u, 0.0)
-    cq = _fbud(ptype, pp, 1.0, 0.0, t, mode, u, 0.0) - a0
-    cv = _fbud(ptype, pp, 0.0, 1.0, t, mode, u, 0.0) - a0
-    return a0, cq, cv
+    from the plant's own law (exact to rounding for an affine plant) at (q, q') = (0, 0),
+    (1, 0) and (0, 1).  A loop over the three, so that a kernel compiles one copy of the
+    law, not three (LLVM unrolls it again: straight-line code, the lane loop vectorizes)."""
+    a0 = a1 = a2 = 0.0
+    for i in range(3):
+        a = _fbud(ptype, pp, 1.0 if i == 1 else 0.0, 1.0 if i == 2 else 0.0, t, mode, u, 0.0)
+        if i == 0:
+            a0 = a
+        elif i == 1:
+            a1 = a
+        else:
+            a2 = a
+    return a0, a1 - a0, a2 - a0
 
 
 @jit(inline=True)
@@ -551,7 +559,7 @@ def _held_value(kind, t0, h, dp):
     return 0.0
 
 
-@jit
+@jit(inline=True)
 def exact_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp, lagged=False):
     """The exact flow of an affine plant over [t0, t0 + h], mode frozen, the input held at
     ``ui[0]``; a step disturbance's jump inside is stepped across.  Closed forms throughout,
