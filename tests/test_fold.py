@@ -139,3 +139,37 @@ def _inline_many(x):
 def test_inlined_code_with_loops_and_branches_equals_python():
     x = 1.25
     assert _inline_many(x) == py(_many_blocks)(A, x) + py(_many_blocks)(B, x)
+
+
+# the compile-time arguments of the laws: type codes, the integrator, feature flags
+COMPILE_TIME = {"ptype", "mtype", "ctype", "dtype", "dk", "kind", "method", "vel", "est",
+                "faults", "has_noise", "lagged"}
+
+
+def test_compile_time_arguments_are_never_rebound():
+    """A test on a literal argument folds only if the argument has one definition: a law
+    that rebinds one (``if kind == DYNAMIC: kind = dp[0]``) gets every branch of its
+    dispatch compiled into a specialized kernel (the no-disturbance kernel compiled every
+    disturbance kind's code so), silently.  No law in src/proxsmc/laws rebinds one."""
+    import ast
+    from pathlib import Path
+
+    import proxsmc.laws
+
+    found = []
+    for path in sorted(Path(proxsmc.laws.__file__).parent.glob("*.py")):
+        for fn in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(fn, ast.FunctionDef):
+                continue
+            params = {a.arg for a in fn.args.args} & COMPILE_TIME
+            for node in ast.walk(fn):
+                targets = (node.targets if isinstance(node, ast.Assign) else
+                           [node.target] if isinstance(node, (ast.AugAssign, ast.AnnAssign,
+                                                              ast.For)) else [])
+                for t in targets:
+                    names = [t] if isinstance(t, ast.Name) else (
+                        [e for e in t.elts if isinstance(e, ast.Name)]
+                        if isinstance(t, ast.Tuple) else [])
+                    found += [f"{path.name}:{node.lineno} {fn.name} rebinds {n.id}"
+                              for n in names if n.id in params]
+    assert not found, found

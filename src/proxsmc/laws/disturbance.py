@@ -22,9 +22,11 @@ def disturbance(t, dp):
 @jit(inline="kernel")
 def disturbance_at(kind, t, dp):
     """d(t) for a kernel specialized on ``kind`` (a compile-time constant; DYNAMIC: the
-    kind the vector names, the only way a user-defined disturbance is reached)."""
+    kind the vector names, the only way a user-defined disturbance is reached).  ``kind``
+    is never rebound: a name with two definitions is not a constant to the folding passes
+    (:mod:`proxsmc._fold`), and every kind's code would be compiled."""
     if kind == DYNAMIC:
-        kind = dp[D_TYPE]
+        return disturbance_kind(dp[D_TYPE], t, dp)
     return disturbance_kind(kind, t, dp)
 
 
