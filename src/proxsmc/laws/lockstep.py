@@ -622,10 +622,10 @@ def run_blocks(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_p
     """run_lanes over blocks of at most LANES runs (fewer when there are fewer than LANES
     per thread, or per one of MIN_BLOCKS blocks, so that every thread gets some), on
     ``numba.config.NUMBA_NUM_THREADS`` threads (metrics only: ``traj`` empty).  Each block
-    gets C-contiguous copies, so run_lanes is the very function (same types, same compiled
-    code) that one run alone goes through.  Plain Python threads around the compiled
-    run_lanes, which releases the GIL: no parallel (parfor) kernel to compile, about 5 s of
-    a sweep's first start."""
+    gets C-contiguous copies, so the compiled loop is the very function (same types, same
+    compiled code) that one run alone goes through.  Plain Python threads around the
+    compiled loop, which releases the GIL: no parallel (parfor) kernel to compile, about 5 s
+    of a sweep's first start."""
     B = pp.shape[0]
     threads = max(1, int(numba.config.NUMBA_NUM_THREADS))
     size = min(LANES, max(1, -(-B // max(MIN_BLOCKS, threads))))
