@@ -267,13 +267,15 @@ def _scaling(sc) -> list[str]:
 
 
 def _first(fs) -> list[str]:
+    rounds = fs.get("rounds", 1)
     L = ["### 7. First start", "",
          "Wall time of each command in a fresh process with its own empty compile cache "
-         "(`PROXSMC_CACHE_DIR` a new folder), then the same command again (cache loaded); "
-         "beside it the same for the old engine"
-         + (f" (commit {fs['commit'][:7]}, the engine before the specialized kernels; "
-            "measured right after this one, command by command)" if "old_first" in fs else "")
-         + ".", ""]
+         "(`PROXSMC_CACHE_DIR` a new folder), then the same command again (cache loaded)"
+         + (f"; beside it the same for the old engine (commit {fs['commit'][:7]}, the engine "
+            "before the specialized kernels), measured right after this one, command by "
+            "command" if "old_first" in fs else "")
+         + (f"; {rounds} such rounds, the faster of each (every time below the table)"
+            if rounds > 1 else "") + ".", ""]
     if "old_first" in fs:
         L += ["| command | first start (compiles) | cached start | old engine: first | "
               "old: cached | first start, new / old |", "| --- | --- | --- | --- | --- | --- |"]
@@ -286,8 +288,16 @@ def _first(fs) -> list[str]:
             row += (f" {fs['old_first'][k]:.1f} s | {fs['old_cached'][k]:.1f} s | "
                     f"{fs['first'][k] / fs['old_first'][k]:.2f} |")
         L.append(row)
-    loads = f"load {_load(fs['loads'])}, " if fs.get("loads") else ""
-    return L + ["", f"{loads}CPU steal {_pct(fs.get('steal'))}.".capitalize(), ""]
+    L.append("")
+    if "all_first" in fs and rounds > 1:
+        for k in fs["commands"]:
+            times = "; ".join(
+                f"{eng} " + ", ".join(f"{x:.1f}" for x in fs["all_first"][eng][k]) + " s"
+                for eng in ("new", "old"))
+            L.append(f"Every first start of `{k}`, round by round: {times}.")
+        L.append("")
+    loads = f"Load {_load(fs['loads'])}, CPU" if fs.get("loads") else "CPU"
+    return L + [f"{loads} steal {_pct(fs.get('steal'))}.", ""]
 
 
 def render(res: dict) -> str:
@@ -340,7 +350,9 @@ def readme_blocks(res: dict) -> dict[str, str]:
              f"2-core {_cpu(m)}"
              + (f"; the engine before the specialized kernels took "
                 f"{fs['old_first']['simulate']:.1f} s and {fs['old_first']['sweep']:.1f} s "
-                "on an empty cache, measured beside it" if "old_first" in fs else "")
+                "on an empty cache, measured beside it"
+                + (f" (the faster of {fs['rounds']} rounds each)" if fs.get("rounds", 1) > 1
+                   else "") if "old_first" in fs else "")
              + ".")
     pc = (f"{s['t_sim'] * 1e3:.1f} ms vs {s['t_pc']:.2f} s: **{s['pc_ratio']:.0f}x** "
           f"faster ({_verdict(s['pc_ratio'], PC_TARGET, '{:.0f}x')})" if "t_pc" in s

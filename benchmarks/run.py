@@ -62,12 +62,13 @@ PROFILES = {
                  rounds=10, sim_reps=9, pc_reps=2, loop_reps=3, step_reps=3, stiff_runs=64,
                  stiff_duration=1.0, stiff_rounds=2,
                  runs_grid=[1, 10, 100, 1000, 10**4, 10**5, 10**6], runs_duration=0.1,
-                 dur_grid=[0.5, 1.0, 2.0, 5.0, 10.0, 20.0], dur_runs=256, first_start=True),
+                 dur_grid=[0.5, 1.0, 2.0, 5.0, 10.0, 20.0], dur_runs=256, first_start=True,
+                 first_rounds=2),
     "quick": dict(acc_duration=0.3, acc_ns=[4, 6, 9, 12], batch_runs=1000, rounds=2,
                   sim_reps=3, pc_reps=1, loop_reps=1, step_reps=1, stiff_runs=8,
                   stiff_duration=0.2, stiff_rounds=1, runs_grid=[1, 10, 100, 1000, 10**4],
                   runs_duration=0.1, dur_grid=[0.5, 1.0, 2.0], dur_runs=128,
-                  first_start=False),
+                  first_start=False, first_rounds=1),
 }
 PARTS = ("accuracy", "batch", "hotspots", "simulate", "stiff", "step", "scaling", "first_start")
 DIST_FREQUENCY = 2.0  # Hz, the sine disturbance of the batch sweep
@@ -535,36 +536,43 @@ def _cli() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "proxsmc"]
 
 
-def bench_first_start(commit: str) -> dict:
+def bench_first_start(p, commit: str) -> dict:
     """Wall time of each CLI command in a fresh process with its own empty compile cache,
     then the same command again (cache loaded); the same for the old engine (``commit``'s
-    ``src/``), side by side: this engine, then the old one, for each command."""
+    ``src/``), side by side: in each of ``first_rounds`` rounds, for each command, this
+    engine then the old one.  Every time is kept (compile times move with the machine's
+    load by a few seconds); the tables give the faster round of each."""
     engines = {"new": None, "old": snapshot(commit)}
-    out = {e: {k: [] for k in FIRST_COMMANDS} for e in engines}
+    first = {e: {k: [] for k in FIRST_COMMANDS} for e in engines}
+    cached = {e: {k: [] for k in FIRST_COMMANDS} for e in engines}
     l0 = load()
     with tempfile.TemporaryDirectory() as d:
-        for name, base in FIRST_COMMANDS.items():
-            for eng, src in engines.items():
-                cache = Path(d) / f"cache-{name}-{eng}"
-                env = dict(os.environ, PROXSMC_CACHE_DIR=str(cache), MPLBACKEND="Agg")
-                if src is not None:
-                    env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
-                for attempt in range(2):
-                    args = list(base)
-                    if args[-1] == "--out":
-                        args.append(str(Path(d) / f"sweep-{eng}{attempt}"))
-                    t = time.perf_counter()
-                    r = subprocess.run(_cli() + args, capture_output=True, text=True, env=env,
-                                       cwd=d, timeout=1800)
-                    out[eng][name].append(time.perf_counter() - t)
-                    if r.returncode != 0:
-                        raise RuntimeError(f"{eng} {args}: {r.stderr[-2000:]}")
-                shutil.rmtree(cache, ignore_errors=True)
+        for rnd in range(p["first_rounds"]):
+            for name, base in FIRST_COMMANDS.items():
+                for eng, src in engines.items():
+                    cache = Path(d) / f"cache-{name}-{eng}-{rnd}"
+                    env = dict(os.environ, PROXSMC_CACHE_DIR=str(cache), MPLBACKEND="Agg")
+                    if src is not None:
+                        env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
+                    for out in (first, cached):
+                        args = list(base)
+                        if args[-1] == "--out":
+                            args.append(str(Path(d) / f"sweep-{eng}-{rnd}-{len(out[eng][name])}"))
+                        t = time.perf_counter()
+                        r = subprocess.run(_cli() + args, capture_output=True, text=True,
+                                           env=env, cwd=d, timeout=1800)
+                        out[eng][name].append(time.perf_counter() - t)
+                        if r.returncode != 0:
+                            raise RuntimeError(f"{eng} {args}: {r.stderr[-2000:]}")
+                    log(f"  first start {name} {eng}: {first[eng][name][-1]:.1f} s, cached "
+                        f"{cached[eng][name][-1]:.1f} s")
+                    shutil.rmtree(cache, ignore_errors=True)
     return dict(commands={k: " ".join(["proxsmc", *v]) for k, v in FIRST_COMMANDS.items()},
-                first={k: v[0] for k, v in out["new"].items()},
-                cached={k: v[1] for k, v in out["new"].items()},
-                old_first={k: v[0] for k, v in out["old"].items()},
-                old_cached={k: v[1] for k, v in out["old"].items()}, commit=commit,
+                first={k: min(v) for k, v in first["new"].items()},
+                cached={k: min(v) for k, v in cached["new"].items()},
+                old_first={k: min(v) for k, v in first["old"].items()},
+                old_cached={k: min(v) for k, v in cached["old"].items()},
+                all_first=first, all_cached=cached, rounds=p["first_rounds"], commit=commit,
                 loads=[l0, load()])
 
 
@@ -619,7 +627,7 @@ def _part(part, p, args, acc):
         return lambda: bench_step(p)
     if part == "scaling":
         return lambda: bench_scaling(p)
-    return lambda: bench_first_start(args.old_commit or old_commit())
+    return lambda: bench_first_start(p, args.old_commit or old_commit())
 
 
 def measure(parts, p, args) -> dict:
