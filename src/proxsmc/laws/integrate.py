@@ -348,10 +348,25 @@ def hold_interval_lag(ptype, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
 
 @jit
 def hold(method, ptype, dk, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
-    """One sample period T in nsub equal substeps of ``method`` (RK4 or RADAU), the input
-    held at ``u_set`` or reaching the plant through a first-order lag of time constant tau
-    (0: none) from ``u_start``; switches located (the exact method behind a moving input:
-    EXACT_LAG). Returns (q, v, converged)."""
+    """One sample period T in nsub equal substeps of ``method`` (RK4, RADAU or EXACT), the
+    input held at ``u_set`` or reaching the plant through a first-order lag of time constant
+    tau (0: none) from ``u_start``; switches located (the exact method behind a moving
+    input: EXACT_LAG). Returns (q, v, converged).  For a caller whose method is known at run
+    time only (the generic kernel, Python): one integrator call site, compiled once;
+    :func:`hold_const` is the same for a compile-time constant method."""
+    if tau > 0.0 and u_start != u_set:
+        m = EXACT_LAG if method == EXACT else method
+        return _substeps_of(m, ptype, dk, pp, q, v, t, T, nsub,
+                            (u_set, u_start - u_set, t, 1.0 / tau), dp)
+    return _substeps_of(method, ptype, dk, pp, q, v, t, T, nsub, (u_set, 0.0, t, 0.0), dp)
+
+
+@jit
+def hold_const(method, ptype, dk, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
+    """:func:`hold` for a caller passing ``method`` as a compile-time constant (a specialized
+    kernel): the exact method's lagged substeps are a call of their own (EXACT_LAG as a
+    constant too), so that ``method`` stays a constant in each (hold's run-time choice would
+    compile every method)."""
     if tau > 0.0 and u_start != u_set:
         ui = (u_set, u_start - u_set, t, 1.0 / tau)
         if method == EXACT:

@@ -75,6 +75,7 @@ from proxsmc.laws.integrate import (
     advance,
     exact_forcing,
     hold,
+    hold_const,
     propagate,
     propagator_matrix,
     propagator_series,
@@ -479,8 +480,12 @@ def _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, 
             if mask & (1 << F_VALVE):
                 tau = fp[0 if fp.shape[0] == 1 else j, FP_VALVE_TAU]
                 u_start = FS[j, FS_UVALVE]
-        q[j], v[j], ok = hold(method, ptype, dtype, ppk, q[j], v[j], t, T, nsub, U[j], u_start,
-                              tau, dp[j])
+        if GENERIC:  # the method known at run time
+            q[j], v[j], ok = hold(method, ptype, dtype, ppk, q[j], v[j], t, T, nsub, U[j],
+                                  u_start, tau, dp[j])
+        else:  # a constant
+            q[j], v[j], ok = hold_const(method, ptype, dtype, ppk, q[j], v[j], t, T, nsub, U[j],
+                                        u_start, tau, dp[j])
         if faults and tau > 0.0:
             FS[j, FS_UVALVE] = U[j] + (FS[j, FS_UVALVE] - U[j]) * math.exp(-T / tau)
         if not ok:
