@@ -29,6 +29,7 @@ from .params import Checked, ParameterError, check_fields, param
 __all__ = ["Plant", "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant",
            "UserPlant", "PLANTS", "PMA_PRESETS", "make_plant"]
 
+
 @dataclass(frozen=True, kw_only=True)
 class Plant(metaclass=Checked):
     """Base class. Subclasses declare their parameters with :func:`proxsmc.params.param`.
