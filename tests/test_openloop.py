@@ -137,3 +137,44 @@ def test_commands_needing_a_controller_refuse_open_loop(tmp_path, capsys, comman
               [command[0], str(tmp_path / "s.toml")])
     assert rc == 2
     assert "open-loop scenario" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("sensor", [
+    {"velocity": "difference"},
+    {"velocity": "filtered", "cutoff": 20.0, "order": 2},
+    {"velocity": "levant", "L": 0.05},
+])
+def test_open_loop_measures_velocity_as_the_closed_loop_sensor_does(tmp_path, sensor):
+    """Every ``[sensor] velocity`` mode of an open-loop scenario goes through the closed
+    loop's estimator: its ``qdot_meas`` equals the estimator run over the measured positions
+    (``velocity_series``, tested against its own oracles in test_sensors.py), and a filter
+    or Levant's differentiator smooths the noisy difference (it was silently the raw
+    difference before)."""
+    from proxsmc.laws import sensors as S
+
+    t = np.arange(2001) * 1e-3
+    write_input(tmp_path / "u.csv", t, 400.0 + 100.0 * np.sin(2 * np.pi * t))
+    table = {"plant": PMA_TABLE, "input": {"file": str(tmp_path / "u.csv")},
+             "sensor": dict(noise_q=2e-6, seed=3, **sensor)}
+    sc = load_scenario(table)
+    res = simulate(sc)
+    qm = res["q_meas"]
+    want = S.velocity_series(sc.run().sensor.mode, qm, res["qdot_meas"][0], 1e-3,
+                             sc.run().sensor.to_array(1e-3))
+    np.testing.assert_array_equal(res["qdot_meas"], want)
+    raw = np.diff(qm) / 1e-3
+    if sensor["velocity"] == "difference":
+        np.testing.assert_array_equal(res["qdot_meas"][1:], raw)
+    else:  # smoother: far less sample-to-sample variation than the raw difference
+        assert (np.abs(np.diff(res["qdot_meas"][100:])).sum()
+                < 0.2 * np.abs(np.diff(raw[99:])).sum())
+
+
+def test_open_loop_refuses_a_filter_cutoff_above_nyquist(tmp_path, capsys):
+    t = np.arange(101) * 1e-3
+    write_input(tmp_path / "u.csv", t, np.full(len(t), 400.0))
+    path = tmp_path / "s.toml"
+    path.write_text(f'[plant]\ntype = "pma"\npreset = "reynolds2003"\nmass = 10.0\n[input]\nfile = '
+                    f'"{tmp_path / "u.csv"}"\n[sensor]\nvelocity = "filtered"\ncutoff = 600.0\n')
+    assert main(["simulate", str(path)]) == 2
+    assert "cutoff" in capsys.readouterr().err

@@ -122,8 +122,7 @@ class OpenLoopRun:
         noise = self.sensor.noise(n)
         qm = q + noise[0] if noise.shape[1] == n else q.copy()
         vm = v + noise[1] if noise.shape[1] == n else v.copy()
-        if self.sensor.velocity == "difference":
-            vm = np.concatenate([[0.0], np.diff(qm) / self.T])
+        vm = self._velocity_measured(qm, vm)
         data.update(t=t, q=q, qdot=v, u=self.u.copy(), q_meas=qm, qdot_meas=vm,
                     u_plant=self._lagged(), faults=np.full(n, self._fault_bits()),
                     d=np.array([self.disturbance(float(x)) for x in t]))
@@ -135,6 +134,20 @@ class OpenLoopRun:
         units = {"t": "s", "q": self.plant.units["q"], "u": self.plant.units["u"]}
         return SimulationResult(data=data, metrics=metrics, scenario=self.to_dict(),
                                 units=units)
+
+    def _velocity_measured(self, qm: np.ndarray, vm: np.ndarray) -> np.ndarray:
+        """The velocity the ``[sensor]`` reports at each sample: the closed loop's estimator
+        (:func:`proxsmc.laws.sensors.velocity_measure`: true, difference, filtered or
+        Levant) over the measured positions ``qm``, with the velocity channel ``vm``."""
+        from .laws import sensors as S
+        from .pyloop import builtin_laws
+
+        measure = builtin_laws()["velocity_measure"]  # a few us a sample: not worth a compile
+        sp = self.sensor.to_array(self.T)
+        ss = np.zeros(S.N_SSTATE)
+        mode = self.sensor.mode
+        return np.array([measure(k, mode, float(qm[k]), float(vm[k]), self.T, sp, ss)
+                         for k in range(qm.shape[0])])
 
     def _lagged(self) -> np.ndarray:
         """The input reaching the plant at each sample (the valve's first-order lag)."""

@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from . import tier
 from ._jit import py
 from .laws import integrate as _I
 from .laws import plants as L
@@ -108,8 +109,13 @@ class Plant(metaclass=Checked):
         p = self.to_array() if p is None else p
         lo, hi = (self.u_min, self.u_max) if u_lim is None else u_lim
         out = np.empty((6, 2))
-        _I.STATE_JACOBIANS[self.ptype](np.ascontiguousarray(p, dtype=np.float64), float(q),
-                                       float(v), float(lo), float(hi), out)
+        fn = _I.STATE_JACOBIANS[self.ptype]
+        if tier.interpreted_ok():  # a few evaluations: not worth numba's start (~0.5 s)
+            from .pyloop import builtin_laws
+
+            fn = builtin_laws()[fn.__name__]
+        fn(np.ascontiguousarray(p, dtype=np.float64), float(q), float(v), float(lo), float(hi),
+           out)
         return _finite_pairs(out.tolist())
 
     @property

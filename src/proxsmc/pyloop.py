@@ -73,3 +73,14 @@ def user_kind(run, key):
     kind[1] = run.model.ptype if run.model.compiled else USER_MODEL
     kind[3] = disturbance.DYNAMIC
     return kind
+
+
+_BUILTIN: dict = {}
+
+
+def builtin_laws() -> dict:
+    """:func:`python_laws` for the built-in plants and disturbances, built once per process
+    (the interpreted tier of :mod:`proxsmc.tier`)."""
+    if not _BUILTIN:
+        _BUILTIN.update(python_laws())
+    return _BUILTIN

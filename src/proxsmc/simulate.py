@@ -300,9 +300,9 @@ def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:
     met = np.empty((1, E.N_MET))
     key = kernel_key(run, a["noise"])
     if run.compiled:
-        from .laws.specialize import kernel
+        from .laws.specialize import runner
 
-        fn = kernel(key)
+        fn = runner(key, run.integrator, lanes=1, N=run.N, nsub=run.substeps)
         kind = key.kind()
     else:
         from .pyloop import python_kernel, user_kind

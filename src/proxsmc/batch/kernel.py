@@ -21,10 +21,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..laws import engine as E
-from ..laws.integrate import RADAU
-from ..laws.specialize import kernel
+from ..laws.integrate import METHODS, RADAU
+from ..laws.specialize import runner
 from ..params import ParameterError
 from ..simulate import Run, kernel_key
+
+_METHOD_NAMES = {v: k for k, v in METHODS.items()}
 
 __all__ = ["VECTORS", "RunRow", "row_of", "Group", "group_rows", "run_group", "simulate_runs"]
 
@@ -165,7 +167,7 @@ def run_group(g: Group, record: bool = False) -> tuple[np.ndarray, np.ndarray | 
     # above LANES_SERIAL
     lane_by_lane = key.method == RADAU or key.faults
     parallel = not record and B > 1 and (lane_by_lane or B > LANES_SERIAL)
-    fn = kernel(key, parallel=parallel, lanes=B)
+    fn = runner(key, _METHOD_NAMES[key.method], lanes=B, N=N, nsub=int(nsub), parallel=parallel)
     fn(key.kind(), v["pp"], v["mp"], v["cp"], v["dp"], v["sp"], g.ref, v["x0"], T, N,
        int(nsub), g.noise, v["ulim"], v["met_par"], g.fp, g.pp_load, traj, met)
     return met, (traj if record else None)

@@ -55,6 +55,9 @@ def main(argv=None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
+    from .. import tier
+
+    tier.on_compile(lambda text: print(f"proxsmc: {text}", file=sys.stderr, flush=True))
     try:
         return int(args._run(args) or 0)
     except (ParameterError, UserError) as exc:

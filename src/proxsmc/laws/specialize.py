@@ -183,12 +183,57 @@ def kernel(key: KernelKey, parallel: bool = False, lanes: int = 1, mode: str | N
     ``simulate`` uses) or ``run_blocks`` (blocks of lanes over the cores; what a sweep
     uses), generic or specialized (``mode``, default ``PROXSMC_KERNELS``).  Same arguments
     (``key.kind()`` first), same results."""
+    mod = module_for(key) if _special(key, lanes, mode) else lockstep
+    return mod.run_blocks if parallel else mod.run_lanes
+
+
+def _special(key: KernelKey, lanes: int, mode: str | None) -> bool:
+    """Whether :func:`kernel` takes the key's specialized kernel (decided, and remembered)."""
     mode = mode or KERNELS
     if mode == "auto":
         special = lanes >= SPECIALIZE_LANES or _small_call_specialized(key)
         if special:  # the key's kernel is there now: its small calls take it too
             _CHOSEN[(_jit.CACHE_DIR, key)] = True
-    else:
-        special = mode == "specialized"
-    mod = module_for(key) if special else lockstep
-    return mod.run_blocks if parallel else mod.run_lanes
+        return special
+    return mode == "specialized"
+
+
+def _label(key: KernelKey, generic: bool) -> str:
+    """``pma/epsmc`` (and the estimator): the kernel's name on the compile line."""
+    if generic:
+        return "generic (every plant and law)"
+    from ..controllers import CONTROLLERS
+    from ..plants import PLANTS
+
+    plants = {c.ptype: n for n, c in PLANTS.items() if getattr(c, "ptype", None) is not None}
+    laws = {c.ctype: n for n, c in CONTROLLERS.items()}
+    est = {1: "/tde", 2: "/rbf"}.get(key.est, "")
+    return f"{plants.get(key.ptype, 'user')}/{laws.get(key.ctype, key.ctype)}{est}"
+
+
+def runner(key: KernelKey, method: str, lanes: int, N: int, nsub: int, parallel: bool = False):
+    """The call for ``lanes`` runs of ``key`` of N samples and ``nsub`` substeps: the
+    compiled kernel (:func:`kernel`) or the same laws interpreted, as
+    :mod:`proxsmc.tier` decides (same arguments as ``run_lanes``, same bits)."""
+    from .. import tier
+
+    def compiled(announce):
+        special = _special(key, lanes, None)
+        name = key.slug() if special else "generic"
+        if not tier.is_built(name):
+            announce(f"compiling the {_label(key, not special)} kernel (first start only)...")
+        mod = module_for(key) if special else lockstep
+        return (mod.run_blocks if parallel else mod.run_lanes), name
+
+    return tier.runner(_likely_name(key, lanes), method, lanes, N, nsub, compiled,
+                       many=bool(_MANY_KINDS[0]))
+
+
+def _likely_name(key: KernelKey, lanes: int) -> str:
+    """The name of the kernel :func:`kernel` would return, without deciding it (no marker
+    written): the key's own if its module is in the cache folder or it is taken anyway."""
+    if KERNELS == "specialized" or lanes >= SPECIALIZE_LANES or _path(key).exists():
+        return key.slug()
+    if KERNELS == "generic" or _MANY_KINDS[0] or (_folder() / _GENERIC_MARK).exists():
+        return "generic"
+    return key.slug()

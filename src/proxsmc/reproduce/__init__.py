@@ -12,6 +12,7 @@ figures of :mod:`.figures` and writes into the output folder:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import datetime as _dt
 import io
@@ -148,9 +149,13 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     meta = _meta(quick)
+    from .. import tier
     from ..laws.specialize import many_kinds
 
-    with many_kinds():  # every law, sensor and estimator: one generic kernel for them all
+    # every law, sensor and estimator: one generic kernel for them all, compiled from the
+    # start (the full runs interpreted take over a minute, the compile about 30 s); the
+    # shortened runs of --quick within the interpreter's budget (proxsmc.tier)
+    with many_kinds(), (contextlib.nullcontext() if quick else tier.heavy()):
         experiments = run_all(quick=quick, progress=say, tune_trials=tune_trials)
     png = _figures(experiments, out, say)
     ex = {e.key: e for e in experiments}
