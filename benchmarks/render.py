@@ -271,16 +271,15 @@ def _first(fs) -> list[str]:
     L = ["### 7. First start", "",
          "Wall time of each command in a fresh process with its own empty compile cache "
          "(`PROXSMC_CACHE_DIR` a new folder), then the same command again (cache loaded)"
-         + (f"; beside it the same for the old engine (commit {fs['commit'][:7]}, the engine "
-            "before the specialized kernels), measured right after this one, command by "
-            "command" if "old_first" in fs else "")
+         + (f"; beside it the same for the engine of commit {fs['commit'][:7]}, measured "
+            "right after this one, command by command" if "old_first" in fs else "")
          + (f"; {rounds} such rounds, the faster of each (every time below the table)"
             if rounds > 1 else "") + ".", ""]
     if "old_first" in fs:
-        L += ["| command | first start (compiles) | cached start | old engine: first | "
+        L += ["| command | first start | cached start | old engine: first | "
               "old: cached | first start, new / old |", "| --- | --- | --- | --- | --- | --- |"]
     else:
-        L += ["| command | first start (compiles) | cached start |", "| --- | --- | --- |"]
+        L += ["| command | first start | cached start |", "| --- | --- | --- |"]
     for k, cmd in fs["commands"].items():
         row = (f"| `{cmd}{' DIR' if cmd.endswith('--out') else ''}` | "
                f"{fs['first'][k]:.1f} s | {fs['cached'][k]:.1f} s |")
@@ -296,6 +295,16 @@ def _first(fs) -> list[str]:
                 for eng in ("new", "old"))
             L.append(f"Every first start of `{k}`, round by round: {times}.")
         L.append("")
+    if "baseline" in fs:
+        sim = fs["cached"]["simulate"]
+        L += ["First start against the cached start: " + ", ".join(
+            f"`{k}` {fs['first'][k] / fs['cached'][k]:.2f}x" for k in fs["commands"])
+            + (" (old engine: " + ", ".join(
+                f"{fs['old_first'][k] / fs['old_cached'][k]:.2f}x" for k in fs["commands"])
+               + ")" if "old_first" in fs else "") + ". "
+              f"`{fs['baseline_command']}` takes {fs['baseline']:.2f} s (every round: "
+              + ", ".join(f"{x:.2f}" for x in fs["all_baseline"])
+              + f" s): the cached `simulate` is {sim / fs['baseline']:.1f}x that.", ""]
     loads = f"Load {_load(fs['loads'])}, CPU" if fs.get("loads") else "CPU"
     return L + [f"{loads} steal {_pct(fs.get('steal'))}.", ""]
 
@@ -341,16 +350,20 @@ def readme_blocks(res: dict) -> dict[str, str]:
     m = res["machine"]
     big = sc["by_runs"][-1]
     grow = max(big["rss1_kb"] - big["rss0_kb"], 0) / 1024
-    first = ("The first start compiles the numba kernels and caches them on disk "
-             "(`~/.cache/proxsmc/`, or `$PROXSMC_CACHE_DIR`): measured in `BENCHMARKS.md` "
+    rep = (f", `proxsmc reproduce` {fs['first']['reproduce']:.1f} s and "
+           f"{fs['cached']['reproduce']:.1f} s" if "reproduce" in fs["first"] else "")
+    first = ("A small job runs the laws interpreted, a large one compiles them with numba and "
+             "caches the kernels on disk (`~/.cache/proxsmc/`, or `$PROXSMC_CACHE_DIR`; "
+             "`proxsmc.tier`): measured in `BENCHMARKS.md` "
              f"(\"First start\", {m['date'][:10]}), `proxsmc simulate pma-tracking` takes "
              f"{fs['first']['simulate']:.1f} s on an empty cache and "
              f"{fs['cached']['simulate']:.1f} s after, a 100-run `proxsmc sweep` "
-             f"{fs['first']['sweep']:.1f} s and {fs['cached']['sweep']:.1f} s, on a shared "
+             f"{fs['first']['sweep']:.1f} s and {fs['cached']['sweep']:.1f} s{rep}, on a shared "
              f"2-core {_cpu(m)}"
-             + (f"; the engine before the specialized kernels took "
+             + (f"; the engine of commit {fs['commit'][:7]} took "
                 f"{fs['old_first']['simulate']:.1f} s and {fs['old_first']['sweep']:.1f} s "
-                "on an empty cache, measured beside it"
+                + (f"and {fs['old_first']['reproduce']:.1f} s " if rep else "")
+                + "on an empty cache, measured beside it"
                 + (f" (the faster of {fs['rounds']} rounds each)" if fs.get("rounds", 1) > 1
                    else "") if "old_first" in fs else "")
              + ".")

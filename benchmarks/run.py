@@ -25,8 +25,9 @@ T = 1 ms) and written into ``BENCHMARKS.md`` between its markers (other sections
 ``step``      ``controller.step`` called from Python;
 ``scaling``   time and peak memory against the number of runs (1 .. 10^6) and the duration,
               each point in a fresh process;
-``first_start``  ``proxsmc simulate pma-tracking`` and ``proxsmc sweep`` from the command
-              line with an empty compile cache, then again.
+``first_start``  ``proxsmc simulate pma-tracking``, ``proxsmc sweep`` and ``proxsmc
+              reproduce`` from the command line with an empty compile cache, then again,
+              in the engine's default tier; and ``python -c "import numpy, numba"``.
 
 The machine may be shared: the 1-minute load average before -> after each part and the CPU
 steal (from /proc/stat) are recorded with every table.
@@ -51,6 +52,9 @@ from pathlib import Path
 
 import numpy as np
 
+# the throughput parts measure the compiled kernels (proxsmc.tier would interpret a small
+# call); the first start runs the commands as a user meets them (see bench_first_start)
+os.environ.setdefault("PROXSMC_ENGINE", "compiled")
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
@@ -528,7 +532,9 @@ FIRST_COMMANDS = {
     "simulate": ["simulate", "pma-tracking"],
     "sweep": ["sweep", "pma-tracking", "--vary", "plant.mass=uniform:8:12", "--samples", "100",
               "--no-figures", "--quiet", "--out"],
+    "reproduce": ["reproduce", "--out"],
 }
+BASELINE = [sys.executable, "-c", "import numpy, numba"]  # what any numba tool pays to start
 
 
 def _cli() -> list[str]:
@@ -546,12 +552,15 @@ def bench_first_start(p, commit: str) -> dict:
     first = {e: {k: [] for k in FIRST_COMMANDS} for e in engines}
     cached = {e: {k: [] for k in FIRST_COMMANDS} for e in engines}
     l0 = load()
+    baseline = []
     with tempfile.TemporaryDirectory() as d:
         for rnd in range(p["first_rounds"]):
             for name, base in FIRST_COMMANDS.items():
                 for eng, src in engines.items():
                     cache = Path(d) / f"cache-{name}-{eng}-{rnd}"
-                    env = dict(os.environ, PROXSMC_CACHE_DIR=str(cache), MPLBACKEND="Agg")
+                    # as a user meets it: the engine's default tier (PROXSMC_ENGINE unset)
+                    env = {k: v for k, v in os.environ.items() if k != "PROXSMC_ENGINE"}
+                    env.update(PROXSMC_CACHE_DIR=str(cache), MPLBACKEND="Agg")
                     if src is not None:
                         env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
                     for out in (first, cached):
@@ -567,7 +576,12 @@ def bench_first_start(p, commit: str) -> dict:
                     log(f"  first start {name} {eng}: {first[eng][name][-1]:.1f} s, cached "
                         f"{cached[eng][name][-1]:.1f} s")
                     shutil.rmtree(cache, ignore_errors=True)
-    return dict(commands={k: " ".join(["proxsmc", *v]) for k, v in FIRST_COMMANDS.items()},
+            t = time.perf_counter()
+            subprocess.run(BASELINE, check=True, capture_output=True, cwd=d)
+            baseline.append(time.perf_counter() - t)
+    return dict(baseline=min(baseline), all_baseline=baseline,
+                baseline_command=" ".join(["python", "-c", '"import numpy, numba"']),
+                commands={k: " ".join(["proxsmc", *v]) for k, v in FIRST_COMMANDS.items()},
                 first={k: min(v) for k, v in first["new"].items()},
                 cached={k: min(v) for k, v in cached["new"].items()},
                 old_first={k: min(v) for k, v in first["old"].items()},

@@ -10,10 +10,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from proxsmc._jit import DISABLED, FOLD, jit, py
+from proxsmc import _jit
+from proxsmc._jit import DISABLED, FOLD, PIPELINE, jit, py
 
-pytestmark = pytest.mark.skipif(DISABLED or not FOLD,
-                                reason="PROXSMC_DISABLE_JIT or PROXSMC_FOLD=0: no folding")
+pytestmark = pytest.mark.skipif(DISABLED or not FOLD or PIPELINE is None,
+                                reason="PROXSMC_DISABLE_JIT, PROXSMC_FOLD=0 or another numba: "
+                                       "no folding")
 
 A, B, C = 0, 1, 2
 KIND = B  # a module constant, as a specialized kernel's PTYPE / CTYPE
@@ -173,3 +175,12 @@ def test_compile_time_arguments_are_never_rebound():
                     found += [f"{path.name}:{node.lineno} {fn.name} rebinds {n.id}"
                               for n in names if n.id in params]
     assert not found, found
+
+
+def test_another_numba_compiles_with_its_own_pipeline(monkeypatch):
+    """The folding passes use numba 0.68's internals: with any other numba (pyproject pins
+    0.68, but an environment may hold another), proxsmc warns once and compiles with
+    numba's own pipeline instead of failing at import or, worse, miscompiling."""
+    monkeypatch.setattr(_jit.numba, "__version__", "0.70.1")
+    with pytest.warns(RuntimeWarning, match="numba 0.70.1 is not the tested 0.68"):
+        assert _jit._fold_pipeline() is None

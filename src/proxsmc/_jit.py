@@ -27,9 +27,26 @@ import numba
 DISABLED = os.environ.get("PROXSMC_DISABLE_JIT", "") not in ("", "0")
 
 
-def _fold_pipeline():
-    from ._fold import Pipeline  # numba's pipeline folding the branches on constants
+FOLD_NUMBA = "0.68."  # the numba whose pipeline proxsmc._fold's passes are written against
 
+
+def _fold_pipeline():
+    """numba's pipeline folding the branches on constants (:mod:`proxsmc._fold`), or None
+    (numba's own: the same results, longer compiles) with one warning where the installed
+    numba is not the one the passes were written for, or they do not load with it."""
+    import warnings
+
+    if not numba.__version__.startswith(FOLD_NUMBA):
+        warnings.warn(f"numba {numba.__version__} is not the tested {FOLD_NUMBA}x: kernels "
+                      "compile with numba's own pipeline (same results, longer first start)",
+                      RuntimeWarning, stacklevel=2)
+        return None
+    try:
+        from ._fold import Pipeline
+    except (ImportError, AttributeError) as exc:
+        warnings.warn(f"the folding passes do not load with numba {numba.__version__} ({exc}): "
+                      "kernels compile with numba's own pipeline", RuntimeWarning, stacklevel=2)
+        return None
     return Pipeline
 
 
