@@ -3,14 +3,16 @@ one kernel gives the same bits for a run alone and among others."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import proxsmc
 from proxsmc.batch.kernel import simulate_runs
 from proxsmc.batch.plan import scenario_with
-from proxsmc.laws import integrate
-from proxsmc.laws.specialize import KernelKey, _source, module_for
+from proxsmc.laws import integrate, lockstep
+from proxsmc.laws.specialize import KernelKey, module_for
 from proxsmc.simulate import execute, kernel_key
 
 
@@ -43,14 +45,17 @@ def test_key_follows_the_run():
         assert forced.integrator == name
 
 
-def test_generated_module_has_the_key_as_constants():
+def test_a_specialized_module_is_the_template_with_its_key_as_constants():
+    """No text is generated: the kernel module is lockstep.py copied byte for byte; its
+    constants come from the key recorded under its module name."""
     key = KernelKey(ptype=1, mtype=1, ctype=2, dtype=0, method=integrate.RK4, vel=1,
                     noise=False, faults=False, est=1)
-    text = _source(key)
-    assert "PTYPE = 1\nMTYPE = 1\nCTYPE = 2\nDTYPE = 0\nMETHOD = 1\nVEL = 1\n" in text
-    assert "NOISE = False\nFAULTS = False\nEST = 1\n" in text
     mod = module_for(key)
-    assert (mod.PTYPE, mod.CTYPE, mod.VEL, mod.FAULTS, mod.EST) == (1, 2, 1, False, 1)
+    assert Path(mod.__file__).read_bytes() == Path(lockstep.__file__).read_bytes()
+    assert (mod.GENERIC, mod.PTYPE, mod.MTYPE, mod.CTYPE, mod.DTYPE, mod.METHOD, mod.VEL,
+            mod.NOISE, mod.FAULTS, mod.EST) == (False, 1, 1, 2, 0, integrate.RK4, 1, False,
+                                                False, 1)
+    assert lockstep.GENERIC and lockstep.EST == -1  # the template itself: the generic kernel
     assert module_for(key) is mod  # imported once per process
 
 

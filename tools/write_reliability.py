@@ -1,7 +1,7 @@
 """Render RELIABILITY.md from the figures a test run recorded (``build/reliability.json``).
 
-    PROXSMC_HYPOTHESIS_PROFILE=ci python -m pytest tests/test_safety.py tests/test_faults.py \\
-        tests/test_fuzz_scenario.py
+    PROXSMC_ENGINE=compiled PROXSMC_HYPOTHESIS_PROFILE=ci python -m pytest \\
+        tests/test_safety.py tests/test_faults.py tests/test_fuzz_scenario.py
     python tools/write_reliability.py [build/reliability.json] [RELIABILITY.md]
 
 Every number in the output comes from the JSON file (see ``tests/reliability.py``); this
@@ -17,8 +17,10 @@ from collections import Counter
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-TEST_COMMAND = ("PROXSMC_HYPOTHESIS_PROFILE=ci python -m pytest tests/test_safety.py "
-                "tests/test_faults.py tests/test_fuzz_scenario.py")
+# PROXSMC_ENGINE=compiled: the random loops go through the compiled kernels (the default tier
+# would interpret the small ones; tests/test_tier.py holds the two to the same bits)
+TEST_COMMAND = ("PROXSMC_ENGINE=compiled PROXSMC_HYPOTHESIS_PROFILE=ci python -m pytest "
+                "tests/test_safety.py tests/test_faults.py tests/test_fuzz_scenario.py")
 RENDER_COMMAND = "python tools/write_reliability.py"
 
 # the paths through which the controllers were exercised: column header, description

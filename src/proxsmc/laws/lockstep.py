@@ -1,10 +1,11 @@
 """The closed loop of many runs stepped in lockstep: the one simulation loop of proxsmc.
 
-This module is a *template*: the constants of the specialization block below (plant,
-model, law and disturbance types, integrator, velocity measurement, whether sensor noise
-and faults are present) are module globals, which numba compiles as constants.
-:mod:`proxsmc.laws.specialize` writes a copy of this file with the block set for one
-kernel key into the cache folder and imports it, so each specialization is compiled once
+This module is a *template*: the constants of its specialization (plant, model, law and
+disturbance types, integrator, velocity measurement, whether sensor noise and faults are
+present) are module globals, which numba compiles as constants, read from the kernel key
+its module name carries (:mod:`proxsmc.laws.kernel_key`).  :mod:`proxsmc.laws.specialize`
+copies this file for one kernel key into the cache folder and imports it under the key's
+name, so each specialization is compiled once
 (lazily, when a run needs it) and cached on disk; the dispatch on the types folds away and
 the fault, noise and valve-lag code of a run without them is compiled out (``if FAULTS:``
 on a constant), not branched around.  The laws themselves are not copied: the loop calls
@@ -83,21 +84,25 @@ from proxsmc.laws.integrate import (
     series_ok,
     sine_at,
 )
+from proxsmc.laws.kernel_key import key_of
 from proxsmc.laws.plants import PMA, mode_of, plant_switch
 from proxsmc.laws.sensors import N_SSTATE, VEL_TRUE, velocity_measure
 
-# --- specialization (set per kernel by proxsmc.laws.specialize) ---
-GENERIC = True  # True: every choice below is read from the kernel's ``kind`` argument
-PTYPE = PMA
-MTYPE = PMA
-CTYPE = 0
-DTYPE = D_NONE
-METHOD = RK4
-VEL = VEL_TRUE
-NOISE = False
-FAULTS = False
-EST = EST_ANY  # the controller's estimator of f + d (EST_ANY: read from its parameters)
-# --- end of specialization ---
+# the specialization: this module's key (proxsmc.laws.kernel_key).  A specialized kernel is
+# this file copied and imported under its key's name; as itself, the generic kernel, which
+# reads every choice from its ``kind`` argument (the constants below are then unused
+# defaults; EST_ANY: the estimator from the controller's parameters)
+_KEY = key_of(__name__)
+GENERIC = _KEY is None
+PTYPE = PMA if GENERIC else _KEY.ptype
+MTYPE = PMA if GENERIC else _KEY.mtype
+CTYPE = 0 if GENERIC else _KEY.ctype
+DTYPE = D_NONE if GENERIC else _KEY.dtype
+METHOD = RK4 if GENERIC else _KEY.method
+VEL = VEL_TRUE if GENERIC else _KEY.vel
+NOISE = False if GENERIC else _KEY.noise
+FAULTS = False if GENERIC else _KEY.faults
+EST = EST_ANY if GENERIC else _KEY.est
 
 # lanes per block of the parallel kernel: each sample of a block has a fixed cost (the calls of
 # the lane loops, the disturbance's sine), so larger blocks pay it less per lane; on the

@@ -5,10 +5,10 @@
 
 - *generic*: the template module itself (``GENERIC = True``), which reads the key from its
   ``kind`` argument and dispatches at run time: one compile serves every run; or
-- *specialized*: a copy of the template with its specialization block set to the key,
-  written once into the cache folder (keyed by the laws' sources, see
-  :mod:`proxsmc._jit`) and imported, so numba compiles it with the key's values as
-  constants and caches it on disk.  Its branches on the key are folded before numba types
+- *specialized*: the template copied byte for byte into the cache folder (keyed by the
+  laws' sources, see :mod:`proxsmc._jit`) and imported under the key's name, from which
+  its constants block reads the key (:mod:`proxsmc.laws.kernel_key`), so numba compiles
+  it with the key's values as constants and caches it on disk.  Its branches on the key are folded before numba types
   them (:mod:`proxsmc._fold`): it compiles only the plant, law, estimator, integrator and
   features the key uses (the first start of the PMA + epsmc run: BENCHMARKS.md, section 7;
   the generic kernel compiles for longer).
@@ -28,13 +28,13 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import os
-import re
+import shutil
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 from .. import _jit
 from . import lockstep
+from .kernel_key import KERNEL_KEYS, KernelKey
 
 __all__ = ["KernelKey", "kernel", "module_for", "many_kinds", "SPECIALIZE_LANES"]
 
@@ -44,58 +44,7 @@ KERNELS = os.environ.get("PROXSMC_KERNELS", "auto")
 if KERNELS not in ("auto", "generic", "specialized"):
     raise ValueError(f"PROXSMC_KERNELS must be auto, generic or specialized, got {KERNELS!r}")
 
-_BLOCK = re.compile(r"# --- specialization .*?# --- end of specialization ---", re.S)
 _MODULES: dict = {}
-
-
-@dataclass(frozen=True)
-class KernelKey:
-    """The compile-time choices of a kernel (ints are the laws' type codes)."""
-
-    ptype: int
-    mtype: int
-    ctype: int
-    dtype: int
-    method: int
-    vel: int
-    noise: bool
-    faults: bool
-    est: int = -1  # the controller's estimator of f + d (controllers.EST_*; -1: any)
-
-    def slug(self) -> str:
-        def n(x):
-            return str(x).replace("-", "m")
-
-        return (f"p{n(self.ptype)}_m{n(self.mtype)}_c{n(self.ctype)}_d{n(self.dtype)}"
-                f"_i{self.method}_v{self.vel}_n{int(self.noise)}_f{int(self.faults)}"
-                f"_e{n(self.est)}")
-
-    def kind(self):
-        """The key as the kernel's ``kind`` argument (what the generic kernel reads)."""
-        import numpy as np
-
-        return np.array([self.ptype, self.mtype, self.ctype, self.dtype, self.method,
-                         self.vel, int(self.noise), int(self.faults)], dtype=np.int64)
-
-    def block(self) -> str:
-        return ("# --- specialization (generated) ---\nGENERIC = False\n"
-                f"PTYPE = {self.ptype}\nMTYPE = {self.mtype}\nCTYPE = {self.ctype}\n"
-                f"DTYPE = {self.dtype}\nMETHOD = {self.method}\nVEL = {self.vel}\n"
-                f"NOISE = {self.noise}\nFAULTS = {self.faults}\nEST = {self.est}\n"
-                "# --- end of specialization ---")
-
-    def constants(self) -> dict:
-        return dict(PTYPE=self.ptype, MTYPE=self.mtype, CTYPE=self.ctype, DTYPE=self.dtype,
-                    METHOD=self.method, VEL=self.vel, NOISE=self.noise, FAULTS=self.faults,
-                    EST=self.est)
-
-
-def _source(key: KernelKey) -> str:
-    text = Path(lockstep.__file__).read_text()
-    out, n = _BLOCK.subn(key.block(), text, count=1)
-    if n != 1:
-        raise RuntimeError("lockstep.py lost its specialization block")
-    return out
 
 
 def _folder() -> Path:
@@ -112,15 +61,17 @@ def module_for(key: KernelKey):
     if mod is not None:
         return mod
     path = _path(key)
-    if not path.exists():
+    if not path.exists():  # the template itself, byte for byte (the cache folder's name
+        # hashes the laws' sources: a copy there is always of the template of this code)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(_source(key))
+        shutil.copyfile(lockstep.__file__, tmp)
         if not path.exists():  # another process may have written it meanwhile: keep that
             os.replace(tmp, path)
         else:
             tmp.unlink()
     name = f"{_jit.KERNELS_PACKAGE}.{key.slug()}"
+    KERNEL_KEYS[name] = key  # what the copy reads its constants from when it is imported
     spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod

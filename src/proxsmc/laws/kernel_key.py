@@ -1,0 +1,60 @@
+"""The compile-time choices of a lockstep kernel, and where a kernel module reads them.
+
+A specialized kernel is the template :mod:`proxsmc.laws.lockstep` copied byte for byte into
+the cache folder and imported as ``proxsmc._kernels.<slug>``
+(:func:`proxsmc.laws.specialize.module_for`, which records the module's key in
+:data:`KERNEL_KEYS` first); the template's constants block reads them back with
+:func:`key_of` its module name.  Imported as itself, the template gets the generic
+kernel's defaults.  (numba compiles a module's globals as constants: the branches on them
+fold away.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["KernelKey", "KERNEL_KEYS", "key_of"]
+
+KERNEL_KEYS: dict = {}  # kernel module name -> its KernelKey
+
+
+@dataclass(frozen=True)
+class KernelKey:
+    """The compile-time choices of a kernel (ints are the laws' type codes)."""
+
+    ptype: int
+    mtype: int
+    ctype: int
+    dtype: int
+    method: int
+    vel: int
+    noise: bool
+    faults: bool
+    est: int = -1  # the controller's estimator of f + d (controllers.EST_*; -1: any)
+
+    def slug(self) -> str:
+        def n(x):
+            return str(x).replace("-", "m")
+
+        return (f"p{n(self.ptype)}_m{n(self.mtype)}_c{n(self.ctype)}_d{n(self.dtype)}"
+                f"_i{self.method}_v{self.vel}_n{int(self.noise)}_f{int(self.faults)}"
+                f"_e{n(self.est)}")
+
+    def kind(self):
+        """The key as the kernel's ``kind`` argument (what the generic kernel reads)."""
+        import numpy as np
+
+        return np.array([self.ptype, self.mtype, self.ctype, self.dtype, self.method,
+                         self.vel, int(self.noise), int(self.faults)], dtype=np.int64)
+
+    def constants(self) -> dict:
+        return dict(PTYPE=self.ptype, MTYPE=self.mtype, CTYPE=self.ctype, DTYPE=self.dtype,
+                    METHOD=self.method, VEL=self.vel, NOISE=self.noise, FAULTS=self.faults,
+                    EST=self.est)
+
+
+def key_of(module_name: str):
+    """The :class:`KernelKey` of the kernel module ``module_name``; None for the template
+    imported as itself (the generic kernel, which reads the key from its ``kind`` argument
+    at run time)."""
+    return KERNEL_KEYS.get(module_name)
