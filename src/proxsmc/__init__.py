@@ -6,14 +6,15 @@ PSMC and the SMC / boundary-layer SMC / PID baselines, and a sampled-data
 simulator whose plant integration is checked against tight-tolerance Radau.
 """
 
+from ._version import __version__ as __version__  # noqa: PLC0414
 from .batch import sweep
 from .controllers import CONTROLLERS, EPSMC, PID, PSMC, SMC, STSMC, Controller, SMCBoundaryLayer
 from .disturbances import (
-                           CallableDisturbance,
-                           ConstantDisturbance,
-                           Sensor,
-                           SineDisturbance,
-                           StepDisturbance,
+    CallableDisturbance,
+    ConstantDisturbance,
+    Sensor,
+    SineDisturbance,
+    StepDisturbance,
 )
 from .laws.controllers import SIGNALS
 from .laws.engine import COLUMNS, METRICS
@@ -23,8 +24,6 @@ from .references import REFERENCES, Constant, MinJerk, Multisine, Reference, Sam
 from .scenario import Scenario, example_names, load_scenario
 from .simulate import SimulationResult, simulate
 from .tuning import suggest_gains, tune
-
-__version__ = "0.1.0"
 
 _LAZY = {"identify", "design_excitation", "FitResult"}  # proxsmc.identification: scipy-heavy
 

@@ -24,13 +24,12 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
 
 import numpy as np
 
+from ._files import atomic_write_bytes, to_toml
 from .params import ParameterError, suggest
-from .scenario import to_toml
-from .simulate import SimulationResult, atomic_write
+from .result import SimulationResult
 
 __all__ = ["FORMATS", "SUFFIXES", "DataFormatError", "MeasuredTrajectory", "write_trajectory",
            "write_csv", "write_npz", "write_mat", "write_json", "load_measured",
@@ -39,11 +38,6 @@ __all__ = ["FORMATS", "SUFFIXES", "DataFormatError", "MeasuredTrajectory", "writ
 
 class DataFormatError(ParameterError):
     """A data file cannot be read or written as asked (CLI: exit status 2)."""
-
-
-def atomic_write_bytes(path, write: Callable[[BinaryIO], None]) -> None:
-    """Binary :func:`proxsmc.simulate.atomic_write`: ``write(fh)`` then rename."""
-    atomic_write(path, write, binary=True)
 
 
 # -- writers ------------------------------------------------------------------------------

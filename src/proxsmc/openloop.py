@@ -104,7 +104,8 @@ class OpenLoopRun:
         """Run it: a :class:`proxsmc.SimulationResult` with the usual columns."""
         from .laws import openloop as OL
         from .laws.engine import COLUMNS
-        from .simulate import SimulationResult, metrics_of
+        from .result import SimulationResult
+        from .run import metrics_of
 
         n = self.N + 1
         q, v = np.empty(n), np.empty(n)
@@ -217,7 +218,7 @@ def _read_input(table: dict, base_dir: Path):
 def build_open_loop(sc) -> OpenLoopRun:
     """Validate an open-loop scenario's tables (``sc`` a :class:`proxsmc.Scenario`) and
     set its pieces; the run it returns is what ``sc.run()`` gives."""
-    from .scenario import _plant_from, _table, _type_of
+    from .tables import plant_from, table_of, type_of
 
     doc = sc.tables
     for name in doc:
@@ -227,21 +228,21 @@ def build_open_loop(sc) -> OpenLoopRun:
                                 f"{', '.join(OPEN_LOOP_TABLES)}")
     if "plant" not in doc:
         raise ScenarioError("missing table [plant]")
-    sc.plant = sc.model = _plant_from(_table(doc, "plant"), "plant")
+    sc.plant = sc.model = plant_from(table_of(doc, "plant"), "plant")
     sc.controller = sc.reference = None
-    inp = _table(doc, "input")
+    inp = table_of(doc, "input")
     T, u, path = _read_input(inp, sc.base_dir)
     inp["file"] = str(path.resolve())  # the resolved scenario loads from anywhere
     if np.any(u < sc.plant.u_min) or np.any(u > sc.plant.u_max):
         raise ScenarioError(f"[input] the input leaves the plant's limits [{sc.plant.u_min}, "
                             f"{sc.plant.u_max}] (min {float(u.min()):.6g}, "
                             f"max {float(u.max()):.6g})")
-    dist_t = _table(doc, "disturbance")
-    dkind = _type_of(dist_t, "disturbance", DISTURBANCES, default="none")
+    dist_t = table_of(doc, "disturbance")
+    dkind = type_of(dist_t, "disturbance", DISTURBANCES, default="none")
     sc.disturbance = build(DISTURBANCES[dkind], dist_t, "disturbance")
-    sc.sensor = build(Sensor, _table(doc, "sensor"), "sensor")
-    sc.faults = _faults(_table(doc, "faults"), sc.plant)
-    sim = _table(doc, "simulation")
+    sc.sensor = build(Sensor, table_of(doc, "sensor"), "sensor")
+    sc.faults = _faults(table_of(doc, "faults"), sc.plant)
+    sim = table_of(doc, "simulation")
     sc.simulation = sim
     return _run(sc, sim, inp, T, u)
 

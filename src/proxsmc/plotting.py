@@ -32,7 +32,7 @@ def _figure(n_axes: int, title: str | None):
 
 def _save(fig, path) -> None:
     """Save as the format of the suffix (png by default), atomically."""
-    from .io import atomic_write_bytes
+    from ._files import atomic_write_bytes
 
     fmt = Path(path).suffix[1:].lower() or "png"
     atomic_write_bytes(path, lambda fh: fig.savefig(fh, format=fmt, dpi=120))

@@ -13,7 +13,6 @@ are refused with a :class:`ScenarioError` naming the table and key.
 from __future__ import annotations
 
 import copy
-import math
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -22,12 +21,14 @@ from typing import Any
 
 import numpy as np
 
+from ._files import to_toml
 from .controllers import CONTROLLERS
 from .disturbances import DISTURBANCES, Sensor
 from .faults import Faults
 from .params import ParameterError, ScenarioError, build, finite_number, suggest
-from .plants import INTEGRATORS, PLANTS, PMA, PMA_PRESETS
+from .plants import INTEGRATORS
 from .references import REFERENCES
+from .tables import plant_from, table_of, type_of
 
 __all__ = ["Scenario", "load_scenario", "scenario_from_dict", "example_names", "example_path",
            "to_toml", "SIMULATION_KEYS"]
@@ -62,44 +63,6 @@ def example_path(name: str) -> Path:
     return Path(str(p))
 
 
-def _table(doc: dict, name: str) -> dict:
-    t = doc.get(name, {})
-    if not isinstance(t, dict):
-        raise ScenarioError(f"[{name}] must be a table, got {type(t).__name__}")
-    return dict(t)
-
-
-def _type_of(table: dict, where: str, registry: dict, default: str | None = None) -> str:
-    kind = table.pop("type", default)
-    if kind is None:
-        raise ScenarioError(f"[{where}] missing required key 'type' (one of "
-                            f"{', '.join(registry)})")
-    if not isinstance(kind, str):
-        raise ScenarioError(f"[{where}] type must be a string, got {kind!r}")
-    if kind not in registry:
-        raise ScenarioError(f"[{where}] type: unknown '{kind}'" + suggest(kind, registry)
-                            + f"; known: {', '.join(registry)}")
-    return kind
-
-
-def _plant_from(table: dict, where: str):
-    table = dict(table)
-    kind = _type_of(table, where, PLANTS)
-    cls = PLANTS[kind]
-    preset = table.pop("preset", None)
-    if preset is not None and not isinstance(preset, str):
-        raise ScenarioError(f"[{where}] preset must be a string, got {preset!r}")
-    if preset is not None:
-        if cls is not PMA:
-            raise ScenarioError(f"[{where}] preset: plant type '{kind}' has no presets")
-        if preset not in PMA_PRESETS:
-            raise ScenarioError(f"[{where}] preset: unknown '{preset}'"
-                                + suggest(str(preset), PMA_PRESETS)
-                                + f"; known: {', '.join(PMA_PRESETS)}")
-        table = {**PMA_PRESETS[preset], **table}
-    return build(cls, table, where)
-
-
 @dataclass
 class Scenario:
     """A validated scenario: its tables (as given) and the objects built from them."""
@@ -127,33 +90,33 @@ class Scenario:
         for name in REQUIRED:
             if name not in doc:
                 raise ScenarioError(f"missing table [{name}]")
-        plant_t = _table(doc, "plant")
-        self.plant = _plant_from(plant_t, "plant")
-        model_t = _table(doc, "model")
+        plant_t = table_of(doc, "plant")
+        self.plant = plant_from(plant_t, "plant")
+        model_t = table_of(doc, "model")
         if "type" in model_t and model_t["type"] != plant_t.get("type"):
-            self.model = _plant_from(model_t, "model")
+            self.model = plant_from(model_t, "model")
         else:
             merged = {**plant_t, **{k: v for k, v in model_t.items() if k != "type"}}
-            self.model = _plant_from(merged, "model")
-        ctrl_t = _table(doc, "controller")
-        kind = _type_of(ctrl_t, "controller", CONTROLLERS)
+            self.model = plant_from(merged, "model")
+        ctrl_t = table_of(doc, "controller")
+        kind = type_of(ctrl_t, "controller", CONTROLLERS)
         ctrl = build(CONTROLLERS[kind], ctrl_t, "controller")
         try:
             self.controller = ctrl.with_model(self.model)
         except ParameterError as exc:  # checks against the model (u_safe within its limits)
             raise ScenarioError(f"[controller] {exc}") from None
-        ref_t = _table(doc, "reference")
-        rkind = _type_of(ref_t, "reference", REFERENCES)
+        ref_t = table_of(doc, "reference")
+        rkind = type_of(ref_t, "reference", REFERENCES)
         if rkind == "csv" and "path" in ref_t and isinstance(ref_t["path"], str):
             p = Path(ref_t["path"])
             ref_t["path"] = str(p if p.is_absolute() else self.base_dir / p)
         self.reference = build(REFERENCES[rkind], ref_t, "reference")
-        dist_t = _table(doc, "disturbance")
-        dkind = _type_of(dist_t, "disturbance", DISTURBANCES, default="none")
+        dist_t = table_of(doc, "disturbance")
+        dkind = type_of(dist_t, "disturbance", DISTURBANCES, default="none")
         self.disturbance = build(DISTURBANCES[dkind], dist_t, "disturbance")
-        self.sensor = build(Sensor, _table(doc, "sensor"), "sensor")
-        self.faults = Faults.from_table(_table(doc, "faults"), self.plant)
-        sim = _table(doc, "simulation")
+        self.sensor = build(Sensor, table_of(doc, "sensor"), "sensor")
+        self.faults = Faults.from_table(table_of(doc, "faults"), self.plant)
+        sim = table_of(doc, "simulation")
         for key in sim:
             if key not in SIMULATION_KEYS:
                 raise ScenarioError(f"[simulation] unknown key '{key}'"
@@ -188,7 +151,7 @@ class Scenario:
             raise ScenarioError(msg) from None
 
     def _prepare(self):
-        from .simulate import prepare
+        from .run import prepare
 
         sim = self.simulation
         return prepare(self.plant, self.controller, self.reference, duration=sim["duration"],
@@ -275,34 +238,3 @@ def load_scenario(path_or_name) -> Scenario:
 
 
 # ---------------------------------------------------------------------------------------
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def to_toml(doc: dict[str, dict[str, Any]]) -> str:
-    """Write a scenario mapping (tables of scalars and lists) as TOML."""
-    lines = []
-    for table, values in doc.items():
-        lines.append(f"[{table}]")
-        for k, v in values.items():
-            if v is None or callable(v):
-                continue
-            lines.append(f"{k} = {_toml_value(v)}")
-        lines.append("")
-    return "\n".join(lines)

@@ -24,7 +24,7 @@ from ..laws import engine as E
 from ..laws.integrate import METHODS, RADAU
 from ..laws.specialize import runner
 from ..params import ParameterError
-from ..simulate import Run, kernel_key
+from ..run import Run, kernel_key
 
 _METHOD_NAMES = {v: k for k, v in METHODS.items()}
 

@@ -28,8 +28,8 @@ import numpy as np
 
 from ..laws.integrate import METHODS
 from ..params import ScenarioError, suggest
+from ..run import exact_allowed
 from ..scenario import TABLES, Scenario
-from ..simulate import exact_allowed
 from .kernel import VECTORS, ArrayCache, Group, group_rows, row_of
 
 __all__ = ["scenario_with", "Plan", "make_plan", "WarningTally", "collect_warnings"]

@@ -15,9 +15,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from .._files import atomic_write
 from ..io import atomic_write_bytes
 from ..params import ParameterError
-from ..simulate import atomic_write
 from .spec import SweepSpec
 
 __all__ = ["SweepStore", "SweepMismatch"]
@@ -66,7 +66,7 @@ class SweepStore:
         if self.chunks_dir.exists() or (self.dir / "runs.parquet").exists():
             raise SweepMismatch(f"{self.dir} has sweep results but no sweep.json; use "
                                 "another --out folder")
-        from .. import __version__
+        from .._version import __version__
 
         self.dir.mkdir(parents=True, exist_ok=True)
         doc = {"format": FORMAT, "proxsmc": __version__, **want,
