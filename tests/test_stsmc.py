@@ -3,12 +3,18 @@
 The implicit step is checked against a brute-force solve (bisection, written here from the
 set-valued equation, not from the closed form) of
 
-    y + T k1 |y|^(1/2) sgn(y) + T^2 k2 Sgn(y) ∋ s_k - T w_k,
+    y + T k1 |y|^(1/2) sgn(y) + T^2 k2 Sgn(y) ∋ s_k + T (p_hat_k - w_k),
 
-for thousands of random (seeded) states, gains and periods; the explicit one against the
-Euler formula.  Broken variants must fail the same checks.  Closed loop: finite output inside
-the limits at every sample, the anti-windup hold, the reset rules, and the implicit form's
-smaller input variation at equal gains.
+p_hat_k the perturbation estimate, for thousands of random (seeded) states, gains and periods;
+the explicit one against the Euler formula.  Broken variants must fail the same checks.
+
+On the sampled loop ``s_{k+1} = s_k + T (p - v_k)`` (written here, v_k recovered from the
+output): the fixed point under a constant p is s = 0 (the prediction without p, the form
+before issue 22, and the prediction ``xi = s_k`` fail this), reached exactly in finite time;
+from the set ``|s| <= T^2 k2``, ``|s + T x2| <= T^2 k2`` in at most two steps (derived in
+docs/model-free.md); the estimate is exact at a limit.  Closed loop: finite output inside the
+limits at every sample, the anti-windup hold, the reset and refused-sample rules, the issue's
+Targets and the implicit form's smaller input variation at equal gains.
 """
 
 from __future__ import annotations
@@ -49,11 +55,17 @@ def bisect_sta(xi, a, c, iters=200):
 
 
 def reference_step(x, implicit, broken=None):
-    """u and w_{k+1} of one stsmc sample from the issue's equations (b_hat, f_hat given)."""
+    """u and w_{k+1} of one stsmc sample from the issue's equations (b_hat, f_hat given);
+    x['ph'], x['pi']: the perturbation estimate and prediction from the previous sample
+    (x['pi'] NaN: none), x['fc']: the estimate's low-pass cutoff [Hz] (0: none)."""
     T, h, k1, k2, w = x["T"], x["H"], x["k1"], x["k2"], x["w"]
     s = x["qd_dot"] - x["v"] + h * (x["qd"] - x["q"])
     if implicit:
-        xi = s - T * w
+        ph = x["ph"]
+        if not math.isnan(x["pi"]):
+            lam = 1.0 - math.exp(-2 * math.pi * x["fc"] * T) if x["fc"] > 0 else 1.0
+            ph += lam * (s - x["pi"]) / T
+        xi = s + T * (ph - w)
         y = bisect_sta(xi, T * k1, T * T * k2)
         g = (1.0 if y > 0 else -1.0) if y != 0.0 else (xi / (T * T * k2) if k2 > 0 else 0.0)
         if broken == "sign":
@@ -87,6 +99,11 @@ def random_cases(seed, n):
     zero = rng.random(n)
     c["k1"][zero < 0.05] = 0.0
     c["qd_dot"][(zero > 0.05) & (zero < 0.08)] = np.nan  # on the surface: s = 0 exactly
+    # the previous sample's estimate and prediction (pi NaN: a first sample)
+    c["ph"] = rng.standard_normal(n) * lu(-3, 1)
+    c["pi"] = c["qd_dot"] - c["v"] + 0.01 * rng.standard_normal(n) * lu(-5, 0)
+    c["pi"][rng.random(n) < 0.2] = np.nan
+    c["fc"] = np.where(rng.random(n) < 0.5, 0.0, lu(-1, 2))
     return c
 
 
@@ -99,14 +116,24 @@ def _case(c, i):
 
 
 def _law_step(x, disc):
-    """One Controller.step of stsmc on a mass (f = 0, b = 1/m) with w preset to x['w']."""
+    """One Controller.step of stsmc on a mass (f = 0, b = 1/m) with w (and for the implicit
+    form the estimate and the previous prediction) preset from x."""
     plant = MassSpringDamper(m=2.0, c=0.0, k=0.0, u_min=-1e15, u_max=1e15)
+    fc = x["fc"] if disc == "implicit" else 0.0
     ctrl = STSMC(T=x["T"], H=x["H"], k1=x["k1"], k2=x["k2"], discretization=disc,
-                 model=plant)
+                 p_cutoff=fc, model=plant)
     ctrl.reset(x["q"], x["v"])
     ctrl._state[L.ST_W] = x["w"]
-    u = ctrl.step(0.0, x["q"], x["v"], x["qd"], x["qd_dot"], x["qd_ddot"])
-    return u, ctrl.state[L.ST_W], dict(x, f=0.0, b=0.5)
+    t = 0.0
+    if disc == "implicit":
+        ctrl._state[L.ST_A] = x["ph"]
+        if not math.isnan(x["pi"]):
+            # a previous valid sample one period ago, with its prediction of this s
+            ctrl._state[L.ST_PDOT] = x["pi"]
+            ctrl._state[L.ST_TPREV] = 1.0
+            t = 1.0 + x["T"]
+    u = ctrl.step(t, x["q"], x["v"], x["qd"], x["qd_dot"], x["qd_ddot"])
+    return u, ctrl.state[L.ST_W], dict(x, f=0.0, b=0.5, fc=fc)
 
 
 def _close(a, b, scale):
@@ -123,8 +150,11 @@ def test_step_equals_the_hand_written_reference(disc):
         scale_w = abs(x["w"]) + x["T"] * x["k2"] + 1e-12
         assert _close(w, w_ref, scale_w), (i, w, w_ref)
         s = xr["qd_dot"] - xr["v"] + xr["H"] * (xr["qd"] - xr["q"])
+        ds = 0.0 if math.isnan(x["pi"]) or disc == "explicit" else abs(s - x["pi"]) / x["T"]
         scale_u = (abs(xr["qd_ddot"]) + xr["H"] * abs(xr["qd_dot"] - xr["v"]) + abs(x["w"])
-                   + x["k1"] * math.sqrt(abs(s)) + abs(s) / x["T"] + x["T"] * x["k2"]) / 0.5
+                   + x["k1"] * math.sqrt(abs(s)) + abs(s) / x["T"] + x["T"] * x["k2"]
+                   + abs(x["ph"]) + ds) / 0.5
+        scale_w = scale_w + abs(x["ph"]) + ds
         assert _close(u, u_ref, scale_u), (i, u, u_ref)
 
 
@@ -167,6 +197,183 @@ def test_implicit_solution_satisfies_the_inclusion():
             assert g == np.sign(y)
         resid = y + a * math.sqrt(abs(y)) * np.sign(y) + c * g - xi
         assert abs(resid) <= 1e-12 * (abs(xi) + c + 1e-300)
+
+
+# ---------------------------------------------------------------------------------------
+# the sampled loop s_{k+1} = s_k + T (p - v_k): fixed point, finite-time convergence
+
+M_SL = 2.0  # the mass of the sliding-variable plant below (b = 1/M_SL, f = 0)
+
+
+def _sliding_plant(T, H, k1, k2, u_lim=1e15, **extra):
+    plant = MassSpringDamper(m=M_SL, c=0.0, k=0.0, u_min=-u_lim, u_max=u_lim)
+    return STSMC(T=T, H=H, k1=k1, k2=k2, model=plant, **extra)
+
+
+def law_switching(ctrl):
+    """A step function (k, s) -> v_k of the library's law: measurements with q = qd = 0,
+    qd' = qd'' = 0, q' = -s, so that sigma_q = s; v_k is recovered from the output as
+    b u - (qd'' - f + H (qd' - q')) = u / M_SL - H s (the output after the limits)."""
+    def step(k, s):
+        u = ctrl.step(k * ctrl.T, 0.0, -s, 0.0, 0.0, 0.0)
+        return u / M_SL - ctrl.H * s
+    return step
+
+
+def wrong_prediction(T, k1, k2, which):
+    """The implicit step with a wrong prediction, written here: 'unperturbed' the form before
+    issue 22 (xi = s_k - T w_k: p taken as 0), 'no-increment' xi = s_k (w taken as p)."""
+    solve = getattr(L.sta_implicit_solve, "py_func", L.sta_implicit_solve)
+    state = {"w": 0.0}
+
+    def step(k, s):
+        w = state["w"]
+        xi = s - T * w if which == "unperturbed" else s
+        y, g = solve(xi, T * k1, T * T * k2)
+        state["w"] = w + T * k2 * g
+        return k1 * math.sqrt(abs(y)) * np.sign(y) + state["w"]
+    return step
+
+
+def sampled_loop(step, s0, p, T, n):
+    """s_0..s_n of s_{k+1} = s_k + T (p - v_k) (the sliding variable under a zero-order-held
+    switching term v_k and a perturbation p, the exact model of the law)."""
+    s = np.empty(n + 1)
+    s[0] = s0
+    for k in range(n):
+        s[k + 1] = s[k] + T * (p(k) - step(k, s[k]))
+    return s
+
+
+LOOP_CASES = [  # T, H, k1, k2, p, s0
+    (1e-3, 20.0, 20.0, 400.0, 4.3, 0.01),
+    (1e-3, 20.0, 20.0, 400.0, -1.0, -0.2),
+    (1e-4, 5.0, 2.0, 50.0, 0.3, 1e-3),
+    (1e-2, 1.0, 1.5, 2.0, -0.7, 0.5),
+    (5e-3, 50.0, 300.0, 1e4, 30.0, -1.0),
+    (2e-4, 10.0, 0.0, 800.0, 2.0, 0.05),
+]
+
+
+def _settled(s, p, T, k_from):
+    """s at rounding level from sample k_from on: |s| <= 1e-9 of the offset T |p| of the form
+    before issue 22 (the loop's own scale)."""
+    return np.all(np.abs(s[k_from:]) <= 1e-9 * T * abs(p))
+
+
+@pytest.mark.parametrize("case", LOOP_CASES)
+def test_fixed_point_under_a_constant_perturbation_is_s_zero(case):
+    T, H, k1, k2, p, s0 = case
+    n = 3000
+    ctrl = _sliding_plant(T, H, k1, k2)
+    ctrl.reset(0.0, -s0)
+    s = sampled_loop(law_switching(ctrl), s0, lambda k: p, T, n)
+    assert _settled(s, p, T, n - 100), (np.abs(s[-100:]).max(), T * p)
+    # the integral holds the perturbation, the estimate is exact
+    assert abs(ctrl.state[L.ST_W] - p) <= 1e-9 * abs(p)
+    assert abs(ctrl.state[L.ST_A] - p) <= 1e-9 * abs(p)
+
+
+@pytest.mark.parametrize("which", ["unperturbed", "no-increment"])
+@pytest.mark.parametrize("case", LOOP_CASES[:4])
+def test_a_wrong_prediction_fails_the_fixed_point_check(case, which):
+    T, H, k1, k2, p, s0 = case
+    n = 3000
+    s = sampled_loop(wrong_prediction(T, k1, k2, which), s0, lambda k: p, T, n)
+    assert not _settled(s, p, T, n - 100)
+    if which == "unperturbed":  # the offset s = -T p... of this sign convention: s = T p
+        assert abs(s[-1] - T * p) <= 1e-6 * T * abs(p)
+
+
+def _steps_to_origin(s, p, T):
+    """The first sample from which s stays at rounding level."""
+    bad = np.nonzero(np.abs(s) > 1e-9 * T * abs(p))[0]
+    return 0 if bad.size == 0 else int(bad[-1]) + 1
+
+
+@pytest.mark.parametrize("case", LOOP_CASES)
+def test_from_the_inner_set_the_origin_is_reached_in_two_steps(case):
+    """|s_k| <= T^2 k2 and |s_k + T x2_k| <= T^2 k2 (x2 = p - w, the estimate exact): y = 0
+    twice, then s = 0 and x2 = 0 exactly (docs/model-free.md); a third step is not needed."""
+    T, H, k1, k2, p, _ = case
+    rng = np.random.default_rng(7)
+    d = T * T * k2
+    for _ in range(50):
+        s0 = d * rng.uniform(-1, 1)
+        x2 = (d * rng.uniform(-1, 1) - s0) / T
+        ctrl = _sliding_plant(T, H, k1, k2)
+        ctrl.reset(0.0, -s0)
+        ctrl._state[L.ST_W] = p - x2
+        ctrl._state[L.ST_A] = p  # the estimate of a previous period, exact
+        ctrl._state[L.ST_PDOT] = s0  # that period's prediction, exact
+        ctrl._state[L.ST_TPREV] = -T
+        s = sampled_loop(law_switching(ctrl), s0, lambda k: p, T, 6)
+        assert abs(s[1]) <= 1e-9 * T * abs(p) + 1e-15 * abs(s0) / T
+        assert np.all(np.abs(s[2:]) <= 1e-9 * T * abs(p))
+        assert abs(ctrl.state[L.ST_W] - p) <= 1e-9 * abs(p)
+
+
+def test_finite_time_convergence_from_far_away():
+    """From any start the loop reaches s = 0 (to rounding) in a finite number of samples and
+    stays there; the count grows with the start and falls with the gains (measured, no
+    bound asserted beyond the run's length: see docs/model-free.md)."""
+    T, H, k1, k2, p = 1e-3, 20.0, 20.0, 400.0, 4.3
+    counts = {}
+    for s0 in (1e-3, 1e-2, 1e-1, 1.0, -1.0):
+        for gain in (1.0, 4.0):
+            ctrl = _sliding_plant(T, H, k1 * gain, k2 * gain * gain)
+            ctrl.reset(0.0, -s0)
+            s = sampled_loop(law_switching(ctrl), s0, lambda k: p, T, 20000)
+            n = _steps_to_origin(s, p, T)
+            assert n < 15000, (s0, gain, n)
+            counts[s0, gain] = n
+    for s0 in (1e-2, 1e-1, 1.0):
+        assert counts[s0, 4.0] < counts[s0, 1.0]
+    assert counts[1e-3, 1.0] < counts[1e-1, 1.0] < counts[1.0, 1.0]
+
+
+@pytest.mark.parametrize("aw", [True, False])
+def test_the_estimate_is_exact_while_the_output_is_at_a_limit(aw):
+    """The prediction uses the output after the limits, so a limit does not corrupt p_hat
+    (without the anti-windup the command stays beyond the limit for longer)."""
+    T, H, k1, k2, p, s0 = 1e-3, 0.1, 20.0, 400.0, 4.3, 0.1
+    # |v| <= 6 - H s: recovers, slowly
+    ctrl = _sliding_plant(T, H, k1, k2, u_lim=12.0, anti_windup=aw)
+    ctrl.reset(0.0, -s0)
+    step = law_switching(ctrl)
+    sat, s = 0, s0
+    for k in range(1500):
+        v = step(k, s)
+        sat += ctrl.signals["saturated"] == 1.0
+        if k >= 1:
+            assert abs(ctrl.state[L.ST_A] - p) <= 1e-9 * abs(p), k
+        s = s + T * (p - v)
+    assert sat > (20 if not aw else 3)  # the start saturates
+    assert abs(s) <= 1e-9 * T * abs(p)
+
+
+def test_p_cutoff_low_passes_the_estimate_and_keeps_the_fixed_point():
+    T, H, k1, k2, p, s0 = 1e-3, 20.0, 20.0, 400.0, 4.3, 0.01
+    fc = 5.0
+    ctrl = _sliding_plant(T, H, k1, k2, p_cutoff=fc)
+    ctrl.reset(0.0, -s0)
+    step = law_switching(ctrl)
+    s, ph = s0, []
+    for k in range(5000):
+        s = s + T * (p - step(k, s))
+        ph.append(ctrl.state[L.ST_A])
+    ph = np.array(ph)
+    lam = 1.0 - math.exp(-2 * math.pi * fc * T)
+    # the estimate is not exact after one step (a first-order lag of p)...
+    assert abs(ph[1] - p) > 0.5 * abs(p)
+    assert abs(ph[1] - lam * p) <= 1e-9 * abs(p)
+    # ...and the fixed point is still s = 0
+    assert abs(s) <= 1e-9 * T * abs(p) and abs(ph[-1] - p) <= 1e-9 * abs(p)
+
+
+def test_p_cutoff_is_refused_on_the_explicit_form():
+    with pytest.raises(ParameterError, match="p_cutoff"):
+        STSMC(T=1e-3, H=20.0, k1=20.0, k2=400.0, discretization="explicit", p_cutoff=5.0)
 
 
 # ---------------------------------------------------------------------------------------

@@ -424,15 +424,19 @@ class STSMC(ModelBased):
     """Super-twisting SMC (Levant 1993) on the sliding variable s = sigma_q of eq. (3):
     ``u = (qd'' - f_hat + H (qd' - q') + k1 |s|^(1/2) sgn(s) + w) / b_hat``, ``w' = k2 sgn(s)``.
 
-    ``discretization = "implicit"`` (after Brogliato, Polyakov & Efimov 2020, closed form) or
-    ``"explicit"`` (Euler); ``anti_windup`` holds w while the command is beyond an input limit
-    and w would push it further.  w starts at 0 on ``reset`` and is held on a refused sample.
+    ``discretization = "implicit"`` (Brogliato, Polyakov & Efimov 2020: the set-valued terms at
+    the new sample, closed form, with the perturbation the last period showed; no steady
+    offset, docs/model-free.md) or ``"explicit"`` (Euler); ``p_cutoff`` low-passes the implicit
+    form's perturbation estimate (for a noisy velocity); ``anti_windup`` holds w while the
+    command is beyond an input limit and w would push it further.  w and the estimate start at
+    0 on ``reset`` and are held on a refused sample.
     """
 
     type_name: ClassVar[str] = "stsmc"
     ctype: ClassVar[int] = L.STSMC
     gains: ClassVar[dict[str, int]] = {"H": L.W_H, "k1": L.W_K1, "k2": L.W_K2,
-                                       "discretization": L.W_IMPL, "anti_windup": L.W_AW}
+                                       "discretization": L.W_IMPL, "anti_windup": L.W_AW,
+                                       "p_cutoff": L.W_PCUT}
 
     H: float = param("1/s", "sliding-surface slope H", lo=0.0, lo_open=True)
     k1: float = param("(q-unit/s)^(1/2)/s", "gain of the |s|^(1/2) sgn(s) term", lo=0.0)
@@ -442,6 +446,14 @@ class STSMC(ModelBased):
                                 choices=("implicit", "explicit"))
     anti_windup: bool = param("-", "hold w while the command is beyond an input limit and w "
                               "pushes further", True, kind=bool)
+    p_cutoff: float = param("Hz", "implicit: first-order low-pass cutoff of the perturbation "
+                            "estimate (0: none, the exact one-step estimate)", 0.0, lo=0.0)
+
+    def _check(self):
+        super()._check()
+        if self.discretization == "explicit" and self.p_cutoff != 0.0:
+            raise ParameterError("p_cutoff is a parameter of discretization = 'implicit', not "
+                                 "of discretization = 'explicit'")
 
     def _gain_value(self, name):
         if name == "discretization":

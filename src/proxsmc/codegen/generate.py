@@ -42,8 +42,9 @@ HEADER_FIELDS = {
 # the state vector: index -> (C name, doc)
 STATE_FIELDS = {
     L.ST_P: ("p", "proxy position p_{k-1} [q-unit] (NaN: not yet started)"),
-    L.ST_PDOT: ("p_dot", "proxy rate [q-unit/s]"),
-    L.ST_A: ("a", "integral (PSMC: of p - q; PID: of the error) [q-unit s]"),
+    L.ST_PDOT: ("p_dot", "proxy rate [q-unit/s] (stsmc implicit: the predicted next sigma_q)"),
+    L.ST_A: ("a", "integral (PSMC: of p - q; PID: of the error) [q-unit s] (stsmc implicit: "
+             "the perturbation estimate p_hat [q-unit/s^2])"),
     L.ST_ULAST: ("u_last", "last valid output [u] (NaN: none yet)"),
     L.ST_W: ("w", "super-twisting integral w [q-unit/s^2]"),
     L.ST_VPREV: ("v_prev", "TDE: velocity of the last valid sample [q-unit/s] (NaN: none)"),
@@ -161,7 +162,8 @@ def _param_fields(controller: Controller):
         if name == "output":
             doc = "0: u = (tau + qd'' - f_hat)/b_hat (model), 1: u = u0 + tau (force)"
         elif name == "discretization":
-            doc = "1: implicit (closed-form backward Euler of the switching terms), 0: explicit"
+            doc = ("1: implicit (closed-form backward Euler of the switching terms, with the "
+                   "perturbation estimate), 0: explicit")
         elif spec.get("kind") is bool:
             doc = f"1: {doc}; 0: not"
         if controller.ctype == L.SMC and name not in controller.gains:

@@ -37,8 +37,9 @@ K_KP, K_KI, K_KD, K_H, K_F, K_OUT, K_U0 = range(N_HEADER, N_HEADER + 7)
 S_H, S_GAMMA, S_PHI = range(N_HEADER, N_HEADER + 3)
 # pid
 P_KP, P_KI, P_KD, P_U0, P_AW = range(N_HEADER, N_HEADER + 5)
-# stsmc (Levant 1993): slope H, gains k1, k2, 1 implicit / 0 explicit, anti-windup of w
-W_H, W_K1, W_K2, W_IMPL, W_AW = range(N_HEADER, N_HEADER + 5)
+# stsmc (Levant 1993): slope H, gains k1, k2, 1 implicit / 0 explicit, anti-windup of w,
+# low-pass cutoff of the implicit form's perturbation estimate [Hz] (0: none)
+W_H, W_K1, W_K2, W_IMPL, W_AW, W_PCUT = range(N_HEADER, N_HEADER + 6)
 N_LAW = 7
 # estimator of f (+ d), common to the model-based laws (docs/model-free.md)
 # X_EST: EST_*; X_BBAR: constant b_bar (NaN: the model's guarded b_hat); X_CUT: low-pass cutoff of
@@ -51,7 +52,8 @@ EST_MODEL, EST_TDE, EST_RBF = 0, 1, 2
 EST_ANY = -1  # controller_step's est: read X_EST from c (a specialized kernel passes its own)
 N_CPARAM = N_HEADER + N_LAW + 12
 
-# state vector: proxy position, proxy rate, integral, last valid output (NaN: none yet),
+# state vector: proxy position, proxy rate (stsmc implicit: the predicted next s), integral
+# (stsmc implicit: the perturbation estimate p_hat), last valid output (NaN: none yet),
 # super-twisting integral w, velocity and time of the last valid sample (NaN: none; with ST_ULAST
 # the TDE's samples k-1), the held (filtered) estimate of f + d (NaN: none), the RBF weights.
 # A refused measurement changes none of them.
@@ -210,21 +212,41 @@ def stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     """Super-twisting SMC on s = sigma_q of eq. (3):
     ``u = (qd'' - f_hat + H (qd' - q') + k1 |s|^(1/2) sgn(s) + w) / b_hat``, ``w' = k2 sgn(s)``.
 
-    Explicit: the switching term at s_k with w_k, then ``w_{k+1} = w_k + T k2 sgn(s_k)``.
-    Implicit (after Brogliato, Polyakov & Efimov 2020): both set-valued terms at the predicted
-    ``y = s_{k+1}`` of the unperturbed loop, ``y + T k1 |y|^(1/2) sgn(y) + T^2 k2 Sgn(y) ∋
-    s_k - T w_k``, solved in closed form; ``w_{k+1} = w_k + T k2 g``, switching term
-    ``k1 |y|^(1/2) sgn(y) + w_{k+1}`` (= (s_k - y) / T).  Anti-windup: when the command is
-    beyond an input limit and the new w pushes further into it, w is held.
+    With ``v_k`` the switching term held over the period and ``p`` the perturbation the model
+    leaves, the sampled loop is ``s_{k+1} = s_k + T (p - v_k)``.
+
+    Explicit: ``v_k = k1 |s_k|^(1/2) sgn(s_k) + w_k``, then ``w_{k+1} = w_k + T k2 sgn(s_k)``.
+
+    Implicit (Brogliato, Polyakov & Efimov 2020): both set-valued terms at the new sample
+    ``y = s_{k+1}``, with the super-twisting state ``x2 = p - w`` at sample k:
+    ``y + T k1 |y|^(1/2) sgn(y) + T^2 k2 Sgn(y) ∋ s_k + T (p_hat_k - w_k)``, solved in closed
+    form (:func:`sta_implicit_solve`); ``w_{k+1} = w_k + T k2 g``, ``v_k = k1 |y|^(1/2) sgn(y)
+    + w_{k+1}``.  ``p`` is not measured: ``p_hat_k = p_hat_{k-1} + lam (s_k - pi_{k-1}) / T``
+    is the perturbation the last period showed, ``pi_{k-1} = s_{k-1} + T (p_hat_{k-1} -
+    v_out)`` the s_k predicted with the switching term actually output (after the limits),
+    ``lam = 1`` (W_PCUT = 0) or ``1 - exp(-2 pi W_PCUT T)`` (a first-order low-pass); updated
+    only when the last valid sample is the previous one (as the TDE), held otherwise.  State:
+    p_hat in ST_A, pi in ST_PDOT.  Under a constant p (lam = 1) p_hat = p from the second
+    sample on and the step is the paper's exactly: fixed point ``s = 0``, ``w = p``.
+    Anti-windup: when the command is beyond an input limit and the new w pushes further into
+    it, w is held.
     """
     T = c[C_T]
     h = c[W_H]
     k1 = c[W_K1]
     k2 = c[W_K2]
+    implicit = c[W_IMPL] != 0.0
     sq = qd_d - v + h * (qd - q)
     w = s[ST_W]
-    if c[W_IMPL] != 0.0:
-        y, g = sta_implicit_solve(sq - T * w, T * k1, T * T * k2)
+    ph = s[ST_A]
+    if implicit:
+        if abs(t - s[ST_TPREV] - T) <= 0.5 * T:
+            inno = (sq - s[ST_PDOT]) / T  # p - p_hat over the last period
+            if c[W_PCUT] > 0.0:
+                ph = ph - math.expm1(-2.0 * math.pi * c[W_PCUT] * T) * inno
+            else:
+                ph = ph + inno
+        y, g = sta_implicit_solve(sq + T * (ph - w), T * k1, T * T * k2)
         w_new = w + T * k2 * g
         root = k1 * math.sqrt(abs(y))
         sw = (root if y > 0.0 else (-root if y < 0.0 else 0.0)) + w_new
@@ -238,10 +260,19 @@ def stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     if c[W_AW] != 0.0:
         push = (w_new - w) * (1.0 if bh > 0.0 else -1.0)  # > 0: the new w raises u
         if (u > c[C_UMAX] and push > 0.0) or (u < c[C_UMIN] and push < 0.0):
-            if c[W_IMPL] != 0.0:
+            if implicit:
                 sw = sw - (w_new - w)
             w_new = w
             u = (nominal + sw) / bh
+    if implicit:
+        # the s_{k+1} this command predicts, with the limits controller_step applies
+        sw_out = sw
+        if u > c[C_UMAX]:
+            sw_out = bh * c[C_UMAX] - nominal
+        elif u < c[C_UMIN]:
+            sw_out = bh * c[C_UMIN] - nominal
+        s[ST_A] = ph
+        s[ST_PDOT] = sq + T * (ph - sw_out)
     s[ST_W] = w_new
     sig[SIG_SIGMA_Q] = sq
     sig[SIG_W] = w_new

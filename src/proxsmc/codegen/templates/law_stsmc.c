@@ -15,7 +15,8 @@ static double ${P}_sta_implicit_solve(double xi, double a, double c, double *g)
 }
 
 /* mirrors proxsmc.laws.controllers.stsmc_law: super-twisting SMC on sigma_q of eq. (3),
- * implicit (closed form) or explicit, anti-windup of w */
+ * implicit (closed form, with the perturbation estimate p_hat = s->a and the predicted next
+ * sigma_q = s->p_dot) or explicit, anti-windup of w */
 static double ${P}_stsmc_law(double t, double q, double v, double qd, double qd_d,
                              double qd_dd, double fh, double bh, const ${P}_params *c,
                              ${P}_state *s, ${P}_signals *sig)
@@ -24,13 +25,22 @@ static double ${P}_stsmc_law(double t, double q, double v, double qd, double qd_
     double h = c->H;
     double k1 = c->k1;
     double k2 = c->k2;
+    int implicit = c->discretization != 0.0;
     double sq = qd_d - v + h * (qd - q);
     double w = s->w;
+    double ph = s->a;
     double w_new, sw, root, nominal, u;
-    (void)t;
-    if (c->discretization != 0.0) {
-        double g;
-        double y = ${P}_sta_implicit_solve(sq - T * w, T * k1, T * T * k2, &g);
+    if (implicit) {
+        double g, y;
+        if (fabs(t - s->t_prev - T) <= 0.5 * T) {
+            double inno = (sq - s->p_dot) / T; /* p - p_hat over the last period */
+            if (c->p_cutoff > 0.0) {
+                ph = ph - expm1(-2.0 * ${P}_PI * c->p_cutoff * T) * inno;
+            } else {
+                ph = ph + inno;
+            }
+        }
+        y = ${P}_sta_implicit_solve(sq + T * (ph - w), T * k1, T * T * k2, &g);
         w_new = w + T * k2 * g;
         root = k1 * sqrt(fabs(y));
         sw = (y > 0.0 ? root : (y < 0.0 ? -root : 0.0)) + w_new;
@@ -45,12 +55,23 @@ static double ${P}_stsmc_law(double t, double q, double v, double qd, double qd_
     if (c->anti_windup != 0.0) {
         double push = (w_new - w) * (bh > 0.0 ? 1.0 : -1.0); /* > 0: the new w raises u */
         if ((u > c->u_max && push > 0.0) || (u < c->u_min && push < 0.0)) {
-            if (c->discretization != 0.0) {
+            if (implicit) {
                 sw = sw - (w_new - w);
             }
             w_new = w;
             u = (nominal + sw) / bh;
         }
+    }
+    if (implicit) {
+        /* the sigma_q of the next sample this command predicts, after the output limits */
+        double sw_out = sw;
+        if (u > c->u_max) {
+            sw_out = bh * c->u_max - nominal;
+        } else if (u < c->u_min) {
+            sw_out = bh * c->u_min - nominal;
+        }
+        s->a = ph;
+        s->p_dot = sq + T * (ph - sw_out);
     }
     s->w = w_new;
     sig->sigma_q = sq;
