@@ -150,9 +150,12 @@ def controllers(draw, plant, kind=None, T=None):
         if common["estimator"] == "tde" and draw(st.booleans()):
             common["tde_cutoff"] = draw(st.floats(0.5, 0.45 / T))
     if kind == "stsmc":
+        disc = draw(st.sampled_from(("implicit", "explicit")))
+        extra = {}
+        if disc == "implicit" and draw(st.booleans()):
+            extra["p_cutoff"] = draw(loguniform(0.1, 0.45 / T))  # the estimate's low-pass
         return STSMC(**common, H=draw(loguniform(0.1, 100.0)), k1=draw(loguniform(1e-2, 1e3)),
-                     k2=draw(loguniform(1e-2, 1e5)),
-                     discretization=draw(st.sampled_from(("implicit", "explicit"))))
+                     k2=draw(loguniform(1e-2, 1e5)), discretization=disc, **extra)
     if kind == "epsmc":
         kp = _zero_or(draw, loguniform(1.0, 1e6))
         kd = draw(loguniform(1e-2, 1e4)) if kp == 0.0 else _zero_or(draw, loguniform(1e-2, 1e4))

@@ -315,8 +315,9 @@ def test_from_the_inner_set_the_origin_is_reached_in_two_steps(case):
 
 def test_finite_time_convergence_from_far_away():
     """From any start the loop reaches s = 0 (to rounding) in a finite number of samples and
-    stays there; the count grows with the start and falls with the gains (measured, no
-    bound asserted beyond the run's length: see docs/model-free.md)."""
+    stays there; the count grows with the start and falls with the gains.  No closed-form
+    bound on the count is asserted (docs/model-free.md); measured 18 to 126 samples at these
+    gains, 2 to 29 at 4 k1, 16 k2: the check is that it is done within 1 s at 1 kHz."""
     T, H, k1, k2, p = 1e-3, 20.0, 20.0, 400.0, 4.3
     counts = {}
     for s0 in (1e-3, 1e-2, 1e-1, 1.0, -1.0):
@@ -325,7 +326,7 @@ def test_finite_time_convergence_from_far_away():
             ctrl.reset(0.0, -s0)
             s = sampled_loop(law_switching(ctrl), s0, lambda k: p, T, 20000)
             n = _steps_to_origin(s, p, T)
-            assert n < 15000, (s0, gain, n)
+            assert n < 1000, (s0, gain, n)
             counts[s0, gain] = n
     for s0 in (1e-2, 1e-1, 1.0):
         assert counts[s0, 4.0] < counts[s0, 1.0]
@@ -430,10 +431,19 @@ def test_reset_rules():
         ctrl.step(k * 1e-3, 0.1, 0.0, 0.2, 0.0, 0.0)
     w = ctrl.state[L.ST_W]
     assert w != 0.0
-    ctrl.step(0.02, math.nan, 0.0, 0.2, 0.0, 0.0)  # refused sample: w held
+    ph, pred = ctrl.state[L.ST_A], ctrl.state[L.ST_PDOT]
+    assert ph != 0.0  # the implicit form's perturbation estimate
+    ctrl.step(0.02, math.nan, 0.0, 0.2, 0.0, 0.0)  # refused sample: w and the estimate held
     assert ctrl.signals["invalid"] == 1.0 and ctrl.state[L.ST_W] == w
+    assert ctrl.state[L.ST_A] == ph and ctrl.state[L.ST_PDOT] == pred
+    # the next valid sample is two periods after the last valid one: its prediction is not
+    # this sample's, the estimate is held (a new prediction is made)
+    ctrl.step(0.021, 0.1, 0.0, 0.2, 0.0, 0.0)
+    assert ctrl.state[L.ST_A] == ph and ctrl.state[L.ST_PDOT] != pred
+    ctrl.step(0.022, 0.1, 0.0, 0.2, 0.0, 0.0)  # consecutive again: updated
+    assert ctrl.state[L.ST_A] != ph
     ctrl.reset(0.1, 0.0)
-    assert ctrl.state[L.ST_W] == 0.0
+    assert ctrl.state[L.ST_W] == 0.0 and ctrl.state[L.ST_A] == 0.0
 
 
 def test_bad_keys_are_refused():
@@ -448,10 +458,10 @@ def test_bad_keys_are_refused():
 
 
 def test_targets_of_the_issue_case():
-    """The issue's case (docs/model-free.md): 7 kg model, 10 kg plant, 1 m/s^2 sine at 1.7 Hz.
-    Explicit stsmc: tv <= smc's / 10 at an RMS error no worse; implicit: less input variation
-    than explicit, and with the tde estimator also tv <= smc's / 10 at an RMS no worse (without
-    it, its O(T) offset loses the RMS: measured and documented, not a target met)."""
+    """The issues' case (docs/model-free.md): 7 kg model, 10 kg plant, 1 m/s^2 sine at 1.7 Hz.
+    Both forms, with and without the tde estimator: tv <= smc's / 10 at an RMS error no worse
+    and no sample at a limit; the implicit form varies the input less than the explicit one
+    (issue 22: the implicit form without tde now meets the RMS target too)."""
     doc = {"plant": {"type": "pma", "preset": "reynolds2003", "mass": 10.0},
            "model": {"mass": 7.0},
            "controller": {"type": "smc", "T": 1e-3, "H": 20.0, "Gamma": 20.0},
@@ -462,13 +472,16 @@ def test_targets_of_the_issue_case():
     sc = proxsmc.load_scenario(doc)
     smc = proxsmc.simulate(sc).metrics
     st = dict(T=1e-3, H=20.0, k1=20.0, k2=400.0)
-    m = {(disc, est): proxsmc.simulate(sc.with_controller("stsmc", discretization=disc,
-                                                          estimator=est, **st)).metrics
-         for disc in ("implicit", "explicit") for est in ("model", "tde")}
-    for key in (("explicit", "model"), ("implicit", "tde"), ("explicit", "tde")):
-        assert m[key]["tv_u_per_s"] <= smc["tv_u_per_s"] / 10, key
-        assert m[key]["rmse"] <= smc["rmse"], key
-        assert m[key]["saturated_fraction"] == 0.0, key
+    runs = {(disc, est): proxsmc.simulate(sc.with_controller("stsmc", discretization=disc,
+                                                             estimator=est, **st))
+            for disc in ("implicit", "explicit") for est in ("model", "tde")}
+    m = {key: r.metrics for key, r in runs.items()}
+    for key, mk in m.items():
+        assert mk["tv_u_per_s"] <= smc["tv_u_per_s"] / 10, key
+        assert mk["rmse"] <= smc["rmse"], key
+        u = runs[key]["u"]
+        assert not np.any((u <= sc.model.u_min) | (u >= sc.model.u_max)), key
     for est in ("model", "tde"):
         assert m["implicit", est]["tv_u_per_s"] < m["explicit", est]["tv_u_per_s"]
-    assert m["implicit", "model"]["tv_u_per_s"] <= smc["tv_u_per_s"] / 10
+    # no steady offset: the implicit form is now as accurate as the explicit one
+    assert m["implicit", "model"]["rmse"] <= m["explicit", "model"]["rmse"]

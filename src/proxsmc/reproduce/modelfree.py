@@ -10,7 +10,9 @@ Gains policy: every law keeps the gains of experiment 2 (``reproduce-safety-<law
 experiment 3; the estimator variants of EPSMC keep EPSMC's gains and add only their
 estimator's keys (:data:`ESTIMATOR_KEYS`); super-twisting has no safety scenario and takes
 the issue's gains ``H = 20, k1 = 20, k2 = 400`` (:data:`STSMC_GAINS`) in both
-discretizations.  The sensor of a case applies to every controller.
+discretizations, the implicit one also with its perturbation estimate low-passed
+(``p_cutoff``, :data:`STSMC_P_CUTOFF`, for the noisy cases).  The sensor of a case applies to
+every controller.
 
 A second table measures the velocity estimators alone: the paper's EPSMC with the shipped
 gains of ``pma-tracking`` and 2 um position noise, velocity by difference, filter or Levant
@@ -23,7 +25,7 @@ from ..scenario import load_scenario
 from .experiments import Experiment, _controller_tables, _record, _shorten
 
 __all__ = ["VARIANTS", "MODELFREE_CASES", "VELOCITY_CASES", "ESTIMATOR_KEYS", "STSMC_GAINS",
-           "run_modelfree", "VARIANT_LABELS"]
+           "STSMC_P_CUTOFF", "run_modelfree", "VARIANT_LABELS"]
 
 MODELFREE_CASES = {
     "light-model": ("reproduce-robustness-light-model", "model load -20 % (8 kg)"),
@@ -41,6 +43,7 @@ ESTIMATOR_KEYS = {"tde": {"estimator": "tde", "tde_cutoff": 100.0},
                   "rbf": {"estimator": "rbf", "rbf_v_max": 0.02, "rbf_gain": 1e4,
                           "rbf_w_max": 50.0}}
 STSMC_GAINS = {"H": 20.0, "k1": 20.0, "k2": 400.0}
+STSMC_P_CUTOFF = 3.0  # Hz, the implicit stsmc's estimate low-pass of docs/model-free.md
 # variant -> (law of experiment 2 whose gains it takes, extra keys)
 VARIANTS = {
     "epsmc": ("epsmc", {}),
@@ -50,11 +53,15 @@ VARIANTS = {
     "smc": ("smc", {}),
     "smc-bl": ("smc-bl", {}),
     "stsmc-implicit": (None, {"type": "stsmc", **STSMC_GAINS, "discretization": "implicit"}),
+    "stsmc-implicit-lp": (None, {"type": "stsmc", **STSMC_GAINS, "discretization": "implicit",
+                                 "p_cutoff": STSMC_P_CUTOFF}),
     "stsmc-explicit": (None, {"type": "stsmc", **STSMC_GAINS, "discretization": "explicit"}),
 }
 VARIANT_LABELS = {"epsmc": "EPSMC, model", "epsmc-tde": "EPSMC, TDE", "epsmc-rbf": "EPSMC, RBF",
                   "psmc": "PSMC (Kikuuwe)", "smc": "SMC", "smc-bl": "SMC, boundary layer",
-                  "stsmc-implicit": "STSMC, implicit", "stsmc-explicit": "STSMC, explicit"}
+                  "stsmc-implicit": "STSMC, implicit",
+                  "stsmc-implicit-lp": f"STSMC, implicit, p_cutoff {STSMC_P_CUTOFF:g} Hz",
+                  "stsmc-explicit": "STSMC, explicit"}
 
 
 def _controller_table(variant: str, tables: dict, T: float) -> dict:
