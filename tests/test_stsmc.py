@@ -281,7 +281,7 @@ def test_a_wrong_prediction_fails_the_fixed_point_check(case, which):
     n = 3000
     s = sampled_loop(wrong_prediction(T, k1, k2, which), s0, lambda k: p, T, n)
     assert not _settled(s, p, T, n - 100)
-    if which == "unperturbed":  # the offset s = -T p... of this sign convention: s = T p
+    if which == "unperturbed":  # settles at the offset s = T p
         assert abs(s[-1] - T * p) <= 1e-6 * T * abs(p)
 
 
