@@ -168,7 +168,9 @@ class Controller(metaclass=Checked):
     def state(self) -> np.ndarray:
         """A copy of the internal state vector (layout ``proxsmc.laws.controllers.ST_*``: proxy
         position, proxy rate, integral, last valid output, super-twisting w, the TDE's last
-        valid sample, the held estimate of f + d, the RBF weights)."""
+        valid sample, the held estimate of f + d, the RBF weights; the implicit stsmc keeps its
+        predicted next sigma_q in the proxy rate's place and its perturbation estimate p_hat
+        [q-unit/s^2] in the integral's)."""
         return self._state.copy()
 
 
