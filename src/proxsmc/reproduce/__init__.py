@@ -7,7 +7,11 @@ figures of :mod:`.figures` and writes into the output folder:
 - one PNG per figure;
 - ``metrics.csv``: one row per (experiment, case, controller) with every metric;
 - ``verify.json``: the full verify reports of experiment 4;
-- ``summary.txt``: the summary table also printed on the terminal.
+- ``summary.txt``: the findings and the summary table also printed on the terminal.
+
+The report opens with the findings (:mod:`.findings`, generated from the rows of
+``metrics.csv``) and an overview figure; the sections of the experiments follow, and every
+metric of every run comes last, folded.
 """
 
 from __future__ import annotations
@@ -25,8 +29,10 @@ from pathlib import Path
 from typing import Any
 
 from .experiments import EXPERIMENTS, Experiment, run_all
+from .findings import Finding, findings
 
-__all__ = ["reproduce", "ReproduceResult", "EXPERIMENTS", "write_metrics_csv"]
+__all__ = ["reproduce", "ReproduceResult", "EXPERIMENTS", "write_metrics_csv", "metric_rows",
+           "findings", "Finding"]
 
 FILES = ("report.html", "report.md", "metrics.csv", "verify.json", "summary.txt")
 
@@ -41,6 +47,7 @@ class ReproduceResult:
     elapsed: float = 0.0
     summary: str = ""
     meta: dict[str, Any] = field(default_factory=dict)
+    findings: list[Finding] = field(default_factory=list)
 
     def experiment(self, key: str) -> Experiment:
         for ex in self.experiments:
@@ -82,9 +89,14 @@ def _csv_value(v) -> str:
     return str(v)
 
 
+def metric_rows(experiments) -> list[dict[str, Any]]:
+    """The rows of metrics.csv, one per run (:meth:`.RunRecord.row`)."""
+    return [r.row() for ex in experiments for r in ex.records]
+
+
 def write_metrics_csv(experiments, path: Path) -> None:
     """metrics.csv: one row per run, the union of the metric columns (empty where absent)."""
-    rows = [r.row() for ex in experiments for r in ex.records]
+    rows = metric_rows(experiments)
     cols: list[str] = []
     for row in rows:
         cols += [k for k in row if k not in cols]
@@ -108,6 +120,7 @@ def _figures(experiments, out: Path, say) -> dict[str, bytes]:
     ex = {e.key: e for e in experiments}
     th = ex["theorems"].info
     todo = {
+        "overview": lambda: F.fig_overview(experiments),
         "tracking-printed": lambda: F.fig_tracking(ex["tracking"], "printed"),
         "tracking-tuned": lambda: F.fig_tracking(ex["tracking"], "tuned"),
         "safety": lambda: F.fig_safety(ex["safety"]),
@@ -141,7 +154,7 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None,
     None its default: :data:`proxsmc.reproduce.tuning.TRIALS`).
     """
     from . import report as R
-    from .document import Document
+    from .document import Document, slug
 
     t0 = time.perf_counter()
     say = progress or (lambda line: None)
@@ -157,14 +170,14 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None,
     elapsed = time.perf_counter() - t0
     meta["run time"] = (f"{elapsed:.1f} s in all (" + ", ".join(
         f"{e.key} {e.elapsed:.1f} s" for e in experiments) + "; the rest: start, figures)")
+    rows = metric_rows(experiments)
+    found = findings(rows)
     doc = Document("proxsmc reproduce: extended PSMC (Ding, Huang & Cao) in simulation")
-    doc.p("Every number in this report was produced by the runs of this invocation of "
-          "`proxsmc reproduce`; the scenario files named below are shipped with proxsmc "
-          "(`proxsmc examples`) and rerun with `proxsmc simulate NAME`.")
-    doc.items(R.machine_lines(meta))
-    doc.h(1, "Summary")
-    doc.table(R.SUMMARY_HEADERS, R.summary_rows(experiments))
-    doc.table(["scenario", "check", "status"], R.verify_rows(experiments))
+    doc.p(f"Run {meta['generated (UTC)']} UTC, {elapsed:.1f} s, {meta['mode'].split(' ')[0]} "
+          "mode: every number below comes from this run's simulations of scenario files "
+          "shipped with proxsmc (`proxsmc simulate NAME` reruns one; every metric of every "
+          f"run: [{R.SECTIONS['metrics'].lower()}](#{slug(R.SECTIONS['metrics'])})).")
+    R.findings_section(doc, found, png.get("overview"))
     R.tracking_section(doc, ex["tracking"], png)
     R.safety_section(doc, ex["safety"], png)
     R.robustness_section(doc, ex["robustness"], png)
@@ -175,11 +188,14 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None,
     if "tuning" in ex:
         tuning_section(doc, ex["tuning"], png)
     else:
-        doc.h(1, "6. The paper's scenario tuned by `proxsmc tune`")
+        doc.h(1, R.SECTIONS["tuning"])
         doc.p(f"This experiment was {left_out(tune_trials)}.")
+    doc.h(1, "This run")
+    doc.items(R.machine_lines(meta))
     doc.h(1, "Files")
     doc.items([f"`{f}`" for f in FILES] + [f"`{n}.png`" for n in png])
-    summary = R.summary_text(experiments)
+    R.metrics_section(doc, experiments)
+    summary = R.summary_text(experiments, found)
     _write_text(out / "report.md", doc.to_markdown())
     _write_text(out / "report.html", doc.to_html())
     write_metrics_csv(experiments, out / "metrics.csv")
@@ -192,4 +208,5 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None,
     _write_text(out / "summary.txt", summary + "\n")
     files = [out / f for f in FILES] + [out / f"{n}.png" for n in png]
     return ReproduceResult(out=out, experiments=experiments, files=files,
-                           elapsed=time.perf_counter() - t0, summary=summary, meta=meta)
+                           elapsed=time.perf_counter() - t0, summary=summary, meta=meta,
+                           findings=found)

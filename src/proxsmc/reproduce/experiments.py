@@ -33,7 +33,7 @@ from ..scenario import load_scenario
 from ..simulate import SimulationResult, simulate
 
 __all__ = ["RunRecord", "Experiment", "CONTROLLERS", "SAFETY_CONTROLLERS", "LABELS", "run_all",
-           "derived_metrics", "EXPERIMENTS"]
+           "derived_metrics", "coupling", "EXPERIMENTS"]
 
 CONTROLLERS = ("epsmc", "psmc", "smc", "smc-bl", "pid")
 # the safety experiment also runs the plain PID without anti-windup: the classic failure
@@ -124,6 +124,19 @@ def derived_metrics(result: SimulationResult, controller) -> dict[str, float]:
             "ring_hz": ring, "final_abs_error": float(abs(d["e"][-1]))}
 
 
+def coupling(KP: float, KD: float, H: float) -> dict[str, float]:
+    """What the extended PSMC's gains make of the proxy-to-muscle coupling.
+
+    ``zeta = (K_D + H) / (2 sqrt(K_P))`` its damping ratio [-], ``f_coupling_hz =
+    sqrt(K_P) / (2 pi)`` its natural frequency [Hz], ``ring_decay_s = 2 / (K_D + H)`` the
+    time constant a ringing decays with [s], ``recovery_s = 1 / H`` the time constant the
+    proxy approaches the reference with [s]; K_P in 1/s^2, K_D and H in 1/s.
+    """
+    return {"zeta": (KD + H) / (2.0 * math.sqrt(KP)),
+            "f_coupling_hz": math.sqrt(KP) / (2.0 * math.pi),
+            "recovery_s": 1.0 / H, "ring_decay_s": 2.0 / (KD + H)}
+
+
 def _gains(controller) -> dict[str, Any]:
     d = controller.to_dict()
     keep = {k: v for k, v in d.items() if k not in ("type", "on_invalid", "u_safe", "b_min")
@@ -158,10 +171,7 @@ def run_tracking(quick: bool, say: Progress) -> Experiment:
         smc = sc.with_controller("smc", T=c.T, H=c.H, Gamma=c.Gamma)
         ex.records.append(_record("tracking", case, smc, name + " (controller smc)"))
         ex.info[case] = {"KP": c.KP, "KD": c.KD, "H": c.H, "Gamma": c.Gamma, "T": c.T,
-                         "zeta": (c.KD + c.H) / (2.0 * math.sqrt(c.KP)),
-                         "f_coupling_hz": math.sqrt(c.KP) / (2.0 * math.pi),
-                         "recovery_s": 1.0 / c.H,
-                         "ring_decay_s": 2.0 / (c.KD + c.H)}
+                         **coupling(c.KP, c.KD, c.H)}
     name = "reproduce-tracking-printed"
     sc = _shorten(load_scenario(name), "tracking", quick).with_values({"controller.T": FINE_T})
     say(f"tracking: printed gains at T = {FINE_T:g} s, epsmc")

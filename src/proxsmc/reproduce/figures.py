@@ -17,8 +17,8 @@ import numpy as np  # noqa: E402
 
 from .experiments import CONTROLLERS, LABELS, PROXY, ROBUSTNESS_CASES, SAFETY_CONTROLLERS  # noqa: E402
 
-__all__ = ["fig_tracking", "fig_safety", "fig_robustness", "fig_lyapunov", "fig_identity",
-           "fig_passivity", "fig_modelfree", "save"]
+__all__ = ["fig_overview", "fig_tracking", "fig_safety", "fig_robustness", "fig_lyapunov",
+           "fig_identity", "fig_passivity", "fig_modelfree", "save", "OVERVIEW_CASES"]
 
 MM = 1e3
 COLORS = {"epsmc": "C0", "psmc": "C2", "smc": "C3", "smc-bl": "C1", "pid": "C4",
@@ -62,6 +62,55 @@ def _limits(ax, plant_dict):
     for key in ("u_min", "u_max"):
         if key in plant_dict:
             ax.axhline(plant_dict[key], color="0.6", lw=0.8, ls=":")
+
+
+# the runs of the overview: (experiment, case) -> (legend label, marker)
+OVERVIEW_CASES = {("tracking", "tuned"): ("exact model, tuned gains", "o"),
+                  ("tracking", "printed"): ("exact model, printed gains", "s"),
+                  ("robustness", "light-model"): ("model load -20 %", "^"),
+                  ("robustness", "heavy-model"): ("model load +20 %", "v"),
+                  ("robustness", "disturbance"): ("disturbance d(t)", "D")}
+SATURATED_OPEN = 0.01  # an open marker: the pressure at a limit in more than 1 % of samples
+
+
+def fig_overview(experiments):
+    """Every tracking run of experiments 1 and 3 in one plane: RMS tracking error [mm]
+    against input variation ``tv_u_per_s`` [kPa/s], both log scales; colour by controller,
+    marker by case, an open marker where the pressure sat at a limit in more than 1 % of
+    the samples."""
+    from matplotlib.lines import Line2D
+
+    ex = {e.key: e for e in experiments}
+    fig, ax = plt.subplots(figsize=(10.4, 3.7), layout="constrained")
+    seen = []
+    for (key, case), (_, marker) in OVERVIEW_CASES.items():
+        for r in (ex[key].records if key in ex else []):
+            if r.case != case:
+                continue
+            m = r.metrics
+            col = COLORS.get(r.controller, "0.4")
+            sat = m["saturated_fraction"] > SATURATED_OPEN
+            ax.loglog(m["tv_u_per_s"], m["rmse"] * MM, marker=marker, ls="none", ms=8,
+                      mec=col, mfc="none" if sat else col, mew=1.6)
+            if r.controller not in seen:
+                seen.append(r.controller)
+    ax.set_xlabel("input variation tv_u_per_s [kPa/s]")
+    ax.set_ylabel("RMS tracking error [mm]")
+    ax.set_title("Tracking error against input variation, every controller and case "
+                 "(lower left is better)", fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ctrl = [Line2D([], [], color=COLORS.get(c, "0.4"), marker="o", ls="none", label=LABELS[c])
+            for c in CONTROLLERS if c in seen]
+    cases = [Line2D([], [], color="0.3", marker=mk, ls="none", label=lab)
+             for lab, mk in OVERVIEW_CASES.values()]
+    cases.append(Line2D([], [], color="0.3", marker="o", mfc="none", ls="none",
+                        label="pressure at a limit > 1 %"))
+    leg = ax.legend(handles=ctrl, title="controller", fontsize=8, title_fontsize=8,
+                    loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.add_artist(leg)
+    ax.legend(handles=cases, title="case", fontsize=8, title_fontsize=8, loc="lower left",
+              bbox_to_anchor=(1.01, 0.0))
+    return fig
 
 
 def fig_tracking(ex, case: str):

@@ -9,13 +9,25 @@ numbers, never typed in.
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 from .document import Document
 from .experiments import CONTROLLERS, LABELS, PROXY, ROBUSTNESS_CASES, SAFETY_CONTROLLERS
 
 __all__ = ["mm", "num", "pct", "times", "tracking_section", "safety_section", "robustness_section",
-           "theorems_section", "summary_rows", "summary_text", "SUMMARY_HEADERS"]
+           "theorems_section", "findings_section", "metrics_section", "summary_rows",
+           "summary_text", "SUMMARY_HEADERS", "SECTIONS", "METRIC_COLUMNS"]
+
+# the report's numbered sections (their anchors: document.slug of the title)
+SECTIONS = {"tracking": "1. Tracking (the paper's Sect. 4, PMA model)",
+            "safety": "2. Safety: recovery from a large error",
+            "robustness": "3. Robustness: model error and disturbance",
+            "theorems": "4. Theorems 1 and 2 on trajectories (`proxsmc verify`)",
+            "modelfree": "5. Beyond the paper: model-free PSMC, super-twisting, velocity "
+                         "from position",
+            "tuning": "6. The paper's scenario tuned by `proxsmc tune`",
+            "metrics": "All metrics"}
 
 # thresholds that choose the words (not results): what counts as overshoot, chatter...
 OVERSHOOT_WORDS = 1e-3  # overshoot above 0.1 % of the step is called an overshoot
@@ -57,7 +69,7 @@ def _m(rec, key):
 
 # -- 1. tracking --------------------------------------------------------------------------
 def tracking_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
-    doc.h(1, "1. Tracking (the paper's Sect. 4, PMA model)")
+    doc.h(1, SECTIONS["tracking"])
     e0 = ex.get("tuned", "epsmc").result.scenario
     ref, plant = e0["reference"], e0["plant"]
     lo, hi = ex.info["band"]
@@ -169,7 +181,7 @@ def _tuned_words(et, st) -> str:
 
 # -- 2. safety ----------------------------------------------------------------------------
 def safety_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
-    doc.h(1, "2. Safety: recovery from a large error")
+    doc.h(1, SECTIONS["safety"])
     info = ex.info
     lo, hi = info["reachable"]
     doc.p(f"The muscle starts at rest at {mm(info['q0'])} mm and the set point is "
@@ -246,7 +258,7 @@ def _safety_words(ex) -> str:
 
 # -- 3. robustness ------------------------------------------------------------------------
 def robustness_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
-    doc.h(1, "3. Robustness: model error and disturbance")
+    doc.h(1, SECTIONS["robustness"])
     sc = ex.get("disturbance", "epsmc").result.scenario
     dist = sc.get("disturbance", {})
     doc.p(f"The tracking task of experiment 1 with the true load {num(sc['plant']['mass'])} kg; "
@@ -280,7 +292,7 @@ def robustness_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
 
 # -- 4. theorems --------------------------------------------------------------------------
 def theorems_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
-    doc.h(1, "4. Theorems 1 and 2 on trajectories (`proxsmc verify`)")
+    doc.h(1, SECTIONS["theorems"])
     doc.p("V of eq. (12)-(15) is evaluated at every sample of the discrete run; its "
           "finite-difference rate is compared with the trapezoidal mean of the right-hand "
           "side of eq. (20) (with y d for eq. (23)) over each interval. The difference (the "
@@ -323,7 +335,7 @@ def modelfree_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
         VELOCITY_CASES,
     )
 
-    doc.h(1, "5. Beyond the paper: model-free PSMC, super-twisting, velocity from position")
+    doc.h(1, SECTIONS["modelfree"])
     keys = "; ".join(f"{k}: " + ", ".join(f"{a} = {b}" for a, b in v.items())
                      for k, v in ESTIMATOR_KEYS.items())
     doc.p("Gains policy: every law keeps its gains of experiment 2 (as in experiment 3); "
@@ -385,13 +397,83 @@ def _modelfree_words(ex, cases, variants, labels) -> list[str]:
     return words
 
 
-# -- summary ------------------------------------------------------------------------------
+# -- findings and all metrics ------------------------------------------------------------
+def findings_section(doc: Document, found, overview: bytes | None) -> None:
+    """The report's first screen: the findings (:mod:`.findings`) and the overview figure."""
+    n = {v: sum(f.verdict == v for f in found) for v in ("agrees", "contradicts", "beyond")}
+    doc.h(1, f"Findings: {n['agrees']} {'agrees' if n['agrees'] == 1 else 'agree'} with the "
+             f"paper, {n['contradicts']} {'contradicts' if n['contradicts'] == 1 else 'contradict'}"
+             f" it, {n['beyond']} {'goes' if n['beyond'] == 1 else 'go'} beyond it")
+    doc.findings([(f.text, f.verdict) for f in found])
+    if overview is not None:
+        doc.figure("overview.png", overview,
+                   "Every tracking run of experiments 1 and 3: RMS tracking error against input "
+                   "variation (both log scales; lower left is better), colour by controller, "
+                   "marker by case; an open marker: the pressure at a limit in more than 1 % "
+                   "of the samples.")
+
+
+def plain_findings(found) -> str:
+    """The findings as numbered plain-text lines (links to sections as their names)."""
+    link = re.compile(r"\[([^\]]+)\]\(#[^)]*\)")
+    return "\n".join(f"{i}. " + link.sub(r"\1", f.text) for i, f in enumerate(found, start=1))
+
+
+def _num4(x) -> str:
+    return num(x, 4)
+
+
+# the columns of the all-metrics tables: header (with its unit), metric, format
+METRIC_COLUMNS = (("RMS error [mm]", "rmse", mm), ("max |e| [mm]", "max_abs_error", mm),
+                  ("`tv_u_per_s` [kPa/s]", "tv_u_per_s", num),
+                  ("pressure at a limit [%]", "saturated_fraction", pct),
+                  ("overshoot [%]", "overshoot", pct),
+                  ("settling time [s]", "settling_time", num),
+                  ("peak coupling / bound [-]", "coupling_ratio", _num4),
+                  ("peak load accel. [m/s^2]", "peak_accel", num))
+
+
+def metric_tables(experiments) -> list[tuple[str, list[str], list[list[str]]]]:
+    """One table per experiment: (title, headers, rows); a column that is 'n/a' in every
+    row of an experiment is left out of its table."""
+    out = []
+    for ex in experiments:
+        if not ex.records:
+            continue
+        cols = [c for c in METRIC_COLUMNS
+                if any(math.isfinite(_m(r, c[1])) for r in ex.records)]
+        rows = [[r.case, r.controller] + [fmt(_m(r, key)) for _, key, fmt in cols]
+                for r in ex.records]
+        out.append((f"{ex.key}: {ex.title}", ["case", "controller"] + [c[0] for c in cols],
+                    rows))
+    return out
+
+
+def metrics_section(doc: Document, experiments) -> None:
+    """Every run, one table per experiment (sortable in HTML), folded; then verify's checks."""
+    tables = metric_tables(experiments)
+    doc.h(1, SECTIONS["metrics"])
+    doc.p("Every run of this report, one row each, grouped by experiment (in the HTML page a "
+          "click on a column header sorts the table by it). `metrics.csv` holds these and "
+          "every other metric of every run; `verify.json` the full reports of `proxsmc "
+          "verify`.")
+    doc.details(f"{sum(len(t[2]) for t in tables)} runs in {len(tables)} tables, and the "
+                f"checks of `proxsmc verify`")
+    for title, headers, rows in tables:
+        doc.h(2, title)
+        doc.table(headers, rows, sortable=True)
+    doc.h(2, "Checks of `proxsmc verify`")
+    doc.table(["scenario", "check", "status"], verify_rows(experiments), sortable=True)
+    doc.end_details()
+
+
+# -- summary (terminal) -------------------------------------------------------------------
 SUMMARY_HEADERS = ["experiment", "case", "controller", "RMS e [mm]", "max|e| [mm]",
                    "tv_u [kPa/s]", "overshoot [%]", "coupl./bound", "at limit [%]"]
 
 
 def summary_rows(experiments) -> list[list[str]]:
-    """The summary table: every run of experiments 1-3, one line each; then the checks."""
+    """The terminal's summary table: every run of experiments 1-3, 5, 6, one line each."""
     rows = []
     for ex in experiments:
         if ex.key == "theorems":
@@ -415,15 +497,16 @@ def verify_rows(experiments) -> list[list[str]]:
     return rows
 
 
-def summary_text(experiments) -> str:
-    """Fixed-width summary for the terminal."""
+def summary_text(experiments, found=()) -> str:
+    """Fixed-width summary for the terminal: the findings, then the tables."""
     def table(headers, rows):
         widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
         line = "  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True))
         body = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
         return "\n".join([line, "-" * len(line), *body])
 
-    return (table(SUMMARY_HEADERS, summary_rows(experiments)) + "\n\n"
+    head = f"Findings\n{plain_findings(found)}\n\n" if found else ""
+    return (head + table(SUMMARY_HEADERS, summary_rows(experiments)) + "\n\n"
             + table(["scenario", "check", "status"], verify_rows(experiments)))
 
 

@@ -10,10 +10,8 @@ model and on both cases, next to the printed and the hand-tuned gains.
 
 from __future__ import annotations
 
-import math
-
 from ..scenario import load_scenario
-from .experiments import Experiment, RunRecord, _gains, _shorten, derived_metrics
+from .experiments import Experiment, RunRecord, _gains, _shorten, coupling, derived_metrics
 
 __all__ = ["run_tuning", "tuning_section", "left_out", "GAINS", "CASES", "TRIALS", "QUICK_TRIALS"]
 
@@ -83,10 +81,10 @@ def run_tuning(quick: bool, say, trials: int | None = None) -> Experiment:
 
 
 def tuning_section(doc, ex, figures: dict[str, bytes]) -> None:
-    from .report import mm, num, pct, times
+    from .report import SECTIONS, mm, num, pct, times
 
     res = ex.info["result"]
-    doc.h(1, "6. The paper's scenario tuned by `proxsmc tune`")
+    doc.h(1, SECTIONS["tuning"])
     doc.p(f"`proxsmc tune` (Optuna {_optuna_version()}, multi-objective TPE, seed "
           f"{ex.info['seed']}) started from the printed gains and the guideline's starting "
           f"point, {ex.info['trials']} trials (`proxsmc reproduce --tune-trials N` changes the "
@@ -100,11 +98,11 @@ def tuning_section(doc, ex, figures: dict[str, bytes]) -> None:
         doc.p("No trial met the constraints: no tuned gains to show.")
     else:
         g = {k.split(".", 1)[1]: v for k, v in res.chosen.params.items()}
-        zeta = (g["KD"] + g["H"]) / (2.0 * math.sqrt(g["KP"]))
+        cp = coupling(g["KP"], g["KD"], g["H"])
         doc.p(f"Chosen (trial {res.chosen.trial}, the smallest worst-case RMS error among "
               f"them): K_P = {num(g['KP'])} 1/s^2, K_D = {num(g['KD'])} 1/s, H = "
               f"{num(g['H'])} 1/s, Gamma = {num(g['Gamma'])} m/s^2 (damping ratio "
-              f"{num(zeta, 2)}, coupling at {num(math.sqrt(g['KP']) / (2 * math.pi))} Hz).")
+              f"{num(cp['zeta'], 2)}, coupling at {num(cp['f_coupling_hz'])} Hz).")
     rows = []
     for r in ex.records:
         rows.append([r.case, r.controller, mm(r.metrics["rmse"]),
