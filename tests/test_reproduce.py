@@ -21,6 +21,7 @@ import pytest
 import proxsmc
 from proxsmc.cli import main
 from proxsmc.reproduce import figures as F
+from proxsmc.reproduce.document import slug
 from proxsmc.reproduce.experiments import (
     CONTROLLERS,
     LABELS,
@@ -31,13 +32,14 @@ from proxsmc.reproduce.experiments import (
     run_theorems,
     run_tracking,
 )
+from proxsmc.reproduce.findings import findings
 from proxsmc.reproduce.modelfree import MODELFREE_CASES, VARIANTS, VELOCITY_CASES
-from proxsmc.reproduce.report import mm, num
+from proxsmc.reproduce.report import SECTIONS, mm, num
 
 matplotlib.use("Agg")
 PNG = b"\x89PNG\r\n\x1a\n"
-FIGURES = ("tracking-printed", "tracking-tuned", "safety", "robustness", "theorem1-lyapunov",
-           "theorem1-identity", "theorem2-passivity", "modelfree")
+FIGURES = ("overview", "tracking-printed", "tracking-tuned", "safety", "robustness",
+           "theorem1-lyapunov", "theorem1-identity", "theorem2-passivity", "modelfree")
 try:
     import optuna  # noqa: F401
 
@@ -73,7 +75,9 @@ def test_html_is_self_contained(report):
     srcs = re.findall(r'src="([^"]*)"', html)
     assert len(srcs) == len(FIGURES)
     assert all(s.startswith("data:image/png;base64,") for s in srcs)
-    assert "<link" not in html and "<script" not in html and "http" not in html
+    assert "<link" not in html and "http" not in html
+    # the one script: the sorting of the all-metrics tables, inline
+    assert html.count("<script") == 1 and "<script>" in html and "<script src" not in html
 
 
 def test_metrics_rows_and_columns(report):
@@ -143,13 +147,56 @@ def test_report_and_summary_print_the_runs_numbers(report):
         assert status in stdout
 
 
+def test_first_screen_findings_then_overview_then_sections_then_all_metrics(report):
+    """report.html and report.md in the same order: title, findings, the overview figure,
+    the sections 1-6, all metrics (folded in HTML, one sortable table per experiment); no
+    table before section 1."""
+    html, md = report["html"], report["md"]
+    keys = ("tracking", "safety", "robustness", "theorems", "modelfree", "tuning")
+    h_at = [html.index(f'<h2 id="{slug(SECTIONS[k])}">') for k in keys]
+    at = [html.index("<h1>"), html.index('<h2 id="findings'), html.index('<ol class="findings">'),
+          html.index('<img alt="Every tracking run'), *h_at,
+          html.index(f'<h2 id="{slug(SECTIONS["metrics"])}">'), html.index("<details>")]
+    assert at == sorted(at)
+    assert "<table" not in html[:h_at[0]]
+    folded = html[html.index("<details>"):html.index("</details>")]
+    assert folded.count('<table class="sortable">') == 7  # 6 experiments and verify's checks
+    assert "RMS error [mm]" in folded and "`tv_u_per_s` [kPa/s]" not in folded
+    assert "<code>tv_u_per_s</code> [kPa/s]" in folded and "settling time [s]" in folded
+    m_at = [md.index("\n## Findings"), md.index("\n1. "), md.index("](overview.png)"),
+            *(md.index(f"\n## {SECTIONS[k]}\n") for k in keys),
+            md.index(f"\n## {SECTIONS['metrics']}\n")]
+    assert m_at == sorted(m_at)
+    assert not re.search(r"^\|", md[:m_at[3]], flags=re.M)
+    # every link in the page lands on an anchor of the page
+    ids = set(re.findall(r' id="([^"]+)"', html))
+    hrefs = re.findall(r'href="#([^"]+)"', html)
+    assert len(hrefs) >= 7 and set(hrefs) <= ids
+
+
+def test_findings_are_generated_from_metrics_csv(report):
+    """The report's findings are those of its metrics.csv, and follow it when it changes."""
+    found = findings(report["rows"])
+    assert 5 <= len(found) <= 8
+    for i, f in enumerate(found, start=1):
+        assert f"\n{i}. {f.text}\n" in report["md"]
+    assert report["stdout"].startswith("Findings\n1. ")
+    rows = [dict(r) for r in report["rows"]]
+    r = _row(rows, "tracking", "tuned", "epsmc")
+    old = mm(float(r["rmse"]))
+    r["rmse"] = repr(float(r["rmse"]) * 3.0)
+    first, again = found[0].text, findings(rows)[0].text
+    assert first != again and f"{old} mm RMS error" in first
+    assert f"{mm(float(r['rmse']))} mm RMS error" in again
+
+
 def test_progress_on_stderr(report):
     err = report["stderr"]
     keys = ("tracking", "safety", "robustness", "theorems", "modelfree") + (
         ("tuning",) if "tuning-pareto" in FIGURES else ())
     for i, key in enumerate(keys, start=1):
         assert f"[{i}/{len(keys)}] {key}:" in err
-    assert "[figures 8/8]" in err
+    assert "[figures 9/9]" in err
     assert f"[1/{len(keys)}]" not in report["stdout"]
 
 
@@ -167,6 +214,19 @@ def test_figures_have_axes_and_legends():
     assert a1.get_ylabel().startswith("tracking error") and "pressure" in a2.get_ylabel()
     assert set(_legend(a0)) == {LABELS["smc"], LABELS["epsmc"], "reference"}
     assert set(_legend(a1)) == {LABELS["smc"], LABELS["epsmc"]}
+    fig = F.fig_overview([tr])
+    (ax,) = fig.axes
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
+    assert ax.get_xlabel() == "input variation tv_u_per_s [kPa/s]"
+    assert ax.get_ylabel() == "RMS tracking error [mm]"
+    shown = [r for key in F.OVERVIEW_CASES for r in tr.records if ("tracking", r.case) == key]
+    points = ax.get_lines()
+    assert len(points) == len(shown) == 4
+    for line, r in zip(points, shown, strict=True):
+        assert line.get_xdata()[0] == r.metrics["tv_u_per_s"]
+        assert line.get_ydata()[0] == r.metrics["rmse"] * 1e3
+        assert (line.get_markerfacecolor() == "none") == (
+            r.metrics["saturated_fraction"] > F.SATURATED_OPEN)
     sa = run_safety(True, quiet)
     fig = F.fig_safety(sa)
     a0, a1, a2 = fig.axes
