@@ -160,7 +160,8 @@ def test_first_screen_findings_then_overview_then_sections_then_all_metrics(repo
     assert at == sorted(at)
     assert "<table" not in html[:h_at[0]]
     folded = html[html.index("<details>"):html.index("</details>")]
-    assert folded.count('<table class="sortable">') == 7  # 6 experiments and verify's checks
+    experiments = 6 if "tuning-pareto" in FIGURES else 5  # tuning needs optuna
+    assert folded.count('<table class="sortable">') == experiments + 1  # and verify's checks
     assert "RMS error [mm]" in folded and "`tv_u_per_s` [kPa/s]" not in folded
     assert "<code>tv_u_per_s</code> [kPa/s]" in folded and "settling time [s]" in folded
     m_at = [md.index("\n## Findings"), md.index("\n1. "), md.index("](overview.png)"),

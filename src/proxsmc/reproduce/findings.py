@@ -28,6 +28,7 @@ from .experiments import PROXY, ROBUSTNESS_CASES, SAFETY_CONTROLLERS, coupling
 from .report import (
     CHATTER_FACTOR,
     OVERSHOOT_WORDS,
+    PRINTED_GAINS,
     SATURATED_WORDS,
     SECTIONS,
     mm,
@@ -42,6 +43,9 @@ VERDICTS = ("agrees", "contradicts", "beyond")
 # thresholds that choose the words (not results)
 OFFSET_WORDS = 1.15  # max |e| below 1.15 x RMS: |e| almost constant, an offset (a sine: 1.41)
 MODEL_ERROR_CASES = ("light-model", "heavy-model")
+# the robustness cases (experiments 3 and 6) as a list in a sentence names them
+CASE_WORDS = {"light-model": "model load -20 %", "heavy-model": "+20 %",
+              "disturbance": "a disturbance"}
 # the controllers as a sentence names them
 NAMES = {"epsmc": "EPSMC", "psmc": "Kikuuwe's PSMC", "smc": "SMC",
          "smc-bl": "SMC with a boundary layer", "pid": "the PID",
@@ -129,6 +133,13 @@ def _ratio(a: float, b: float, small: str, large: str) -> str:
     return f"{times(b / a)} times {small}" if a < b else f"{times(a / b)} times {large}"
 
 
+def _cases(keys) -> str:
+    words = [CASE_WORDS.get(k, k) for k in keys]
+    if words and words[0].startswith("+"):
+        words[0] = "model load " + words[0]
+    return ", ".join(words[:-1]) + (" and " if len(words) > 1 else "") + words[-1]
+
+
 def _span(values: list[float], fmt=mm) -> str:
     lo, hi = min(values), max(values)
     return fmt(lo) if fmt(lo) == fmt(hi) else f"{fmt(lo)}-{fmt(hi)}"
@@ -181,7 +192,7 @@ def _printed(R: _Runs) -> Finding:
     words.append("contrary to the chattering-free tracking the paper reports with them"
                  if chatters else
                  "in line with the chattering-free tracking the paper reports with them")
-    words.append(f" ({_link('tracking', slug('Gains as printed'))}).")
+    words.append(f" ({_link('tracking', slug(PRINTED_GAINS))}).")
     return Finding("printed", "".join(words), "contradicts" if chatters else "agrees")
 
 
@@ -266,7 +277,7 @@ def _robustness(R: _Runs) -> Finding:
                 f"{_span([b for k, b in zip(cases, smc, strict=True) if k in lost])} mm), "
                 f"contrary to the paper's claim of accuracy under disturbance and model error")
     else:
-        text = (f"In {n} robustness cases (model load -20 %, +20 %, a disturbance) EPSMC's RMS "
+        text = (f"In {n} robustness cases ({_cases(cases)}) EPSMC's RMS "
                 f"error ({_span(e)} mm) stays below SMC's with or without a boundary layer "
                 f"({_span(smc)} mm), as the paper claims")
     if better:
@@ -329,17 +340,19 @@ def _theorems(R: _Runs) -> Finding:
 
 def _tuning(R: _Runs) -> Finding:
     """Experiment 6: what ``proxsmc tune`` found against the hand-tuned gains."""
-    if not R.has("tuning", MODEL_ERROR_CASES[0], "hand-tuned"):
+    from .tuning import LABEL, STUDY_CASES
+
+    if not R.has("tuning", STUDY_CASES[0], "hand-tuned"):
         raise _Missing("tuning")
-    if not R.has("tuning", MODEL_ERROR_CASES[0], "proxsmc-tune"):
+    if not R.has("tuning", STUDY_CASES[0], LABEL):
         return Finding("tuning", "`proxsmc tune` (beyond the paper) found no gains that meet "
                        f"its constraints within its trial budget ({_link('tuning')}).",
                        "beyond")
-    rm = [R.m("tuning", k, "proxsmc-tune", "rmse") / R.m("tuning", k, "hand-tuned", "rmse")
-          for k in MODEL_ERROR_CASES]
-    tv = [R.m("tuning", k, "proxsmc-tune", "tv_u_per_s")
-          / R.m("tuning", k, "hand-tuned", "tv_u_per_s") for k in MODEL_ERROR_CASES]
-    text = (f"`proxsmc tune` (beyond the paper), tuning over the model load -20 % and +20 %, "
+    rm = [R.m("tuning", k, LABEL, "rmse") / R.m("tuning", k, "hand-tuned", "rmse")
+          for k in STUDY_CASES]
+    tv = [R.m("tuning", k, LABEL, "tv_u_per_s") / R.m("tuning", k, "hand-tuned", "tv_u_per_s")
+          for k in STUDY_CASES]
+    text = (f"`proxsmc tune` (beyond the paper), tuning over the {_cases(STUDY_CASES)} cases, "
             f"found gains with {_span(rm, times)} times the RMS error of the hand-tuned gains "
             f"on those cases at {_span(tv, times)} times their input variation "
             f"({_link('tuning')}).")

@@ -28,6 +28,7 @@ SECTIONS = {"tracking": "1. Tracking (the paper's Sect. 4, PMA model)",
                          "from position",
             "tuning": "6. The paper's scenario tuned by `proxsmc tune`",
             "metrics": "All metrics"}
+PRINTED_GAINS = "Gains as printed"  # the subsection of section 1 on the paper's gains
 
 # thresholds that choose the words (not results): what counts as overshoot, chatter...
 OVERSHOOT_WORDS = 1e-3  # overshoot above 0.1 % of the step is called an overshoot
@@ -84,7 +85,7 @@ def tracking_section(doc: Document, ex, figures: dict[str, bytes]) -> None:
     ep, sp = ex.get("printed", "epsmc"), ex.get("printed", "smc")
     fine = ex.get("printed-fine-T", "epsmc")
     et, st = ex.get("tuned", "epsmc"), ex.get("tuned", "smc")
-    doc.h(2, "Gains as printed")
+    doc.h(2, PRINTED_GAINS)
     doc.p(f"As printed: K_P = {num(pr['KP'])} 1/s^2, K_D = {num(pr['KD'])} 1/s, "
           f"H = {num(pr['H'])} 1/s, Gamma = {num(pr['Gamma'])} m/s^2 (the paper's F = "
           f"{pr['Gamma'] * 1e3:.0f} in mm/s^2). Computed from them: the proxy-to-muscle "
@@ -444,7 +445,7 @@ def metric_tables(experiments) -> list[tuple[str, list[str], list[list[str]]]]:
                 if any(math.isfinite(_m(r, c[1])) for r in ex.records)]
         rows = [[r.case, r.controller] + [fmt(_m(r, key)) for _, key, fmt in cols]
                 for r in ex.records]
-        out.append((f"{ex.key}: {ex.title}", ["case", "controller"] + [c[0] for c in cols],
+        out.append((f"{ex.title} (`{ex.key}`)", ["case", "controller"] + [c[0] for c in cols],
                     rows))
     return out
 
