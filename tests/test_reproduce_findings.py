@@ -142,6 +142,11 @@ def test_damping_words(zeta, words):
     assert damping_words(zeta) == words
 
 
+def test_gains_without_kp_give_unknown_damping_not_an_error():
+    rows = _set(_rows(), "tracking", "printed", "epsmc", gains={"H": 0.0005})
+    assert "of unknown damping (zeta = n/a)" in _by_key(rows)["printed"].text
+
+
 def test_safety_flips_on_overshoot_or_a_coupling_above_its_bound():
     f = _by_key(_rows())["safety"]
     assert f.verdict == "agrees" and "without overshoot" in f.text

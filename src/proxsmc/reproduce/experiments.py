@@ -130,11 +130,14 @@ def coupling(KP: float, KD: float, H: float) -> dict[str, float]:
     ``zeta = (K_D + H) / (2 sqrt(K_P))`` its damping ratio [-], ``f_coupling_hz =
     sqrt(K_P) / (2 pi)`` its natural frequency [Hz], ``ring_decay_s = 2 / (K_D + H)`` the
     time constant a ringing decays with [s], ``recovery_s = 1 / H`` the time constant the
-    proxy approaches the reference with [s]; K_P in 1/s^2, K_D and H in 1/s.
+    proxy approaches the reference with [s]; K_P in 1/s^2, K_D and H in 1/s (a zero
+    denominator gives inf).
     """
-    return {"zeta": (KD + H) / (2.0 * math.sqrt(KP)),
-            "f_coupling_hz": math.sqrt(KP) / (2.0 * math.pi),
-            "recovery_s": 1.0 / H, "ring_decay_s": 2.0 / (KD + H)}
+    w = math.sqrt(KP)
+    return {"zeta": (KD + H) / (2.0 * w) if w else math.inf,
+            "f_coupling_hz": w / (2.0 * math.pi),
+            "recovery_s": 1.0 / H if H else math.inf,
+            "ring_decay_s": 2.0 / (KD + H) if KD + H else math.inf}
 
 
 def _gains(controller) -> dict[str, Any]:

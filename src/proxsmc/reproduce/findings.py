@@ -151,8 +151,7 @@ def _tracking(R: _Runs) -> Finding:
     r_e, r_s = R.m("tracking", "tuned", "epsmc", "rmse"), R.m("tracking", "tuned", "smc", "rmse")
     tv_e = R.m("tracking", "tuned", "epsmc", "tv_u_per_s")
     tv_s = R.m("tracking", "tuned", "smc", "tv_u_per_s")
-    g = R.gains("tracking", "tuned", "epsmc")
-    damp = damping_words(coupling(g["KP"], g["KD"], g["H"])["zeta"])
+    damp = damping_words(_zeta(R, "tuned"))
     agrees = r_e < r_s and tv_e < tv_s
     text = (f"With {damp} (tuned) gains EPSMC tracks the paper's sine with {mm(r_e)} mm RMS error "
             f"against SMC's {mm(r_s)} mm (same H and Gamma), "
@@ -168,15 +167,14 @@ def _tracking(R: _Runs) -> Finding:
 
 def _printed(R: _Runs) -> Finding:
     """Experiment 1, the gains printed in the paper: damping, ringing, pressure limits."""
-    g = R.gains("tracking", "printed", "epsmc")
-    cp = coupling(g["KP"], g["KD"], g["H"])
+    zeta = _zeta(R, "printed")
     sat = R.m("tracking", "printed", "epsmc", "saturated_fraction")
     tv = R.m("tracking", "printed", "epsmc", "tv_u_per_s")
     tv_t = R.m("tracking", "tuned", "epsmc", "tv_u_per_s")
     ring = R.m("tracking", "printed", "epsmc", "ring_hz")
     chatters = sat > SATURATED_WORDS or tv > CHATTER_FACTOR * tv_t
-    words = [f"The paper's printed gains are {damping_words(cp['zeta'])} "
-             f"(zeta = {num(cp['zeta'], 2)}): in simulation EPSMC "]
+    words = [f"The paper's printed gains are {damping_words(zeta)} "
+             f"(zeta = {num(zeta, 2)}): in simulation EPSMC "]
     if math.isfinite(ring):
         words.append(f"rings at {num(ring)} Hz and ")
     if sat > SATURATED_WORDS:
@@ -197,8 +195,10 @@ def _printed(R: _Runs) -> Finding:
 
 
 def _zeta(R: _Runs, case: str) -> float:
+    """The damping ratio of experiment 1's EPSMC gains in ``case`` (NaN without them)."""
     g = R.gains("tracking", case, "epsmc")
-    return coupling(g["KP"], g["KD"], g["H"])["zeta"]
+    KP, KD, H = (g.get(k, math.nan) for k in ("KP", "KD", "H"))
+    return coupling(KP, KD, H)["zeta"] if KP >= 0 else math.nan  # NaN fails KP >= 0 too
 
 
 def _safety(R: _Runs) -> Finding:
