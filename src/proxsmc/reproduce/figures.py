@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .experiments import CONTROLLERS, LABELS, PROXY, ROBUSTNESS_CASES, SAFETY_CONTROLLERS  # noqa: E402
+from .records import CONTROLLERS, LABELS, PROXY, ROBUSTNESS_CASES, SAFETY_CONTROLLERS  # noqa: E402
 
 __all__ = ["fig_overview", "fig_tracking", "fig_safety", "fig_robustness", "fig_lyapunov",
            "fig_identity", "fig_passivity", "fig_modelfree", "save", "OVERVIEW_CASES"]

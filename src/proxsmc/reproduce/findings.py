@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .document import slug
-from .experiments import PROXY, ROBUSTNESS_CASES, SAFETY_CONTROLLERS, coupling
+from .records import PROXY, ROBUSTNESS_CASES, SAFETY_CONTROLLERS, coupling
 from .report import (
     CHATTER_FACTOR,
     OVERSHOOT_WORDS,

@@ -22,7 +22,7 @@ gains of ``pma-tracking`` and 2 um position noise, velocity by difference, filte
 from __future__ import annotations
 
 from ..scenario import load_scenario
-from .experiments import Experiment, _controller_tables, _record, _shorten
+from .records import Experiment, _controller_tables, _record, _shorten
 
 __all__ = ["VARIANTS", "MODELFREE_CASES", "VELOCITY_CASES", "ESTIMATOR_KEYS", "STSMC_GAINS",
            "STSMC_P_CUTOFF", "run_modelfree", "VARIANT_LABELS"]

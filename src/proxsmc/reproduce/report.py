@@ -13,7 +13,7 @@ import re
 from typing import Any
 
 from .document import Document
-from .experiments import CONTROLLERS, LABELS, PROXY, ROBUSTNESS_CASES, SAFETY_CONTROLLERS
+from .records import CONTROLLERS, LABELS, PROXY, ROBUSTNESS_CASES, SAFETY_CONTROLLERS
 
 __all__ = ["mm", "num", "pct", "times", "tracking_section", "safety_section", "robustness_section",
            "theorems_section", "findings_section", "metrics_section", "summary_rows",

@@ -11,7 +11,7 @@ model and on both cases, next to the printed and the hand-tuned gains.
 from __future__ import annotations
 
 from ..scenario import load_scenario
-from .experiments import Experiment, RunRecord, _gains, _shorten, coupling, derived_metrics
+from .records import Experiment, RunRecord, _gains, _shorten, coupling, derived_metrics
 
 __all__ = ["run_tuning", "tuning_section", "left_out", "GAINS", "CASES", "TRIALS", "QUICK_TRIALS"]
 
