@@ -309,12 +309,29 @@ def _first(fs) -> list[str]:
     return L + [f"{loads} steal {_pct(fs.get('steal'))}.", ""]
 
 
+def _engine(en) -> list[str]:
+    """The sweep and one simulate against the engine of another commit, round by round."""
+    L = ["### 8. Against the engine of commit " + en["commit"][:7], "",
+         f"Each engine in a fresh process with its own cache, compiled (`PROXSMC_ENGINE="
+         f"compiled`), alternating, {len(en['rounds']['new'])} rounds: a sweep of "
+         f"{en['runs']} runs of `pma-tracking` {en['duration']:g} s long (masses 8-12 kg; the "
+         "best of 3 after a compile) and one `proxsmc.simulate(\"pma-tracking\")` of 10 s "
+         "(the median of 20). Below 1: this tree is faster.", "",
+         "| round | sweep: this tree | sweep: old | new / old | simulate: this tree | "
+         "simulate: old | new / old |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for i, (a, b) in enumerate(zip(en["rounds"]["new"], en["rounds"]["old"], strict=True)):
+        L.append(f"| {i + 1} | {a['sweep']:.2f} s | {b['sweep']:.2f} s | "
+                 f"{a['sweep'] / b['sweep']:.2f} | {a['simulate'] * 1e3:.2f} ms | "
+                 f"{b['simulate'] * 1e3:.2f} ms | {a['simulate'] / b['simulate']:.2f} |")
+    return L + ["", f"Load {_load(en['loads'])}, CPU steal {_pct(en.get('steal'))}.", ""]
+
+
 def render(res: dict) -> str:
     L = _header(res)
     for part, fn in (("accuracy", _accuracy), ("batch", lambda b: _batch(b, res)),
                      ("hotspots", _profile), ("simulate", _simulate), ("stiff", _stiff),
                      ("step", _step),
-                     ("scaling", _scaling), ("first_start", _first)):
+                     ("scaling", _scaling), ("engine", _engine), ("first_start", _first)):
         if part in res:
             L += fn(res[part])
     for part, why in res.get("failed", {}).items():

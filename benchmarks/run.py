@@ -67,14 +67,15 @@ PROFILES = {
                  stiff_duration=1.0, stiff_rounds=2,
                  runs_grid=[1, 10, 100, 1000, 10**4, 10**5, 10**6], runs_duration=0.1,
                  dur_grid=[0.5, 1.0, 2.0, 5.0, 10.0, 20.0], dur_runs=256, first_start=True,
-                 first_rounds=2),
+                 first_rounds=2, engine_runs=2048, engine_duration=1.0),
     "quick": dict(acc_duration=0.3, acc_ns=[4, 6, 9, 12], batch_runs=1000, rounds=2,
                   sim_reps=3, pc_reps=1, loop_reps=1, step_reps=1, stiff_runs=8,
                   stiff_duration=0.2, stiff_rounds=1, runs_grid=[1, 10, 100, 1000, 10**4],
                   runs_duration=0.1, dur_grid=[0.5, 1.0, 2.0], dur_runs=128,
-                  first_start=False, first_rounds=1),
+                  first_start=False, first_rounds=1, engine_runs=256, engine_duration=0.2),
 }
-PARTS = ("accuracy", "batch", "hotspots", "simulate", "stiff", "step", "scaling", "first_start")
+PARTS = ("accuracy", "batch", "hotspots", "simulate", "stiff", "step", "scaling", "engine",
+         "first_start")
 DIST_FREQUENCY = 2.0  # Hz, the sine disturbance of the batch sweep
 BATCH_VARY = {"plant.mass": ("uniform", 8.0, 12.0),
               "disturbance.amplitude": ("uniform", 0.0, 2.0)}
@@ -527,6 +528,60 @@ def bench_scaling(p) -> dict:
     return dict(by_runs=by_runs, by_duration=by_dur)
 
 
+# -- the engine of another commit, side by side -------------------------------------------------
+ENGINE_CHILD = """
+import json, os, statistics, sys, time, warnings
+warnings.simplefilter("ignore")
+os.environ["PROXSMC_ENGINE"] = "compiled"
+import proxsmc
+sc = proxsmc.load_scenario("pma-tracking")
+vary = {{"plant.mass": "uniform:8:12"}}
+proxsmc.sweep(sc.with_values({{"simulation.duration": 0.05}}), vary, samples=300, seed=1)
+long = sc.with_values({{"simulation.duration": {duration}}})
+sweeps = []
+for _ in range(3):
+    t = time.perf_counter()
+    proxsmc.sweep(long, vary, samples={runs}, seed=1)
+    sweeps.append(time.perf_counter() - t)
+proxsmc.simulate(sc)
+sims = []
+for _ in range({reps}):
+    t = time.perf_counter()
+    proxsmc.simulate(sc)
+    sims.append(time.perf_counter() - t)
+print(json.dumps(dict(sweep=min(sweeps), sweeps=sweeps, simulate=statistics.median(sims),
+                      proxsmc=proxsmc.__file__)))
+"""
+
+
+def bench_engine(p, commit: str) -> dict:
+    """A sweep (``engine_runs`` runs of ``engine_duration`` s, masses 8-12 kg; the best of 3
+    after a compile) and one ``proxsmc.simulate`` of ``pma-tracking`` (the median of 20),
+    compiled, with this tree's engine and ``commit``'s, each in a fresh process with its own
+    cache, alternating over ``first_rounds`` rounds."""
+    code = ENGINE_CHILD.format(duration=float(p["engine_duration"]), runs=int(p["engine_runs"]),
+                               reps=20)
+    engines = {"new": None, "old": snapshot(commit)}
+    out = {e: [] for e in engines}
+    l0 = load()
+    with tempfile.TemporaryDirectory() as d:
+        for rnd in range(p["first_rounds"]):
+            for eng, src in engines.items():
+                env = dict(os.environ, PROXSMC_CACHE_DIR=str(Path(d) / f"cache-{eng}"),
+                           MPLBACKEND="Agg")
+                if src is not None:
+                    env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
+                r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                   env=env, cwd=d, timeout=1800)
+                if r.returncode != 0:
+                    raise RuntimeError(f"{eng}: {r.stderr[-2000:]}")
+                out[eng].append(json.loads(r.stdout.strip().splitlines()[-1]))
+                log(f"  engine {eng} round {rnd + 1}: sweep {out[eng][-1]['sweep']:.2f} s, "
+                    f"simulate {out[eng][-1]['simulate'] * 1e3:.2f} ms")
+    return dict(commit=commit, runs=int(p["engine_runs"]), duration=float(p["engine_duration"]),
+                rounds=out, loads=[l0, load()])
+
+
 # -- first start -------------------------------------------------------------------------------
 FIRST_COMMANDS = {
     "simulate": ["simulate", "pma-tracking"],
@@ -637,6 +692,8 @@ def _part(part, p, args, acc):
         return lambda: bench_simulate(p, acc)
     if part == "stiff":
         return lambda: bench_stiff(p, args.old_commit or old_commit())
+    if part == "engine":
+        return lambda: bench_engine(p, args.old_commit or old_commit())
     if part == "step":
         return lambda: bench_step(p)
     if part == "scaling":
