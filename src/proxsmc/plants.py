@@ -95,7 +95,7 @@ class Plant(metaclass=Checked):
 
     def spectral_radius(self, q: float, v: float, p: np.ndarray | None = None,
                         u_lim: tuple[float, float] | None = None) -> float:
-        """Largest |eigenvalue| of the state Jacobian over the input range and modes [1/s]
+        """Largest ``|eigenvalue|`` of the state Jacobian over the input range and modes [1/s]
         (inputs and modes where the Jacobian is not finite, a singular state, are skipped).
         ``p`` and ``u_lim``: another parameter vector and input range of this plant type (a
         sweep's run, without building the plant)."""
@@ -188,7 +188,7 @@ class Plant(metaclass=Checked):
         """Substeps per period of the exact step: it is exact over any length, so they only
         bound the phase the plant's own oscillation turns through in one (EXACT_PHASE rad,
         so a damping switch, where q' changes sign, is seen at the end of the substep it
-        falls in): ceil(T * max |Im eigenvalue| / EXACT_PHASE), 1..2000.  ``jac``: the
+        falls in): ``ceil(T * max |Im eigenvalue| / EXACT_PHASE)``, 1..2000.  ``jac``: the
         plant's Jacobians (:meth:`_jacobians`) when already computed."""
         jac = self._jacobians(q, v, p, u_lim) if jac is None else jac
         return _substeps(T, _largest(_oscillation_2x2, jac), EXACT_PHASE)
@@ -468,7 +468,7 @@ class CallablePlant(UserPlant):
     b_sign : float
         Expected sign of b (+1 or -1) for the model-based controllers' guard.
     b_min : float
-        Smallest |b| a controller may divide by (input-gain unit).
+        Smallest ``|b|`` a controller may divide by (input-gain unit).
     """
 
     type_name: ClassVar[str] = "callable"

@@ -1,0 +1,47 @@
+"""What each metric of :data:`proxsmc.METRICS` means: its unit and its definition.
+
+The metrics are computed in one place (``proxsmc.laws.engine``: ``metrics_add`` and
+``metrics_finish``, shared by every run path); this table says in words what those functions
+compute, for the documentation and for whoever reads ``metrics.json``.  ``tests/test_docs.py``
+checks that it names every metric and recomputes the metrics from a recorded trajectory as
+written here.  Notation: samples ``k = 0..N`` of period ``T``; ``e_k = qd_k - q_k`` (reference
+minus the true position); ``u_k`` the input sent to the actuator (after saturation).
+"""
+
+from __future__ import annotations
+
+from .laws.engine import METRICS
+
+__all__ = ["METRIC_INFO"]
+
+# name -> (unit, definition); q-unit: the plant's position unit (m for the PMA), u-unit: its
+# input unit (kPa for the PMA)
+METRIC_INFO: dict[str, tuple[str, str]] = {
+    "rmse": ("q-unit", "root mean square tracking error, sqrt(sum_k e_k^2 / (N + 1))"),
+    "max_abs_error": ("q-unit", "largest absolute tracking error, max_k |e_k|"),
+    "iae": ("q-unit s", "integral of the absolute error, sum_k |e_k| T"),
+    "tv_u_per_s": ("u-unit/s", "total variation of the input per second, "
+                   "sum_{k>=1} |u_k - u_{k-1}| / (N T): large when the input chatters"),
+    "saturated_fraction": ("-", "share of the samples with the input at or beyond a limit, "
+                           "u_k <= u_min or u_k >= u_max"),
+    "overshoot": ("-", "for a step reference (target qd_f, step s = qd_f - q_0 != 0): "
+                  "max(0, max_k sign(s) (q_k - qd_f)) / |s|; NaN for other references"),
+    "settling_time": ("s", "for a step reference: the time after which |q_k - qd_f| stays "
+                      "within settle_band |s| ((last sample outside + 1) T); NaN when the run "
+                      "ends outside the band or the reference is not a step"),
+    "peak_coupling": ("law's coupling unit", "largest |coupling_k|, the proxy-to-actuator "
+                      "term of the PSMC laws (EPSMC: K_P (p - q) + K_D (p' - q'), q-unit/s^2, "
+                      "at most Gamma; PSMC: at most F); NaN for smc, smc-bl, pid and stsmc"),
+    "max_abs_u": ("u-unit", "largest absolute input, max_k |u_k|"),
+    "b_clamped_fraction": ("-", "share of the samples at which the nominal b_hat was clamped "
+                           "away from zero or from the wrong sign"),
+    "invalid_samples": ("count", "samples whose measurement was refused (non-finite or out of "
+                        "range) and handled by on_invalid"),
+    "integrator_failures": ("count", "sample periods whose plant integration reported a "
+                            "failure (a Radau iteration that did not converge)"),
+    "diverged": ("0 or 1", "1 when the plant state became non-finite; then rmse, "
+                 "max_abs_error, iae and tv_u_per_s are inf, overshoot and settling_time NaN"),
+}
+
+if tuple(METRIC_INFO) != METRICS:  # pragma: no cover - caught at import by every test
+    raise ImportError("proxsmc.metricinfo: METRIC_INFO does not list proxsmc.METRICS in order")
