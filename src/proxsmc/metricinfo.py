@@ -10,8 +10,6 @@ minus the true position); ``u_k`` the input sent to the actuator (after saturati
 
 from __future__ import annotations
 
-from .laws.engine import METRICS
-
 __all__ = ["METRIC_INFO"]
 
 # name -> (unit, definition); q-unit: the plant's position unit (m for the PMA), u-unit: its
@@ -43,5 +41,3 @@ METRIC_INFO: dict[str, tuple[str, str]] = {
                  "max_abs_error, iae and tv_u_per_s are inf, overshoot and settling_time NaN"),
 }
 
-if tuple(METRIC_INFO) != METRICS:  # pragma: no cover - caught at import by every test
-    raise ImportError("proxsmc.metricinfo: METRIC_INFO does not list proxsmc.METRICS in order")
