@@ -346,7 +346,16 @@ def exit_codes_page() -> str:
 def _entry(modname: str, name: str, obj) -> str:
     target = f"{modname}.{name}"
     if inspect.isclass(obj):
-        return f".. autoclass:: {target}\n   :members:\n   :show-inheritance:\n"
+        text = f".. autoclass:: {target}\n   :members:\n   :show-inheritance:\n"
+        rows = param_rows(obj) if dataclasses.is_dataclass(obj) else []
+        if rows:  # the declared parameters, as on the scenario-key page, instead of bare fields
+            names = ", ".join(f.name for f in dataclasses.fields(obj))
+            table = _table(PARAM_HEADER, rows, "14 7 10 12 14 43")
+            text += (f"   :exclude-members: {names}\n\n   **Parameters** (keyword arguments; "
+                     "the keys of its scenario table):\n\n"
+                     + "\n".join(("   " + line) if line else "" for line in table.splitlines())
+                     + "\n")
+        return text
     if inspect.isfunction(obj) or inspect.isbuiltin(obj) or callable(obj) and \
             not isinstance(obj, dict | tuple | list):
         return f".. autofunction:: {target}\n"
@@ -462,17 +471,56 @@ def _value_summary(obj) -> str:
     return f"``{obj!r}``"
 
 
+def _field_meta(name: str) -> dict | None:
+    """The :func:`proxsmc.params.param` metadata of ``module.Class.field``, if it is one."""
+    modname, _, rest = name.rpartition(".")
+    modname, _, clsname = modname.rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(modname), clsname)
+    except (ImportError, AttributeError, ValueError):
+        return None
+    if not (inspect.isclass(cls) and dataclasses.is_dataclass(cls)):
+        return None
+    for f in dataclasses.fields(cls):
+        if f.name == rest and "unit" in f.metadata:
+            return dict(f.metadata, required=f.default is dataclasses.MISSING
+                        and f.default_factory is dataclasses.MISSING,
+                        default=None if f.default is dataclasses.MISSING else f.default)
+    return None
+
+
 def _process_docstring(app, what, name, obj, options, lines):
-    """A constant (a dict, a tuple...) has no docstring of its own: autodoc would show its
-    type's (``dict()`` -> new empty dictionary...); show what it holds instead."""
+    """A parameter field gets its declared description, unit and range; a constant (a dict,
+    a tuple...) has no docstring of its own: autodoc would show its type's (``dict()`` ->
+    new empty dictionary...); show what it holds instead."""
+    if what == "attribute":
+        meta = _field_meta(name)
+        if meta is not None:
+            rng = _range_text(meta).strip()
+            lines[:] = [f"{meta['doc']} [``{meta['unit']}``]" + (f"; {rng}" if rng else "")
+                        + ("; required" if meta["required"] else "") + "."]
+            return
     if what in ("data", "attribute") and isinstance(obj, _CONTAINERS) \
             and lines and type(obj).__doc__ and \
             " ".join(lines).split() == " ".join(type(obj).__doc__.splitlines()).split():
         lines[:] = [_value_summary(obj)]
 
 
+def _process_signature(app, what, name, obj, options, signature, return_annotation):
+    """The parameter dataclasses are built through a metaclass (proxsmc.params.Checked) whose
+    ``__call__(*args, **kwargs)`` autodoc would show: show the dataclass's own signature."""
+    if what == "class" and dataclasses.is_dataclass(obj) and signature == "(*args, **kwargs)":
+        sig = inspect.signature(obj.__init__)
+        params = [p.replace(annotation=inspect.Parameter.empty)
+                  for p in list(sig.parameters.values())[1:]]
+        return str(sig.replace(parameters=params,
+                               return_annotation=inspect.Signature.empty)), None
+    return None
+
+
 def setup(app):
     app.connect("builder-inited", _on_builder_inited, priority=100)
     app.connect("autodoc-process-docstring", _process_docstring)
+    app.connect("autodoc-process-signature", _process_signature)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
 
