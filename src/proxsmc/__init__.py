@@ -27,6 +27,7 @@ from .tuning import suggest_gains, tune
 __version__ = "0.1.0"
 
 _LAZY = {"identify", "design_excitation", "FitResult"}  # proxsmc.identification: scipy-heavy
+_RIG = {"run", "Rig", "RigResult"}  # proxsmc.rig: the loop with a rig (sockets, pyarrow)
 
 
 def __getattr__(name):
@@ -34,6 +35,10 @@ def __getattr__(name):
         from . import identification
 
         return getattr(identification, name)
+    if name in _RIG:
+        from . import rig
+
+        return getattr(rig, name)
     raise AttributeError(f"module 'proxsmc' has no attribute '{name}'")
 
 __all__ = [
@@ -44,5 +49,5 @@ __all__ = [
     "CallableDisturbance", "Sensor", "Scenario", "load_scenario", "example_names", "simulate",
     "SimulationResult", "sweep", "ParameterError", "ScenarioError", "RangeWarning", "SIGNALS",
     "COLUMNS", "METRICS", "tune", "suggest_gains", "identify", "design_excitation",
-    "FitResult",
+    "FitResult", "run", "Rig", "RigResult",
 ]

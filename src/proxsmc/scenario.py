@@ -2,7 +2,8 @@
 
 Tables: ``[plant]``, ``[model]`` (optional overrides of ``[plant]`` for the
 controller's nominal model), ``[controller]``, ``[reference]``,
-``[simulation]`` and the optional ``[disturbance]`` and ``[sensor]``; or, for an
+``[simulation]`` and the optional ``[disturbance]``, ``[sensor]``, ``[faults]`` and ``[io]``
+(the rig link of ``proxsmc run``: :class:`proxsmc.rig.IoSettings`); or, for an
 open-loop run, ``[input]`` in place of ``[controller]`` and ``[reference]``
 (:mod:`proxsmc.openloop`).  Keys
 are the parameter names of the classes (``proxsmc.plants``,
@@ -28,12 +29,13 @@ from .faults import Faults
 from .params import ParameterError, ScenarioError, build, finite_number, suggest
 from .plants import INTEGRATORS, PLANTS, PMA, PMA_PRESETS
 from .references import REFERENCES
+from .rig.protocol import IoSettings
 
 __all__ = ["Scenario", "load_scenario", "scenario_from_dict", "example_names", "example_path",
            "to_toml", "SIMULATION_KEYS"]
 
 TABLES = ("plant", "model", "controller", "reference", "simulation", "disturbance", "sensor",
-          "faults", "input")
+          "faults", "io", "input")
 REQUIRED = ("plant", "controller", "reference", "simulation")
 # [simulation] keys: name -> (doc, required)
 SIMULATION_KEYS = {
@@ -153,6 +155,7 @@ class Scenario:
         self.disturbance = build(DISTURBANCES[dkind], dist_t, "disturbance")
         self.sensor = build(Sensor, _table(doc, "sensor"), "sensor")
         self.faults = Faults.from_table(_table(doc, "faults"), self.plant)
+        self.io = build(IoSettings, _table(doc, "io"), "io")
         sim = _table(doc, "simulation")
         for key in sim:
             if key not in SIMULATION_KEYS:
@@ -236,7 +239,10 @@ class Scenario:
 
     def resolved(self) -> dict[str, Any]:
         """Every table with its defaults filled in (what ``scenario.toml`` records)."""
-        return self._run.to_dict()
+        out = self._run.to_dict()
+        if "io" in self.tables:
+            out["io"] = self.io.to_dict()
+        return out
 
     def to_toml(self) -> str:
         return to_toml(self.resolved())

@@ -1,0 +1,564 @@
+"""``proxsmc.run``: the scenario's controller in a loop with a rig.
+
+For each measurement the loop does what :func:`proxsmc.simulate`'s loop does at ``t_k``
+on the controller's side, with the same functions: the velocity measurement
+(:func:`proxsmc.laws.sensors.velocity_measure`, the scenario's ``[sensor] velocity``), the
+controller (:meth:`proxsmc.Controller.step`, the compiled law of the simulator), the
+actuator's saturation to the plant's ``[u_min, u_max]``; then it sends the input.  Against
+``proxsmc rig`` in lockstep it therefore computes the inputs of ``simulate`` bit for bit.
+
+Watchdog: when no valid measurement arrives within ``[io] timeout`` the loop sends the
+controller's safe output ``u_safe`` and counts a timeout; after ``max_timeouts``
+consecutive ones it stops (the safe output sent).  A missing sample is, for the controller,
+a refused one: its state is left as the law leaves it on a refused measurement (the law's
+``on_invalid`` rule), and the next valid measurement goes on from there.  Stale, duplicated,
+out-of-order and malformed packets (wrong length, a seq that is not a whole number,
+non-finite t or q, infinite qdot) are dropped and counted, never used; so are packets from
+any address but the rig's.
+
+Real time (``realtime=True``): the loop wakes on absolute deadlines, one per period, just
+before the measurement is due (a sleep to ``SPIN`` before, then a busy wait), takes the
+newest measurement and answers it; it measures per sample the wake-up lateness, the
+compute time and the wait for the packet; it asks for ``SCHED_FIFO`` and locked memory
+(one line says what it got) and turns the garbage collector off inside the loop.  A sample
+is a deadline miss when its command leaves after the next period's deadline.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import gc
+import json
+import math
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..laws import engine as E
+from ..laws import sensors as S
+from ..laws.controllers import C_USAFE as _C_USAFE
+from ..laws.controllers import SIG_INVALID, SIGNALS
+from ..params import ParameterError
+from ..simulate import SimulationResult, atomic_write, metrics_of
+from .protocol import OPEN_SEQ, IoSettings, measurement_size, pack, unpack, valid_seq
+from .transport import CallableRig, Rig, UdpRig
+
+__all__ = ["run", "RigResult", "LOG_COLUMNS", "FLAGS", "realtime_setup"]
+
+# per-sample flags of log.parquet
+FLAG_SAFE = 1  # the safe output was sent (timeouts) while this sample was awaited
+FLAG_INVALID = 2  # the controller refused the measurement (its on_invalid output)
+FLAG_MISS = 4  # the command left after the next period's deadline (realtime)
+FLAG_GAP = 8  # samples before this one never arrived
+FLAGS = {"safe": FLAG_SAFE, "invalid": FLAG_INVALID, "deadline_miss": FLAG_MISS,
+         "gap": FLAG_GAP}
+LOG_COLUMNS = ("seq", "t", "q", "qdot", "u", "qd", "q_meas", "qdot_meas", "lateness",
+               "compute", "wait", "flags")
+SPIN = 2e-4  # s of busy wait before a deadline (time.sleep wakes ~0.1 ms late on Linux)
+CHUNK = 1000  # samples per chunk of log.parquet
+EXIT_LOST = 3  # the CLI's exit status when the rig was lost (max_timeouts)
+
+
+@dataclass
+class RigResult(SimulationResult):
+    """A run against a rig: :class:`proxsmc.SimulationResult` (``q``, ``qdot``: what the rig
+    measured; ``q_meas``, ``qdot_meas``: what the controller read, after the velocity
+    estimator) plus ``stats`` (what ``run.json`` holds) and ``status``: ``"completed"``,
+    ``"rig lost"`` (``max_timeouts`` consecutive timeouts) or ``"interrupted"``."""
+
+    stats: dict[str, Any] = field(default_factory=dict)
+    status: str = "completed"
+
+    @property
+    def completed(self) -> bool:
+        return self.status == "completed"
+
+
+def realtime_setup(priority: int = 10) -> str:
+    """Ask for SCHED_FIFO and locked memory; returns one line saying what was granted."""
+    parts = []
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        parts.append(f"SCHED_FIFO priority {priority}")
+    except (OSError, AttributeError) as exc:
+        parts.append(f"no SCHED_FIFO ({getattr(exc, 'strerror', None) or exc})")
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(3) == 0:  # MCL_CURRENT | MCL_FUTURE
+            parts.append("memory locked")
+        else:
+            parts.append(f"memory not locked ({os.strerror(ctypes.get_errno())})")
+    except (OSError, AttributeError) as exc:
+        parts.append(f"memory not locked ({exc})")
+    return "real-time: " + ", ".join(parts)
+
+
+def _undo_realtime() -> None:
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+    try:
+        ctypes.CDLL(None).munlockall()
+    except (OSError, AttributeError):
+        pass
+
+
+class _LogWriter:
+    """log.parquet as a folder of chunk files (``part-000000.parquet``...), each written
+    whole and atomically by a background thread as the run goes: a crash or Ctrl-C loses at
+    most the chunk being filled.  ``pandas.read_parquet(DIR / "log.parquet")`` or
+    ``pyarrow.parquet.read_table`` reads the folder as one table."""
+
+    def __init__(self, folder: Path):
+        import pyarrow  # noqa: F401  (a dependency: fail here, not in the thread)
+
+        self.folder = folder
+        folder.mkdir(parents=True, exist_ok=True)
+        for old in folder.glob("part-*.parquet"):
+            old.unlink()
+        self.part = 0
+        self.q: queue.Queue = queue.Queue()
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._work, name="proxsmc-log", daemon=True)
+        self.thread.start()
+
+    def put(self, columns: dict[str, np.ndarray]) -> None:
+        self.q.put((self.part, columns))
+        self.part += 1
+
+    def _work(self) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        while True:
+            item = self.q.get()
+            if item is None:
+                return
+            part, cols = item
+            try:
+                table = pa.table(cols)
+                atomic_write(self.folder / f"part-{part:06d}.parquet",
+                             lambda fh, t=table: pq.write_table(t, fh), binary=True)
+            except BaseException as exc:  # noqa: BLE001  (reported by close)
+                self.error = exc
+
+    def close(self) -> None:
+        self.q.put(None)
+        self.thread.join()
+        if self.error is not None:
+            raise OSError(f"cannot write {self.folder}: {self.error}")
+
+
+def _percentiles(x: np.ndarray, prefix: str) -> dict[str, float | None]:
+    x = x[np.isfinite(x)]
+    if not len(x):
+        return {f"{prefix}_p50_s": None, f"{prefix}_p99_s": None, f"{prefix}_p999_s": None,
+                f"{prefix}_max_s": None}
+    return {f"{prefix}_p50_s": float(np.percentile(x, 50)),
+            f"{prefix}_p99_s": float(np.percentile(x, 99)),
+            f"{prefix}_p999_s": float(np.percentile(x, 99.9)),
+            f"{prefix}_max_s": float(x.max())}
+
+
+class _Loop:
+    """The loop's state: the controller, the velocity estimator, the log and the counts."""
+
+    def __init__(self, run_, io: IoSettings, rig: Rig, out: Path | None, realtime: bool,
+                 say):
+        self.run = run_
+        self.io = io
+        self.rig = rig
+        self.realtime = realtime
+        self.say = say
+        self.T = run_.T
+        self.N = run_.N
+        self.n = 1
+        self.msize = measurement_size(self.n)
+        ctrl = run_.controller.replace()  # a fresh copy: its own state
+        self.ctrl = ctrl
+        self.u_safe = float(ctrl.to_array()[_C_USAFE])
+        self.u_lo, self.u_hi = float(run_.plant.u_min), float(run_.plant.u_max)
+        self.ref = run_.ref_array()
+        self.vel = run_.sensor.mode
+        self.sp = run_.sensor.to_array(self.T)
+        self.ss = np.zeros(S.N_SSTATE)
+        n1 = self.N + 1
+        self.traj = np.full((n1, E.N_COL), np.nan)
+        self.extra = {name: np.full(n1, np.nan) for name in ("lateness", "compute", "wait")}
+        self.flags = np.zeros(n1, dtype=np.int64)
+        self.got = np.zeros(n1, dtype=bool)
+        self.last = -1  # seq of the last sample answered
+        self.counts = dict(samples=0, timeouts=0, max_consecutive_timeouts=0, safe_sent=0,
+                           dropped_malformed=0, dropped_duplicate=0, dropped_out_of_order=0,
+                           dropped_stale=0, missing=0, deadline_misses=0, invalid=0)
+        self.consecutive = 0
+        self.pending_flags = 0
+        self.log = _LogWriter(out / "log.parquet") if out is not None else None
+        self.logged = 0  # samples handed to the log
+        self.order: list[int] = []  # seqs in the order answered
+        self.rtline = ""
+
+    def warm(self) -> None:
+        """Compile the controller and the velocity estimator before the first packet (on
+        copies: the loop's state is untouched)."""
+        ctrl = self.ctrl.replace()
+        q = float(self.ref[0, 0])
+        ss = np.zeros(S.N_SSTATE)
+        vm = float(S.velocity_measure(0, self.vel, q, 0.0, self.T, self.sp, ss))
+        S.velocity_measure(1, self.vel, q, 0.0, self.T, self.sp, ss)
+        S.velocity_update(self.vel, math.nan, math.nan, self.T, self.sp, ss)
+        ctrl.reset(q, vm)
+        ctrl.step(0.0, q, vm, q, 0.0, 0.0)
+
+    # -- packets -------------------------------------------------------------------------
+    def classify(self, data: bytes):
+        """The measurement in ``data`` if it is valid and new, else None (counted)."""
+        c = self.counts
+        vals = unpack(data, self.msize)
+        if vals is None or not valid_seq(vals[0]) or vals[0] < 0:
+            c["dropped_malformed"] += 1
+            return None
+        n = self.n
+        if not math.isfinite(vals[1]) or not all(math.isfinite(x) for x in vals[2:2 + n]) \
+                or any(math.isinf(x) for x in vals[2 + n:]):
+            c["dropped_malformed"] += 1
+            return None
+        seq = int(vals[0])
+        if seq == self.last:
+            c["dropped_duplicate"] += 1
+            return None
+        if seq < self.last:
+            c["dropped_out_of_order"] += 1
+            return None
+        return vals
+
+    def send(self, seq: float, u: float) -> None:
+        self.rig.send(pack((float(seq), float(u))))
+
+    def send_safe(self) -> None:
+        self.send(max(self.last, OPEN_SEQ), self.u_safe)
+        self.counts["safe_sent"] += 1
+
+    def on_timeout(self) -> bool:
+        """One timeout: the safe output; False once max_timeouts in a row have passed."""
+        self.counts["timeouts"] += 1
+        self.consecutive += 1
+        self.counts["max_consecutive_timeouts"] = max(self.counts["max_consecutive_timeouts"],
+                                                      self.consecutive)
+        self.send_safe()
+        self.pending_flags |= FLAG_SAFE
+        return self.consecutive < self.io.max_timeouts
+
+    # -- one sample ----------------------------------------------------------------------
+    def answer(self, vals, lateness: float = math.nan, wait: float = math.nan) -> int:
+        """Compute and send the input of the measurement ``vals``; returns its seq."""
+        t0 = time.perf_counter()
+        seq = int(vals[0])
+        q = vals[2]
+        qdot = vals[3]
+        T = self.T
+        first = self.last < 0
+        flags = self.pending_flags
+        self.pending_flags = 0
+        if not first and seq > self.last + 1:  # samples that never came: refused ones
+            gap = seq - self.last - 1
+            self.counts["missing"] += gap
+            flags |= FLAG_GAP
+            if self.vel != S.VEL_TRUE:
+                for _ in range(min(gap, 100000)):
+                    S.velocity_update(self.vel, math.nan, math.nan, T, self.sp, self.ss)
+        if first:
+            vm_in = qdot if (math.isfinite(qdot) or self.vel == S.VEL_TRUE) else 0.0
+            vm = S.velocity_measure(0, self.vel, q, vm_in, T, self.sp, self.ss)
+            self.ctrl.reset(q, float(vm))
+        else:
+            vm = S.velocity_measure(seq, self.vel, q, qdot, T, self.sp, self.ss)
+        vm = float(vm)
+        k = min(seq, self.N)
+        r = self.ref
+        t = seq * T
+        uc = self.ctrl.step(t, q, vm, float(r[0, k]), float(r[1, k]), float(r[2, k]))
+        u = min(max(uc, self.u_lo), self.u_hi)
+        self.send(seq, u)
+        t1 = time.perf_counter()
+        self.consecutive = 0
+        self.last = seq
+        self.counts["samples"] += 1
+        if seq <= self.N:
+            sig = self.ctrl._sig
+            if sig[SIG_INVALID] != 0.0:
+                flags |= FLAG_INVALID
+                self.counts["invalid"] += 1
+            row = self.traj[seq]
+            row[0:13] = (t, q, qdot, u, r[0, k], r[1, k], r[2, k], r[0, k] - q, math.nan, q, vm,
+                         u, 0.0)
+            row[E.N_BASE:] = sig
+            self.extra["lateness"][seq] = lateness
+            self.extra["compute"][seq] = t1 - t0
+            self.extra["wait"][seq] = wait
+            self.flags[seq] = flags
+            self.got[seq] = True
+            self.order.append(seq)
+            if self.log is not None and len(self.order) - self.logged >= CHUNK:
+                self.flush()
+        return seq
+
+    def flush(self) -> None:
+        if self.log is None or self.logged == len(self.order):
+            return
+        idx = np.array(self.order[self.logged:], dtype=np.int64)
+        self.logged = len(self.order)
+        tr = self.traj[idx]
+        cols = {"seq": idx, "t": tr[:, 0], "q": tr[:, 1], "qdot": tr[:, 2], "u": tr[:, 3],
+                "qd": tr[:, 4], "q_meas": tr[:, 9], "qdot_meas": tr[:, 10],
+                "lateness": self.extra["lateness"][idx], "compute": self.extra["compute"][idx],
+                "wait": self.extra["wait"][idx], "flags": self.flags[idx]}
+        self.log.put(cols)
+
+    # -- the two drivers -----------------------------------------------------------------
+    def wait_valid(self, timeout: float):
+        """The next valid new measurement within ``timeout`` [s], or None."""
+        end = time.perf_counter() + timeout
+        while True:
+            left = end - time.perf_counter()
+            data = self.rig.receive(max(left, 0.0))
+            if data is None:
+                return None
+            vals = self.classify(data)
+            if vals is not None:
+                return vals
+            if left <= 0.0:
+                return None
+
+    def lockstep(self) -> str:
+        """Answer measurement k with command k until sample N; returns the status."""
+        self.send(OPEN_SEQ, math.nan)
+        while True:
+            t_sent = time.perf_counter()
+            vals = self.wait_valid(self.io.timeout)
+            if vals is None:
+                if not self.on_timeout():
+                    return "rig lost"
+                continue
+            seq = self.answer(vals, wait=time.perf_counter() - t_sent)
+            if seq >= self.N:
+                return "completed"
+
+    def realtime_loop(self) -> str:
+        """Wake once per period just before the measurement is due; returns the status."""
+        T = self.T
+        self.send(OPEN_SEQ, math.nan)
+        vals = None
+        while vals is None:  # the first measurement: no clock to keep yet
+            vals = self.wait_valid(self.io.timeout)
+            if vals is None:
+                if not self.on_timeout():
+                    return "rig lost"
+                self.send(OPEN_SEQ, math.nan)
+        anchor = time.perf_counter() - SPIN  # the rig's clock, seen from here
+        s0 = int(vals[0])
+        seq = self.answer(vals, lateness=0.0, wait=0.0)
+        last_valid = time.perf_counter()
+        perf, sleep = time.perf_counter, time.sleep
+        while seq < self.N:
+            j = self.last + 1 - s0
+            deadline = anchor + j * T
+            now = perf()
+            if now > deadline + T:  # woke too late for whole periods: skip them
+                skipped = int((now - deadline) // T)
+                self.counts["deadline_misses"] += skipped
+                j += skipped
+                deadline += skipped * T
+            if deadline - now > SPIN:
+                sleep(deadline - now - SPIN)
+            while perf() < deadline:
+                pass
+            woke = perf()
+            lateness = woke - deadline
+            # the newest valid measurement until the next deadline (older queued ones: stale)
+            vals = self.wait_valid(max(deadline + T - perf(), 0.0))
+            if vals is not None:
+                while True:
+                    data = self.rig.receive(0.0)
+                    if data is None:
+                        break
+                    newer = self.classify(data)
+                    if newer is not None:
+                        self.counts["dropped_stale"] += 1
+                        vals = newer
+            if vals is None:
+                s0 = self.last - j  # the next wake one period on
+                if perf() - last_valid > self.io.timeout * (self.consecutive + 1):
+                    if not self.on_timeout():
+                        return "rig lost"
+                continue
+            got_at = perf()
+            seq = self.answer(vals, lateness=lateness, wait=got_at - woke)
+            last_valid = perf()
+            s0 = seq - j  # follow the rig's seq (a gap moves the schedule with it)
+            if last_valid > deadline + T:
+                self.counts["deadline_misses"] += 1
+                if seq <= self.N:
+                    self.flags[seq] |= FLAG_MISS
+        return "completed"
+
+    # -- the end -------------------------------------------------------------------------
+    def stats(self, status: str) -> dict[str, Any]:
+        got = self.got
+        lat = self.extra["lateness"][got]
+        comp = self.extra["compute"][got]
+        wait = self.extra["wait"][got]
+        out: dict[str, Any] = {"status": status, "mode": "realtime" if self.realtime else
+                               "lockstep", "rig": self.rig.describe(), "T_s": self.T,
+                               "samples_expected": self.N + 1, **self.counts,
+                               "dropped_foreign": int(getattr(self.rig, "foreign", 0))}
+        out["dropped"] = (out["dropped_malformed"] + out["dropped_duplicate"]
+                          + out["dropped_out_of_order"] + out["dropped_stale"]
+                          + out["dropped_foreign"])
+        out["deadline_miss_fraction"] = (out["deadline_misses"] / max(out["samples"], 1)
+                                         if self.realtime else None)
+        if self.realtime:
+            out.update(_percentiles(lat, "lateness"))
+        out["compute_p50_s"] = float(np.median(comp)) if len(comp) else None
+        out["compute_max_s"] = float(comp.max()) if len(comp) else None
+        out.update(_percentiles(wait, "wait"))
+        out["realtime_privileges"] = self.rtline or None
+        out["io"] = self.io.to_dict()
+        return out
+
+    def result(self, status: str) -> RigResult:
+        data = {name: np.ascontiguousarray(self.traj[:, i]) for i, name in enumerate(E.COLUMNS)}
+        data["seq"] = np.arange(self.N + 1, dtype=float)
+        data["seq"][~self.got] = np.nan
+        for name, col in self.extra.items():
+            data[name] = col.copy()
+        data["flags"] = self.flags.astype(float)
+        metrics = metrics_of(self.run, {k: data[k] for k in ("q", "qd", "u", *SIGNALS)})
+        units = {"t": "s", "q": self.run.plant.units["q"], "u": self.run.plant.units["u"]}
+        scenario = self.run.to_dict()
+        scenario["io"] = self.io.to_dict()
+        return RigResult(data=data, metrics=metrics, scenario=scenario, units=units,
+                         stats=self.stats(status), status=status)
+
+
+def _rig_of(rig, io: IoSettings, listen) -> Rig:
+    if isinstance(rig, Rig):
+        return rig
+    if callable(rig):
+        return CallableRig(rig)
+    if rig is None:
+        host, port = io.rig_host, io.rig_port
+    elif isinstance(rig, tuple | list) and len(rig) == 2:
+        host, port = rig
+    else:
+        raise ParameterError(f"rig must be (host, port), a Rig or a callable, got {rig!r}")
+    if not isinstance(host, str) or isinstance(port, bool) or not isinstance(port, int):
+        raise ParameterError(f"rig must be (host: str, port: int), got {rig!r}")
+    if listen is None:
+        listen = (io.listen_host, io.listen_port)
+    return UdpRig(host, port, listen=listen)
+
+
+def run(scenario, rig=None, *, duration: float | None = None, realtime: bool = False,
+        out=None, listen: tuple[str, int] | None = None, timeout: float | None = None,
+        max_timeouts: int | None = None, say=None) -> RigResult:
+    """Run the scenario's controller against a rig; returns a :class:`RigResult` (a
+    :class:`proxsmc.SimulationResult` with ``stats`` and ``status``).
+
+    ``rig``: ``(host, port)`` of a UDP rig (default the scenario's ``[io]``), a :class:`Rig`
+    or a callable ``fn(seq, u) -> measurement`` (:class:`CallableRig`).  ``duration`` [s]
+    replaces ``simulation.duration``; ``realtime`` keeps the sample period on this
+    computer's clock (else lockstep: each measurement answered at once, no clock).
+    ``out``: a folder for ``run.json`` and ``log.parquet``.  ``listen``, ``timeout``,
+    ``max_timeouts`` replace the ``[io]`` values.  ``say``: a function given the lines a
+    user should see (the real-time privileges line).  On Ctrl-C the safe output is sent,
+    ``run.json`` and the log are written, and KeyboardInterrupt is raised again."""
+    from ..scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    if duration is not None:
+        sc = sc.with_values({"simulation.duration": duration})
+    run_ = sc.run()
+    if getattr(run_, "open_loop", False):
+        raise ParameterError("proxsmc run needs a closed-loop scenario (it has [input])")
+    io = sc.io
+    changes = {}
+    if timeout is not None:
+        changes["timeout"] = timeout
+    if max_timeouts is not None:
+        changes["max_timeouts"] = max_timeouts
+    if changes:
+        io = IoSettings(**{**io.to_dict(), **changes})
+    link = _rig_of(rig, io, listen)
+    outdir = Path(out) if out is not None else None
+    if outdir is not None:
+        outdir.mkdir(parents=True, exist_ok=True)
+    say = say or (lambda line: None)
+    link.open()
+    loop = None
+    status = "interrupted"
+    try:
+        loop = _Loop(run_, io, link, outdir, realtime, say)
+        loop.warm()
+        if realtime:
+            loop.rtline = realtime_setup()
+            say(loop.rtline)
+        gc_was = gc.isenabled()
+        gc.collect()
+        gc.disable()
+        try:
+            status = loop.realtime_loop() if realtime else loop.lockstep()
+        finally:
+            if gc_was:
+                gc.enable()
+            if realtime:
+                _undo_realtime()
+    except KeyboardInterrupt:
+        if loop is not None:
+            loop.send_safe()
+            _finish(loop, outdir, "interrupted")
+        link.close()
+        raise
+    except BaseException:
+        if loop is not None:
+            loop.send_safe()
+            if loop.log is not None:
+                loop.flush()
+                loop.log.close()
+        link.close()
+        raise
+    loop.send_safe()  # the actuator is not left driven when the loop ends
+    result = _finish(loop, outdir, status)
+    link.close()
+    return result
+
+
+def _finish(loop: _Loop, outdir: Path | None, status: str) -> RigResult:
+    result = loop.result(status)
+    if loop.log is not None:
+        loop.flush()
+        loop.log.close()
+    if outdir is not None:
+        doc = {**result.stats, "metrics": result.metrics}
+        text = json.dumps(_clean(doc), indent=2, allow_nan=False)
+        atomic_write(outdir / "run.json", lambda fh: fh.write(text + "\n"))
+    return result
+
+
+def _clean(obj):
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, np.floating | np.integer):
+        return _clean(obj.item())
+    return obj
