@@ -15,7 +15,7 @@ from ..params import ParameterError
 
 # subcommand modules, in the order --help lists them; a missing module is skipped
 SUBCOMMANDS = ("simulate", "compare", "examples", "reproduce", "verify", "sweep", "tune",
-               "identify", "export_c")
+               "identify", "export_c", "rig", "run")
 
 
 class UserError(Exception):

@@ -27,7 +27,8 @@ from ..controllers import Controller
 from ..params import ParameterError
 from .generate import PREFIX_RE, file_names, generate_c
 
-__all__ = ["export_c", "generate_c", "compile_harness", "file_names", "CFLAGS", "PREFIX_RE"]
+__all__ = ["export_c", "generate_c", "compile_harness", "file_names", "CFLAGS", "PREFIX_RE",
+           "write_udp_loop"]
 
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
 
@@ -100,3 +101,20 @@ def compile_harness(out_dir, *, prefix: str = "psmc", cc: str | None = None,
     subprocess.run([cc, *flags, str(out / src), str(out / harness), "-lm", "-o", str(exe)],
                    check=True, capture_output=True, text=True)
     return exe
+
+
+def write_udp_loop(out_dir, *, prefix: str = "psmc") -> Path:
+    """Write ``PREFIX_udp.c`` into ``out_dir``: a ``main`` that runs the exported controller
+    (``PREFIX.c``, from :func:`export_c`) against a rig over UDP, with the protocol and
+    watchdog of ``proxsmc run`` (POSIX sockets; see the file's header)."""
+    from .. import __version__
+    from ..simulate import atomic_write
+    from .generate import _fill
+
+    if not isinstance(prefix, str) or not PREFIX_RE.match(prefix):
+        raise ParameterError(f"prefix must be a lower-case C identifier of at most 31 "
+                             f"characters (letters, digits, _), got {prefix!r}")
+    path = Path(out_dir) / f"{prefix}_udp.c"
+    text = _fill("udp_loop.c", {"P": prefix, "version": __version__})
+    atomic_write(path, lambda fh: fh.write(text))
+    return path

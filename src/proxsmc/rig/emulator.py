@@ -17,8 +17,9 @@ here restates a law: it calls the functions the simulation loop calls.
   is held (zero-order hold, from the instant it arrived).
 
 Fault options (seeded): ``drop`` (each measurement sent is lost with that probability),
-``delay`` (each measurement leaves that many seconds late), ``reorder`` (with that
-probability a measurement arrives after the next one: in lockstep, the previous
+``delay`` (each measurement leaves that many seconds late, from a timer: the server keeps
+reading commands meanwhile), ``reorder`` (with that probability a measurement arrives
+after the next one: in lockstep, where the next one does not exist yet, the previous
 measurement is sent again after the current one), ``duplicate`` (sent twice),
 ``silent_after`` (no answer at all from that sample time on).
 """
@@ -41,7 +42,7 @@ from ..laws import integrate as I
 from ..laws import lockstep as LS
 from ..laws.disturbance import DYNAMIC
 from ..params import ParameterError
-from .protocol import OPEN_SEQ, command_size, measurement_size, pack, unpack, valid_seq
+from .protocol import OPEN_SEQ, command_size, pack, unpack, valid_seq
 
 __all__ = ["PlantEmulator", "RigServer", "RigFaults"]
 
@@ -210,10 +211,12 @@ class RigStats:
     ignored: int = 0
     lateness_max: float = 0.0
     commands: list = field(default_factory=list)  # (seq, u, arrival time) of every command
+    reordered_at: list = field(default_factory=list)  # seqs of the measurements reordered
     rtt: list = field(default_factory=list)
 
     def summary(self) -> dict:
-        out = {k: v for k, v in self.__dict__.items() if k not in ("commands", "rtt")}
+        lists = ("commands", "rtt", "reordered_at")
+        out = {k: v for k, v in self.__dict__.items() if k not in lists}
         if self.rtt:
             r = np.asarray(self.rtt)
             out["rtt_p50_s"] = float(np.percentile(r, 50))
@@ -233,9 +236,11 @@ class RigServer:
 
     def __init__(self, scenario, host: str = "127.0.0.1", port: int = 9000, *,
                  realtime: bool = False, faults: RigFaults | None = None,
-                 duration: float | None = None, idle: float | None = None):
+                 duration: float | None = None, idle: float | None = None, say=None):
         from ..scenario import load_scenario
 
+        self.say = say
+        self.rtline = ""
         sc = load_scenario(scenario)
         if duration is not None:
             sc = sc.with_values({"simulation.duration": duration})
@@ -290,21 +295,23 @@ class RigServer:
         if f.drop and self._rng.random() < f.drop:
             st.dropped += 1
             return
-        if f.delay > 0.0:
+        if f.delay > 0.0:  # a timer: the server goes on reading commands meanwhile
             st.delayed += 1
-            if lockstep:
-                time.sleep(f.delay)
-            else:
-                threading.Timer(f.delay, self._raw_send, (data, seq)).start()
-                return
+            timer = threading.Timer(f.delay, self._raw_send, (data, seq))
+            timer.daemon = True
+            timer.start()
+            return
         if f.reorder and self._rng.random() < f.reorder:
-            st.reordered += 1
             if lockstep:
                 self._raw_send(data, seq)
-                if self._last_meas is not None:
+                if self._last_meas is not None and self._last_meas[1] < seq:
+                    st.reordered += 1  # an older measurement arrives after this one
+                    st.reordered_at.append(seq)
                     self._raw_send(*self._last_meas)
                 self._last_meas = (data, seq)
                 return
+            st.reordered += 1
+            st.reordered_at.append(seq)
             self._held_back = (data, seq)  # sent after the next one
             return
         self._raw_send(data, seq)
@@ -351,12 +358,27 @@ class RigServer:
 
     def serve(self) -> RigStats:
         """Serve until done (see the class docstring); returns the statistics."""
+        import gc
+
+        gc_was = gc.isenabled()
         try:
             if self.realtime:
-                self._serve_realtime()
+                from .loop import _undo_realtime, realtime_setup
+
+                self.rtline = realtime_setup()
+                if self.say is not None:
+                    self.say(self.rtline)
+                gc.collect()
+                gc.disable()
+                try:
+                    self._serve_realtime()
+                finally:
+                    _undo_realtime()
             else:
                 self._serve_lockstep()
         finally:
+            if gc_was:
+                gc.enable()
             self.close()
         return self.stats
 

@@ -13,8 +13,12 @@ consecutive ones it stops (the safe output sent).  A missing sample is, for the 
 a refused one: its state is left as the law leaves it on a refused measurement (the law's
 ``on_invalid`` rule), and the next valid measurement goes on from there.  Stale, duplicated,
 out-of-order and malformed packets (wrong length, a seq that is not a whole number,
-non-finite t or q, infinite qdot) are dropped and counted, never used; so are packets from
-any address but the rig's.
+non-finite t, infinite q or qdot) are dropped and counted, never used; so are packets from
+any address but the rig's.  A measurement with a valid seq but a NaN position (a sensor
+dropout) is counted too (``dropped_nonfinite``) and its values are never used: the sample
+is answered as the controller answers a refused measurement (``on_invalid``: the last
+output held, or ``u_safe``), the same as :func:`proxsmc.simulate` does, so that a rig in
+lockstep goes on.
 
 Real time (``realtime=True``): the loop wakes on absolute deadlines, one per period, just
 before the measurement is due (a sleep to ``SPIN`` before, then a busy wait), takes the
@@ -196,8 +200,9 @@ class _Loop:
         self.got = np.zeros(n1, dtype=bool)
         self.last = -1  # seq of the last sample answered
         self.counts = dict(samples=0, timeouts=0, max_consecutive_timeouts=0, safe_sent=0,
-                           dropped_malformed=0, dropped_duplicate=0, dropped_out_of_order=0,
-                           dropped_stale=0, missing=0, deadline_misses=0, invalid=0)
+                           dropped_malformed=0, dropped_nonfinite=0, dropped_duplicate=0,
+                           dropped_out_of_order=0, dropped_stale=0, missing=0,
+                           deadline_misses=0, invalid=0)
         self.consecutive = 0
         self.pending_flags = 0
         self.log = _LogWriter(out / "log.parquet") if out is not None else None
@@ -225,9 +230,7 @@ class _Loop:
         if vals is None or not valid_seq(vals[0]) or vals[0] < 0:
             c["dropped_malformed"] += 1
             return None
-        n = self.n
-        if not math.isfinite(vals[1]) or not all(math.isfinite(x) for x in vals[2:2 + n]) \
-                or any(math.isinf(x) for x in vals[2 + n:]):
+        if not math.isfinite(vals[1]) or any(math.isinf(x) for x in vals[2:]):
             c["dropped_malformed"] += 1
             return None
         seq = int(vals[0])
@@ -261,8 +264,11 @@ class _Loop:
         """Compute and send the input of the measurement ``vals``; returns its seq."""
         t0 = time.perf_counter()
         seq = int(vals[0])
-        q = vals[2]
+        q = vals[2]  # one joint (n = 1): the controllers are scalar today
         qdot = vals[3]
+        if not math.isfinite(q):  # a sensor dropout: nothing of it is used (see run)
+            self.counts["dropped_nonfinite"] += 1
+            q = qdot = math.nan
         T = self.T
         first = self.last < 0
         flags = self.pending_flags
@@ -419,7 +425,8 @@ class _Loop:
                                "lockstep", "rig": self.rig.describe(), "T_s": self.T,
                                "samples_expected": self.N + 1, **self.counts,
                                "dropped_foreign": int(getattr(self.rig, "foreign", 0))}
-        out["dropped"] = (out["dropped_malformed"] + out["dropped_duplicate"]
+        out["dropped"] = (out["dropped_malformed"] + out["dropped_nonfinite"]
+                          + out["dropped_duplicate"]
                           + out["dropped_out_of_order"] + out["dropped_stale"]
                           + out["dropped_foreign"])
         out["deadline_miss_fraction"] = (out["deadline_misses"] / max(out["samples"], 1)
@@ -497,6 +504,9 @@ def run(scenario, rig=None, *, duration: float | None = None, realtime: bool = F
     if changes:
         io = IoSettings(**{**io.to_dict(), **changes})
     link = _rig_of(rig, io, listen)
+    if isinstance(link, UdpRig):  # what run.json records: the addresses used
+        io = IoSettings(**{**io.to_dict(), "rig_host": link.rig[0], "rig_port": link.rig[1],
+                           "listen_host": link.listen[0], "listen_port": link.listen[1]})
     outdir = Path(out) if out is not None else None
     if outdir is not None:
         outdir.mkdir(parents=True, exist_ok=True)
