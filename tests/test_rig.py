@@ -11,9 +11,11 @@ import json
 import math
 import os
 import shutil
+import signal
 import socket
 import struct
 import subprocess
+import sys
 import threading
 import time
 
@@ -473,3 +475,68 @@ def test_exported_c_controller_runs_against_the_rig(tmp_path):
     span = sc.plant.u_max - sc.plant.u_min
     assert np.max(np.abs(rows[:, 1] - sim["u"])) <= 1e-9 * span
     assert srv.stats.applied == len(sim["u"])
+
+
+# -- the two commands in their own processes -----------------------------------------------------
+def _cli(*args):
+    return [sys.executable, "-c", "import sys; from proxsmc.cli import main; sys.exit(main())",
+            *args]
+
+
+def test_cli_rig_and_run_in_processes(tmp_path):
+    """proxsmc rig in a subprocess, proxsmc run in another: the run completes and its log
+    holds simulate's inputs."""
+    sc_path = tmp_path / "s.toml"
+    sc = short(duration=0.1)
+    sc_path.write_text(sc.to_toml())
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    rig = subprocess.Popen(_cli("rig", str(sc_path), "--listen", f"127.0.0.1:{port}",
+                                "--idle", "30", "--out", str(tmp_path / "rig")),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = rig.stdout.readline()  # the rig listens once it has said so
+        assert "lockstep on 127.0.0.1" in line, rig.stderr.read()
+        out = subprocess.run(_cli("run", str(sc_path), "--rig", f"127.0.0.1:{port}",
+                                  "--out", str(tmp_path / "run")),
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        assert rig.wait(timeout=30) == 0
+    finally:
+        if rig.poll() is None:
+            rig.kill()
+            rig.wait()
+    pd = pytest.importorskip("pandas")
+    log = pd.read_parquet(tmp_path / "run" / "log.parquet")
+    assert np.array_equal(log["u"].to_numpy(), proxsmc.simulate(sc)["u"])
+    rig_doc = json.loads((tmp_path / "rig" / "rig.json").read_text())
+    assert rig_doc["applied"] == len(log)
+
+
+def test_sigint_sends_the_safe_output_and_exits_130(tmp_path):
+    sc_path = tmp_path / "s.toml"
+    sc = short(duration=5.0)
+    sc_path.write_text(sc.to_toml())
+    u_safe = float(sc.controller.to_array()[proxsmc.laws.controllers.C_USAFE])
+    with serving(sc, faults=RigFaults(delay=0.002)) as srv:
+        h, p = srv.address
+        proc = subprocess.Popen(_cli("run", str(sc_path), "--rig", f"{h}:{p}", "--out",
+                                     str(tmp_path / "o")),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            end = time.monotonic() + 60
+            while srv.stats.applied < 20 and time.monotonic() < end:  # the loop is running
+                time.sleep(0.01)
+            proc.send_signal(signal.SIGINT)
+            rc = proc.wait(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        time.sleep(0.05)
+    assert rc == 130
+    assert srv.stats.commands[-1][1] == u_safe
+    assert 20 <= srv.stats.applied < len(sc.run().times())
+    doc = json.loads((tmp_path / "o" / "run.json").read_text())
+    assert doc["status"] == "interrupted" and doc["samples"] >= 20

@@ -84,6 +84,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--silent-after", type=_seconds, metavar="S",
                    help="stop answering from sample time S on")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault options")
+    p.add_argument("--no-rt-privileges", action="store_true",
+                   help="with --realtime: do not ask for SCHED_FIFO and locked memory")
     p.add_argument("--out", metavar="DIR", help="write DIR/rig.json (counts, round trip)")
     return p
 
@@ -104,6 +106,7 @@ def run(args) -> int:
                        duplicate=args.duplicate, silent_after=args.silent_after, seed=args.seed)
     server = RigServer(sc, host, port, realtime=args.realtime, faults=faults,
                        duration=args.duration, idle=args.idle,
+                       privileges=not args.no_rt_privileges,
                        say=lambda line: print(f"proxsmc rig: {line}", flush=True))
     h, p = server.address
     print(f"proxsmc rig: {'realtime' if args.realtime else 'lockstep'} on {h}:{p}, "

@@ -58,6 +58,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     mode.add_argument("--realtime", action="store_true", help="keep the sample period")
     p.add_argument("--timeout", type=_positive, metavar="S", help="replace [io] timeout")
     p.add_argument("--max-timeouts", type=int, metavar="N", help="replace [io] max_timeouts")
+    p.add_argument("--no-rt-privileges", action="store_true",
+                   help="with --realtime: do not ask for SCHED_FIFO and locked memory")
     p.add_argument("--out", metavar="DIR", help="folder for run.json and log.parquet")
     p.add_argument("--json", action="store_true", help="print run.json's counts on stdout")
     return p
@@ -77,6 +79,7 @@ def run(args) -> int:
     result = run_loop(args.scenario, rig=rig, duration=args.duration, realtime=args.realtime,
                       out=out, listen=listen, timeout=args.timeout,
                       max_timeouts=args.max_timeouts,
+                       privileges=not args.no_rt_privileges,
                       say=lambda line: print(f"proxsmc run: {line}", file=sys.stderr))
     s = result.stats
     if args.json:

@@ -221,6 +221,7 @@ class RigStats:
             r = np.asarray(self.rtt)
             out["rtt_p50_s"] = float(np.percentile(r, 50))
             out["rtt_p99_s"] = float(np.percentile(r, 99))
+            out["rtt_p999_s"] = float(np.percentile(r, 99.9))
             out["rtt_max_s"] = float(r.max())
         return out
 
@@ -236,10 +237,12 @@ class RigServer:
 
     def __init__(self, scenario, host: str = "127.0.0.1", port: int = 9000, *,
                  realtime: bool = False, faults: RigFaults | None = None,
-                 duration: float | None = None, idle: float | None = None, say=None):
+                 duration: float | None = None, idle: float | None = None,
+                 privileges: bool = True, say=None):
         from ..scenario import load_scenario
 
         self.say = say
+        self.privileges = bool(privileges)
         self.rtline = ""
         sc = load_scenario(scenario)
         if duration is not None:
@@ -365,7 +368,7 @@ class RigServer:
             if self.realtime:
                 from .loop import _undo_realtime, realtime_setup
 
-                self.rtline = realtime_setup()
+                self.rtline = realtime_setup(ask=self.privileges)
                 if self.say is not None:
                     self.say(self.rtline)
                 gc.collect()
@@ -373,7 +376,8 @@ class RigServer:
                 try:
                     self._serve_realtime()
                 finally:
-                    _undo_realtime()
+                    if self.privileges:
+                        _undo_realtime()
             else:
                 self._serve_lockstep()
         finally:

@@ -84,8 +84,11 @@ class RigResult(SimulationResult):
         return self.status == "completed"
 
 
-def realtime_setup(priority: int = 10) -> str:
-    """Ask for SCHED_FIFO and locked memory; returns one line saying what was granted."""
+def realtime_setup(priority: int = 10, ask: bool = True) -> str:
+    """Ask for SCHED_FIFO and locked memory; returns one line saying what was granted
+    (``ask=False``: ask for nothing, and say so)."""
+    if not ask:
+        return "real-time: not asked for SCHED_FIFO or locked memory (normal scheduling)"
     parts = []
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
@@ -475,7 +478,7 @@ def _rig_of(rig, io: IoSettings, listen) -> Rig:
 
 def run(scenario, rig=None, *, duration: float | None = None, realtime: bool = False,
         out=None, listen: tuple[str, int] | None = None, timeout: float | None = None,
-        max_timeouts: int | None = None, say=None) -> RigResult:
+        max_timeouts: int | None = None, privileges: bool = True, say=None) -> RigResult:
     """Run the scenario's controller against a rig; returns a :class:`RigResult` (a
     :class:`proxsmc.SimulationResult` with ``stats`` and ``status``).
 
@@ -484,7 +487,8 @@ def run(scenario, rig=None, *, duration: float | None = None, realtime: bool = F
     replaces ``simulation.duration``; ``realtime`` keeps the sample period on this
     computer's clock (else lockstep: each measurement answered at once, no clock).
     ``out``: a folder for ``run.json`` and ``log.parquet``.  ``listen``, ``timeout``,
-    ``max_timeouts`` replace the ``[io]`` values.  ``say``: a function given the lines a
+    ``max_timeouts`` replace the ``[io]`` values.  ``privileges=False``: in real time,
+    do not ask for SCHED_FIFO and locked memory.  ``say``: a function given the lines a
     user should see (the real-time privileges line).  On Ctrl-C the safe output is sent,
     ``run.json`` and the log are written, and KeyboardInterrupt is raised again."""
     from ..scenario import load_scenario
@@ -518,7 +522,7 @@ def run(scenario, rig=None, *, duration: float | None = None, realtime: bool = F
         loop = _Loop(run_, io, link, outdir, realtime, say)
         loop.warm()
         if realtime:
-            loop.rtline = realtime_setup()
+            loop.rtline = realtime_setup(ask=privileges)
             say(loop.rtline)
         gc_was = gc.isenabled()
         gc.collect()
@@ -528,7 +532,7 @@ def run(scenario, rig=None, *, duration: float | None = None, realtime: bool = F
         finally:
             if gc_was:
                 gc.enable()
-            if realtime:
+            if realtime and privileges:
                 _undo_realtime()
     except KeyboardInterrupt:
         if loop is not None:
