@@ -25,7 +25,9 @@ before the measurement is due (a sleep to ``SPIN`` before, then a busy wait), ta
 newest measurement and answers it; it measures per sample the wake-up lateness, the
 compute time and the wait for the packet; it asks for ``SCHED_FIFO`` and locked memory
 (one line says what it got) and turns the garbage collector off inside the loop.  A sample
-is a deadline miss when its command leaves after the next period's deadline.
+is a deadline miss when its command leaves after the next period's deadline; periods the
+loop woke too late for altogether are counted as skipped (their measurements, superseded
+by a newer one, as stale).
 """
 
 from __future__ import annotations
@@ -205,7 +207,7 @@ class _Loop:
         self.counts = dict(samples=0, timeouts=0, max_consecutive_timeouts=0, safe_sent=0,
                            dropped_malformed=0, dropped_nonfinite=0, dropped_duplicate=0,
                            dropped_out_of_order=0, dropped_stale=0, missing=0,
-                           deadline_misses=0, invalid=0)
+                           deadline_misses=0, skipped_periods=0, invalid=0)
         self.consecutive = 0
         self.pending_flags = 0
         self.log = _LogWriter(out / "log.parquet") if out is not None else None
@@ -371,18 +373,22 @@ class _Loop:
                 if not self.on_timeout():
                     return "rig lost"
                 self.send(OPEN_SEQ, math.nan)
-        anchor = time.perf_counter() - SPIN  # the rig's clock, seen from here
+        # the schedule: the measurement of seq s is due at anchor + (s - s0) T (the rig's
+        # clock seen from here: the same clock on one machine; across machines their drift
+        # slides the phase, see the README); slot j is woken once, just before it is due
+        anchor = time.perf_counter() - SPIN
         s0 = int(vals[0])
         seq = self.answer(vals, lateness=0.0, wait=0.0)
         last_valid = time.perf_counter()
         perf, sleep = time.perf_counter, time.sleep
+        j = 0
         while seq < self.N:
-            j = self.last + 1 - s0
+            j = max(j + 1, self.last + 1 - s0)  # the next slot, and never one answered
             deadline = anchor + j * T
             now = perf()
             if now > deadline + T:  # woke too late for whole periods: skip them
                 skipped = int((now - deadline) // T)
-                self.counts["deadline_misses"] += skipped
+                self.counts["skipped_periods"] += skipped
                 j += skipped
                 deadline += skipped * T
             if deadline - now > SPIN:
@@ -403,7 +409,6 @@ class _Loop:
                         self.counts["dropped_stale"] += 1
                         vals = newer
             if vals is None:
-                s0 = self.last - j  # the next wake one period on
                 if perf() - last_valid > self.io.timeout * (self.consecutive + 1):
                     if not self.on_timeout():
                         return "rig lost"
@@ -411,7 +416,6 @@ class _Loop:
             got_at = perf()
             seq = self.answer(vals, lateness=lateness, wait=got_at - woke)
             last_valid = perf()
-            s0 = seq - j  # follow the rig's seq (a gap moves the schedule with it)
             if last_valid > deadline + T:
                 self.counts["deadline_misses"] += 1
                 if seq <= self.N:
