@@ -102,6 +102,37 @@ def step_alone(scenario: str, log) -> float:
     return best
 
 
+def loop_without_io(scenario: str, log) -> tuple[float, float]:
+    """The loop's own compute per sample (p50, p99 [s]) with the I/O taken out: the logged
+    measurements replayed through a :class:`proxsmc.Rig` that sends nothing (lockstep)."""
+    import proxsmc
+    from proxsmc.rig import Rig
+    from proxsmc.rig.protocol import pack
+
+    packets = [pack((float(k), float(t), float(q), float(v))) for k, t, q, v in
+               zip(log["seq"], log["t"], log["q"], log["qdot"], strict=True)]
+    T = proxsmc.load_scenario(scenario).controller.T
+    seqs = np.asarray(log["seq"])
+
+    class Replay(Rig):
+        def __init__(self):
+            self.i = 0
+
+        def send(self, data):
+            pass
+
+        def receive(self, timeout):
+            if self.i < len(packets):
+                self.i += 1
+                return packets[self.i - 1]
+            return None
+
+    res = proxsmc.run(scenario, rig=Replay(), duration=float(seqs.max()) * T,
+                      max_timeouts=1, timeout=1e-3)
+    comp = res["compute"][np.isfinite(res["compute"])]
+    return float(np.median(comp)), float(np.percentile(comp, 99))
+
+
 def one_variant(scenario: str, duration: float, variant: str, work: Path) -> dict:
     import pandas as pd
 
@@ -138,6 +169,7 @@ def one_variant(scenario: str, duration: float, variant: str, work: Path) -> dic
         "rig_lines": lines, "run_lines": (run.stdout + run.stderr).strip().splitlines(),
         "compute_p99_s": float(np.percentile(comp, 99)),
         "step_alone_s": step_alone(scenario, log),
+        "compute_no_io_s": loop_without_io(scenario, log),
         "load": [load0, load1],
         "steal": (steal1 - steal0) / max(total1 - total0, 1),
     }
@@ -166,8 +198,9 @@ def markdown(results: list[dict], machine: dict, scenario: str) -> str:
            f"both ask for SCHED_FIFO and locked memory; `plain`: neither does.", ""]
     out += ["| variant | load | samples | missing | deadline misses | skipped | lateness p50 / "
             "p99 / p99.9 / max [us] | wait p50 / p99 [us] | round trip p50 / p99 / p99.9 / max "
-            "[us] | loop compute p50 / p99 / max [us] | Controller.step alone [us] |",
-            "| --- | --- | ---: | ---: | ---: | ---: | --- | --- | --- | --- | ---: |"]
+            "[us] | loop compute p50 / p99 / max [us] | loop without I/O p50 / p99 [us] | "
+            "Controller.step alone [us] |",
+            "| --- | --- | ---: | ---: | ---: | ---: | --- | --- | --- | --- | --- | ---: |"]
     for r in results:
         d, g = r["run"], r["rig"]
         miss = d["deadline_misses"]
@@ -181,7 +214,8 @@ def markdown(results: list[dict], machine: dict, scenario: str) -> str:
             f"{_us(g.get('rtt_p50_s'))} / {_us(g.get('rtt_p99_s'))} / "
             f"{_us(g.get('rtt_p999_s'))} / {_us(g.get('rtt_max_s'))} | "
             f"{_us1(d['compute_p50_s'])} / {_us1(r['compute_p99_s'])} / "
-            f"{_us1(d['compute_max_s'])} | {_us1(r['step_alone_s'])} |")
+            f"{_us1(d['compute_max_s'])} | {_us1(r['compute_no_io_s'][0])} / "
+            f"{_us1(r['compute_no_io_s'][1])} | {_us1(r['step_alone_s'])} |")
     out.append("")
     for r in results:
         lines = [ln for ln in r["run_lines"] + r["rig_lines"] if "real-time:" in ln]
@@ -197,8 +231,10 @@ def markdown(results: list[dict], machine: dict, scenario: str) -> str:
             "measurement's arrival (includes the rig's own lateness). Round trip: seen by the "
             "rig, from sending measurement k to receiving command k. Loop compute: from the "
             "measurement read to the command sent (velocity estimate, `Controller.step`, "
-            "saturation, packing, `sendto`, the log's bookkeeping); `Controller.step` alone: "
-            "the same measurements through `Controller.step` from Python, best of 3 passes.",
+            "saturation, packing, `sendto`, the log's bookkeeping); without I/O: the same "
+            "measurements replayed through the loop by a `proxsmc.Rig` that sends nothing; "
+            "`Controller.step` alone: the same measurements through `Controller.step` from "
+            "Python, best of 3 passes.",
             "", END]
     return "\n".join(out)
 
