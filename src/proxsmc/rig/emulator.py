@@ -46,6 +46,8 @@ from .protocol import OPEN_SEQ, command_size, pack, unpack, valid_seq
 
 __all__ = ["PlantEmulator", "RigServer", "RigFaults"]
 
+SPIN = 3e-4  # s before a tick from which the realtime server polls instead of sleeping
+
 _faulty_measurement = py(LS._faulty_measurement)
 _faulty_actuator = py(LS._faulty_actuator)
 _fault_on = py(E.fault_on)
@@ -454,12 +456,9 @@ class RigServer:
                 left = deadline - now
                 if left <= 0.0:
                     break
-                got = self._recv(left - 2e-4) if left > 3e-4 else None
+                # a blocking wait until shortly before the tick, then polling (busy wait)
+                got = self._recv(left - SPIN if left > SPIN + 1e-4 else 0.0)
                 if got is None:
-                    if left <= 3e-4:
-                        while time.perf_counter() < deadline:  # the last stretch: busy wait
-                            pass
-                        break
                     continue
                 last_packet = time.monotonic()
                 cmd = self._command(*got)

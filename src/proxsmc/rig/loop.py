@@ -129,6 +129,9 @@ class _LogWriter:
         import pyarrow  # noqa: F401  (a dependency: fail here, not in the thread)
 
         self.folder = folder
+        if folder.exists() and not folder.is_dir():
+            raise ParameterError(f"'{folder}' exists and is not a folder (log.parquet is a "
+                                 f"folder of chunk files)")
         folder.mkdir(parents=True, exist_ok=True)
         for old in folder.glob("part-*.parquet"):
             old.unlink()
@@ -265,8 +268,10 @@ class _Loop:
         return self.consecutive < self.io.max_timeouts
 
     # -- one sample ----------------------------------------------------------------------
-    def answer(self, vals, lateness: float = math.nan, wait: float = math.nan) -> int:
-        """Compute and send the input of the measurement ``vals``; returns its seq."""
+    def answer(self, vals, lateness: float = math.nan, wait: float = math.nan,
+               due: float = math.inf) -> int:
+        """Compute and send the input of the measurement ``vals``; returns its seq.  A
+        command sent after ``due`` (perf_counter time) is a deadline miss."""
         t0 = time.perf_counter()
         seq = int(vals[0])
         q = vals[2]  # one joint (n = 1): the controllers are scalar today
@@ -302,6 +307,9 @@ class _Loop:
         self.consecutive = 0
         self.last = seq
         self.counts["samples"] += 1
+        if t1 > due:
+            self.counts["deadline_misses"] += 1
+            flags |= FLAG_MISS
         if seq <= self.N:
             sig = self.ctrl._sig
             if sig[SIG_INVALID] != 0.0:
@@ -413,13 +421,8 @@ class _Loop:
                     if not self.on_timeout():
                         return "rig lost"
                 continue
-            got_at = perf()
-            seq = self.answer(vals, lateness=lateness, wait=got_at - woke)
+            seq = self.answer(vals, lateness=lateness, wait=perf() - woke, due=deadline + T)
             last_valid = perf()
-            if last_valid > deadline + T:
-                self.counts["deadline_misses"] += 1
-                if seq <= self.N:
-                    self.flags[seq] |= FLAG_MISS
         return "completed"
 
     # -- the end -------------------------------------------------------------------------
