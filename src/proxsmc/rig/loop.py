@@ -126,7 +126,14 @@ class _LogWriter:
     ``pyarrow.parquet.read_table`` reads the folder as one table."""
 
     def __init__(self, folder: Path):
-        import pyarrow  # noqa: F401  (a dependency: fail here, not in the thread)
+        import io
+
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        # import and run the writer once here, before the loop (and before mlockall: mapping
+        # pyarrow's libraries afterwards, locked, stalled a real-time run for 1.6 s)
+        pq.write_table(pa.table({"x": np.zeros(2)}), io.BytesIO())
 
         self.folder = folder
         if folder.exists() and not folder.is_dir():
