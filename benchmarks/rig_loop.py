@@ -189,9 +189,10 @@ def markdown(results: list[dict], machine: dict, scenario: str) -> str:
     out = [BEGIN, "", "## Rig loop: `proxsmc run --realtime` against `proxsmc rig --realtime`",
            "",
            f"Machine: {machine['cpu']}, {machine['cpus']} CPUs, shared with other work while "
-           f"measuring (1-minute load average before -> after each variant below: the two "
-           f"processes of the benchmark add about 1); Linux {machine['kernel']}, Python "
-           f"{machine['python']}, numba {machine['numba']}; commit {machine['commit']}; "
+           f"measuring (the 1-minute load average before -> after each variant is in the "
+           f"table; it counts the benchmark's own two processes); Linux "
+           f"{machine['kernel']}, Python {machine['python']}, numba {machine['numba']}; "
+           f"commit {machine['commit']}; "
            f"{machine['date']}. One run of `python benchmarks/rig_loop.py --duration "
            f"{dur:g}`: `{scenario}` at T = {r0['run']['T_s'] * 1e3:g} ms for {dur:g} s, the "
            f"rig emulator and the loop as two processes talking UDP over loopback. `fifo`: "
