@@ -452,12 +452,14 @@ CC = shutil.which(os.environ.get("CC") or "cc")
 
 @pytest.mark.skipif(CC is None, reason="no C compiler on PATH")
 def test_exported_c_controller_runs_against_the_rig(tmp_path):
-    from proxsmc.codegen import CFLAGS, export_c, write_udp_loop
+    from proxsmc.codegen import CFLAGS
 
     sc = short(duration=0.2)
     sim = proxsmc.simulate(sc)
-    export_c(sc, tmp_path, prefix="ctl")
-    write_udp_loop(tmp_path, prefix="ctl")
+    sc_path = tmp_path / "s.toml"
+    sc_path.write_text(sc.to_toml())
+    assert cli_main(["export-c", str(sc_path), "--out", str(tmp_path), "--prefix", "ctl",
+                     "--udp"]) == 0
     exe = tmp_path / "ctl_udp"
     subprocess.run([CC, *CFLAGS, str(tmp_path / "ctl.c"), str(tmp_path / "ctl_udp.c"), "-lm",
                     "-o", str(exe)], check=True, capture_output=True, text=True)

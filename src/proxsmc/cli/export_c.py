@@ -20,7 +20,10 @@ model as C99 without dynamic allocation. It writes
 Build: cc -std=c99 -O2 DIR/PREFIX.c DIR/PREFIX_harness.c -lm -o PREFIX_harness
 When the scenario estimates the velocity ([sensor] velocity = "filtered" or "levant"),
 the estimator comes too: DIR/PREFIX_velocity.h, .c (PREFIX_velocity_init, _reset(q0, v0),
-_update(q, v) -> velocity) and DIR/PREFIX_velocity_harness.c ("q,v" lines on stdin)."""
+_update(q, v) -> velocity) and DIR/PREFIX_velocity_harness.c ("q,v" lines on stdin).
+With --udp it also writes DIR/PREFIX_udp.c, a main() running the controller against a rig
+over UDP with the protocol and watchdog of 'proxsmc run' (POSIX sockets):
+  cc -std=c99 -O2 DIR/PREFIX.c DIR/PREFIX_udp.c -lm -o PREFIX_udp"""
 EPILOG = """\
 examples:
   proxsmc export-c pma-tracking --out build/c
@@ -37,6 +40,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--prefix", default="psmc",
                    help="C prefix of the types and functions: a lower-case identifier "
                         "(default psmc)")
+    p.add_argument("--udp", action="store_true",
+                   help="also write PREFIX_udp.c: the controller against a rig over UDP "
+                        "(the protocol of proxsmc run)")
     return p
 
 
@@ -46,6 +52,10 @@ def run(args) -> int:
     try:
         closed_loop_scenario(args.scenario, "export-c")
         paths = export_c(args.scenario, args.out, prefix=args.prefix)
+        if args.udp:
+            from ..codegen import write_udp_loop
+
+            paths.append(write_udp_loop(args.out, prefix=args.prefix))
     except OSError as exc:
         raise UserError(f"cannot write into '{args.out}': {exc.strerror or exc}") from None
     for path in paths:
