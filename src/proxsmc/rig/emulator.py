@@ -26,6 +26,8 @@ measurement is sent again after the current one), ``duplicate`` (sent twice),
 
 from __future__ import annotations
 
+import array
+import collections
 import math
 import select
 import socket
@@ -46,6 +48,7 @@ from .protocol import OPEN_SEQ, command_size, pack, unpack, valid_seq
 
 __all__ = ["PlantEmulator", "RigServer", "RigFaults"]
 
+MAX_RECORDED = 100_000  # commands kept in RigStats.commands (the newest)
 SPIN = 3e-4  # s before a tick from which the realtime server polls instead of sleeping
 
 _faulty_measurement = py(LS._faulty_measurement)
@@ -212,9 +215,11 @@ class RigStats:
     foreign: int = 0
     ignored: int = 0
     lateness_max: float = 0.0
-    commands: list = field(default_factory=list)  # (seq, u, arrival time) of every command
+    # (seq, u, arrival time [perf_counter s]) of the last MAX_RECORDED commands
+    commands: collections.deque = field(
+        default_factory=lambda: collections.deque(maxlen=MAX_RECORDED))
     reordered_at: list = field(default_factory=list)  # seqs of the measurements reordered
-    rtt: list = field(default_factory=list)
+    rtt: array.array = field(default_factory=lambda: array.array("d"))  # s, per command
 
     def summary(self) -> dict:
         lists = ("commands", "rtt", "reordered_at")
