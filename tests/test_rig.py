@@ -399,6 +399,22 @@ def test_realtime_loop_against_realtime_rig(tmp_path):
     assert s["samples"] + s["skipped_periods"] >= 50
 
 
+def test_realtime_reorder_and_drop_are_counted():
+    """On the realtime rig a reordered measurement comes right after the next one: the loop
+    answers the newer and counts the older out of order; a dropped one is missing."""
+    sc = short(duration=0.3)
+    faults = RigFaults(reorder=0.05, drop=0.05, seed=2)
+    with serving(sc, realtime=True, duration=0.5, faults=faults) as srv:
+        res = proxsmc.run(sc, rig=srv.address, realtime=True, timeout=0.1)
+    s = res.stats
+    assert res.status == "completed"
+    assert srv.stats.reordered >= 3 and srv.stats.dropped >= 3
+    assert 1 <= s["dropped_out_of_order"] <= srv.stats.reordered
+    assert s["missing"] >= 1
+    seq = res["seq"][np.isfinite(res["seq"])]
+    assert np.all(np.diff(seq) > 0)  # never an old measurement used after a newer one
+
+
 # -- [io] table and CLI errors -------------------------------------------------------------
 def test_io_table_is_validated():
     base = short().tables

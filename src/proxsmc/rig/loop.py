@@ -373,6 +373,8 @@ class _Loop:
                 if not self.on_timeout():
                     return "rig lost"
                 continue
+            if vals[0] > self.N:  # the rig is past the run's last sample
+                return "completed"
             seq = self.answer(vals, wait=time.perf_counter() - t_sent)
             if seq >= self.N:
                 return "completed"
@@ -393,6 +395,8 @@ class _Loop:
         # slides the phase, see the README); slot j is woken once, just before it is due
         anchor = time.perf_counter() - SPIN
         s0 = int(vals[0])
+        if s0 > self.N:
+            return "completed"
         seq = self.answer(vals, lateness=0.0, wait=0.0)
         last_valid = time.perf_counter()
         perf, sleep = time.perf_counter, time.sleep
@@ -419,15 +423,23 @@ class _Loop:
                     data = self.rig.receive(0.0)
                     if data is None:
                         break
-                    newer = self.classify(data)
-                    if newer is not None:
+                    other = self.classify(data)
+                    if other is None:
+                        continue
+                    if other[0] > vals[0]:  # a newer one: the one in hand is stale
                         self.counts["dropped_stale"] += 1
-                        vals = newer
+                        vals = other
+                    elif other[0] == vals[0]:
+                        self.counts["dropped_duplicate"] += 1
+                    else:  # an older one arriving after it
+                        self.counts["dropped_out_of_order"] += 1
             if vals is None:
                 if perf() - last_valid > self.io.timeout * (self.consecutive + 1):
                     if not self.on_timeout():
                         return "rig lost"
                 continue
+            if vals[0] > self.N:  # the rig is past the run's last sample: the run is over
+                return "completed"
             seq = self.answer(vals, lateness=lateness, wait=perf() - woke, due=deadline + T)
             last_valid = perf()
         return "completed"
