@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import warnings
 
 from ..params import ParameterError
 
@@ -49,12 +51,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warnings(command: str):
+    """``warnings.formatwarning`` for the command line: ``proxsmc CMD: warning: Category:
+    message`` on one line, without the source file's path and line."""
+    def fmt(message, category, filename, lineno, line=None):
+        return f"proxsmc {command}: warning: {category.__name__}: {message}\n"
+
+    return fmt
+
+
+def _quiet_stdout() -> None:
+    """After a closed pipe (``proxsmc examples | head -1``): point stdout at /dev/null, so
+    that the interpreter's last flush does not complain."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass  # stdout is no file (a test's capture): nothing to quiet
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
+    old_format = warnings.formatwarning
+    warnings.formatwarning = _one_line_warnings(args.command)
     try:
         return int(args._run(args) or 0)
     except (ParameterError, UserError) as exc:
@@ -63,6 +86,11 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"proxsmc {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of stdout went away: stop quietly, as SIGPIPE would
+        _quiet_stdout()
+        return 141
+    finally:
+        warnings.formatwarning = old_format
 
 
 if __name__ == "__main__":

@@ -26,7 +26,10 @@ With --out DIR it writes
   DIR/fit.json         values, standard errors, 95 % intervals, correlations, fit
                        percentages, residual whiteness, the data files' sha256
   DIR/fit.png          measured vs simulated position and residual per record
-A fit that did not converge writes nothing and exits with status 2.
+A fit that did not converge writes nothing and exits with status 2; so does a failed fit,
+one that explains less than 50 % of a record (fit percentage), unless --force.  Records
+whose sample period or positions do not fit the plant (times in ms, positions in mm, a
+column that is not the position) are refused before the fit.
 
 With --design TYPE it writes an excitation input instead (--out FILE.csv, columns t,u):
 pressure steps alternating up and down plus a multisine, inside the plant's limits (its
@@ -66,6 +69,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="most residual evaluations of the optimizer (default 60)")
     p.add_argument("--out", metavar="DIR", help="folder for the results (--design: the CSV)")
     p.add_argument("--no-plot", action="store_true", help="do not draw fit.png")
+    p.add_argument("--force", action="store_true", help="write the files of a failed fit "
+                   "(below 50 %% on a record) too")
+    p.add_argument("--quiet", action="store_true", help="no progress line on long fits")
     p.add_argument("--json", action="store_true", help="print fit.json on stdout (alone: "
                    "the summary goes to stderr)")
     g = p.add_argument_group("excitation design")
@@ -159,7 +165,8 @@ def run(args) -> int:
         raise UserError(f"--max-evaluations must be >= 1, got {args.max_evaluations}")
     res = identify(args.data, args.plant, preset=args.preset, fix=fix, free=args.free, start=start,
                    validate=args.validate, x0=x0, bounds=bounds, loss=args.loss,
-                   max_nfev=args.max_evaluations, q_column=args.q_column)
+                   max_nfev=args.max_evaluations, q_column=args.q_column,
+                   progress=not args.quiet)
     # --json: stdout holds the JSON alone (as proxsmc simulate --json), the summary and
     # the list of files go to stderr
     talk = sys.stderr if args.json else sys.stdout
@@ -170,10 +177,14 @@ def run(args) -> int:
         print("proxsmc identify: error: the fit did not converge; nothing written (raise "
               "--max-evaluations, or check the data and the bounds)", file=sys.stderr)
         return 2
+    if res.failed_records and not args.force:
+        print(f"proxsmc identify: error: {res.failed_text()}; nothing written (--force writes "
+              "it anyway)", file=sys.stderr)
+        return 2
     out = output_dir(args.out)
     if out is not None:
         try:
-            written = res.write(out, figure=not args.no_plot)
+            written = res.write(out, figure=not args.no_plot, force=args.force)
         except OSError as exc:
             raise UserError(f"cannot write into '{out}': {exc.strerror or exc}") from None
         print(f"wrote {', '.join(p.name for p in written)} in {out}", file=talk)

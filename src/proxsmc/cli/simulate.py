@@ -57,6 +57,9 @@ def output_dir(path: str | None, flag: str = "--out") -> Path | None:
     """Create the output folder (and its parents) or raise a UserError saying why not."""
     if path is None:
         return None
+    if not str(path).strip():
+        raise UserError(f"{flag}: empty folder name (give a folder, e.g. {flag} runs/a; "
+                        f"{flag} . for the current folder)")
     out = Path(path)
     try:
         out.mkdir(parents=True, exist_ok=True)

@@ -6,9 +6,21 @@ import argparse
 import json
 import sys
 import warnings
+from pathlib import Path
 
 from . import UserError
 from .simulate import output_dir, writing
+
+
+def remove_if_empty(folder: Path, lock: str | None = None) -> None:
+    """Remove ``folder`` (the folder a refused command made) if nothing but the study's lock
+    file ``lock`` is in it."""
+    if lock is not None and {p.name for p in folder.iterdir()} == {lock}:
+        (folder / lock).unlink(missing_ok=True)
+    try:
+        folder.rmdir()
+    except OSError:
+        pass  # not empty (or gone): keep
 
 HELP = "tune a controller's gains: theory-derived start, robust multi-objective search"
 DESCRIPTION = """\
@@ -76,13 +88,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def _suggest(args) -> int:
     from ..tuning import suggest_gains
+    from ..tuning.guidelines import check_start
 
     for name in args.scenarios:
         s = suggest_gains(name)
+        check = check_start(name, s)
         if args.json:
-            print(json.dumps({"scenario": name, **s.to_dict()}, indent=2))
+            print(json.dumps({"scenario": name, **s.to_dict(), "start_check": check},
+                             indent=2, allow_nan=False))
         else:
-            print(f"{name}:\n{s.to_text()}")
+            print(f"{name}:\n{s.to_text()}\n{check['text']}")
     return 0
 
 
@@ -138,6 +153,8 @@ def _report(res, out, written) -> int:
                                            res.original.objectives, strict=True))
     print(f"{n} trials ({ok} feasible, {res.new_trials} new, {res.elapsed:.1f} s); chosen "
           f"trial {c.trial}: {vals}\n  {objs}\nwrote {', '.join(written)} in {out}")
+    for note in res.notes:
+        print(f"warning: {note}")
     return 0
 
 
@@ -150,12 +167,21 @@ def run(args) -> int:
 
     params, vary = _checked(args)
     require_optuna()  # before the --out folder is made
+    made = not Path(args.out).exists()
     out = output_dir(args.out)
-    res = _study(args, out, params, vary)
-    if res is None:
-        return 130
+    from ..tuning.study import lock_path, study_lock
 
     def write(path, fill, binary):
         writing(path, lambda p: atomic_write(p, fill, binary))
 
-    return _report(res, out, write_outputs(res, out, write, figure=not args.no_figure))
+    try:
+        # the study's lock (tune takes it too) held until the files are written
+        with study_lock(out / "study.db"):
+            res = _study(args, out, params, vary)
+            if res is None:
+                return 130
+            return _report(res, out, write_outputs(res, out, write, figure=not args.no_figure))
+    except BaseException:
+        if made:  # a refused command leaves no empty folder behind (a study it began stays)
+            remove_if_empty(out, lock_path(out / "study.db").name)
+        raise

@@ -10,9 +10,58 @@ from .data import IdentificationError
 from .result import FitResult
 from .stats import POOR_REL_WIDTH
 
-__all__ = ["warnings_of", "check_input_varies", "PROPORTIONAL_COS"]
+__all__ = ["warnings_of", "check_input_varies", "check_plausible", "motion_rate",
+           "PROPORTIONAL_COS", "MAX_PERIOD_RATE", "MAX_OUTSIDE_SHARE", "FIT_MIN_PERCENT"]
 
 PROPORTIONAL_COS = 1.0 - 1e-9  # regressor columns this aligned act as one parameter
+MAX_PERIOD_RATE = 1.0  # refused: T * w above this (w: the plant's motion rate, rad/s)
+MAX_OUTSIDE_SHARE = 0.5  # refused: this share of the positions outside the plant's range
+FIT_MIN_PERCENT = 50.0  # a record fitted worse than this: a failed fit (nothing written)
+
+
+def motion_rate(plant) -> float:
+    """The rate [rad/s] of the plant's motion, for judging a record's sample period: per
+    mode and input (the ends and the middle of the input range) the slower eigenvalue's
+    magnitude of the state Jacobian at the middle of the operating range (an oscillating
+    pair: its natural frequency); the largest of these.  NaN where it cannot be computed
+    (a plant without compiled equations, a range without a middle)."""
+    if not getattr(plant, "compiled", False):
+        return float("nan")
+    lo, hi = plant.operating_range()
+    q = 0.5 * (lo + hi) if np.isfinite(lo) and np.isfinite(hi) else 0.0
+    rates = []
+    for a, b in plant._jacobians(q, 0.0):  # q'' = f + b u linearized: (dq''/dq, dq''/dq')
+        lam = np.roots([1.0, -b, -a])  # eigenvalues of [[0, 1], [a, b]]
+        mags = np.abs(lam)
+        if np.all(np.isfinite(mags)) and mags.max() > 0:
+            rates.append(float(mags[mags > 0].min()))
+    return max(rates) if rates else float("nan")
+
+
+def check_plausible(plant, records) -> None:
+    """Refuse records whose sample period or positions do not fit the plant: a period
+    longer than the plant's motion allows (``T * motion_rate > MAX_PERIOD_RATE``: times
+    logged in ms, or the wrong plant), or most positions outside the plant's declared
+    measurement range (positions in mm for a plant in m, the wrong column)."""
+    w = motion_rate(plant)
+    unit = plant.units.get("q", "q-unit")
+    hint = f"in {unit}" + (", not mm" if unit == "m" else "")
+    lo, hi = plant.q_range
+    for e in records:
+        if np.isfinite(w) and e.T * w > MAX_PERIOD_RATE:
+            raise IdentificationError(
+                f"{e.source}: the sample period {e.T:.4g} s is too long for a {plant.type_name} "
+                f"plant, whose motion has a rate of about {w:.3g} rad/s (at most "
+                f"{MAX_PERIOD_RATE / w:.3g} s between samples); is the t column in seconds "
+                f"(not ms)? is it the right --plant?")
+        if np.isfinite(lo) and np.isfinite(hi):
+            out = float(np.mean((e.q < lo) | (e.q > hi)))
+            if out > MAX_OUTSIDE_SHARE:
+                raise IdentificationError(
+                    f"{e.source}: {100 * out:.0f} % of the positions (from {float(e.q.min()):.4g} "
+                    f"to {float(e.q.max()):.4g}) are outside the {plant.type_name} plant's "
+                    f"measurement range [{lo:g}, {hi:g}] {unit}; are they {hint}? is --q-column "
+                    f"the position? is it the right --plant?")
 
 
 def warnings_of(res: FitResult, model, est, states) -> list[str]:
@@ -43,6 +92,17 @@ def warnings_of(res: FitResult, model, est, states) -> list[str]:
                        f"the data's structure, and the intervals, which assume it does, are "
                        f"too narrow")
     out += _excitation_warnings(model, est, states)
+    lo, hi = model.plant.q_range
+    for e in est:
+        if np.isfinite(lo) and np.isfinite(hi) and np.any((e.q < lo) | (e.q > hi)):
+            n = int(np.sum((e.q < lo) | (e.q > hi)))
+            out.append(f"{e.source}: {n} positions are outside the plant's measurement range "
+                       f"[{lo:g}, {hi:g}]")
+    for r in res.records + res.validation:
+        if not r.fit_percent >= FIT_MIN_PERCENT:
+            out.append(f"{r.source}: a failed fit: the model explains {r.fit_percent:.1f} % of "
+                       f"the {r.role} record (below {FIT_MIN_PERCENT:g} %); check the plant "
+                       f"type, the units and the records")
     return out
 
 

@@ -18,12 +18,13 @@ from ..plants import PLANTS, Plant
 from .data import IdentificationError
 
 __all__ = ["design_excitation", "write_excitation", "HOLD_S", "BAND_HZ", "N_SINES",
-           "SINE_SHARE"]
+           "SINE_SHARE", "MAX_SAMPLES"]
 
 HOLD_S = (0.4, 1.5)  # step hold times [s]: several of the PMA's slow time constant (0.2 s)
 BAND_HZ = (0.3, 15.0)  # multisine band [Hz]
 N_SINES = 12
 SINE_SHARE = 0.1  # multisine peak, as a share of the input range
+MAX_SAMPLES = 10**7  # samples of a designed record (2.8 h at 1 kHz; a CSV of about 0.4 GB)
 
 
 def _limits(plant, u_min, u_max):
@@ -72,8 +73,12 @@ def design_excitation(plant="pma", duration: float = 30.0, T: float = 1e-3, seed
     if duration < 4.0:
         raise IdentificationError(f"--duration must be at least 4 s, got {duration!r}")
     if T > 1.0 / (10.0 * BAND_HZ[1]):  # ten samples per period of the fastest tone
-        raise IdentificationError(f"--period {T!r} s is too long for a {BAND_HZ[1]} Hz "
-                                  f"multisine (at most {1 / (10 * BAND_HZ[1])} s)")
+        raise IdentificationError(f"--period {T:g} s is too long for a {BAND_HZ[1]:g} Hz "
+                                  f"multisine (at most {1 / (10 * BAND_HZ[1]):.4g} s)")
+    if duration / T > MAX_SAMPLES:
+        raise IdentificationError(f"--duration {duration:g} s at --period {T:g} s is "
+                                  f"{duration / T:.3g} samples; a designed record has at most "
+                                  f"{MAX_SAMPLES:.0e} (shorten --duration or lengthen --period)")
     n = int(round(duration / T))
     t = np.arange(n + 1) * T
     rng = np.random.default_rng(seed)
@@ -98,7 +103,9 @@ def _steps(t, lo, hi, rng):
 def _multisine(t, amp, rng):
     f = np.geomspace(*BAND_HZ, N_SINES)
     ph = rng.uniform(0.0, 2.0 * np.pi, N_SINES)
-    s = np.sin(2.0 * np.pi * f[:, None] * t[None, :] + ph[:, None]).sum(axis=0)
+    s = np.zeros_like(t)
+    for fk, pk in zip(f, ph, strict=True):  # one tone at a time: memory of one record
+        s += np.sin(2.0 * np.pi * fk * t + pk)
     return amp * s / np.max(np.abs(s))
 
 

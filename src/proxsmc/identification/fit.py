@@ -12,10 +12,10 @@ from scipy.optimize import least_squares
 from ..params import ParameterError, suggest
 from ..plants import PLANTS, Plant, make_plant
 from .data import Experiment, IdentificationError, experiment_from_arrays, load_experiment
-from .diagnostics import check_input_varies, warnings_of
+from .diagnostics import check_input_varies, check_plausible, warnings_of
 from .equation_error import derivatives, equation_error
 from .model import Model, fittable_names
-from .output_error import Problem, fit_output_error
+from .output_error import FitProgress, Problem, fit_output_error
 from .result import FitResult, RecordFit
 from .stats import fit_percent, uncertainty, whiteness
 
@@ -69,7 +69,7 @@ def _records(data, q_column="q") -> list[Experiment]:
 def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None = None,
              free=None, start: dict | None = None, validate=(), x0=None, bounds: dict | None = None,
              loss: str = "linear", max_nfev: int | None = 60, equation_error_first=True,
-             q_column: str = "q") -> FitResult:
+             q_column: str = "q", progress=None) -> FitResult:
     """Fit the free parameters of a plant to measured records by output error.
 
     Parameters
@@ -107,6 +107,9 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
         linear in the free parameters.
     q_column : str
         Column holding the position in the files.
+    progress : callable, optional
+        ``progress(kind, cost)`` after every evaluation of the optimizer (``True``: a
+        :class:`~proxsmc.identification.output_error.FitProgress` line on stderr).
 
     Returns
     -------
@@ -118,6 +121,7 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
     val = _records(validate, q_column) if validate else []
     if not est:
         raise IdentificationError("no estimation data given")
+    check_plausible(model.plant, est + val)
     x0s = _initial_states(est, x0)
     n_unknown = len(model.free) + 2 * sum(1 for s in x0s if s is True)
     total = sum(len(e) for e in est)
@@ -127,11 +131,17 @@ def identify(data, plant="pma", *, preset: str | None = None, fix: dict | None =
     check_input_varies(model, est)
     ee = equation_error(model, est) if equation_error_first else None
     theta_start = model.theta0.copy()
-    if ee is not None and ee.theta is not None:
+    if ee is not None and ee.theta is not None and np.all(np.isfinite(ee.theta)):
         theta_start = ee.theta
     problem = _problem(model, est, x0s, theta_start, bounds or {})
     z0 = _start(problem, theta_start, est, x0s)
-    oe = fit_output_error(problem, z0, loss=loss, max_nfev=max_nfev)
+    if progress is True:
+        progress = FitProgress(max_nfev)
+    try:
+        oe = fit_output_error(problem, z0, loss=loss, max_nfev=max_nfev, progress=progress or None)
+    finally:
+        if isinstance(progress, FitProgress):
+            progress.close()
     return _result(model, problem, oe, ee, est, val, time.perf_counter() - t_start, loss)
 
 

@@ -11,6 +11,8 @@ well below the rank threshold).
 
 from __future__ import annotations
 
+import sys
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +20,7 @@ from scipy.optimize import least_squares
 
 from .model import Model
 
-__all__ = ["Problem", "OutputErrorFit", "fit_output_error"]
+__all__ = ["Problem", "OutputErrorFit", "fit_output_error", "FitProgress"]
 
 FD_STEP = 1e-7  # forward-difference step, relative to the scaled unknown (order one)
 FD_STEP_CENTRAL = 1e-5  # central-difference step at the optimum (error ~ h^2 + eps / h)
@@ -142,13 +144,67 @@ class OutputErrorFit:
     integrator_failures: int
 
 
+class FitProgress:
+    """``identify: 12 evaluations, 11 Jacobians (at most 60 evaluations), cost 1.2e-06, 00:34``
+    on stderr: in place on a terminal, else one line every ``every`` seconds (a short fit
+    prints nothing); ``close()`` ends the line."""
+
+    def __init__(self, max_nfev: int | None, stream=None, every: float = 10.0):
+        self.max_nfev, self.every = max_nfev, every
+        self.stream = stream or sys.stderr
+        self.t0 = time.perf_counter()
+        self.last = self.t0
+        self.nfev = self.njev = 0
+        self.cost = float("nan")
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.open = False
+
+    def __call__(self, kind: str, cost: float | None = None) -> None:
+        if kind == "residual":
+            self.nfev += 1
+            self.cost = self.cost if cost is None else cost
+        else:
+            self.njev += 1
+        now = time.perf_counter()
+        if now - self.last < (0.5 if self.tty else self.every):
+            return
+        self.last = now
+        from ..batch.progress import _clock
+
+        most = f" (at most {self.max_nfev} evaluations)" if self.max_nfev else ""
+        line = (f"identify: {self.nfev} evaluations, {self.njev} Jacobians{most}, cost "
+                f"{self.cost:.4g}, {_clock(now - self.t0)}  ")
+        self.stream.write(("\r" + line) if self.tty else line + "\n")
+        self.stream.flush()
+        self.open = self.tty
+
+    def close(self) -> None:
+        if self.open:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.open = False
+
+
 def fit_output_error(problem: Problem, z0, loss: str = "linear", max_nfev: int | None = 60,
-                     f_scale: float = 1.0) -> OutputErrorFit:
-    """Minimize the position error from the scaled start ``z0``."""
+                     f_scale: float = 1.0, progress=None) -> OutputErrorFit:
+    """Minimize the position error from the scaled start ``z0``; ``progress(kind, cost)``
+    (e.g. a :class:`FitProgress`) after every residual (``kind = "residual"``) and
+    Jacobian (``"jacobian"``) evaluation."""
     lo = problem.lower
     hi = problem.upper
     z0 = np.clip(z0, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
-    res = least_squares(problem.residual, z0, jac=problem.jacobian, bounds=(lo, hi),
+    fun, jac = problem.residual, problem.jacobian
+    if progress is not None:
+        def fun(z):
+            r = problem.residual(z)
+            progress("residual", 0.5 * float(r @ r))
+            return r
+
+        def jac(z):
+            j = problem.jacobian(z)
+            progress("jacobian")
+            return j
+    res = least_squares(fun, z0, jac=jac, bounds=(lo, hi),
                         method="trf", loss=loss, f_scale=f_scale, x_scale=1.0, xtol=1e-12,
                         ftol=1e-12, gtol=1e-12, max_nfev=max_nfev)
     x = res.x * problem.scale

@@ -72,6 +72,15 @@ class FitResult:
     warnings: list = field(default_factory=list)
 
     @property
+    def failed_records(self) -> list:
+        """Records (estimation and validation) the model explains worse than
+        :data:`~proxsmc.identification.diagnostics.FIT_MIN_PERCENT`: a failed fit."""
+        from .diagnostics import FIT_MIN_PERCENT
+
+        return [r for r in self.records + self.validation
+                if not r.fit_percent >= FIT_MIN_PERCENT]
+
+    @property
     def identifiable(self) -> bool:
         return bool(np.all(np.isfinite(self.se)))
 
@@ -112,7 +121,8 @@ class FitResult:
                                   _num(self.values[i] + self.half_width[i])],
                          "identifiable": ok, "bounds": [_num(self.lower[i]),
                                                         _num(self.upper[i])]}
-        return {"converged": self.converged, "message": self.message, "plant": _table(self),
+        return {"converged": self.converged, "failed_fit": bool(self.failed_records),
+                "message": self.message, "plant": _table(self),
                 "free": list(self.free), "parameters": params,
                 "correlation": [[_num(x) for x in row] for row in self.corr],
                 "jacobian_rank": self.rank, "unknowns": self.n_unknowns,
@@ -143,9 +153,10 @@ class FitResult:
         return "\n".join(head) + "\n" + to_toml({"plant": _table(self)})
 
     # -- files ------------------------------------------------------------------------
-    def write(self, out, figure: bool = True) -> list:
+    def write(self, out, figure: bool = True, force: bool = False) -> list:
         """Write ``identified.toml``, ``fit.json`` and ``fit.png`` into folder ``out``;
-        refused for a fit that did not converge."""
+        refused for a fit that did not converge, and (unless ``force``) for a failed fit
+        (:attr:`failed_records`)."""
         from pathlib import Path
 
         from ..simulate import atomic_write
@@ -153,6 +164,9 @@ class FitResult:
         if not self.converged:
             raise IdentificationError(f"the fit did not converge ({self.message}); nothing "
                                       f"written")
+        if self.failed_records and not force:
+            raise IdentificationError(self.failed_text() + "; nothing written (--force "
+                                      "writes it anyway)")
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         toml, doc = self.to_toml(), self.to_json()
@@ -165,6 +179,20 @@ class FitResult:
             plot_fit(self, out / "fit.png")
             written.append(out / "fit.png")
         return written
+
+    def failed_text(self) -> str:
+        """One line on the failed records (empty when none)."""
+        from .diagnostics import FIT_MIN_PERCENT
+
+        bad = self.failed_records
+        if not bad:
+            return ""
+        worst = min(bad, key=lambda r: r.fit_percent if r.fit_percent == r.fit_percent
+                    else -math.inf)
+        return (f"a failed fit: the model explains {worst.fit_percent:.1f} % of {worst.source} "
+                f"(at least {FIT_MIN_PERCENT:g} % expected"
+                + (f"; {len(bad)} records below" if len(bad) > 1 else "")
+                + "): check the plant type, the units and the records")
 
     def plot(self, path=None):
         from .figure import plot_fit

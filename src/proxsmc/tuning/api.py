@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..batch.distributions import parse_distribution
 from ..laws.engine import METRICS
 from ..params import ParameterError
-from ..scenario import Scenario, load_scenario
+from ..scenario import Scenario
 from .evaluate import Evaluator
-from .guidelines import Suggestion, suggest_gains
+from .guidelines import Suggestion, closed_loop, suggest_gains
 from .objectives import Target, check_constraints, parse_constraint, parse_objective
 from .result import Point, TuneResult, build_result, pick_form
 from .space import Space, make_space
@@ -33,22 +33,27 @@ def scenario_labels(scenarios) -> dict[str, Scenario]:
             scenarios = [scenarios]
         items = []
         for s in scenarios:
-            sc = load_scenario(s)
+            sc = closed_loop(s)
             items.append((Path(sc.source).stem if sc.source != "<dict>" else "scenario", sc))
     out: dict[str, Scenario] = {}
     for i, (label, s) in enumerate(items, start=1):
         label = str(label) if str(label) not in out else f"{label}-{i}"
-        out[label] = load_scenario(s)
+        out[label] = closed_loop(s)
     if not out:
         raise ParameterError("tune: give at least one scenario")
     return out
 
 
+_UNSET = object()
+
+
 def _value_at(sc: Scenario, key: str):
+    """The scenario's own value of a dotted key; ``_UNSET`` for an optional key it leaves
+    unset (``controller.tde_cutoff``...)."""
     node: Any = sc.resolved()
     for part in key.split("."):
-        if not isinstance(node, dict) or part not in node:
-            return math.nan
+        if not isinstance(node, dict) or part not in node or node[part] is None:
+            return _UNSET
         node = node[part]
     return node
 
@@ -141,13 +146,23 @@ def tune(scenario, params: dict | None = None, vary: dict | None = None,
     -------
     TuneResult
     """
-    from .study import ProgressLine, check_sampler, require_optuna
+    from .study import check_sampler, check_storage, require_optuna, study_lock
 
     t0 = time.perf_counter()
     require_optuna()  # before any run: without Optuna, say so at once
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ParameterError(f"trials must be an integer >= 1, got {trials!r}")
     check_sampler(sampler)
+    check_storage(storage)  # before any run: a file that is no study is refused at once
+    with study_lock(storage):
+        return _tune(scenario, params, vary, objectives, constraints, trials, seed, samples,
+                     storage, sampler, default_params, pick, progress, t0)
+
+
+def _tune(scenario, params, vary, objectives, constraints, trials, seed, samples, storage,
+          sampler, default_params, pick, progress, t0) -> TuneResult:
+    from .study import ProgressLine
+
     pb = _problem(scenario, params, vary, objectives, constraints, samples, seed,
                   default_params)
     pick_form(pick, len(pb.objs))
@@ -162,7 +177,8 @@ def tune(scenario, params: dict | None = None, vary: dict | None = None,
         ProgressLine(trials, before, pb.objs[0].label) if progress else None)
     optimize(study, _objective(pb), trials, progress=report, enqueue=[start.params])
     result = build_result(study, pb, config, start, original, pick, time.perf_counter() - t0,
-                     len(complete_trials(study)) - before)
+                          len(complete_trials(study)) - before)
+    result.notes[:0] = pb.notes
     pb.evaluator.emit_warnings()
     return result
 
@@ -176,6 +192,7 @@ class _Problem:
     objs: list[Target]
     cons: list[Target]
     evaluator: Evaluator
+    notes: list[str] = field(default_factory=list)  # what the result must say (start...)
 
 
 def _problem(scenario, params, vary, objectives, constraints, samples, seed,
@@ -209,9 +226,27 @@ def _endpoints(pb: _Problem) -> tuple[Point, Point]:
     tables = pb.evaluator({**pb.space.held, **start_params})
     _check_defined(tables, pb.objs, pb.cons)
     start = _point(tables, pb.objs, pb.cons, start_params)
+    note = start_note(_pooled(tables))
+    if note:
+        pb.notes.append(f"the starting point {note}")
     first = next(iter(pb.scenarios.values()))
-    orig = {k: _value_at(first, k) for k in pb.space.keys}
+    orig = {k: v for k in pb.space.keys if (v := _value_at(first, k)) is not _UNSET}
     return start, _point(pb.evaluator(dict(orig)), pb.objs, pb.cons, orig)
+
+
+NOT_WORKING_SATURATED = 0.99  # a start at an input limit in this share of the samples
+
+
+def start_note(pooled: dict) -> str | None:
+    """Why a starting point is not a working controller (None if it is), from the pooled
+    metrics of its runs: diverged, or the input at a limit nearly all the time."""
+    if pooled.get("diverged:max", 0.0) > 0.0:
+        return "is not a working controller: a run diverged"
+    sat = pooled.get("saturated_fraction:mean", 0.0)
+    if sat >= NOT_WORKING_SATURATED:
+        return (f"is not a working controller: the input is at a limit in {100 * sat:.0f} % "
+                "of the samples (saturated_fraction)")
+    return None
 
 
 def _objective(pb: _Problem):

@@ -18,13 +18,24 @@ The rules (sources in ``docs/tuning.md``):
 - ``Gamma`` (and Kikuuwe's ``F``): the acceleration the model can add at mid input,
   ``|b_hat(q_op, 0)| (u_max - u_min) / 2`` at the reference's mean position ``q_op``;
 - PID gains (input units) are the acceleration gains divided by ``|b_hat(q_op, 0)|``;
-  the boundary layer ``phi = Gamma / w_c`` (the layer's linear gain at ``w_c``).
+  the boundary layer ``phi = Gamma / w_c`` (the layer's linear gain at ``w_c``);
+- Kikuuwe's PSMC with ``output = "force"`` (``u = u0 + tau``, ``|tau| <= F``): its gains
+  divided by ``|b_hat|``, ``F = (u_max - u_min) / 2`` and, unless the scenario sets ``u0``,
+  ``u0 = (u_max + u_min) / 2`` held: ``u0 +- F`` spans the input range (with ``u0 = 0`` the
+  output could reach only the lower half of it, and a PMA that needs more pressure would
+  sit at a limit);
+- super-twisting (``stsmc``): ``k2 > L`` is necessary, ``L`` a bound on the rate of the
+  perturbation ``p`` of the sliding variable (docs/model-free.md).  Designer's bound: the
+  model may be wrong by the acceleration it can add at mid input (the ``Gamma`` rule),
+  changing at the reference's frequency, ``L = |b_hat| (u_max - u_min) / 2 * w_ref``; then
+  Levant's rule of thumb ``k1 = 1.5 sqrt(L)``, ``k2 = 1.1 L``; ``H`` as for the SMCs.
 
 A gain ``g(w_c)`` is searched log-uniformly over ``[g(w_lo) / 2, 2 g(w_hi)]``, the
 extended PSMC's ``K_D`` over ``[w_lo, 4 w_hi]`` (damping ratios ``K_D / (2 sqrt(K_P))``
 of 0.5 to 2 at every ``K_P`` of the band); ``H`` of the extended PSMC over
-``[w_ref / 5, 10 w_ref]``, of the SMCs over ``[w_ref / 5, w_hi]``; ``Gamma``, ``F``,
-``phi`` and Kikuuwe's ``H`` over a factor 10 either side of their start.
+``[w_ref / 5, 10 w_ref]``, of the SMCs (and ``stsmc``) over ``[w_ref / 5, w_hi]``;
+``Gamma``, ``F``, ``phi``, Kikuuwe's ``H``, ``k1`` and ``k2`` over a factor 10 either side of
+their start.
 """
 
 from __future__ import annotations
@@ -39,7 +50,8 @@ from ..batch.distributions import Distribution
 from ..params import ParameterError
 from ..scenario import load_scenario
 
-__all__ = ["Basis", "Suggestion", "suggest_gains", "RULES", "WC_START", "WC_RANGE"]
+__all__ = ["Basis", "Suggestion", "suggest_gains", "check_start", "closed_loop", "RULES",
+           "WC_START", "WC_RANGE"]
 
 WC_START = math.pi / 10.0  # w_c T at the start
 WC_RANGE = (math.pi / 50.0, math.pi / 4.0)  # w_c T searched
@@ -59,13 +71,21 @@ class Basis:
     b_op: float  # |b_hat(q_op, 0)| of the nominal model [q-unit/(s^2 u-unit)]
     u_half: float  # (u_max - u_min) / 2 [u-unit]
 
+    u_mid: float = math.nan  # (u_max + u_min) / 2 [u-unit]
+
     @property
     def accel(self) -> float:
         """The acceleration the model can add at mid input [q-unit/s^2]."""
         return self.b_op * self.u_half
 
+    @property
+    def perturbation_rate(self) -> float:
+        """The super-twisting's ``L``: :attr:`accel` changing at ``w_ref`` [q-unit/s^3]."""
+        return self.accel * self.w_ref
+
     def to_dict(self) -> dict[str, float]:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__} | {"accel": self.accel}
+        return {k: getattr(self, k) for k in self.__dataclass_fields__} | {
+            "accel": self.accel, "perturbation_rate": self.perturbation_rate}
 
 
 @dataclass(frozen=True)
@@ -110,9 +130,21 @@ def _w_ref(run) -> float:
     return max(w, 2.0 * math.pi / (run.N * run.T))
 
 
+def closed_loop(scenario, what: str = "tune"):
+    """The loaded scenario; ParameterError for an open-loop one (an ``[input]`` file: no
+    controller to tune)."""
+    sc = load_scenario(scenario)
+    if sc.controller is None:
+        name = sc.source if sc.source != "<dict>" else "the scenario"
+        raise ParameterError(f"{what}: '{name}' is an open-loop scenario ([input] file): "
+                             "there is no controller to tune; give a scenario with a "
+                             "[controller] and a [reference]")
+    return sc
+
+
 def basis_of(scenario) -> Basis:
     """The quantities the rules use, from a scenario (its model, T and reference)."""
-    sc = load_scenario(scenario)
+    sc = closed_loop(scenario)
     run = sc.run()
     T = float(run.T)
     q_op = float(np.mean(run.ref_array()[0]))
@@ -128,7 +160,8 @@ def basis_of(scenario) -> Basis:
                              "guideline for Gamma; give its range with --param")
     wn = math.pi / T
     return Basis(T=T, w_nyquist=wn, w_c=WC_START / T, w_lo=WC_RANGE[0] / T,
-                 w_hi=WC_RANGE[1] / T, w_ref=_w_ref(run), q_op=q_op, b_op=b_op, u_half=u_half)
+                 w_hi=WC_RANGE[1] / T, w_ref=_w_ref(run), q_op=q_op, b_op=b_op, u_half=u_half,
+                 u_mid=0.5 * (run.model.u_max + run.model.u_min))
 
 
 # -- one rule per gain: (start, lo, hi, text) ------------------------------------------------
@@ -182,6 +215,15 @@ def _smc_bl(b: Basis) -> dict:
     return out
 
 
+def _stsmc(b: Basis) -> dict:
+    lr = b.perturbation_rate
+    text = "L = |b_hat| (u_max - u_min) / 2 w_ref (model error at mid input, at w_ref)"
+    return {"H": (_h_slope(b), b.w_ref / 5.0, b.w_hi,
+                  "H = 2 w_ref (reference RMS frequency), up to the coupling range"),
+            "k1": _decade(1.5 * math.sqrt(lr), f"k1 = 1.5 sqrt(L) (Levant), {text}"),
+            "k2": _decade(1.1 * lr, "k2 = 1.1 L (k2 > L is necessary; Levant)")}
+
+
 def _pid(b: Basis) -> dict:
     s = 1.0 / b.b_op
     return {
@@ -196,15 +238,19 @@ RULES: dict[str, Callable] = {
     "psmc": lambda b, c: _psmc(b, force=getattr(c, "output", "model") == "force"),
     "smc": lambda b, c: _smc(b),
     "smc-bl": lambda b, c: _smc_bl(b),
+    "stsmc": lambda b, c: _stsmc(b),
     "pid": lambda b, c: _pid(b),
 }
-HELD = {"epsmc": {"m_p": 0.0}}
+HELD = {"epsmc": lambda b, c: {"m_p": 0.0},
+        # u0 +- F spans the input range (only where the scenario leaves u0 at 0)
+        "psmc": lambda b, c: ({"u0": b.u_mid} if getattr(c, "output", "model") == "force"
+                              and getattr(c, "u0", 0.0) == 0.0 else {})}
 
 
 def suggest_gains(scenario) -> Suggestion:
     """The guideline for the scenario's controller: start values and log-uniform ranges of
     its gains as dotted keys (``controller.KP``...), with the rule of each."""
-    sc = load_scenario(scenario)
+    sc = closed_loop(scenario)
     ctrl = sc.run().controller
     kind = ctrl.type_name
     if kind not in RULES:
@@ -217,6 +263,31 @@ def suggest_gains(scenario) -> Suggestion:
         start[key] = float(v)
         ranges[key] = Distribution("log-uniform", (float(lo), float(hi)))
         rules[key] = text
-    held = {f"controller.{k}": v for k, v in HELD.get(kind, {}).items()}
+    held = {f"controller.{k}": float(v)
+            for k, v in HELD.get(kind, lambda b, c: {})(b, ctrl).items()}
     return Suggestion(controller=kind, start=start, ranges=ranges, rules=rules, basis=b,
                       held=held)
+
+
+def check_start(scenario, suggestion: Suggestion | None = None) -> dict:
+    """Run the scenario once at the suggestion's start (held keys included) and say whether
+    it is a working controller: ``{"metrics": {...}, "working": bool, "text": str}`` (the
+    text names why not: a diverged run, the input at a limit nearly all the time)."""
+    from ..batch.plan import scenario_with
+    from ..simulate import simulate
+    from .api import start_note
+
+    sc = closed_loop(scenario)
+    s = suggestion or suggest_gains(sc)
+    m = simulate(scenario_with(sc, {**s.held, **s.start})).metrics
+    keys = ("rmse", "max_abs_error", "saturated_fraction", "diverged")
+    metrics = {k: float(m[k]) for k in keys}
+    pooled = {"diverged:max": metrics["diverged"],
+              "saturated_fraction:mean": metrics["saturated_fraction"]}
+    note = start_note(pooled)
+    head = (f"start checked on the scenario: rmse {metrics['rmse']:.4g}, max |error| "
+            f"{metrics['max_abs_error']:.4g} [q-unit], input at a limit in "
+            f"{100 * metrics['saturated_fraction']:.1f} % of the samples")
+    text = head + (f"\nwarning: the starting point {note}" if note else "")
+    return {"metrics": {k: (v if math.isfinite(v) else None) for k, v in metrics.items()},
+            "working": note is None, "text": text}

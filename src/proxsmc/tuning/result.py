@@ -67,7 +67,8 @@ class TuneResult:
     config: dict
     elapsed: float
     new_trials: int = 0
-    warnings: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # of the evaluations (RangeWarning...)
+    notes: list[str] = field(default_factory=list)  # on the result: start, range ends
 
     @property
     def feasible(self) -> bool:
@@ -97,7 +98,7 @@ class TuneResult:
                         "objectives": {t.label: float(r[t.label]) for t in objs}}
                        for _, r in self.pareto.iterrows()],
             "guideline": self.suggestion.to_dict() if self.suggestion else None,
-            "warnings": self.warnings,
+            "warnings": self.warnings + self.notes,
         }
 
 
@@ -149,6 +150,31 @@ def _choose(df, objs, pick: str | None):
     return ok.sort_values(order + ["trial"], kind="stable").iloc[0]
 
 
+EDGE_SHARE = 0.02  # a chosen value this close to an end of its range (share of the range)
+
+
+def edge_warnings(space: Space, params: dict) -> list[str]:
+    """A warning per chosen value within :data:`EDGE_SHARE` of an end of its continuous
+    search range (on the log scale for a log-uniform range): the best value may lie
+    outside the range."""
+    out = []
+    for key, d in space.dists.items():
+        if d.kind not in ("uniform", "log-uniform") or key not in params:
+            continue
+        lo, hi = d.args
+        v = float(params[key])
+        log = d.kind == "log-uniform"
+        a, b, x = (math.log(lo), math.log(hi), math.log(v)) if log and v > 0 else (lo, hi, v)
+        share = (x - a) / (b - a) if b > a else 0.5
+        if min(share, 1.0 - share) <= EDGE_SHARE:
+            end = "upper" if share > 0.5 else "lower"
+            out.append(f"{key} = {v:.4g} is at {100 * share:.1f} % of its search range "
+                       f"[{lo:.4g}, {hi:.4g}]{' (log scale)' if log else ''}, next to its "
+                       f"{end} end: the best value may lie outside; widen the range with "
+                       f"--param {key}={d.kind}:LO:HI")
+    return out
+
+
 def build_result(study, pb, config, start, original, pick, elapsed, new) -> TuneResult:
     space, objs, cons, scenarios = pb.space, pb.objs, pb.cons, pb.scenarios
     df = _trials_frame(study, space, objs, cons)
@@ -166,9 +192,10 @@ def build_result(study, pb, config, start, original, pick, elapsed, new) -> Tune
         tuned = next(iter(tuned_all.values()))
     pareto = df[df["pareto"]].sort_values(objs[0].label) if len(df) else df
     warns = [f"{cat.__name__}: {msg} ({n}x)" for (cat, msg), n in pb.evaluator.warned.items()]
+    notes = edge_warnings(space, chosen.params) if chosen is not None else []
     return TuneResult(study=study, trials=df, pareto=pareto, chosen=chosen, tuned=tuned,
                       tuned_scenarios=tuned_all, start=start, original=original,
                       objectives=objs, constraints=cons, space=space,
                       suggestion=pb.suggestion, evaluator=pb.evaluator,
                       config=json.loads(json.dumps(config)),
-                      elapsed=elapsed, new_trials=new, warnings=warns)
+                      elapsed=elapsed, new_trials=new, warnings=warns, notes=notes)

@@ -9,20 +9,31 @@ trials stops after the trial in hand; one that lands in a trial's batch call (th
 stops there) abandons that trial, which Optuna marks failed and which is not counted.  A
 resumed study continues with the sampler seeded from (seed, trials so far), so that it
 does not draw the first trials' values again.
+
+One study file, one process: :func:`study_lock` holds a lock file (``study.db.lock``
+beside it, the ``filelock`` package: an OS lock, released when the process ends, however it
+ends) while a study runs; a second ``tune`` on the same file is refused at once, with a
+message, rather than racing on the file (Optuna's SQLite storage is not safe for two
+processes creating one study: one of them fails in its schema set-up).  A path that is not
+an Optuna study (a folder, a text file, another program's SQLite database) is refused before
+anything runs, and never written to.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import sqlite3
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 from ..batch.progress import Progress, _clock, graceful_interrupt
 from ..params import ParameterError
 
 __all__ = ["STUDY_NAME", "SAMPLERS", "require_optuna", "check_sampler", "open_study", "optimize",
-           "complete_trials", "feasible", "ProgressLine"]
+           "complete_trials", "feasible", "ProgressLine", "check_storage", "study_lock",
+           "lock_path"]
 
 STUDY_NAME = "proxsmc-tune"
 CONFIG_ATTR = "proxsmc_config"
@@ -38,6 +49,83 @@ def require_optuna():
     # trial is raised to the caller anyway: the study runs with catch=())
     optuna.logging.set_verbosity(optuna.logging.ERROR)
     return optuna
+
+
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+# tables of Optuna's RDB storage (any of them marks a file Optuna made)
+_OPTUNA_TABLES = {"studies", "alembic_version", "version_info", "trials"}
+
+
+def check_storage(storage) -> None:
+    """ParameterError unless ``storage`` is missing, empty, or an SQLite file of Optuna's
+    (it is read, never written: another program's database is left alone)."""
+    if storage is None:
+        return
+    path = Path(storage)
+    where = f"study file '{path}'"
+    if path.is_dir():
+        raise ParameterError(f"{where} is a folder, not an Optuna study; remove it or use "
+                             "another --out folder")
+    if not path.exists():
+        return
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(len(_SQLITE_MAGIC))
+    except OSError as exc:
+        raise ParameterError(f"{where} cannot be read: {exc.strerror or exc}") from None
+    if not head:
+        return  # an empty file: SQLite makes it a database
+    if head != _SQLITE_MAGIC:
+        raise ParameterError(f"{where} is not an Optuna study (not an SQLite database); "
+                             "move it away or use another --out folder")
+    try:
+        con = sqlite3.connect(f"file:{path.resolve()}?mode=ro", uri=True)
+        try:
+            tables = {r[0] for r in con.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table'")}
+        finally:
+            con.close()
+    except sqlite3.Error as exc:
+        raise ParameterError(f"{where} is not a readable SQLite database ({exc}); move it "
+                             "away or use another --out folder") from None
+    if tables and not tables & _OPTUNA_TABLES:
+        raise ParameterError(f"{where} is an SQLite database of another program (tables "
+                             f"{', '.join(sorted(tables)[:4])}), not an Optuna study; move it "
+                             "away or use another --out folder")
+
+
+def lock_path(storage) -> Path:
+    """The lock file of a study file: ``study.db`` -> ``study.db.lock``."""
+    p = Path(storage)
+    return p.with_name(p.name + ".lock")
+
+
+@contextmanager
+def study_lock(storage):
+    """Hold the study file's lock for the ``with`` block (re-entrant in one process); a
+    ParameterError at once when another process holds it.  ``storage`` None: no lock."""
+    if storage is None:
+        yield
+        return
+    try:
+        from filelock import FileLock, Timeout
+    except ModuleNotFoundError:
+        raise ParameterError("tune needs the filelock package: pip install "
+                             "'proxsmc[tune]'") from None
+    path = lock_path(storage)
+    lock = FileLock(str(path.resolve()), timeout=0, is_singleton=True, thread_local=False)
+    try:
+        lock.acquire()
+    except Timeout:
+        raise ParameterError(f"another proxsmc tune is running on '{storage}' (its lock "
+                             f"'{path}' is held); wait for it to finish, or use another "
+                             "--out folder") from None
+    except OSError as exc:
+        raise ParameterError(f"cannot lock '{storage}': {exc.strerror or exc}") from None
+    try:
+        yield
+    finally:
+        lock.release()
 
 
 def _tpe(optuna, seed):
@@ -87,8 +175,16 @@ def open_study(storage: Path | None, config: dict, n_objectives: int, sampler: s
         Path(storage).parent.mkdir(parents=True, exist_ok=True)
         url = f"sqlite:///{Path(storage).resolve()}"
     directions = ["minimize"] * n_objectives
+    check_storage(storage)
     if url is not None and Path(storage).exists():
-        names = [s.study_name for s in optuna.get_all_study_summaries(url)]
+        from sqlalchemy.exc import SQLAlchemyError  # Optuna's RDB storage is sqlalchemy's
+
+        try:
+            names = [s.study_name for s in optuna.get_all_study_summaries(url)]
+        except SQLAlchemyError as exc:  # a damaged file
+            raise ParameterError(f"study file '{storage}' cannot be opened as an Optuna "
+                                 f"study ({type(exc).__name__}); move it away or use "
+                                 "another --out folder") from None
         if STUDY_NAME in names:
             study = optuna.load_study(study_name=STUDY_NAME, storage=url)
             old = json.loads(study.user_attrs.get(CONFIG_ATTR, "{}"))
