@@ -237,6 +237,9 @@ class ModelBased(Controller):
                                      f"{self._rbf('rbf_nq')} * {self._rbf('rbf_nv')}")
         if self.b_bar is not None and self.b_bar == 0.0:
             raise ParameterError("b_bar must not be 0 (the law divides by it)")
+        if self.tde_cutoff is not None and not self.tde_cutoff < 0.5 / self.T:
+            raise ParameterError(f"tde_cutoff ({self.tde_cutoff:g} Hz) must be below the Nyquist "
+                                 f"frequency 1 / (2 T) = {0.5 / self.T:g} Hz of T = {self.T:g} s")
         if self.model is None:
             return
         if self.b_bar is not None and self.b_bar * self.model.b_sign < 0.0:
@@ -435,8 +438,10 @@ class STSMC(ModelBased):
                                        "discretization": L.W_IMPL, "anti_windup": L.W_AW}
 
     H: float = param("1/s", "sliding-surface slope H", lo=0.0, lo_open=True)
-    k1: float = param("(q-unit/s)^(1/2)/s", "gain of the |s|^(1/2) sgn(s) term", lo=0.0)
-    k2: float = param("q-unit/s^3", "gain of the integral term, w' = k2 sgn(s)", lo=0.0)
+    k1: float = param("(q-unit/s)^(1/2)/s", "gain of the |s|^(1/2) sgn(s) term", lo=0.0,
+                      lo_open=True)
+    k2: float = param("q-unit/s^3", "gain of the integral term, w' = k2 sgn(s) (k2 > L, the "
+                      "perturbation's rate, is necessary)", lo=0.0, lo_open=True)
     discretization: str = param("-", "'implicit' (closed-form backward Euler of the switching "
                                 "terms) or 'explicit' (forward Euler)", "implicit", kind=str,
                                 choices=("implicit", "explicit"))

@@ -160,13 +160,14 @@ def _coerce(where: str, name: str, value: Any, meta: dict) -> Any:
         raise ParameterError(f"{label} must be finite, got {value!r}")
     lo, hi = meta.get("lo"), meta.get("hi")
     unit = meta.get("unit", "")
+    unit = "" if unit in ("-", None) else " " + unit  # "-": dimensionless, no unit to print
     if lo is not None:
         if meta.get("lo_open") and not value > lo:
-            raise ParameterError(f"{label} must be > {lo:g} {unit}, got {value!r}")
+            raise ParameterError(f"{label} must be > {lo:g}{unit}, got {value!r}")
         if not meta.get("lo_open") and not value >= lo:
-            raise ParameterError(f"{label} must be >= {lo:g} {unit}, got {value!r}")
+            raise ParameterError(f"{label} must be >= {lo:g}{unit}, got {value!r}")
     if hi is not None and not value <= hi:
-        raise ParameterError(f"{label} must be <= {hi:g} {unit}, got {value!r}")
+        raise ParameterError(f"{label} must be <= {hi:g}{unit}, got {value!r}")
     return value
 
 

@@ -25,6 +25,8 @@ DEFAULT_GAINS: dict[str, dict[str, dict[str, float | str]]] = {
         "psmc": {"KP": 40000.0, "KI": 100000.0, "KD": 400.0, "H": 0.2, "F": 20.0,
                  "output": "model"},
         "pid": {"KP": 2e5, "KI": 1e6, "KD": 2000.0, "u0": 400.0},  # force-type: kPa/m...
+        # docs/model-free.md's gains on the PMA (H 1/s, k1 (m/s)^(1/2)/s, k2 m/s^3)
+        "stsmc": {"H": 20.0, "k1": 20.0, "k2": 400.0},
     },
     "pendulum": {
         "epsmc": {"KP": 10000.0, "KD": 200.0, "H": 10.0, "Gamma": 20.0},
@@ -51,7 +53,14 @@ DEFAULT_GAINS: dict[str, dict[str, dict[str, float | str]]] = {
         "pid": {"KP": 2000.0, "KI": 10000.0, "KD": 60.0, "u0": 0.0},  # N/m, N/(m s), N s/m
     },
 }
-ALL_CONTROLLERS = ("epsmc", "smc", "smc-bl", "psmc", "pid")
+
+def _registered() -> tuple[str, ...]:
+    from ..controllers import CONTROLLERS  # every type a scenario's [controller] may name
+
+    return tuple(CONTROLLERS)
+
+
+ALL_CONTROLLERS = _registered()
 CARRIED = ("T", "b_min")  # taken from the scenario's controller for every other controller
 
 HELP = "run one scenario under several controllers; overlay figure and metrics table"

@@ -43,7 +43,7 @@ def _limits(plant, u_min, u_max):
     hi = hi if u_max is None else float(u_max)
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         raise IdentificationError(f"input limits must be finite with u_min < u_max, got "
-                                  f"[{lo!r}, {hi!r}]")
+                                  f"[{float(lo):g}, {float(hi):g}]")
     return lo, hi
 
 

@@ -225,14 +225,16 @@ def _problem(model, est, x0s, theta_start, user_bounds) -> Problem:
         if name in user_bounds:
             ua, ub = (float(v) for v in user_bounds[name])
             if not ua < ub:
-                raise IdentificationError(f"--bounds: {name}: lower {ua!r} must be < upper {ub!r}")
+                raise IdentificationError(f"--bounds: {name}: lower {ua:.6g} must be < upper "
+                                          f"{ub:.6g}")
             a, b = max(a, ua), min(b, ub)
         else:
             a, b = max(a, model.theta0[i] - BOUND_WIDTH * s), min(b, model.theta0[i]
                                                                   + BOUND_WIDTH * s)
         if not model.theta0[i] <= b or not model.theta0[i] >= a:
             raise IdentificationError(f"--bounds: {name}: the start value "
-                                      f"{model.theta0[i]!r} is outside [{a!r}, {b!r}]")
+                                      f"{float(model.theta0[i]):.6g} is outside "
+                                      f"[{float(a):.6g}, {float(b):.6g}]")
         lo.append(a)
         hi.append(b)
         scale.append(s)

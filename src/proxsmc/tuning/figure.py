@@ -27,7 +27,10 @@ def plot_pareto(result, path, title: str | None = None,
 def pareto_figure(result, title: str | None = None, original: str = "scenario's own values"):
     """Feasible and infeasible trials, the Pareto front, and the chosen point, the starting
     point and the scenario's original values (``original``) marked.  With one objective:
-    the objective against the trial number.  Drawn without pyplot (no backend change)."""
+    the objective against the trial number.  The title says what is not drawn: trials with
+    an infinite objective, objectives beyond the second (then the front, non-dominated in
+    every objective, is not a curve in this plane: drawn as points).  Axes carry the
+    metrics' units.  Drawn without pyplot (no backend change)."""
     from matplotlib.figure import Figure
 
     df, objs = result.trials, result.objectives
@@ -41,8 +44,12 @@ def pareto_figure(result, title: str | None = None, original: str = "scenario's 
     ax.scatter(xs[ok], ys[ok], s=14, c="tab:blue", alpha=0.6, label="trial, feasible")
     if two and len(result.pareto):
         p = result.pareto.sort_values(objs[0].label)
-        ax.plot(p[objs[0].label], p[objs[1].label], "-o", c="tab:orange", ms=4,
-                label="Pareto front")
+        if len(objs) == 2:
+            ax.plot(p[objs[0].label], p[objs[1].label], "-o", c="tab:orange", ms=4,
+                    label="Pareto front")
+        else:  # a front in more dimensions: its points, no line through them
+            ax.plot(p[objs[0].label], p[objs[1].label], "o", c="tab:orange", ms=4,
+                    label=f"Pareto set ({len(objs)} objectives)")
 
     def mark(point, style, label):
         if point is None:
@@ -62,10 +69,28 @@ def pareto_figure(result, title: str | None = None, original: str = "scenario's 
         ax.set_xscale("log")
     if _log_ok(ally):
         ax.set_yscale("log")
-    ax.set_xlabel(objs[0].label if two else "trial")
-    ax.set_ylabel(objs[1].label if two else objs[0].label)
+    from .objectives import metric_unit
+
+    first = next(iter(result.evaluator.scenarios.values()), None)
+    units = first.plant.units if first is not None else {}
+
+    def label(t):
+        return f"{t.label} [{metric_unit(t.metric, units)}]"
+
+    ax.set_xlabel(label(objs[0]) if two else "trial")
+    ax.set_ylabel(label(objs[1]) if two else label(objs[0]))
     cons = ", ".join(c.text for c in result.constraints) or "none"
-    ax.set_title(title or f"{len(df)} trials; constraints: {cons}", fontsize=9)
+    hidden = ~(np.isfinite(xs) & np.isfinite(ys))
+    notes = []
+    if hidden.any():
+        notes.append(f"{int(hidden.sum())} of the {len(df)} trials not drawn: an objective is "
+                     "infinite (never settled, diverged)")
+    if len(objs) > 2:
+        rest = ", ".join(t.label for t in objs[2:])
+        notes.append(f"{len(objs)} objectives: only the first two drawn, {rest} not shown; "
+                     "the Pareto front is of all of them (trials.parquet)")
+    head = title or f"{len(df)} trials; constraints: {cons}"
+    ax.set_title("\n".join([head, *notes]), fontsize=9 if not notes else 7)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()

@@ -151,9 +151,9 @@ def basis_of(scenario) -> Basis:
     _, b = run.model.fb(q_op, 0.0, 0.0)
     b_op = abs(b)
     if not (math.isfinite(b_op) and b_op > 0):
-        raise ParameterError(f"tune: the nominal model's input gain b_hat is {b!r} at the "
-                             f"reference's mean position q = {q_op:g}: no guideline; give every "
-                             "tuned range with --param")
+        raise ParameterError(f"tune: the nominal model's input gain b_hat is {float(b):.4g} at "
+                             f"the reference's mean position q = {q_op:g}: no guideline; give "
+                             "every tuned range with --param")
     u_half = 0.5 * (run.model.u_max - run.model.u_min)
     if not math.isfinite(u_half):
         raise ParameterError("tune: the nominal model's input limits are not finite: no "

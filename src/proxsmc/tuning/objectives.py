@@ -23,7 +23,7 @@ from ..laws.engine import METRICS
 from ..params import ParameterError, suggest
 
 __all__ = ["Target", "parse_objective", "parse_constraint", "check_constraints", "STATS",
-           "aggregate"]
+           "aggregate", "metric_unit"]
 
 STATS = ("mean", "max", "min", "median", "qNN")
 # metrics bounded above by 1 (fractions, flags); every metric is >= 0
@@ -33,6 +33,19 @@ _BIG = np.finfo(np.float64).max
 _HUGE = 1e300  # aggregates above this came from infinite values
 _TEXT = re.compile(r"^\s*([A-Za-z_][\w]*)\s*:\s*([\w.]+)\s*(?:@\s*([^<>=]+?))?\s*"
                    r"(?:(<=|>=)\s*(\S+))?\s*$")
+
+
+def metric_unit(metric: str, units: dict | None = None) -> str:
+    """The unit of a metric for an axis label; ``units`` the plant's ``{"q": ..., "u": ...}``
+    (default q-unit, u-unit)."""
+    units = units or {}
+    q, u = units.get("q", "q-unit"), units.get("u", "u-unit")
+    return {"rmse": q, "max_abs_error": q, "iae": f"{q} s", "tv_u_per_s": f"{u}/s",
+            "saturated_fraction": "share of samples", "overshoot": "share of the step",
+            "settling_time": "s", "peak_coupling": "coupling unit", "max_abs_u": u,
+            "b_clamped_fraction": "share of samples", "invalid_samples": "samples",
+            "integrator_failures": "sample periods", "diverged": "share of runs"
+            }.get(metric, "-")
 
 
 def _stat_fn(stat: str, where: str):
@@ -137,18 +150,23 @@ def parse_constraint(text: str, labels=()) -> Target:
 
 
 def check_constraints(constraints) -> None:
-    """Refuse constraints no run can meet: a bound outside the metric's range (every
-    metric is >= 0, fractions <= 1) or two bounds on one aggregate that exclude each other."""
+    """Refuse constraints that do not constrain or that no run can meet: a bound outside
+    the metric's range (every metric is >= 0, fractions <= 1: ``saturated_fraction:max<=2``
+    always holds, ``...<=-1`` never), or two bounds on one aggregate that exclude each other."""
     lo_hi: dict[str, list[float]] = {}
     for c in constraints:
         top = 1.0 if c.metric in UNIT_BOUNDED else math.inf
+        rng = f"[0, {top:g}]" if c.metric in UNIT_BOUNDED else ">= 0"
+        if (c.op == "<=" and c.bound > top) or (c.op == ">=" and c.bound < 0.0):
+            raise ParameterError(f"constraint {c.text!r} always holds: {c.metric} is {rng}, "
+                                 f"the bound {c.bound:g} is outside that range; give a bound "
+                                 "inside it")
         lo, hi = lo_hi.setdefault(c.label, [0.0, top])
         if c.op == "<=":
             hi = min(hi, c.bound)
         else:
             lo = max(lo, c.bound)
         if lo > hi:
-            rng = f"[0, {top:g}]" if c.metric in UNIT_BOUNDED else ">= 0"
             raise ParameterError(f"constraint {c.text!r} cannot be met: {c.metric} is {rng}"
                                  + (" and the other bounds on it exclude it"
                                     if len([d for d in constraints if d.label == c.label]) > 1
