@@ -121,7 +121,11 @@ def test_epsmc_ranges_cover_the_damping_band():
 
 @pytest.mark.parametrize("kind", sorted(RULES))
 def test_every_controller_has_a_guideline(kind):
-    sc = load_scenario(f"reproduce-safety-{kind}")
+    if kind == "stsmc":  # no shipped example: pma-tracking with docs/model-free.md's gains
+        sc = load_scenario("pma-tracking").with_controller("stsmc", T=1e-3, H=20.0, k1=20.0,
+                                                           k2=400.0)
+    else:
+        sc = load_scenario(f"reproduce-safety-{kind}")
     s = suggest_gains(sc)
     assert s.controller == kind and s.start
     gains = type(sc.run().controller).gains
@@ -268,7 +272,8 @@ def test_no_feasible_trial(short_file, tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 1 and "none of the 3 trials meets the constraints" in err
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "pareto.png", "study.db",
-                                                      "summary.json", "trials.parquet"]
+                                                      "study.db.lock", "summary.json",
+                                                      "trials.parquet"]
     assert json.loads((out / "summary.json").read_text())["chosen"] is None
 
 
@@ -344,6 +349,8 @@ def test_suggest_cli(capsys):
     assert d["controller"] == "epsmc" and "controller.KP" in d["ranges"]
     assert main(["tune", "--suggest", "reproduce-safety-pid"]) == 0  # the widest numbers
     rows = capsys.readouterr().out.splitlines()[2:]
+    assert rows[-1].startswith("start checked on the scenario: rmse ")  # the start was run
+    rows = rows[:-1]
     s = suggest_gains("reproduce-safety-pid")
     assert rows[0].split() == ["key", "start", "search", "range", "rule"]
     col, rule = rows[0].index("search range"), rows[0].index("rule")

@@ -1,7 +1,7 @@
 """Render RELIABILITY.md from the figures a test run recorded (``build/reliability.json``).
 
     PROXSMC_HYPOTHESIS_PROFILE=ci python -m pytest tests/test_safety.py tests/test_faults.py \\
-        tests/test_fuzz_scenario.py
+        tests/test_fuzz_scenario.py tests/test_bad_input_tune_identify.py
     python tools/write_reliability.py [build/reliability.json] [RELIABILITY.md]
 
 Every number in the output comes from the JSON file (see ``tests/reliability.py``); this
@@ -18,7 +18,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 TEST_COMMAND = ("PROXSMC_HYPOTHESIS_PROFILE=ci python -m pytest tests/test_safety.py "
-                "tests/test_faults.py tests/test_fuzz_scenario.py")
+                "tests/test_faults.py tests/test_fuzz_scenario.py "
+                "tests/test_bad_input_tune_identify.py")
 RENDER_COMMAND = "python tools/write_reliability.py"
 
 # the paths through which the controllers were exercised: column header, description
@@ -121,6 +122,18 @@ INPUTS = {
     "fuzz_api": "fuzz: random Python mappings (`scenario_from_dict`)",
 }
 
+# bad input on the commands tune, identify, compare (tests/test_bad_input_tune_identify.py)
+CLI_INPUTS = {
+    "cli_cases": "the cases of issue 23 (tracebacks, misleading results) and their kin",
+    "fuzz_tune_flags": "fuzz: random malformed `tune` flags",
+    "fuzz_study_folders": "fuzz: study folders (empty, text, random bytes, a folder, another "
+                          "program's SQLite, a truncated study, a file as `--out`...)",
+    "fuzz_identify_flags": "fuzz: random malformed `identify` flags (and `--design`)",
+    "fuzz_identify_data": "fuzz: malformed data files (random text, wrong columns, NaN, "
+                          "units off by 1e3, irregular, short, constant)",
+}
+CLI_VIOLATIONS = ("escaped_exceptions", "tracebacks", "half_written", "other_status")
+
 
 def _cell(figures: dict, name: str, key: str) -> str:
     fig = figures.get(name)
@@ -165,7 +178,41 @@ def violations(figures: dict) -> dict[str, int]:
         v = figures.get(name, {}).get("counts", {}).get("escaped_exceptions", 0)
         if v:
             out[f"{name}.escaped_exceptions"] = v
+    for name in CLI_INPUTS:
+        for k in CLI_VIOLATIONS:
+            v = figures.get(name, {}).get("counts", {}).get(k, 0)
+            if v:
+                out[f"{name}.{k}"] = v
     return out
+
+
+def _cli_section(f: dict) -> list[str]:
+    """The table of bad input on tune, identify and compare."""
+    if not any(n in f for n in CLI_INPUTS):
+        return []
+    L = ["## Bad input on `tune`, `identify` and `compare`", "",
+         "Flags, data files and study folders: every case is refused with one line naming "
+         "the input and exit status 2, or handled (exit 0, or 1 for a study without a "
+         "feasible trial); never a traceback, and nothing half-written (no temporary "
+         "files; a refused command writes no results and leaves no folder it made). "
+         "Implausible records (times in ms, positions in mm, a column that is not the "
+         "position) are refused before a fit; a fit below 50 % on a record writes nothing "
+         "unless forced. A second `tune` on a study that one runs is refused by a lock.", "",
+         "| inputs | tried | refused (exit 2) | handled (exit 0/1) | escaped **(must be 0)** "
+         "| tracebacks **(must be 0)** | half-written files **(must be 0)** |",
+         "|---|---|---|---|---|---|---|"]
+    for name, label in CLI_INPUTS.items():
+        c = f.get(name, {}).get("counts")
+        if c is None:
+            L.append(f"| {label} | not run | | | | | |")
+            continue
+        L.append(f"| {label} | {c.get('inputs', 0):,} | {c.get('refused', 0):,} | "
+                 f"{c.get('handled', 0):,} | {c.get('escaped_exceptions', 0):,} | "
+                 f"{c.get('tracebacks', 0):,} | {c.get('half_written', 0):,} |")
+    odd = sum(f.get(n, {}).get("counts", {}).get("other_status", 0) for n in CLI_INPUTS)
+    if odd:
+        L += ["", f"Exit statuses other than 0, 1, 2 and 130: **{odd}**."]
+    return L + [""]
 
 
 def render(doc: dict) -> str:
@@ -300,8 +347,9 @@ def render(doc: dict) -> str:
     if rw:
         L += ["", "A reference leaving the plant's operating range (the PMA: its reachable "
               "band) gets a `RangeWarning` naming the range; one inside does not."]
+    L += [""] + _cli_section(f)
     aw = f.get("atomic_writes", {}).get("counts", {})
-    L += ["", "## Output files are written atomically", "",
+    L += ["## Output files are written atomically", "",
           f"{aw.get('crash_cases', 0)} crashes (Ctrl-C, disk full, an exception) injected "
           f"in the middle of writing `trajectory.csv`/`.json`/`.npz` and `metrics.json`, "
           f"directly and through `proxsmc simulate --out`: files left half-written, "

@@ -29,9 +29,10 @@ objectives and constraints evaluated over an uncertain set, with Optuna
 (pip install 'proxsmc[tune]').
 
 --suggest prints the theory-derived starting point and search ranges of the controller's
-gains (from the nominal model, the sample period and the reference; docs/tuning.md) and
-stops.  Without --param the study tunes those gains in those ranges; --param KEY=RANGE
-adds or overrides one (uniform:LO:HI, log-uniform:LO:HI, choice:A,B,C).
+gains (from the nominal model, the sample period and the reference; docs/tuning.md), runs
+the scenario once at that start and says whether it is a working controller, and stops.
+Without --param the study tunes those gains in those ranges; --param KEY=RANGE adds or
+overrides one (uniform:LO:HI, log-uniform:LO:HI, choice:A,B,C).
 
 --vary KEY=DIST and --samples N give the uncertain set as for 'proxsmc sweep'; it is
 drawn once under --seed, so every trial runs on the same draws.  Objectives (minimized)
@@ -41,7 +42,8 @@ qNN (a quantile), e.g. --objective rmse:q95 --constraint saturated_fraction:max<
 are pooled.  Several scenarios are tuned together with the same values.
 
 Writes into DIR: study.db (the Optuna study: Ctrl-C, then the same command resumes;
-more --trials continue it; another configuration is refused), tuned.toml (runnable by
+more --trials continue it; another configuration is refused; a second tune on it while one
+runs is refused: the lock study.db.lock), tuned.toml (runnable by
 'proxsmc simulate'), trials.parquet, chosen_runs.parquet, pareto.png, summary.json.
 The chosen point: the best first objective among the trials meeting the constraints,
 unless --pick.  Exit status 1 when no trial meets the constraints (no tuned.toml)."""

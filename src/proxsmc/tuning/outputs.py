@@ -7,7 +7,9 @@
 - ``chosen_runs.parquet``: the chosen point's metrics on every run of the uncertain set;
 - ``pareto.png``: the trials in the plane of the first two objectives;
 - ``summary.json``: configuration, chosen point, starting point, original values, front.
-The study itself is ``study.db`` (written while it runs).  Without a feasible trial no
+The study itself is ``study.db`` (written while it runs), beside it ``study.db.lock`` (an
+empty file: the lock that keeps a second ``tune`` off the study while one runs; it stays,
+deleting a lock file that another process may be opening is not safe).  Without a feasible trial no
 ``tuned*.toml`` and no ``chosen_runs.parquet`` are written (those of an earlier study
 there are removed).  Every file is written atomically (temporary file, then rename).
 """
