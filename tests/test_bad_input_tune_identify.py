@@ -33,6 +33,8 @@ pytest.importorskip("optuna")
 pytest.importorskip("filelock")
 
 SHORT = {"simulation.duration": 0.3}  # a short pma-tracking for the studies
+CLI = [sys.executable, "-c", "import sys\nfrom proxsmc.cli import main\n"
+       "sys.exit(main(sys.argv[1:]))"]  # the command line in a fresh process
 
 
 def _run(*argv):
@@ -159,7 +161,7 @@ def test_two_tunes_started_at_once_on_a_new_folder(short, tmp_path):
     refused with the lock's message or, if it starts after the first ended, resumes."""
     out = tmp_path / "new"
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    cmd = [sys.executable, "-m", "proxsmc.cli", "tune", str(short), "--trials", "3", "--out",
+    cmd = [*CLI, "tune", str(short), "--trials", "3", "--out",
            str(out), "--quiet", "--no-figure"]
     procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                               env=env) for _ in range(2)]
@@ -191,7 +193,9 @@ def test_identify_refuses_a_column_that_is_not_a_position(pma_csv, tmp_path):
 
 def test_a_closed_pipe_ends_quietly():
     """``proxsmc examples | head -1``: no BrokenPipeError, nothing on stderr."""
-    p = subprocess.run(f"'{sys.executable}' -m proxsmc.cli examples | head -1", shell=True,
+    import shlex
+
+    p = subprocess.run(shlex.join([*CLI, "examples"]) + " | head -1", shell=True,
                        capture_output=True, text=True, timeout=120)
     assert p.stdout.split()[0] in proxsmc.example_names()
     assert p.stderr == "", p.stderr
@@ -218,6 +222,12 @@ def test_compare_takes_every_registered_controller(tmp_path, short):
     assert m["diverged"] == 0 and m["saturated_fraction"] < 0.5
     rc, _, err = _run("compare", short, "--controllers", "stsmcc")
     _refused(rc, err, "did you mean 'stsmc'")
+    msd = tmp_path / "msd.toml"
+    msd.write_text(proxsmc.load_scenario("msd-tracking").with_values(
+        {"simulation.duration": 0.2}).to_toml())
+    rc, _, err = _run("compare", msd, "--controllers", "stsmc", "--out", tmp_path / "c")
+    _refused(rc, err, "no default gains for 'stsmc'", "--gains stsmc:")
+    assert not (tmp_path / "c").exists()  # refused before the folder is made
 
 
 def test_tuning_an_optional_key_the_scenario_leaves_unset(tmp_path):
@@ -238,7 +248,8 @@ def test_tuning_an_optional_key_the_scenario_leaves_unset(tmp_path):
 
 def test_an_empty_out_is_refused(short, pma_csv, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    for argv in (["tune", short, "--out", ""], ["identify", pma_csv, "--out", ""],
+    for argv in (["tune", short, "--out", ""],
+                 ["identify", pma_csv, "--fix", "mass=10", "--out", ""],
                  ["simulate", short, "--out", ""]):
         rc, _, err = _run(*argv)
         _refused(rc, err, "--out", "empty")
@@ -280,15 +291,14 @@ def test_the_plausibility_checks_pass_a_good_record(bad_records):
 
 def test_a_failed_fit_writes_nothing_unless_forced(bad_records, tmp_path):
     out = tmp_path / "f"
-    rc, stdout, err = _run("identify", bad_records["good"], "--plant", "msd",
-                           "--max-evaluations", 5, "--out", out)
+    rc, stdout, err = _run("identify", bad_records["good"], "--plant", "msd", "--out", out)
     FIGURES.add("cli_cases", inputs=1, refused=int(rc == 2), tracebacks=int("Traceback" in err))
     assert rc == 2 and "Traceback" not in err
     assert "a failed fit" in err and "--force" in err
     assert "a failed fit" in stdout  # the summary says it too
     assert not out.exists()
-    rc, _, err = _run("identify", bad_records["good"], "--plant", "msd", "--max-evaluations",
-                      5, "--out", out, "--force", "--no-plot")
+    rc, _, err = _run("identify", bad_records["good"], "--plant", "msd", "--out", out,
+                      "--force", "--no-plot")
     assert rc == 0, err
     doc = json.loads((out / "fit.json").read_text())
     assert doc["failed_fit"] is True and any("a failed fit" in w for w in doc["warnings"])
@@ -326,7 +336,9 @@ def test_messages_carry_no_numpy_reprs_or_stray_units(pma_csv):
     with pytest.raises(IdentificationError) as exc:
         identify(pma_csv, "pma", fix={"mass": 10.0}, bounds={"K0": (1.0, 2.0)}, max_nfev=1)
     assert "np.float64" not in str(exc.value) and "5710" in str(exc.value)
-    doc = proxsmc.load_scenario("pma-tracking").to_dict()
+    import tomllib
+
+    doc = tomllib.loads(proxsmc.load_scenario("pma-tracking").to_toml())
     doc["sensor"] = {"velocity": "filtered", "cutoff": 50.0, "order": 3}
     with pytest.raises(ParameterError) as exc:
         scenario_from_dict(doc)
@@ -339,7 +351,7 @@ def test_warnings_print_on_one_line_without_a_path(tmp_path):
         {"simulation.duration": 0.05, "reference.offset": 0.05, "simulation.q0": 0.034})
     path = tmp_path / "far.toml"
     path.write_text(sc.to_toml())
-    p = subprocess.run([sys.executable, "-m", "proxsmc.cli", "simulate", str(path)],
+    p = subprocess.run([*CLI, "simulate", str(path)],
                        capture_output=True, text=True, timeout=300,
                        env={**os.environ, "MPLBACKEND": "Agg"})
     lines = p.stderr.strip().splitlines()

@@ -240,11 +240,11 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
     ratio = duration / T
     if not math.isfinite(ratio) or ratio > MAX_SAMPLES:
         raise ParameterError(f"simulation.duration ({duration!r} s) is {ratio:.3g} sample "
-                             f"periods T = {T!r} s; a run has at most {MAX_SAMPLES:.0e}")
+                             f"periods T = {T:.6g} s; a run has at most {MAX_SAMPLES:.0e}")
     N = int(round(ratio))
     if N < 1 or abs(N * T - duration) > 1e-9 * duration:
         raise ParameterError(f"simulation.duration ({duration!r} s) must be a whole number of "
-                             f"sample periods T = {T!r} s")
+                             f"sample periods T = {T:.6g} s")
     if q0 is None:
         q0 = float(reference.evaluate(np.array([0.0]))[0][0])
     if not finite_number(q0):

@@ -242,8 +242,8 @@ def run(args) -> int:
     if names is None:
         names = default_controllers(scenario)
         names += [g for g in gains if g not in names]
+    runs = build_runs(scenario, names, gains)  # refusals before the --out folder is made
     out = output_dir(args.out)
-    runs = build_runs(scenario, names, gains)
     results = {}
     from ..laws.specialize import many_kinds
 

@@ -159,6 +159,9 @@ def run(args) -> int:
             raise UserError(f"--bounds: expected NAME=LO:HI, got '{k}={v}'")
         bounds[k] = (_float(lo, f"--bounds {k}"), _float(hi, f"--bounds {k}"))
     x0 = _initial_states(args.x0, len(args.data))
+    if args.out is not None and not args.out.strip():
+        raise UserError("--out: empty folder name (give a folder, e.g. --out fit; --out . "
+                        "for the current folder)")  # before the fit
     if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
         raise UserError(f"--out: '{args.out}' exists and is not a folder")  # before the fit
     if args.max_evaluations < 1:
