@@ -303,6 +303,15 @@ def test_a_failed_fit_writes_nothing_unless_forced(bad_records, tmp_path):
     doc = json.loads((out / "fit.json").read_text())
     assert doc["failed_fit"] is True and any("a failed fit" in w for w in doc["warnings"])
     assert "a failed fit" in (out / "identified.toml").read_text()
+    from proxsmc.identification import identify
+
+    res = identify(bad_records["good"], "msd")
+    assert res.failed_records
+    fig = res.plot()
+    assert "A FAILED FIT" in fig.axes[0].get_title()
+    with pytest.raises(ParameterError, match="a failed fit"):
+        res.write(tmp_path / "lib")
+    assert not (tmp_path / "lib").exists()
 
 
 def test_a_good_fit_is_not_called_failed(bad_records, tmp_path):
@@ -466,6 +475,9 @@ def test_pareto_figure_says_what_it_does_not_draw(short):
     df.loc[df.index[0], "rmse:mean"] = math.inf
     res.trials = df
     assert "1 of the 4 trials not drawn" in pareto_figure(res).axes[0].get_title()
+    assert not pareto_figure(res).texts
+    res.notes = ["controller.KP = 9.9e+05 is at 99.9 % of its search range"]
+    assert any("warning: controller.KP" in t.get_text() for t in pareto_figure(res).texts)
 
 
 # -- fuzz: random malformed flags, data files and study folders ---------------------------------

@@ -176,14 +176,18 @@ def run(args) -> int:
     def write(path, fill, binary):
         writing(path, lambda p: atomic_write(p, fill, binary))
 
+    held = False
     try:
         # the study's lock (tune takes it too) held until the files are written
         with study_lock(out / "study.db"):
+            held = True
             res = _study(args, out, params, vary)
             if res is None:
                 return 130
             return _report(res, out, write_outputs(res, out, write, figure=not args.no_figure))
     except BaseException:
-        if made:  # a refused command leaves no empty folder behind (a study it began stays)
-            remove_if_empty(out, lock_path(out / "study.db").name)
+        # a refused command leaves no empty folder behind (a study it began stays); the lock
+        # file goes with it only if this command held the lock (else it is another's)
+        if made:
+            remove_if_empty(out, lock_path(out / "study.db").name if held else None)
         raise

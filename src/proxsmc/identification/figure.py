@@ -5,7 +5,8 @@ from __future__ import annotations
 
 def plot_fit(res, path=None):
     """One column pair per record (estimation, then validation): position on top,
-    residual below (in micrometres for a position in m)."""
+    residual below (in micrometres for a position in m); a record of a failed fit (below
+    :data:`~proxsmc.identification.diagnostics.FIT_MIN_PERCENT`) says so in red."""
     import matplotlib
 
     if path is not None:
@@ -18,11 +19,15 @@ def plot_fit(res, path=None):
     label = "mm" if unit == "m" else unit
     fig, axes = plt.subplots(2, len(recs), figsize=(5.2 * len(recs), 4.6), squeeze=False,
                              sharex="col", gridspec_kw={"height_ratios": [2, 1]})
+    failed = {id(r) for r in res.failed_records}
     for j, r in enumerate(recs):
         top, bot = axes[0, j], axes[1, j]
         top.plot(r.t, r.q * k, lw=0.8, color="0.45", label="measured")
         top.plot(r.t, r.q_hat * k, lw=0.8, color="C0", ls="--", label="fitted model")
-        top.set_title(f"{r.role}: {_short(r.source)}\nfit {r.fit_percent:.2f} %", fontsize=9)
+        bad = id(r) in failed
+        top.set_title(f"{r.role}: {_short(r.source)}\nfit {r.fit_percent:.2f} %"
+                      + (": A FAILED FIT" if bad else ""), fontsize=9,
+                      color="tab:red" if bad else "black")
         top.set_ylabel(f"q [{label}]")
         top.legend(fontsize=8, loc="best")
         bot.plot(r.t, (r.q - r.q_hat) * k * 1e3, lw=0.5, color="C3")

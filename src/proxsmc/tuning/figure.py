@@ -93,5 +93,9 @@ def pareto_figure(result, title: str | None = None, original: str = "scenario's 
     ax.set_title("\n".join([head, *notes]), fontsize=9 if not notes else 7)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
+    notes = getattr(result, "notes", [])  # the start not working, values at a range end
+    if notes:
+        fig.text(0.01, 0.01, "\n".join(f"warning: {n}" for n in notes), fontsize=5.5,
+                 color="tab:red", va="bottom", wrap=True)
+    fig.tight_layout(rect=(0, 0.03 * min(len(notes), 4), 1, 1) if notes else None)
     return fig
