@@ -103,10 +103,10 @@ def pma_csv(tmp_path_factory):
 # -- the tracebacks of the issue ---------------------------------------------------------------
 @pytest.mark.parametrize("extra", [[], ["--suggest"]])
 def test_tune_refuses_an_open_loop_scenario(open_loop, tmp_path, extra):
-    out = tmp_path / "o"
+    out = tmp_path / "a" / "b" / "o"
     rc, _, err = _run("tune", open_loop, *extra, *([] if extra else ["--out", out]))
     _refused(rc, err, "open-loop scenario", "ol.toml")
-    assert not out.exists()  # a refused command leaves no empty folder behind
+    assert not (tmp_path / "a").exists()  # a refused command leaves no empty folder behind
 
 
 def test_tune_refuses_study_files_that_are_no_study(short, tmp_path):

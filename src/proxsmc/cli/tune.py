@@ -12,15 +12,34 @@ from . import UserError
 from .simulate import output_dir, writing
 
 
-def remove_if_empty(folder: Path, lock: str | None = None) -> None:
-    """Remove ``folder`` (the folder a refused command made) if nothing but the study's lock
-    file ``lock`` is in it."""
-    if lock is not None and {p.name for p in folder.iterdir()} == {lock}:
+def first_missing(path: Path) -> Path | None:
+    """The outermost folder of ``path`` that does not exist yet (what ``mkdir -p`` makes)."""
+    path = Path(path).absolute()
+    if path.exists():
+        return None
+    top = path
+    while not top.parent.exists() and top.parent != top:
+        top = top.parent
+    return top
+
+
+def remove_made(folder: Path, top: Path | None, lock: str | None = None) -> None:
+    """Remove ``folder`` and its parents up to ``top`` (the folders a refused command made),
+    each only if empty; ``lock``: a study lock file in ``folder`` that goes too."""
+    if top is None:
+        return
+    folder = Path(folder).absolute()
+    if lock is not None and folder.is_dir() and {p.name for p in folder.iterdir()} == {lock}:
         (folder / lock).unlink(missing_ok=True)
-    try:
-        folder.rmdir()
-    except OSError:
-        pass  # not empty (or gone): keep
+    while True:
+        try:
+            folder.rmdir()
+        except OSError:
+            return  # not empty (or gone): keep it and its parents
+        if folder == top or folder.parent == folder:
+            return
+        folder = folder.parent
+
 
 HELP = "tune a controller's gains: theory-derived start, robust multi-objective search"
 DESCRIPTION = """\
@@ -169,7 +188,7 @@ def run(args) -> int:
 
     params, vary = _checked(args)
     require_optuna()  # before the --out folder is made
-    made = not Path(args.out).exists()
+    made = first_missing(Path(args.out))
     out = output_dir(args.out)
     from ..tuning.study import lock_path, study_lock
 
@@ -188,6 +207,5 @@ def run(args) -> int:
     except BaseException:
         # a refused command leaves no empty folder behind (a study it began stays); the lock
         # file goes with it only if this command held the lock (else it is another's)
-        if made:
-            remove_if_empty(out, lock_path(out / "study.db").name if held else None)
+        remove_made(out, made, lock_path(out / "study.db").name if held else None)
         raise

@@ -35,8 +35,12 @@ def plot_fit(res, path=None):
         bot.set_xlabel("t [s]")
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        from ..io import atomic_write_bytes
+
+        try:  # atomically: a crash leaves no half-written fit.png
+            atomic_write_bytes(path, lambda fh: fig.savefig(fh, dpi=110, format="png"))
+        finally:
+            plt.close(fig)
     return fig
 
 
