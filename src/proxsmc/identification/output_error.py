@@ -192,6 +192,12 @@ def fit_output_error(problem: Problem, z0, loss: str = "linear", max_nfev: int |
     Jacobian (``"jacobian"``) evaluation."""
     lo = problem.lower
     hi = problem.upper
+    if not np.all(np.isfinite(z0)):
+        from .data import IdentificationError
+
+        raise IdentificationError("the fit's starting point is not finite (the data's scale "
+                                  "overflows the plant's parameters?); check the records' "
+                                  "units and --start")
     z0 = np.clip(z0, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
     fun, jac = problem.residual, problem.jacobian
     if progress is not None:
