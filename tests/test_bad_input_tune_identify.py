@@ -329,9 +329,9 @@ def test_nonsense_values_are_refused():
     with pytest.raises(ParameterError, match="tde_cutoff .*Nyquist"):
         EPSMC(T=1e-3, KP=4e4, KD=400.0, H=5.0, Gamma=20.0, estimator="tde", tde_cutoff=2000.0)
     EPSMC(T=1e-3, KP=4e4, KD=400.0, H=5.0, Gamma=20.0, estimator="tde", tde_cutoff=400.0)
-    for k in ("k1", "k2"):
-        with pytest.raises(ParameterError, match=f"{k} must be > 0"):
-            STSMC(T=1e-3, H=20.0, **{"k1": 20.0, "k2": 400.0, k: 0.0})
+    with pytest.raises(ParameterError, match="k2 must be > 0"):
+        STSMC(T=1e-3, H=20.0, k1=20.0, k2=0.0)
+    STSMC(T=1e-3, H=20.0, k1=0.0, k2=400.0)  # the implicit form's tests use k1 = 0 (issue 22)
     for text in ("saturated_fraction:max<=2", "rmse:mean>=-1", "diverged:max<=1.5"):
         with pytest.raises(ParameterError, match="always holds"):
             check_constraints([parse_constraint(text)])
@@ -516,8 +516,11 @@ def _half_written(folder: Path) -> int:
 
 
 def _main_counting(name, argv, folder):
+    """Run the command with ``folder`` as the working folder (a relative --out VALUE lands
+    there) and count what happened."""
     try:
-        rc, _, err = _run(*argv)
+        with contextlib.chdir(folder):
+            rc, _, err = _run(*argv)
     except SystemExit as exc:  # argparse's usage errors
         rc, err = int(exc.code or 0), ""
     except Exception:
@@ -619,13 +622,13 @@ def test_fuzz_identify_flags(pma_csv, data):
     with tempfile.TemporaryDirectory() as d:
         design = any(f == "--design" for f, _ in flags)
         argv = ["identify"] + ([] if design else [str(pma_csv)])
-        argv += ["--max-evaluations", "2", "--no-plot", "--quiet", "--out",
+        argv += ["--max-evaluations", "30", "--no-plot", "--quiet", "--out",
                  str(Path(d) / ("x.csv" if design else "o"))]
         for flag, value in flags:
             if flag in ("--json", "--force"):
                 argv.append(flag)
             elif flag == "--max-evaluations":
-                argv += [flag, value if value in ("-1", "0", "1", "2", "x") else "2"]
+                argv += [flag, value if value in ("-1", "0", "1", "2", "x") else "30"]
             elif flag == "--duration":
                 argv += [flag, value if value in ("-1", "0", "x", "nan", "inf", "1e7",
                                                   "1e400", "2") else "5"]
@@ -692,7 +695,7 @@ def test_fuzz_identify_data_files(data):
         path.write_text(text)
         out = Path(d) / "o"
         rc = _main_counting("fuzz_identify_data", ["identify", str(path), "--fix", "mass=10",
-                                                   "--max-evaluations", "3", "--no-plot",
+                                                   "--max-evaluations", "30", "--no-plot",
                                                    "--quiet", "--out", str(out)], Path(d))
         if rc != 0:
             assert not out.exists() or not any(out.iterdir()), kind

@@ -438,8 +438,7 @@ class STSMC(ModelBased):
                                        "discretization": L.W_IMPL, "anti_windup": L.W_AW}
 
     H: float = param("1/s", "sliding-surface slope H", lo=0.0, lo_open=True)
-    k1: float = param("(q-unit/s)^(1/2)/s", "gain of the |s|^(1/2) sgn(s) term", lo=0.0,
-                      lo_open=True)
+    k1: float = param("(q-unit/s)^(1/2)/s", "gain of the |s|^(1/2) sgn(s) term", lo=0.0)
     k2: float = param("q-unit/s^3", "gain of the integral term, w' = k2 sgn(s) (k2 > L, the "
                       "perturbation's rate, is necessary)", lo=0.0, lo_open=True)
     discretization: str = param("-", "'implicit' (closed-form backward Euler of the switching "

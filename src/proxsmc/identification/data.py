@@ -78,7 +78,8 @@ def check_record(t, q, u, source: str) -> float:
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
             raise IdentificationError(f"{source}: '{name}' is not finite at sample {bad[0]} "
-                                      f"(t = {float(t[bad[0]])!r}); remove or repair such samples")
+                                      f"(t = {float(t[bad[0]]):.6g} s); remove or repair such "
+                                      "samples")
     dt = np.diff(t)
     T = float((t[-1] - t[0]) / (n - 1))
     if not T > 0:
