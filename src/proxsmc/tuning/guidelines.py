@@ -285,8 +285,9 @@ def check_start(scenario, suggestion: Suggestion | None = None) -> dict:
     pooled = {"diverged:max": metrics["diverged"],
               "saturated_fraction:mean": metrics["saturated_fraction"]}
     note = start_note(pooled)
-    head = (f"start checked on the scenario: rmse {metrics['rmse']:.4g}, max |error| "
-            f"{metrics['max_abs_error']:.4g} [q-unit], input at a limit in "
+    qu = sc.plant.units.get("q", "q-unit")
+    head = (f"start checked on the scenario: rmse {metrics['rmse']:.4g} {qu}, max |error| "
+            f"{metrics['max_abs_error']:.4g} {qu}, input at a limit in "
             f"{100 * metrics['saturated_fraction']:.1f} % of the samples")
     text = head + (f"\nwarning: the starting point {note}" if note else "")
     return {"metrics": {k: (v if math.isfinite(v) else None) for k, v in metrics.items()},
