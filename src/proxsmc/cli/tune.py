@@ -6,9 +6,40 @@ import argparse
 import json
 import sys
 import warnings
+from pathlib import Path
 
 from . import UserError
 from .simulate import output_dir, writing
+
+
+def first_missing(path: Path) -> Path | None:
+    """The outermost folder of ``path`` that does not exist yet (what ``mkdir -p`` makes)."""
+    path = Path(path).absolute()
+    if path.exists():
+        return None
+    top = path
+    while not top.parent.exists() and top.parent != top:
+        top = top.parent
+    return top
+
+
+def remove_made(folder: Path, top: Path | None, lock: str | None = None) -> None:
+    """Remove ``folder`` and its parents up to ``top`` (the folders a refused command made),
+    each only if empty; ``lock``: a study lock file in ``folder`` that goes too."""
+    if top is None:
+        return
+    folder = Path(folder).absolute()
+    if lock is not None and folder.is_dir() and {p.name for p in folder.iterdir()} == {lock}:
+        (folder / lock).unlink(missing_ok=True)
+    while True:
+        try:
+            folder.rmdir()
+        except OSError:
+            return  # not empty (or gone): keep it and its parents
+        if folder == top or folder.parent == folder:
+            return
+        folder = folder.parent
+
 
 HELP = "tune a controller's gains: theory-derived start, robust multi-objective search"
 DESCRIPTION = """\
@@ -17,9 +48,10 @@ objectives and constraints evaluated over an uncertain set, with Optuna
 (pip install 'proxsmc[tune]').
 
 --suggest prints the theory-derived starting point and search ranges of the controller's
-gains (from the nominal model, the sample period and the reference; docs/tuning.md) and
-stops.  Without --param the study tunes those gains in those ranges; --param KEY=RANGE
-adds or overrides one (uniform:LO:HI, log-uniform:LO:HI, choice:A,B,C).
+gains (from the nominal model, the sample period and the reference; docs/tuning.md), runs
+the scenario once at that start and says whether it is a working controller, and stops.
+Without --param the study tunes those gains in those ranges; --param KEY=RANGE adds or
+overrides one (uniform:LO:HI, log-uniform:LO:HI, choice:A,B,C).
 
 --vary KEY=DIST and --samples N give the uncertain set as for 'proxsmc sweep'; it is
 drawn once under --seed, so every trial runs on the same draws.  Objectives (minimized)
@@ -29,7 +61,8 @@ qNN (a quantile), e.g. --objective rmse:q95 --constraint saturated_fraction:max<
 are pooled.  Several scenarios are tuned together with the same values.
 
 Writes into DIR: study.db (the Optuna study: Ctrl-C, then the same command resumes;
-more --trials continue it; another configuration is refused), tuned.toml (runnable by
+more --trials continue it; another configuration is refused; a second tune on it while one
+runs is refused: the lock study.db.lock), tuned.toml (runnable by
 'proxsmc simulate'), trials.parquet, chosen_runs.parquet, pareto.png, summary.json.
 The chosen point: the best first objective among the trials meeting the constraints,
 unless --pick.  Exit status 1 when no trial meets the constraints (no tuned.toml)."""
@@ -76,13 +109,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def _suggest(args) -> int:
     from ..tuning import suggest_gains
+    from ..tuning.guidelines import check_start
 
     for name in args.scenarios:
         s = suggest_gains(name)
+        check = check_start(name, s)
         if args.json:
-            print(json.dumps({"scenario": name, **s.to_dict()}, indent=2))
+            print(json.dumps({"scenario": name, **s.to_dict(), "start_check": check},
+                             indent=2, allow_nan=False))
         else:
-            print(f"{name}:\n{s.to_text()}")
+            print(f"{name}:\n{s.to_text()}\n{check['text']}")
     return 0
 
 
@@ -138,6 +174,8 @@ def _report(res, out, written) -> int:
                                            res.original.objectives, strict=True))
     print(f"{n} trials ({ok} feasible, {res.new_trials} new, {res.elapsed:.1f} s); chosen "
           f"trial {c.trial}: {vals}\n  {objs}\nwrote {', '.join(written)} in {out}")
+    for note in res.notes:
+        print(f"warning: {note}")
     return 0
 
 
@@ -150,12 +188,24 @@ def run(args) -> int:
 
     params, vary = _checked(args)
     require_optuna()  # before the --out folder is made
+    made = first_missing(Path(args.out))
     out = output_dir(args.out)
-    res = _study(args, out, params, vary)
-    if res is None:
-        return 130
+    from ..tuning.study import lock_path, study_lock
 
     def write(path, fill, binary):
         writing(path, lambda p: atomic_write(p, fill, binary))
 
-    return _report(res, out, write_outputs(res, out, write, figure=not args.no_figure))
+    held = False
+    try:
+        # the study's lock (tune takes it too) held until the files are written
+        with study_lock(out / "study.db"):
+            held = True
+            res = _study(args, out, params, vary)
+            if res is None:
+                return 130
+            return _report(res, out, write_outputs(res, out, write, figure=not args.no_figure))
+    except BaseException:
+        # a refused command leaves no empty folder behind (a study it began stays); the lock
+        # file goes with it only if this command held the lock (else it is another's)
+        remove_made(out, made, lock_path(out / "study.db").name if held else None)
+        raise
