@@ -444,7 +444,8 @@ class STSMC(ModelBased):
                                        "p_cutoff": L.W_PCUT}
 
     H: float = param("1/s", "sliding-surface slope H", lo=0.0, lo_open=True)
-    k1: float = param("(q-unit/s)^(1/2)/s", "gain of the |s|^(1/2) sgn(s) term", lo=0.0)
+    k1: float = param("(q-unit/s)^(1/2)/s", "gain of the |s|^(1/2) sgn(s) term (k1 > 0: "
+                      "without it the law is no super-twisting)", lo=0.0, lo_open=True)
     k2: float = param("q-unit/s^3", "gain of the integral term, w' = k2 sgn(s) (k2 > L, the "
                       "perturbation's rate, is necessary)", lo=0.0, lo_open=True)
     discretization: str = param("-", "'implicit' (closed-form backward Euler of the switching "

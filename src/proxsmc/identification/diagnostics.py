@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from .data import IdentificationError
-from .result import FitResult
+from .result import FIT_MIN_PERCENT, FitResult
 from .stats import POOR_REL_WIDTH
 
 __all__ = ["warnings_of", "check_input_varies", "check_plausible", "motion_rate",
@@ -16,7 +16,6 @@ __all__ = ["warnings_of", "check_input_varies", "check_plausible", "motion_rate"
 PROPORTIONAL_COS = 1.0 - 1e-9  # regressor columns this aligned act as one parameter
 MAX_PERIOD_RATE = 1.0  # refused: T * w above this (w: the plant's motion rate, rad/s)
 MAX_OUTSIDE_SHARE = 0.5  # refused: this share of the positions outside the plant's range
-FIT_MIN_PERCENT = 50.0  # a record fitted worse than this: a failed fit (nothing written)
 
 
 def motion_rate(plant) -> float:

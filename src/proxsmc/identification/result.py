@@ -14,6 +14,9 @@ from .data import IdentificationError
 __all__ = ["FitResult", "RecordFit"]
 
 
+FIT_MIN_PERCENT = 50.0  # a record fitted worse than this: a failed fit (nothing written)
+
+
 @dataclass
 class RecordFit:
     """One record's fit: its initial state ``x0`` (estimated or given), fit percentage,
@@ -75,7 +78,6 @@ class FitResult:
     def failed_records(self) -> list:
         """Records (estimation and validation) the model explains worse than
         :data:`~proxsmc.identification.diagnostics.FIT_MIN_PERCENT`: a failed fit."""
-        from .diagnostics import FIT_MIN_PERCENT
 
         return [r for r in self.records + self.validation
                 if not r.fit_percent >= FIT_MIN_PERCENT]
@@ -182,7 +184,6 @@ class FitResult:
 
     def failed_text(self) -> str:
         """One line on the failed records (empty when none)."""
-        from .diagnostics import FIT_MIN_PERCENT
 
         bad = self.failed_records
         if not bad:

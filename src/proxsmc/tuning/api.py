@@ -13,7 +13,7 @@ from ..laws.engine import METRICS
 from ..params import ParameterError
 from ..scenario import Scenario
 from .evaluate import Evaluator
-from .guidelines import Suggestion, closed_loop, suggest_gains
+from .guidelines import Suggestion, closed_loop, start_note, suggest_gains
 from .objectives import Target, check_constraints, parse_constraint, parse_objective
 from .result import Point, TuneResult, build_result, pick_form
 from .space import Space, make_space
@@ -234,19 +234,6 @@ def _endpoints(pb: _Problem) -> tuple[Point, Point]:
     return start, _point(pb.evaluator(dict(orig)), pb.objs, pb.cons, orig)
 
 
-NOT_WORKING_SATURATED = 0.99  # a start at an input limit in this share of the samples
-
-
-def start_note(pooled: dict) -> str | None:
-    """Why a starting point is not a working controller (None if it is), from the pooled
-    metrics of its runs: diverged, or the input at a limit nearly all the time."""
-    if pooled.get("diverged:max", 0.0) > 0.0:
-        return "is not a working controller: a run diverged"
-    sat = pooled.get("saturated_fraction:mean", 0.0)
-    if sat >= NOT_WORKING_SATURATED:
-        return (f"is not a working controller: the input is at a limit in {100 * sat:.0f} % "
-                "of the samples (saturated_fraction)")
-    return None
 
 
 def _objective(pb: _Problem):

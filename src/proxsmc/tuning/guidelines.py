@@ -275,7 +275,6 @@ def check_start(scenario, suggestion: Suggestion | None = None) -> dict:
     text names why not: a diverged run, the input at a limit nearly all the time)."""
     from ..batch.plan import scenario_with
     from ..simulate import simulate
-    from .api import start_note
 
     sc = closed_loop(scenario)
     s = suggestion or suggest_gains(sc)
@@ -292,3 +291,18 @@ def check_start(scenario, suggestion: Suggestion | None = None) -> dict:
     text = head + (f"\nwarning: the starting point {note}" if note else "")
     return {"metrics": {k: (v if math.isfinite(v) else None) for k, v in metrics.items()},
             "working": note is None, "text": text}
+
+
+NOT_WORKING_SATURATED = 0.99  # a start at an input limit in this share of the samples
+
+
+def start_note(pooled: dict) -> str | None:
+    """Why a starting point is not a working controller (None if it is), from the pooled
+    metrics of its runs: diverged, or the input at a limit nearly all the time."""
+    if pooled.get("diverged:max", 0.0) > 0.0:
+        return "is not a working controller: a run diverged"
+    sat = pooled.get("saturated_fraction:mean", 0.0)
+    if sat >= NOT_WORKING_SATURATED:
+        return (f"is not a working controller: the input is at a limit in {100 * sat:.0f} % "
+                "of the samples (saturated_fraction)")
+    return None
