@@ -331,7 +331,8 @@ def test_nonsense_values_are_refused():
     EPSMC(T=1e-3, KP=4e4, KD=400.0, H=5.0, Gamma=20.0, estimator="tde", tde_cutoff=400.0)
     with pytest.raises(ParameterError, match="k2 must be > 0"):
         STSMC(T=1e-3, H=20.0, k1=20.0, k2=0.0)
-    STSMC(T=1e-3, H=20.0, k1=0.0, k2=400.0)  # the implicit form's tests use k1 = 0 (issue 22)
+    with pytest.raises(ParameterError, match="k1 must be > 0"):
+        STSMC(T=1e-3, H=20.0, k1=0.0, k2=400.0)
     for text in ("saturated_fraction:max<=2", "rmse:mean>=-1", "diverged:max<=1.5"):
         with pytest.raises(ParameterError, match="always holds"):
             check_constraints([parse_constraint(text)])
