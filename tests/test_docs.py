@@ -245,6 +245,16 @@ def _returned_statuses() -> dict[int, set[str]]:
     out: dict[int, set[str]] = {}
     for path in sorted((ROOT / "src" / "proxsmc" / "cli").glob("*.py")):
         tree = ast.parse(path.read_text())
+        # names imported from other modules (``from ..rig.loop import EXIT_LOST``): their value
+        named = {}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = "proxsmc.cli" if node.level == 1 else "proxsmc"
+                mod = importlib.import_module(f"{base}.{node.module}" if node.module else base)
+                for a in node.names:
+                    value = getattr(mod, a.name, None)
+                    if isinstance(value, int) and not isinstance(value, bool):
+                        named[a.asname or a.name] = value
         for node in ast.walk(tree):
             exprs = []
             if isinstance(node, ast.Return) and node.value is not None:
@@ -259,6 +269,8 @@ def _returned_statuses() -> dict[int, set[str]]:
                 elif isinstance(e, ast.Constant) and isinstance(e.value, int) \
                         and not isinstance(e.value, bool):
                     out.setdefault(e.value, set()).add(path.stem)
+                elif isinstance(e, ast.Name) and e.id in named:
+                    out.setdefault(named[e.id], set()).add(path.stem)
     return out
 
 

@@ -102,10 +102,10 @@ class OpenLoopRun:
 
     def simulate(self):
         """Run it: a :class:`proxsmc.SimulationResult` with the usual columns."""
+        from .closedloop import metrics_of
         from .laws import openloop as OL
         from .laws.engine import COLUMNS
         from .result import SimulationResult
-        from .run import metrics_of
 
         n = self.N + 1
         q, v = np.empty(n), np.empty(n)

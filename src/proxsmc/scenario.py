@@ -154,7 +154,7 @@ class Scenario:
             raise ScenarioError(msg) from None
 
     def _prepare(self):
-        from .run import prepare
+        from .closedloop import prepare
 
         sim = self.simulation
         return prepare(self.plant, self.controller, self.reference, duration=sim["duration"],

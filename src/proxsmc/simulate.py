@@ -5,8 +5,8 @@ computes ``u_k``; the actuator saturates it to ``[u_min, u_max]`` and holds
 it until ``t_{k+1}`` while the plant integrates (the exact step, explicit RK4 or Radau IIA
 by the plant, see :mod:`proxsmc.laws.integrate`).  The result holds every sample
 ``k = 0..N``.  One run is the lockstep kernel of :mod:`proxsmc.laws.lockstep` with one lane
-(:mod:`proxsmc.run`).  This module is the entry point over the layers below it: a scenario
-(:mod:`proxsmc.scenario`) is loaded, built, prepared (:mod:`proxsmc.run`), run, and
+(:mod:`proxsmc.closedloop`).  This module is the entry point over the layers below it: a scenario
+(:mod:`proxsmc.scenario`) is loaded, built, prepared (:mod:`proxsmc.closedloop`), run, and
 returned as a result (:mod:`proxsmc.result`); it also re-exports their names that callers
 have imported from here.
 """
@@ -14,12 +14,7 @@ have imported from here.
 from __future__ import annotations
 
 from ._files import atomic_write, jsonable
-from .controllers import Controller
-from .params import ParameterError
-from .plants import Plant
-from .references import Reference
-from .result import SimulationResult
-from .run import (  # noqa: F401  (re-exported: imported from proxsmc.simulate by callers)
+from .closedloop import (  # noqa: F401  (re-exported: imported from proxsmc.simulate by callers)
     MAX_SAMPLES,
     Run,
     exact_allowed,
@@ -29,6 +24,11 @@ from .run import (  # noqa: F401  (re-exported: imported from proxsmc.simulate b
     prepare,
     result_from,
 )
+from .controllers import Controller
+from .params import ParameterError
+from .plants import Plant
+from .references import Reference
+from .result import SimulationResult
 from .scenario import Scenario, load_scenario
 
 __all__ = ["simulate", "SimulationResult", "Run", "prepare", "atomic_write", "metrics_of"]

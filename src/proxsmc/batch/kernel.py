@@ -20,11 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..closedloop import Run, kernel_key
 from ..laws import engine as E
 from ..laws.integrate import METHODS, RADAU
 from ..laws.specialize import runner
 from ..params import ParameterError
-from ..run import Run, kernel_key
 
 _METHOD_NAMES = {v: k for k, v in METHODS.items()}
 

@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..closedloop import exact_allowed
 from ..laws.integrate import METHODS
 from ..params import ScenarioError, suggest
-from ..run import exact_allowed
 from ..scenario import TABLES, Scenario
 from .kernel import VECTORS, ArrayCache, Group, group_rows, row_of
 

@@ -148,7 +148,7 @@ class SweepSpec:
     # -- trajectories ---------------------------------------------------------------------
     def trajectories(self, runs) -> dict[int, Any]:
         """Recompute the chosen runs with their trajectories: ``{run: SimulationResult}``."""
-        from ..run import result_from
+        from ..closedloop import result_from
 
         runs = [int(r) for r in runs]
         for r in runs:

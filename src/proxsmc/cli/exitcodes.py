@@ -18,6 +18,10 @@ EXIT_CODES: dict[int, tuple[str, tuple[str, ...]]] = {
     2: ("usage error: a bad flag, an unreadable or invalid scenario, an impossible value "
         "(one line on stderr naming the input, no traceback); identify: a fit that did not "
         "converge (nothing written); no command given", ("all",)),
+    3: ("the rig was lost: max_timeouts consecutive samples without a valid measurement (the "
+        "safe output was sent before stopping)", ("run",)),
     130: ("interrupted (Ctrl-C); sweep and tune keep what they finished and resume when run "
-          "again with the same command", ("all",)),
+          "again with the same command; run sends the safe output first", ("all",)),
+    141: ("the output's reader closed the pipe (e.g. `proxsmc examples | head -1`): nothing "
+          "more is printed", ("all",)),
 }
