@@ -138,6 +138,16 @@ CLI_INPUTS = {
 CLI_VIOLATIONS = ("escaped_exceptions", "tracebacks", "half_written", "other_status")
 
 
+
+
+def _engine_words(doc: dict) -> str:
+    """Which tier ran the loops (proxsmc.tier): a run without PROXSMC_ENGINE=compiled
+    interprets its small calls (the same bits: tests/test_tier.py)."""
+    if doc.get("engine", "auto") == "compiled":
+        return "the compiled engine"
+    return (f"the engine's `{doc.get('engine', 'auto')}` tier (small calls interpreted, the "
+            "same bits as compiled)")
+
 def _cell(figures: dict, name: str, key: str) -> str:
     fig = figures.get(name)
     if fig is None:
@@ -233,7 +243,8 @@ def render(doc: dict) -> str:
          "(`PROXSMC_HYPOTHESIS_PROFILE=thorough` runs "
          "the same properties with many more random examples.)", "",
          "## This run", "",
-         f"- command: `PROXSMC_HYPOTHESIS_PROFILE={doc['profile']} {doc['command']}`",
+         f"- command: `PROXSMC_ENGINE={doc.get('engine', 'auto')} "
+         f"PROXSMC_HYPOTHESIS_PROFILE={doc['profile']} {doc['command']}`",
          f"- wall time: {doc['wall_s'] / 60:.1f} min" if "wall_s" in doc else
          "- wall time: not recorded",
          f"- date: {doc['created']}; commit {doc['commit'] or 'unknown'}",
@@ -277,7 +288,7 @@ def render(doc: dict) -> str:
               f"batches ({lock.get('with_faults', 0):,} of them with a fault schedule), "
               f"{lock.get('samples', 0):,} samples; through the specialized kernels: "
               f"{spec.get('runs', 0):,} runs in {spec.get('batches', 0):,} batches. Random "
-              f"closed loops through the compiled engine (`simulate`, the batch engine, the "
+              f"closed loops through {_engine_words(doc)} (`simulate`, the batch engine, the "
               f"generic and the specialized lockstep kernels) in all: **{total:,}**.", ""]
     L += ["Columns of the tables below:", ""]
     L += [f"- **{head}**: {text}" for name, (head, text) in PATHS.items() if name in f]
