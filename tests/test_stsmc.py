@@ -97,7 +97,7 @@ def random_cases(seed, n):
     c["qd_ddot"] = rng.standard_normal(n)
     c["w"] = rng.standard_normal(n) * lu(-3, 1)
     zero = rng.random(n)
-    c["k1"][zero < 0.05] = 0.0
+    c["k1"][zero < 0.05] = 1e-9  # next to 0 (k1 = 0 is refused: issue 23)
     c["qd_dot"][(zero > 0.05) & (zero < 0.08)] = np.nan  # on the surface: s = 0 exactly
     # the previous sample's estimate and prediction (pi NaN: a first sample)
     c["ph"] = rng.standard_normal(n) * lu(-3, 1)
