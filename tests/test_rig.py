@@ -536,7 +536,9 @@ def test_cli_rig_and_run_in_processes(tmp_path):
 
 def test_sigint_sends_the_safe_output_and_exits_130(tmp_path):
     sc_path = tmp_path / "s.toml"
-    sc = short(duration=5.0)
+    # long enough (2 ms a sample: 2 min) that a loaded machine cannot finish the run before the
+    # signal is sent; the signal stops it after the first samples anyway
+    sc = short(duration=60.0)
     sc_path.write_text(sc.to_toml())
     u_safe = float(sc.controller.to_array()[proxsmc.laws.controllers.C_USAFE])
     with serving(sc, faults=RigFaults(delay=0.002)) as srv:
