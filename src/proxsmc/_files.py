@@ -56,7 +56,6 @@ def jsonable(obj):
     return obj
 
 
-
 def _toml_value(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"

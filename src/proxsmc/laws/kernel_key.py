@@ -47,10 +47,6 @@ class KernelKey:
         return np.array([self.ptype, self.mtype, self.ctype, self.dtype, self.method,
                          self.vel, int(self.noise), int(self.faults)], dtype=np.int64)
 
-    def constants(self) -> dict:
-        return dict(PTYPE=self.ptype, MTYPE=self.mtype, CTYPE=self.ctype, DTYPE=self.dtype,
-                    METHOD=self.method, VEL=self.vel, NOISE=self.noise, FAULTS=self.faults,
-                    EST=self.est)
 
 
 def key_of(module_name: str):
