@@ -48,7 +48,6 @@ class KernelKey:
                          self.vel, int(self.noise), int(self.faults)], dtype=np.int64)
 
 
-
 def key_of(module_name: str):
     """The :class:`KernelKey` of the kernel module ``module_name``; None for the template
     imported as itself (the generic kernel, which reads the key from its ``kind`` argument
