@@ -543,9 +543,12 @@ def test_sigint_sends_the_safe_output_and_exits_130(tmp_path):
     u_safe = float(sc.controller.to_array()[proxsmc.laws.controllers.C_USAFE])
     with serving(sc, faults=RigFaults(delay=0.002)) as srv:
         h, p = srv.address
+        # started with SIGINT ignored, as a background job of a script inherits it (and as this
+        # suite's process had it after an earlier test): the loop must still stop on it
         proc = subprocess.Popen(_cli("run", str(sc_path), "--rig", f"{h}:{p}", "--out",
                                      str(tmp_path / "o")),
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
         try:
             end = time.monotonic() + 60
             while srv.stats.applied < 20 and time.monotonic() < end:  # the loop is running

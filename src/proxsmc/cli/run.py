@@ -67,6 +67,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     import json
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        # Ctrl-C / SIGINT always stops the loop with the safe output sent, also where the
+        # command inherited SIGINT ignored (a background job of a non-interactive shell: Python
+        # then installs no KeyboardInterrupt handler and the loop would go on driving the rig)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
     from ..rig.loop import EXIT_LOST, _clean
     from ..rig.loop import run as run_loop
