@@ -49,9 +49,10 @@ if _jit.DISABLED:  # PROXSMC_DISABLE_JIT: nothing is compiled
 # generic kernel of many_kinds() about 30 s)
 BUDGET_S = 8.0
 BUDGET_MANY_S = 25.0
-# interpreted seconds per lane, sample and substep by integrator, the slowest of the shipped
-# scenarios measured here (exact: 40-290 us a sample, 290 for SMC, whose input switches every
-# sample; RK4 60-100 us a substep; Radau's Newton iteration several times that)
+# interpreted seconds per lane, sample and substep by integrator: the slowest of the shipped
+# scenarios measured here, rounded up (exact: 40-290 us a sample, 290 for SMC, whose input
+# switches every sample; RK4 60-100 us a substep); Radau's is a guess at several times RK4's
+# (its Newton iteration; no shipped scenario steps Radau to measure it on)
 COST_S = {"exact": 3e-4, "rk4": 1.5e-4, "radau": 1.2e-3}
 
 _state = {"spent": 0.0, "compiled_runs": 0, "interpreted_runs": 0, "fallbacks": 0,
