@@ -286,7 +286,9 @@ def test_run_sweep_streams_to_disk_survives_a_kill_and_resumes(executor, scenari
         run_sweep(spec, out=out, progress=progress, executor=executor)
     kept = {int(p.stem.split("-")[1]) for p in (out / "chunks").glob("chunk-*.parquet")}
     assert 20 <= len(kept) < spec.n_chunks
-    executor.client.wait_for_workers(2, timeout=60)
+    # the nanny's replacement for the killed worker: a few seconds alone, but once over a
+    # minute in a full suite on the shared 2-core machine (a fresh process, imports, spawn)
+    executor.client.wait_for_workers(2, timeout=180)
     df = run_sweep(spec, out=out, executor=executor)
     info = df.attrs["sweep"]
     assert sorted(info["reused_chunks"]) == sorted(kept)
