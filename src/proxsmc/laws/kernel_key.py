@@ -11,10 +11,9 @@ fold away.)
 
 from __future__ import annotations
 
-from collections import namedtuple
 from dataclasses import dataclass
 
-__all__ = ["KernelKey", "KERNEL_KEYS", "key_of", "Work", "WorkBlock"]
+__all__ = ["KernelKey", "KERNEL_KEYS", "key_of"]
 
 KERNEL_KEYS: dict = {}  # kernel module name -> its KernelKey
 
@@ -54,18 +53,3 @@ def key_of(module_name: str):
     imported as itself (the generic kernel, which reads the key from its ``kind`` argument
     at run time)."""
     return KERNEL_KEYS.get(module_name)
-
-
-# The work arrays of a lockstep kernel (proxsmc.laws.lockstep.workspace), by name.  Declared
-# here, in a module imported under its own name, so that every copy of the template shares
-# the same two types (numba keys its cached kernels by them).  Both start with the state
-# (q, v), the plant and disturbance parameters entry-major (P, D: a row per entry), the
-# references R of each lane, the failure counts, dead flags, fault state FS, delay buffer
-# lengths NB and buffers BQ, BV, and the substep from which a lane goes on alone.
-_COMMON = ("q", "v", "P", "D", "R", "fails", "dead", "FS", "NB", "BQ", "BV", "alone")
-# the generic kernel's lane-major vectors: input, measured position and velocity, controller
-# and sensor states, signals, metric accumulators (a row per lane)
-Work = namedtuple("Work", _COMMON + ("U", "QM", "VM", "S", "SS", "SIG", "ACC"))
-# a specialized kernel's one work block W (a row per entry: U, QM, VM, S, SS, SIG, ACC, then
-# the controller, model, sensor, limit and metric parameters; a column per lane)
-WorkBlock = namedtuple("WorkBlock", _COMMON + ("W",))
