@@ -155,10 +155,11 @@ def _label(key: KernelKey, generic: bool) -> str:
         return "generic (every plant and law)"
     from ..controllers import CONTROLLERS
     from ..plants import PLANTS
+    from .controllers import EST_RBF, EST_TDE
 
     plants = {c.ptype: n for n, c in PLANTS.items() if getattr(c, "ptype", None) is not None}
     laws = {c.ctype: n for n, c in CONTROLLERS.items()}
-    est = {1: "/tde", 2: "/rbf"}.get(key.est, "")
+    est = {EST_TDE: "/tde", EST_RBF: "/rbf"}.get(key.est, "")
     return f"{plants.get(key.ptype, 'user')}/{laws.get(key.ctype, key.ctype)}{est}"
 
 
