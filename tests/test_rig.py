@@ -462,6 +462,20 @@ def test_rig_base_class_needs_send_and_receive():
         proxsmc.run(short(), rig="127.0.0.1:9000")
 
 
+def test_stop_still_serves_the_commands_already_queued():
+    """A command sent just before stop() is applied: the race a C client that exits at once
+    (and the test that then stops the server) once lost a sample to."""
+    from proxsmc.rig.protocol import OPEN_SEQ, command_size
+
+    sc = short(duration=0.05)
+    srv = RigServer(sc, "127.0.0.1", 0, idle=10.0)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as cli:
+        cli.sendto(pack([OPEN_SEQ] + [0.0] * (command_size(srv.n) - 1)), srv.address)
+        srv.stop()  # before the server reads anything: the opening waits in the socket
+        stats = srv.serve()
+    assert stats.received == 1 and stats.resent == 1  # the opening answered, then the stop
+
+
 # -- a C controller against proxsmc rig ---------------------------------------------------------
 CC = shutil.which(os.environ.get("CC") or "cc")
 

@@ -50,6 +50,8 @@ __all__ = ["PlantEmulator", "RigServer", "RigFaults"]
 
 MAX_RECORDED = 100_000  # commands kept in RigStats.commands (the newest)
 SPIN = 3e-4  # s before a tick from which the realtime server polls instead of sleeping
+DRAIN = 64  # lockstep: datagrams already queued that stop() still serves (a command sent just
+# before the stop is applied, not lost to a race between the two threads)
 
 _faulty_measurement = py(LS._faulty_measurement)
 _faulty_actuator = py(LS._faulty_actuator)
@@ -361,6 +363,8 @@ class RigServer:
         return int(vals[0]), vals[1]
 
     def stop(self) -> None:
+        """Ask ``serve()`` to return (from another thread). In lockstep it first serves the
+        datagrams already queued (at most ``DRAIN``), so a command sent before the stop counts."""
         self._stop.set()
 
     def close(self) -> None:
@@ -406,9 +410,15 @@ class RigServer:
         emu, st = self.emu, self.stats
         current = None  # the measurement of sample k (bytes)
         last_packet = time.monotonic()
-        while not self._stop.is_set():
-            got = self._recv(0.05)
+        drain = DRAIN  # after stop(): the datagrams already queued, then return
+        while drain > 0:
+            stopping = self._stop.is_set()
+            got = self._recv(0.0 if stopping else 0.05)
             now = time.monotonic()
+            if stopping:
+                if got is None:
+                    return
+                drain -= 1
             if got is None:
                 if self.idle is not None and now - last_packet > self.idle:
                     return
