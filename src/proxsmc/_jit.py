@@ -1,4 +1,4 @@
-"""The one place that decides how proxsmc compiles its kernels.
+"""The one place that decides how proxsmc compiles its kernels, through numba's public API.
 
 All laws (plant equations, control laws, integrator, simulation loop) are
 plain Python functions decorated with :func:`jit`.  They are compiled by numba
@@ -9,8 +9,12 @@ changes in another file; so the cache lives in a folder keyed by a hash of
 every law source file and the numba version (``~/.cache/proxsmc/`` or
 ``$PROXSMC_CACHE_DIR``): any change to a law compiles afresh.
 
-The pipeline is numba's, folding the branches on compile-time constants first
-(:mod:`proxsmc._fold`): a specialized kernel compiles only the branches it takes.
+A choice among components (which plant, law, estimator, integrator) is a
+:func:`dispatch`: one Python function written as a table of cases, which numba
+resolves while typing (``numba.extending.overload``): a caller that passes the
+code as a constant (a specialized kernel: :mod:`proxsmc.laws.specialize`) gets
+the one case it names, compiled alone; a caller with a code known at run time
+only (the generic kernel) gets the whole table, compiled once and called.
 
 Setting ``PROXSMC_DISABLE_JIT=1`` runs the very same functions as pure
 Python (slow; for debugging).
@@ -25,35 +29,13 @@ from pathlib import Path
 import numba
 
 DISABLED = os.environ.get("PROXSMC_DISABLE_JIT", "") not in ("", "0")
-
-
-FOLD_NUMBA = "0.68."  # the numba whose pipeline proxsmc._fold's passes are written against
-
-
-def _fold_pipeline():
-    """numba's pipeline folding the branches on constants (:mod:`proxsmc._fold`), or None
-    (numba's own: the same results, longer compiles) with one warning where the installed
-    numba is not the one the passes were written for, or they do not load with it."""
-    import warnings
-
-    if not numba.__version__.startswith(FOLD_NUMBA):
-        warnings.warn(f"numba {numba.__version__} is not the tested {FOLD_NUMBA}x: kernels "
-                      "compile with numba's own pipeline (same results, longer first start)",
-                      RuntimeWarning, stacklevel=2)
-        return None
-    try:
-        from ._fold import Pipeline
-    except (ImportError, AttributeError) as exc:
-        warnings.warn(f"the folding passes do not load with numba {numba.__version__} ({exc}): "
-                      "kernels compile with numba's own pipeline", RuntimeWarning, stacklevel=2)
-        return None
-    return Pipeline
+JIT_OPTIONS = {"error_model": "numpy"}  # numpy's IEEE semantics (1/0 = inf), no fastmath
 
 
 def _cache_dir() -> str:
     h = hashlib.sha256(numba.__version__.encode())
     here = Path(__file__).parent
-    for p in sorted((here / "laws").glob("*.py")) + [Path(__file__), here / "_fold.py"]:
+    for p in sorted((here / "laws").glob("*.py")) + [Path(__file__)]:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     root = os.environ.get("PROXSMC_CACHE_DIR") or os.path.join(
@@ -67,57 +49,129 @@ if not DISABLED:
 
 
 KERNELS_PACKAGE = "proxsmc._kernels"  # where proxsmc.laws.specialize imports its kernels
-_INNER: set = set()  # (module, qualname) of the functions compiled with inner=True
 
 
-def _inline_here(expr, caller, callee) -> bool:
-    """numba's inlining decision for an ``inline="kernel"`` law at one call site: inline into
-    a specialized kernel (its types are constants there, the other branches fold away) or
-    into an ``inner=True`` function; elsewhere keep the call."""
-    fid = caller.func_id
-    return (fid.modname.startswith(KERNELS_PACKAGE + ".")
-            or (fid.modname, fid.func_qualname) in _INNER)
-
-
-# PROXSMC_FOLD=0: numba's own pipeline (the same results, longer compiles; should the folding
-# passes, written against numba's internals of 0.68, not work with another numba)
-FOLD = os.environ.get("PROXSMC_FOLD", "1") != "0"
-PIPELINE = _fold_pipeline() if FOLD and not DISABLED else None
-
-
-def jit(func=None, *, parallel: bool = False, inline: bool | str = False, inner: bool = False,
-        nrt: bool = True, nogil: bool = False):
+def jit(func=None, *, parallel: bool = False, inline: bool = False, nrt: bool = True,
+        nogil: bool = False):
     """Compile ``func`` with numba (nopython, cached; no fastmath: exact IEEE results).
 
     ``inline``: False, a call (compiled once; LLVM may still inline it); True, inlined into
     every caller at numba's level (the small laws of the inner loops: their calls then cost
-    nothing, but each call site compiles their body again); ``"kernel"``, for a dispatch over
-    types (plant, disturbance kind) called at many sites: inlined at numba's level only into
-    the specialized kernels (:mod:`proxsmc.laws.specialize`, where its types are constants)
-    and into ``inner=True`` functions, a call elsewhere (the generic kernel, the Radau
-    iteration, the controller), so the first start does not compile every plant at every
-    call site.  ``inner=True``: an inner loop of the generic kernel (the RK4 substep, the
-    exact step), into which the ``"kernel"`` laws are inlined too.  Inlining never changes a
-    result (no fastmath): only compile time and speed.
-    ``nrt=False`` compiles without numba's reference counting (a function that allocates
-    nothing, e.g. a loop over lanes that takes a view of each lane's vectors: without it,
-    every view costs two atomic reference count updates and a loop with them does not
-    vectorize).  ``nogil=True``: the compiled function releases the GIL (an entry point
-    that Python threads call side by side)."""
-    if inline not in (False, True, "kernel"):
-        raise ValueError(f"inline must be False, True or 'kernel', got {inline!r}")
+    nothing, but each call site compiles their body again).  Inlining never changes a result
+    (no fastmath): only compile time and speed.  ``nrt=False`` compiles without numba's
+    reference counting (a function that allocates nothing, e.g. a loop over lanes that takes
+    a view of each lane's vectors: without it, every view costs two atomic reference count
+    updates and a loop with them does not vectorize).  ``nogil=True``: the compiled function
+    releases the GIL (an entry point that Python threads call side by side)."""
+    if inline not in (False, True):
+        raise ValueError(f"inline must be False or True, got {inline!r}")
 
     def wrap(f):
         if DISABLED:
             return f
-        if inner:
-            _INNER.add((f.__module__, f.__qualname__))
-        how = {False: "never", True: "always", "kernel": _inline_here}[inline]
         opts = {} if nrt else {"_nrt": False}
-        return numba.njit(cache=True, parallel=parallel, error_model="numpy", inline=how,
-                          nogil=nogil, pipeline_class=PIPELINE, **opts)(f)
+        return numba.njit(cache=True, parallel=parallel, inline="always" if inline else "never",
+                          nogil=nogil, **JIT_OPTIONS, **opts)(f)
 
     return wrap(func) if func is not None else wrap
+
+
+def dispatch(namespace: dict, name: str, signature: str, cases: dict, default: str,
+             doc: str = ""):
+    """A choice among components by a type code: ``name(code, ...)`` returns the expression
+    of ``cases[code]`` (``default`` for a code not in the table).
+
+    ``signature`` names the arguments, the code first (``"ptype, q, v, t, mode, p"``); each
+    case is an expression in those names and the module's globals (``namespace``, where the
+    function is defined).  The function is ordinary Python (the if-chain over the table: what
+    the interpreted tier and ``PROXSMC_DISABLE_JIT`` run, and what :mod:`proxsmc.pyloop`
+    clones).  In compiled code numba resolves each call while typing it
+    (``numba.extending.overload``): a code that is a compile-time constant (a literal: a
+    specialized kernel passes its key's codes so) gets its own case alone, so nothing else
+    is typed or compiled; a code known at run time gets the if-chain, compiled once as a
+    function of its own and called.  Either way the same expression computes the result:
+    the same bits."""
+    args = [a.strip() for a in signature.split(",")]
+    code, sig = args[0], ", ".join(args)
+    lines = [f"def {name}({sig}):", f"    {doc!r}"] if doc else [f"def {name}({sig}):"]
+    for value, expr in cases.items():
+        lines += [f"    if {code} == {value!r}:", f"        return {expr}"]
+    lines.append(f"    return {default}")
+    func = _define(namespace, name, "\n".join(lines))
+    if DISABLED:
+        return func
+    from numba import types
+    from numba.extending import overload
+
+    impls: dict = {}
+
+    def choose(code_type, *_):
+        value = _literal(code_type, types)
+        key = value if value in cases else _DEFAULT
+        if value is _RUNTIME:
+            key = _RUNTIME
+        impl = impls.get(key)
+        if impl is None:
+            if key is _RUNTIME:  # the table, compiled once and called from every site
+                table = numba.njit(**JIT_OPTIONS)(func)
+                impl = _define({**namespace, "_table": table}, name,
+                               f"def {name}({sig}):\n    return _table({sig})")
+            else:
+                expr = cases[key] if key is not _DEFAULT else default
+                impl = _define(namespace, name, f"def {name}({sig}):\n    return {expr}")
+            impls[key] = impl
+        return impl
+
+    typer = _define({"choose": choose}, name, f"def {name}({sig}):\n    return choose({sig})")
+    overload(func, prefer_literal=True, jit_options=JIT_OPTIONS)(typer)
+    func.compiled_cases = _Built(impls)  # what this process compiled: codes, "any", "default"
+    return func
+
+
+class _Marker:
+    def __init__(self, name):
+        self.name = name
+
+    def __repr__(self):
+        return self.name
+
+
+_DEFAULT = _Marker("default")  # a constant code the table does not name
+_RUNTIME = _Marker("any")  # a code known at run time only
+
+
+class _Built:
+    """A read-only view of the cases a dispatch compiled in this process (for tests and
+    diagnostics): iterating gives each case's code, ``any`` (the whole table) or
+    ``default``."""
+
+    def __init__(self, impls):
+        self._impls = impls
+
+    def __iter__(self):
+        return iter(list(self._impls))
+
+    def __len__(self):
+        return len(self._impls)
+
+
+def _literal(code_type, types):
+    """The value of a code typed as a compile-time constant, else _RUNTIME."""
+    if isinstance(code_type, types.Literal):
+        return code_type.literal_value
+    if isinstance(code_type, types.Omitted):
+        return code_type.value
+    return _RUNTIME
+
+
+def _define(namespace: dict, name: str, source: str):
+    """The function ``name`` defined by ``source`` with ``namespace`` as its globals (not
+    stored there)."""
+    local: dict = {}
+    exec(compile(source, f"<proxsmc dispatch {name}>", "exec"), namespace, local)  # noqa: S102
+    fn = local[name]
+    fn.__module__ = namespace.get("__name__", fn.__module__)
+    return fn
 
 
 def py(func):

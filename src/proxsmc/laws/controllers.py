@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from .._jit import jit, py
+from .._jit import dispatch, jit, py
 from .plants import mode_of, plant_fb, plant_switch
 
 EPSMC, PSMC, SMC, SMC_BL, PID, STSMC = 0, 1, 2, 3, 4, 5
@@ -372,17 +372,23 @@ def rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig):
 
 
 @jit(inline=True)
-def estimate(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig, est):
-    """(f_hat + d_hat, b_hat) of estimator X_EST (not EST_MODEL; ``est``: the same, or
-    EST_ANY): b_hat = b_bar (constant, or the model's guarded b_hat when X_BBAR is NaN)."""
+def _b_bar(c, bh):
+    """b_bar: X_BBAR, or the model's guarded b_hat where it is NaN."""
     bb = c[X_BBAR]
-    if math.isnan(bb):
-        bb = bh
-    if est == EST_TDE or (est == EST_ANY and c[X_EST] == EST_TDE):
-        return tde_estimate(t, v, fh, bb, c, s), bb
-    if est == EST_RBF or (est == EST_ANY and c[X_EST] == EST_RBF):
-        return rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig), bb
-    return math.nan, bb
+    return bh if math.isnan(bb) else bb
+
+
+_estimator = dispatch(globals(), "_estimator",
+                      "est, ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig", {
+    EST_TDE: "(tde_estimate(t, v, fh, _b_bar(c, bh), c, s), _b_bar(c, bh))",
+    EST_RBF: "(rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig), _b_bar(c, bh))",
+}, "(math.nan, _b_bar(c, bh))", "(f_hat + d_hat, b_hat) of estimator ``est``.")
+
+estimate = dispatch(globals(), "estimate", "est, ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig", {
+    EST_ANY: "_estimator(c[X_EST], ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig)",
+}, "_estimator(est, ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig)",
+    "(f_hat + d_hat, b_hat) of estimator ``est`` (EST_ANY: the one ``c[X_EST]`` names; not "
+    "EST_MODEL): b_hat = b_bar (constant, or the model's guarded b_hat when X_BBAR is NaN).")
 
 
 @jit(inline=True)
@@ -414,22 +420,15 @@ def controller_reset(ctype, q0, v0, c, s):
     s[ST_FEST] = math.nan
 
 
-@jit(inline=True)
-def controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
-    """Registry dispatch of the control laws (no limits, no model evaluation)."""
-    if ctype == EPSMC:
-        return epsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)
-    if ctype == PSMC:
-        return psmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)
-    if ctype == SMC:
-        return smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, False)
-    if ctype == SMC_BL:
-        return smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, True)
-    if ctype == PID:
-        return pid_law(t, q, v, qd, qd_d, qd_dd, c, s, sig)
-    if ctype == STSMC:
-        return stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)
-    return math.nan
+controller_law = dispatch(globals(), "controller_law",
+                          "ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig", {
+    EPSMC: "epsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)",
+    PSMC: "psmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)",
+    SMC: "smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, False)",
+    SMC_BL: "smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, True)",
+    PID: "pid_law(t, q, v, qd, qd_d, qd_dd, c, s, sig)",
+    STSMC: "stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)",
+}, "math.nan", "Registry dispatch of the control laws (no limits, no model evaluation).")
 
 
 @jit(inline=True)
@@ -453,7 +452,7 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig, est=E
     With an estimator (``c[X_EST]`` not EST_MODEL) the law receives the estimate of f + d and
     b_bar in place of the model's f_hat, b_hat (:func:`estimate`).  ``est``: EST_ANY (read
     ``c[X_EST]``), or the estimator ``c[X_EST]`` holds, passed as a constant by a specialized
-    kernel so that the others are not compiled in (:mod:`proxsmc._fold`).
+    kernel so that the others are not compiled in (:func:`proxsmc._jit.dispatch`).
     """
     for i in range(N_SIG):
         sig[i] = math.nan
@@ -473,9 +472,9 @@ def controller_step(ctype, t, q, v, qd, qd_d, qd_dd, mtype, mp, c, s, sig, est=E
         bh, clamped = guard_b(bh_raw, c[C_BSIGN], c[C_BMIN])
         if est == EST_ANY:
             if c[X_EST] != EST_MODEL:
-                fh, bh = estimate(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig, est)
+                fh, bh = estimate(est, ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig)
         elif est != EST_MODEL:
-            fh, bh = estimate(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig, est)
+            fh, bh = estimate(est, ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig)
         s[ST_FEST] = fh  # the estimate of f + d at the last valid sample (TDE: the held one)
         u = controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)
         sig[SIG_UCMD] = u

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from .._jit import jit
+from .._jit import dispatch, jit
 
 NONE, CONSTANT, SINE, STEP = 0, 1, 2, 3
 DYNAMIC = -2  # "read the kind from the vector": for kernels not specialized on the kind
@@ -19,17 +19,6 @@ def disturbance(t, dp):
     return disturbance_kind(dp[D_TYPE], t, dp)
 
 
-@jit(inline="kernel")
-def disturbance_at(kind, t, dp):
-    """d(t) for a kernel specialized on ``kind`` (a compile-time constant; DYNAMIC: the
-    kind the vector names, the only way a user-defined disturbance is reached).  ``kind``
-    is never rebound: a name with two definitions is not a constant to the folding passes
-    (:mod:`proxsmc._fold`), and every kind's code would be compiled."""
-    if kind == DYNAMIC:
-        return disturbance_kind(dp[D_TYPE], t, dp)
-    return disturbance_kind(kind, t, dp)
-
-
 @jit(inline=True)
 def sine_phase(t, dp):
     """The sine's phase at t: 2 pi a1 t + a2 (shared by runs with one frequency and phase)."""
@@ -42,13 +31,15 @@ def sine_value(s, dp):
     return dp[D_A0] * s + dp[D_A3]
 
 
-@jit(inline="kernel")
-def disturbance_kind(kind, t, dp):
-    """d(t). constant: a0; sine: a0 sin(2 pi a1 t + a2) + a3; step: a1 before t = a0, a2 after."""
-    if kind == CONSTANT:
-        return dp[D_A0]
-    if kind == SINE:
-        return sine_value(math.sin(sine_phase(t, dp)), dp)
-    if kind == STEP:
-        return dp[D_A2] if t >= dp[D_A0] else dp[D_A1]
-    return 0.0
+disturbance_kind = dispatch(globals(), "disturbance_kind", "kind, t, dp", {
+    CONSTANT: "dp[D_A0]",
+    SINE: "sine_value(math.sin(sine_phase(t, dp)), dp)",
+    STEP: "dp[D_A2] if t >= dp[D_A0] else dp[D_A1]",
+}, "0.0", "d(t). constant: a0; sine: a0 sin(2 pi a1 t + a2) + a3; step: a1 before t = a0, "
+   "a2 after; none (or an unknown kind): 0.")
+
+disturbance_at = dispatch(globals(), "disturbance_at", "kind, t, dp", {
+    DYNAMIC: "disturbance_kind(dp[D_TYPE], t, dp)",
+}, "disturbance_kind(kind, t, dp)",
+    "d(t) for a kernel specialized on ``kind`` (a compile-time constant; DYNAMIC: the kind "
+    "the vector names, the only way a user-defined disturbance is reached).")

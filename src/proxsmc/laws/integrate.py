@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 
-from .._jit import jit
+from .._jit import dispatch, jit
 from .disturbance import (
     CONSTANT,
     D_A0,
@@ -112,7 +112,7 @@ def _acc(ptype, dk, pp, q, v, t, mode, ui, dp):
     return accel_k(ptype, dk, pp, q, v, t, mode, input_at(t, ui), dp)
 
 
-@jit(inline=True, inner=True)
+@jit(inline=True)
 def rk4_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
     """One classical RK4 substep of length h from (q0, v0), mode frozen, input ``ui`` (see
     input_at); (q1, v1)."""
@@ -123,7 +123,7 @@ def rk4_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
                     disturbance_at(dk, t1, dp))
 
 
-@jit(inline=True, inner=True)
+@jit(inline=True)
 def rk4_core(ptype, pp, q0, v0, t0, h, mode, u0, uh, u1, d0, dh, d1):
     """RK4 on q'' = f + b u + d with the input and the disturbance given at the substep's
     start, middle and end (they depend on time only).  Straight-line arithmetic: no branch,
@@ -261,19 +261,24 @@ def _radau(ptype, dk, pp, q0, v0, t0, h, mode, u, dp, jac):
     return q1, V3, converged, (jq, jv, mode)
 
 
-@jit
-def substep(method, ptype, dk, pp, q, v, t, h, mode, u, dp, jac):
-    """One substep of ``method`` in a frozen mode: (q1, v1, converged, jac)."""
-    if method == RK4:
-        q1, v1 = rk4_step(ptype, dk, pp, q, v, t, h, mode, u, dp)
-        return q1, v1, True, jac
-    if method == EXACT:
-        q1, v1, ok = exact_step(ptype, dk, pp, q, v, t, h, mode, u, dp)
-        return q1, v1, ok, jac
-    if method == EXACT_LAG:
-        q1, v1, ok = exact_step(ptype, dk, pp, q, v, t, h, mode, u, dp, True)
-        return q1, v1, ok, jac
-    return _radau(ptype, dk, pp, q, v, t, h, mode, u, dp, jac)
+@jit(inline=True)
+def _rk4_substep(ptype, dk, pp, q, v, t, h, mode, u, dp, jac):
+    q1, v1 = rk4_step(ptype, dk, pp, q, v, t, h, mode, u, dp)
+    return q1, v1, True, jac
+
+
+@jit(inline=True)
+def _exact_substep(ptype, dk, pp, q, v, t, h, mode, u, dp, jac, lagged):
+    q1, v1, ok = exact_step(ptype, dk, pp, q, v, t, h, mode, u, dp, lagged)
+    return q1, v1, ok, jac
+
+
+substep = dispatch(globals(), "substep", "method, ptype, dk, pp, q, v, t, h, mode, u, dp, jac", {
+    RK4: "_rk4_substep(ptype, dk, pp, q, v, t, h, mode, u, dp, jac)",
+    EXACT: "_exact_substep(ptype, dk, pp, q, v, t, h, mode, u, dp, jac, False)",
+    EXACT_LAG: "_exact_substep(ptype, dk, pp, q, v, t, h, mode, u, dp, jac, True)",
+}, "_radau(ptype, dk, pp, q, v, t, h, mode, u, dp, jac)",
+    "One substep of ``method`` in a frozen mode: (q1, v1, converged, jac).")
 
 
 @jit
@@ -361,17 +366,22 @@ def hold(method, ptype, dk, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
     return _substeps_of(method, ptype, dk, pp, q, v, t, T, nsub, (u_set, 0.0, t, 0.0), dp)
 
 
+# the exact method behind a moving input: its lagged form, EXACT_LAG (a constant method
+# stays one: each kernel compiles the one it uses)
+_lagged = dispatch(globals(), "_lagged", "method, ptype, dk, pp, q, v, t, T, nsub, ui, dp", {
+    EXACT: "_substeps_of(EXACT_LAG, ptype, dk, pp, q, v, t, T, nsub, ui, dp)",
+}, "_substeps_of(method, ptype, dk, pp, q, v, t, T, nsub, ui, dp)")
+
+
 @jit
 def hold_const(method, ptype, dk, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
     """:func:`hold` for a caller passing ``method`` as a compile-time constant (a specialized
-    kernel): the exact method's lagged substeps are a call of their own (EXACT_LAG as a
-    constant too), so that ``method`` stays a constant in each (hold's run-time choice would
-    compile every method)."""
+    kernel): the lagged substeps of the exact method are EXACT_LAG's as a constant too
+    (:func:`_lagged`), so that only the method in use is compiled (hold's run-time choice
+    would compile every method)."""
     if tau > 0.0 and u_start != u_set:
-        ui = (u_set, u_start - u_set, t, 1.0 / tau)
-        if method == EXACT:
-            return _substeps_of(EXACT_LAG, ptype, dk, pp, q, v, t, T, nsub, ui, dp)
-        return _substeps_of(method, ptype, dk, pp, q, v, t, T, nsub, ui, dp)
+        return _lagged(method, ptype, dk, pp, q, v, t, T, nsub,
+                       (u_set, u_start - u_set, t, 1.0 / tau), dp)
     return _substeps_of(method, ptype, dk, pp, q, v, t, T, nsub, (u_set, 0.0, t, 0.0), dp)
 
 
@@ -582,14 +592,25 @@ def exact_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp, lagged=False):
     (a compile-time constant): the input moves within the substep as ``ui`` says (see
     input_at; behind a valve lag), which has no closed form: Radau substeps instead
     (:func:`radau_by_radius`).  Returns (q1, v1, converged)."""
-    kind = dp[D_TYPE] if dk == DYNAMIC else dk
+    return _exact_of(dk, ptype, pp, q0, v0, t0, h, mode, ui, dp, lagged)
+
+
+# the disturbance's kind: the vector's (DYNAMIC), or the caller's constant, kept one
+_exact_of = dispatch(globals(), "_exact_of", "dk, ptype, pp, q0, v0, t0, h, mode, ui, dp, lagged", {
+    DYNAMIC: "_exact_kind(ptype, dp[D_TYPE], pp, q0, v0, t0, h, mode, ui, dp, lagged)",
+}, "_exact_kind(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp, lagged)")
+
+
+@jit(inline=True)
+def _exact_kind(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp, lagged):
+    """:func:`exact_step` for the disturbance of kind ``kind``."""
     if kind == STEP and t0 < dp[D_A0] < t0 + h:
         first = dp[D_A0] - t0
-        q1, v1, ok1 = _exact_piece(ptype, kind, pp, q0, v0, t0, first, mode, ui, dp, lagged)
-        q2, v2, ok2 = _exact_piece(ptype, kind, pp, q1, v1, dp[D_A0], h - first, mode, ui, dp,
-                                   lagged)
+        q1, v1, ok1 = _exact_piece(lagged, ptype, kind, pp, q0, v0, t0, first, mode, ui, dp)
+        q2, v2, ok2 = _exact_piece(lagged, ptype, kind, pp, q1, v1, dp[D_A0], h - first, mode,
+                                   ui, dp)
         return q2, v2, ok1 and ok2
-    return _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp, lagged)
+    return _exact_piece(lagged, ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
 
 
 @jit(inline=True)
@@ -634,22 +655,22 @@ def state_jacobians(ptype, pp, q, v, lo, hi, out):
             out[2 * i + mode, 1] = (_fbud(ptype, pp, q, v + dv, 0.0, mode, u, 0.0) - a0) / dv
 
 
-@jit(inner=True)
+@jit
 def _jacobians_pma(pp, q, v, lo, hi, out):
     state_jacobians(PMA, pp, q, v, lo, hi, out)
 
 
-@jit(inner=True)
+@jit
 def _jacobians_pendulum(pp, q, v, lo, hi, out):
     state_jacobians(PENDULUM, pp, q, v, lo, hi, out)
 
 
-@jit(inner=True)
+@jit
 def _jacobians_maglev(pp, q, v, lo, hi, out):
     state_jacobians(MAGLEV, pp, q, v, lo, hi, out)
 
 
-@jit(inner=True)
+@jit
 def _jacobians_msd(pp, q, v, lo, hi, out):
     state_jacobians(MSD, pp, q, v, lo, hi, out)
 
@@ -680,11 +701,17 @@ def radau_by_radius(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
     return q, v, ok
 
 
+# one piece of exact_step: where the input moves within it (lagged), it has no closed form
+_exact_piece = dispatch(globals(), "_exact_piece",
+                        "lagged, ptype, kind, pp, q0, v0, t0, h, mode, ui, dp", {
+    True: "radau_by_radius(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)",
+}, "_exact_closed(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)")
+
+
 @jit
-def _exact_piece(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp, lagged):
-    """One piece of :func:`exact_step` (a call: compiled once, not inlined at each piece)."""
-    if lagged:  # the input moves within the piece: no closed form
-        return radau_by_radius(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp)
+def _exact_closed(ptype, kind, pp, q0, v0, t0, h, mode, ui, dp):
+    """A piece of :func:`exact_step` in closed form (a call: compiled once, not inlined at
+    each piece)."""
     if not plant_linear(ptype):  # not affine in the state: the step does not apply (the
         return math.nan, math.nan, False  # integrator choice refuses it before a run)
     cq, cv, qc, ra, rb, w = exact_forcing(ptype, kind, pp, t0, h, mode, ui[0], dp)

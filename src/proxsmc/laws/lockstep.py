@@ -244,8 +244,7 @@ def _run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_p
                traj, met, ws):
     """:func:`run_lanes` in its work arrays ``ws`` (:func:`workspace`)."""
     # the choices: read from ``kind`` by the generic kernel, the constants of a specialized
-    # one (one assignment each, so that the branches on them are folded before typing, here
-    # and in the functions they are passed to as literals: proxsmc._fold)
+    # one (passed on as literals: each proxsmc._jit.dispatch they reach compiles its one case)
     if GENERIC:
         ptype = kind[0]
         mtype = kind[1]
@@ -317,7 +316,7 @@ def _run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_p
         MPAR = W[o:o + met_par.shape[1]]
     for j in range(B):
         metrics_start(_lane(ACC, j))
-    shared = _sine_shared(D) if dtype == D_SINE else False  # (a sine's test only)
+    shared = _sine_shared(D) if (dtype if GENERIC else DTYPE) == D_SINE else False
     alive = B
     for k in range(N + 1):
         t = k * T
@@ -343,16 +342,16 @@ def _run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_p
             break
         # (B) the plant over [t_k, t_k+1]: lane by lane through the integrator (the generic
         # kernel, a Radau or a faulty run), else the vectorized exact or RK4 loop (the same
-        # substeps and switch search, the same bits).  Every test here is on constants in a
-        # specialized kernel: they are folded (proxsmc._fold), so it compiles one branch
+        # substeps and switch search, the same bits)
         if GENERIC:
             _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, t, T,
                         nsub, dead, fails)
-        elif faults or method == RADAU or ptype < 0:  # (each test a constant: folded)
+        elif FAULTS or METHOD == RADAU or PTYPE < 0:  # (module constants: numba folds each
+            # test before it inlines anything, so only the branch taken is compiled)
             _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, t, T,
                         nsub, dead, fails)
-        elif method == EXACT:
-            if dtype == D_NONE or dtype == D_CONSTANT or (dtype == D_SINE and shared):
+        elif METHOD == EXACT:
+            if DTYPE == D_NONE or DTYPE == D_CONSTANT or (DTYPE == D_SINE and shared):
                 _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp,
                              dp)
             else:
@@ -381,17 +380,22 @@ def _measure_lanes(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB
                    dead, QM, VM, R):
     """The measurement chain of every live lane at t_k: true state + noise -> quantization ->
     stuck sensor -> delay -> velocity measurement, into QM, VM; the reference into R."""
+    # a specialized kernel's constants (its branches on them fold away before typing; its
+    # arguments would be literals, which numba types but does not fold)
+    vel_ = vel if GENERIC else VEL
+    noisy = has_noise if GENERIC else NOISE
+    faulty = faults if GENERIC else FAULTS
     t = k * T
     for j in range(q.shape[0]):
         if dead[j]:
             continue
         qm = q[j]
         vm = v[j]
-        if has_noise:
+        if noisy:
             ni = 0 if noise.shape[0] == 1 else j
             qm += noise[ni, 0, k]
             vm += noise[ni, 1, k]
-        if faults:
+        if faulty:
             fj = 0 if fp.shape[0] == 1 else j
             mask = 0
             for kind in range(N_FKIND):
@@ -401,7 +405,7 @@ def _measure_lanes(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB
             qm, vm = _faulty_measurement(fp[fj], T, k, qm, vm, FS[j], BQ[j, :NB[j]],
                                          BV[j, :NB[j]])
         QM[j] = qm
-        VM[j] = velocity_measure(k, vel, qm, vm, T, _lane(SP, j), _lane(SS, j))
+        VM[j] = velocity_measure(k, vel_, qm, vm, T, _lane(SP, j), _lane(SS, j))
         ri = 0 if ref.shape[0] == 1 else j
         R[0, j] = ref[ri, 0, k]
         R[1, j] = ref[ri, 1, k]
@@ -413,6 +417,7 @@ def _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL,
                    U):
     """The controller of every live lane at t_k, its output saturated (and through the
     actuator faults) into U, its signals into SIG."""
+    faulty = faults if GENERIC else FAULTS  # (as in _measure_lanes)
     for j in range(dead.shape[0]):
         if dead[j]:
             continue
@@ -425,7 +430,7 @@ def _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL,
                                         _lane(SIG, j), EST)
         ul = _lane(UL, j)
         u = min(max(uc, ul[0]), ul[1])
-        if faults:
+        if faulty:
             u = _faulty_actuator(fp[0 if fp.shape[0] == 1 else j], T, k, u, FS[j])
         U[j] = u
 
@@ -444,6 +449,8 @@ def _metric_lanes(k, T, q, R, U, SIG, UL, MPAR, dead, ACC):
 @jit(inline=True)
 def _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, traj):
     """Sample k of every live lane's trajectory."""
+    faulty = faults if GENERIC else FAULTS  # (as in _measure_lanes)
+    dkind = dtype if GENERIC else DTYPE
     for j in range(q.shape[0]):
         if dead[j]:
             continue
@@ -456,11 +463,11 @@ def _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, tr
         col[5, k] = R[1, j]
         col[6, k] = R[2, j]
         col[7, k] = R[0, j] - q[j]
-        col[8, k] = disturbance_at(dtype, t, dp[j])
+        col[8, k] = disturbance_at(dkind, t, dp[j])
         col[9, k] = QM[j]
         col[10, k] = VM[j]
-        col[11, k] = FS[j, FS_UVALVE] if faults else U[j]
-        col[12, k] = FS[j, FS_MASK] if faults else 0.0
+        col[11, k] = FS[j, FS_UVALVE] if faulty else U[j]
+        col[12, k] = FS[j, FS_MASK] if faulty else 0.0
         sig = _lane(SIG, j)
         for i in range(N_SIG):
             col[N_BASE + i, k] = sig[i]

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from .._jit import jit
+from .._jit import dispatch, jit
 
 PMA, PENDULUM, MAGLEV, MSD = 0, 1, 2, 3
 USER = -1
@@ -67,18 +67,12 @@ def msd_fb(q, v, p):
     return (-p[MSD_K] * q - p[MSD_C] * v) / m, 1.0 / m
 
 
-@jit(inline="kernel")
-def plant_fb(ptype, q, v, t, mode, p):
-    """Registry dispatch: ``(f, b)`` of built-in plant ``ptype``."""
-    if ptype == PMA:
-        return pma_fb(q, v, mode, p)
-    if ptype == PENDULUM:
-        return pendulum_fb(q, v, p)
-    if ptype == MAGLEV:
-        return maglev_fb(q, v, p)
-    if ptype == MSD:
-        return msd_fb(q, v, p)
-    return math.nan, math.nan
+plant_fb = dispatch(globals(), "plant_fb", "ptype, q, v, t, mode, p", {
+    PMA: "pma_fb(q, v, mode, p)",
+    PENDULUM: "pendulum_fb(q, v, p)",
+    MAGLEV: "maglev_fb(q, v, p)",
+    MSD: "msd_fb(q, v, p)",
+}, "(math.nan, math.nan)", "Registry dispatch: ``(f, b)`` of built-in plant ``ptype``.")
 
 
 @jit(inline=True)
