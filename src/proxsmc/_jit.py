@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import warnings
 from pathlib import Path
 
 import numba
@@ -43,6 +44,12 @@ def _cache_dir() -> str:
     return os.path.join(root, "numba-" + h.hexdigest()[:16])
 
 
+# numba's SSA pass checks, pedantically, the variables of an overload inlined at numba's level
+# (a dispatch's constant case, see dispatch) and warns "variable ... is not in scope" about
+# the phi nodes of an inlined conditional expression; the compiled code is right (the bitwise
+# tests hold it equal to the interpreted laws).  A user of proxsmc is not asked to report it
+warnings.filterwarnings("ignore", message=r"variable '.*' is not in scope", module=r"numba\.")
+
 CACHE_DIR = _cache_dir()
 if not DISABLED:
     numba.config.CACHE_DIR = CACHE_DIR
@@ -51,8 +58,8 @@ if not DISABLED:
 KERNELS_PACKAGE = "proxsmc._kernels"  # where proxsmc.laws.specialize imports its kernels
 
 
-def jit(func=None, *, parallel: bool = False, inline: bool = False, nrt: bool = True,
-        nogil: bool = False):
+def jit(func=None, *, parallel: bool = False, inline: bool = False, inner: bool = False,
+        nrt: bool = True, nogil: bool = False):
     """Compile ``func`` with numba (nopython, cached; no fastmath: exact IEEE results).
 
     ``inline``: False, a call (compiled once; LLVM may still inline it); True, inlined into
@@ -62,13 +69,17 @@ def jit(func=None, *, parallel: bool = False, inline: bool = False, nrt: bool = 
     reference counting (a function that allocates nothing, e.g. a loop over lanes that takes
     a view of each lane's vectors: without it, every view costs two atomic reference count
     updates and a loop with them does not vectorize).  ``nogil=True``: the compiled function
-    releases the GIL (an entry point that Python threads call side by side)."""
+    releases the GIL (an entry point that Python threads call side by side).  ``inner=True``:
+    an inner loop of the generic kernel (the RK4 substep, the Jacobians), into which the
+    run-time tables of the ``inline="constant"`` dispatches are inlined (:func:`dispatch`)."""
     if inline not in (False, True):
         raise ValueError(f"inline must be False or True, got {inline!r}")
 
     def wrap(f):
         if DISABLED:
             return f
+        if inner:
+            _INNER.add((f.__module__, f.__qualname__))
         opts = {} if nrt else {"_nrt": False}
         return numba.njit(cache=True, parallel=parallel, inline="always" if inline else "never",
                           nogil=nogil, **JIT_OPTIONS, **opts)(f)
@@ -76,8 +87,12 @@ def jit(func=None, *, parallel: bool = False, inline: bool = False, nrt: bool = 
     return wrap(func) if func is not None else wrap
 
 
+_INNER: set = set()  # (module, qualname) of the inner loops of the generic kernel
+INLINE = ("never", "constant", "always")
+
+
 def dispatch(namespace: dict, name: str, signature: str, cases: dict, default: str,
-             doc: str = ""):
+             doc: str = "", inline: str = "never", inner: bool = False):
     """A choice among components by a type code: ``name(code, ...)`` returns the expression
     of ``cases[code]`` (``default`` for a code not in the table).
 
@@ -91,6 +106,8 @@ def dispatch(namespace: dict, name: str, signature: str, cases: dict, default: s
     is typed or compiled; a code known at run time gets the if-chain, compiled once as a
     function of its own and called.  Either way the same expression computes the result:
     the same bits."""
+    if inline not in INLINE:
+        raise ValueError(f"inline must be one of {INLINE}, got {inline!r}")
     args = [a.strip() for a in signature.split(",")]
     code, sig = args[0], ", ".join(args)
     lines = [f"def {name}({sig}):", f"    {doc!r}"] if doc else [f"def {name}({sig}):"]
@@ -100,6 +117,8 @@ def dispatch(namespace: dict, name: str, signature: str, cases: dict, default: s
     func = _define(namespace, name, "\n".join(lines))
     if DISABLED:
         return func
+    if inner:
+        _INNER.add((func.__module__, func.__qualname__))
     from numba import types
     from numba.extending import overload
 
@@ -123,7 +142,8 @@ def dispatch(namespace: dict, name: str, signature: str, cases: dict, default: s
         return impl
 
     typer = _define({"choose": choose}, name, f"def {name}({sig}):\n    return choose({sig})")
-    overload(func, prefer_literal=True, jit_options=JIT_OPTIONS)(typer)
+    overload(func, prefer_literal=True, inline=_cost_model(inline),
+             jit_options=JIT_OPTIONS)(typer)
     func.compiled_cases = _Built(impls)  # what this process compiled: codes, "any", "default"
     return func
 
@@ -153,6 +173,24 @@ class _Built:
 
     def __len__(self):
         return len(self._impls)
+
+
+def _cost_model(policy: str):
+    """numba's inlining choice at each call of a dispatch (its documented ``inline`` cost
+    model, given the caller's and the callee's IR and signature): see :func:`dispatch`."""
+    if policy != "constant":
+        return policy
+
+    def decide(expr, caller_info, callee_info) -> bool:
+        from numba import types
+
+        args = callee_info.signature.args
+        if args and _literal(args[0], types) is not _RUNTIME:
+            return True
+        fid = caller_info.func_ir.func_id
+        return (fid.modname, fid.func_qualname) in _INNER
+
+    return decide
 
 
 def _literal(code_type, types):

@@ -428,7 +428,8 @@ controller_law = dispatch(globals(), "controller_law",
     SMC_BL: "smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, True)",
     PID: "pid_law(t, q, v, qd, qd_d, qd_dd, c, s, sig)",
     STSMC: "stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)",
-}, "math.nan", "Registry dispatch of the control laws (no limits, no model evaluation).")
+}, "math.nan", "Registry dispatch of the control laws (no limits, no model evaluation).",
+    inline="always")
 
 
 @jit(inline=True)

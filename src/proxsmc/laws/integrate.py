@@ -112,7 +112,7 @@ def _acc(ptype, dk, pp, q, v, t, mode, ui, dp):
     return accel_k(ptype, dk, pp, q, v, t, mode, input_at(t, ui), dp)
 
 
-@jit(inline=True)
+@jit(inline=True, inner=True)
 def rk4_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
     """One classical RK4 substep of length h from (q0, v0), mode frozen, input ``ui`` (see
     input_at); (q1, v1)."""
@@ -123,7 +123,7 @@ def rk4_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp):
                     disturbance_at(dk, t1, dp))
 
 
-@jit(inline=True)
+@jit(inline=True, inner=True)
 def rk4_core(ptype, pp, q0, v0, t0, h, mode, u0, uh, u1, d0, dh, d1):
     """RK4 on q'' = f + b u + d with the input and the disturbance given at the substep's
     start, middle and end (they depend on time only).  Straight-line arithmetic: no branch,
@@ -278,7 +278,7 @@ substep = dispatch(globals(), "substep", "method, ptype, dk, pp, q, v, t, h, mod
     EXACT: "_exact_substep(ptype, dk, pp, q, v, t, h, mode, u, dp, jac, False)",
     EXACT_LAG: "_exact_substep(ptype, dk, pp, q, v, t, h, mode, u, dp, jac, True)",
 }, "_radau(ptype, dk, pp, q, v, t, h, mode, u, dp, jac)",
-    "One substep of ``method`` in a frozen mode: (q1, v1, converged, jac).")
+    "One substep of ``method`` in a frozen mode: (q1, v1, converged, jac).", inner=True)
 
 
 @jit
@@ -595,9 +595,10 @@ def exact_step(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp, lagged=False):
     return _exact_of(dk, ptype, pp, q0, v0, t0, h, mode, ui, dp, lagged)
 
 
-# the disturbance's kind: the vector's (DYNAMIC), or the caller's constant, kept one
+# the disturbance's kind: the vector's (DYNAMIC; as an int, the type of a run-time code, so
+# that the generic kernel compiles the exact step once), or the caller's constant, kept one
 _exact_of = dispatch(globals(), "_exact_of", "dk, ptype, pp, q0, v0, t0, h, mode, ui, dp, lagged", {
-    DYNAMIC: "_exact_kind(ptype, dp[D_TYPE], pp, q0, v0, t0, h, mode, ui, dp, lagged)",
+    DYNAMIC: "_exact_kind(ptype, int(dp[D_TYPE]), pp, q0, v0, t0, h, mode, ui, dp, lagged)",
 }, "_exact_kind(ptype, dk, pp, q0, v0, t0, h, mode, ui, dp, lagged)")
 
 
@@ -655,22 +656,22 @@ def state_jacobians(ptype, pp, q, v, lo, hi, out):
             out[2 * i + mode, 1] = (_fbud(ptype, pp, q, v + dv, 0.0, mode, u, 0.0) - a0) / dv
 
 
-@jit
+@jit(inner=True)
 def _jacobians_pma(pp, q, v, lo, hi, out):
     state_jacobians(PMA, pp, q, v, lo, hi, out)
 
 
-@jit
+@jit(inner=True)
 def _jacobians_pendulum(pp, q, v, lo, hi, out):
     state_jacobians(PENDULUM, pp, q, v, lo, hi, out)
 
 
-@jit
+@jit(inner=True)
 def _jacobians_maglev(pp, q, v, lo, hi, out):
     state_jacobians(MAGLEV, pp, q, v, lo, hi, out)
 
 
-@jit
+@jit(inner=True)
 def _jacobians_msd(pp, q, v, lo, hi, out):
     state_jacobians(MSD, pp, q, v, lo, hi, out)
 

@@ -505,13 +505,15 @@ def _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, 
 
 
 @jit(inline=True)
-def _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp, shared):
+def _rk4_lanes(ptype_, dtype_, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp, shared):
     """The plant of every lane over one sample period by nsub RK4 substeps, the lane loop
     innermost (vectorized: straight-line code, stores to q, v and ``alone`` only); a lane
     whose mode changes within a substep keeps that substep's start state and goes on alone
     from there through ``advance`` (which locates the switch), as ``hold`` does for it.
     ``shared``: every lane's sine disturbance has the same frequency and phase, so its sine
     is evaluated once for all lanes."""
+    ptype = PTYPE  # called by a specialized kernel only: its constants (one definition each,
+    dtype = DTYPE  # so that numba folds the branches on them; the arguments are not used)
     B = q.shape[0]
     h = T / nsub
     s0 = sh = s1 = 0.0
@@ -550,7 +552,7 @@ def _rk4_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, 
 
 
 @jit(inline=True)
-def _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp):
+def _exact_lanes(ptype_, dtype_, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp):
     """The plant of every lane over one sample period by nsub exact substeps
     (:func:`proxsmc.laws.integrate.exact_step`), the lane loop innermost and fused (the
     coefficients, E = exp(A h) by its series, the particular solution and the step: no call,
@@ -559,6 +561,8 @@ def _exact_lanes(ptype, dtype, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp
     substep, is marked in ``alone`` and goes on alone from that substep's start through
     ``advance`` (closed form, switch located), which is what ``hold`` does for it: the same
     bits as the lane-by-lane kernel."""
+    ptype = PTYPE  # called by a specialized kernel only: its constants (one definition each,
+    dtype = DTYPE  # so that numba folds the branches on them; the arguments are not used)
     B = q.shape[0]
     h = T / nsub
     w = 2.0 * math.pi * D[D_A1, 0] if dtype == D_SINE else 0.0

@@ -72,7 +72,8 @@ plant_fb = dispatch(globals(), "plant_fb", "ptype, q, v, t, mode, p", {
     PENDULUM: "pendulum_fb(q, v, p)",
     MAGLEV: "maglev_fb(q, v, p)",
     MSD: "msd_fb(q, v, p)",
-}, "(math.nan, math.nan)", "Registry dispatch: ``(f, b)`` of built-in plant ``ptype``.")
+}, "(math.nan, math.nan)", "Registry dispatch: ``(f, b)`` of built-in plant ``ptype``.",
+    inline="constant")
 
 
 @jit(inline=True)
