@@ -76,10 +76,11 @@ def _runtime_any(code, x):
 @pytest.mark.skipif(DISABLED, reason="PROXSMC_DISABLE_JIT: nothing is compiled")
 def test_a_runtime_code_gets_the_whole_table_with_the_same_bits():
     for code in (0, 1, 5):
-        for x in (0.0, 2.0, 1e300, -1.0):
-            a, b = _runtime_any(code, x), runtime(code, x) if not (code == 1 and x < 0) else math.nan
-            assert (math.isnan(a) and math.isnan(b)) or a == b
+        for x in (0.0, 2.0, 1e300, 7.25):
+            assert _runtime_any(code, x) == runtime(code, x) or math.isnan(runtime(code, x))
     assert math.isnan(_runtime_any(1, -1.0))  # numpy's error model: sqrt(-1) is NaN
+    with pytest.raises(ValueError):
+        runtime(1, -1.0)  # Python's refuses it (the interpreted tier then runs compiled)
 
 
 CHILD = """

@@ -34,7 +34,7 @@ from .disturbance import (
     D_A1,
     D_A2,
     D_A3,
-    D_TYPE,
+    D_TYPE,  # noqa: F401 (named in a dispatch case below)
     DYNAMIC,
     SINE,
     STEP,
