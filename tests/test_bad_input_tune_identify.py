@@ -203,10 +203,10 @@ def test_a_closed_pipe_ends_quietly():
 
 # -- wrong or misleading -----------------------------------------------------------------------
 def test_compare_takes_every_registered_controller(tmp_path, short):
-    from proxsmc.cli.compare import ALL_CONTROLLERS, parse_controllers
+    from proxsmc.cli.compare import all_controllers, parse_controllers
     from proxsmc.controllers import CONTROLLERS
 
-    assert ALL_CONTROLLERS == tuple(CONTROLLERS) and "stsmc" in ALL_CONTROLLERS
+    assert all_controllers() == tuple(CONTROLLERS) and "stsmc" in all_controllers()
     assert parse_controllers("stsmc,epsmc") == ["stsmc", "epsmc"]
     st_sc = tmp_path / "st.toml"
     st_sc.write_text(proxsmc.load_scenario(short).with_controller(

@@ -16,7 +16,7 @@ import pytest
 
 import proxsmc
 from proxsmc.cli import main
-from proxsmc.cli.compare import ALL_CONTROLLERS, DEFAULT_GAINS
+from proxsmc.cli.compare import DEFAULT_GAINS, all_controllers
 from proxsmc.plotting import plot_compare, plot_result
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -298,7 +298,7 @@ def test_default_gains_are_stable_on_the_examples(example):
         assert np.all(np.isfinite(r["q"])) and plant.check_range(r["q"]) is None, name
         tail = np.abs(r["e"][len(r["e"]) // 2:])
         assert tail.max() < 0.2 * _span(r), (name, tail.max(), _span(r))
-    assert set(DEFAULT_GAINS[plant.type_name]) <= set(ALL_CONTROLLERS)
+    assert set(DEFAULT_GAINS[plant.type_name]) <= set(all_controllers())
 
 
 # -- examples -----------------------------------------------------------------------------

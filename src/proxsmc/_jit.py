@@ -36,7 +36,8 @@ JIT_OPTIONS = {"error_model": "numpy"}  # numpy's IEEE semantics (1/0 = inf), no
 def _cache_dir() -> str:
     h = hashlib.sha256(numba.__version__.encode())
     here = Path(__file__).parent
-    for p in sorted((here / "laws").glob("*.py")) + [Path(__file__)]:
+    # the laws, this file, and the descriptors from which the laws' tables are built
+    for p in sorted((here / "laws").glob("*.py")) + [Path(__file__), here / "controllers.py"]:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     root = os.environ.get("PROXSMC_CACHE_DIR") or os.path.join(

@@ -181,6 +181,7 @@ def exact_allowed(disturbance: Disturbance) -> bool:
 
 def kernel_key(run: Run, noise: np.ndarray):
     """The compile-time choices of ``run``'s kernel (see :mod:`proxsmc.laws.specialize`)."""
+    from .controllers import law_source_hash
     from .laws.integrate import METHODS
     from .laws.specialize import KernelKey
 
@@ -189,7 +190,8 @@ def kernel_key(run: Run, noise: np.ndarray):
                      dtype=int(run.disturbance.to_array()[0]), method=METHODS[run.integrator],
                      vel=run.sensor.mode, noise=bool(noise.shape[1]),
                      faults=bool(np.isfinite(fp[0:2 * E.N_FKIND:2]).any()),
-                     est=int(run.controller.to_array()[X_EST]))
+                     est=int(run.controller.to_array()[X_EST]),
+                     source=law_source_hash(type(run.controller)))
 
 
 def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:

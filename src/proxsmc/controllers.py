@@ -25,17 +25,20 @@ import dataclasses
 import math
 import numbers
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
+from ._jit import py
 from .laws import controllers as L
 from .params import Checked, ParameterError, check_fields, field_specs, param
 from .plants import Plant
 
 __all__ = ["Controller", "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "STSMC", "PID",
-           "CONTROLLERS", "make_controller", "EstimatorWarning", "ESTIMATOR_KEYS"]
+           "CONTROLLERS", "make_controller", "EstimatorWarning", "ESTIMATOR_KEYS",
+           "register_controller", "unregister_controller"]
 
 _STEP_ARGS = ("t", "q", "qdot", "qd", "qd_dot", "qd_ddot")
 
@@ -44,11 +47,36 @@ _STEP_ARGS = ("t", "q", "qdot", "qd", "qd_dot", "qd_ddot")
 class Controller(metaclass=Checked):
     """Base: sample period, nominal model, b guard. Subclasses add gains."""
 
-    type_name: ClassVar[str] = ""
-    ctype: ClassVar[int] = -1
-    gains: ClassVar[dict[str, int]] = {}
+    # the descriptor: everything proxsmc knows of a law is declared on its class, and every
+    # registry (the compiled dispatch, compare's gains, tune --suggest, export-c, verify, the
+    # CLI's lists) is read from the classes registered with register_controller
+    type_name: ClassVar[str] = ""  # its name in scenario files and on the command line
+    ctype: ClassVar[int] = -1  # its code in the compiled tables (given at registration)
+    gains: ClassVar[dict[str, int]] = {}  # gain name -> index in the parameter vector
     uses_model: ClassVar[bool] = True
     is_proxy: ClassVar[bool] = False
+    # the compiled law, f(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig) -> u (a proxsmc jit
+    # function; proxsmc.laws.controllers.LAW_ARGS)
+    law: ClassVar[Callable | None] = None
+    # what the RBF estimator adapts on: (index of H in c, H is a time constant); None: S_H
+    sliding: ClassVar[tuple[int, bool] | None] = None
+    # plant type -> gains for compare (units of the class; T and b_min from the scenario)
+    default_gains: ClassVar[dict[str, dict]] = {}
+    # the C export: {"templates": (files in proxsmc/codegen/templates), "call": the law's
+    # call in controller_step, "adapt_sliding": the body of adapt_sliding}; None: none
+    c_export: ClassVar[dict | None] = None
+    verify_detail: ClassVar[str] = ""  # what verify says the law lacks for the theorems
+
+    @staticmethod
+    def tuning_rule(basis, controller) -> dict | None:
+        """tune --suggest's start and range of each gain, {name: (start, lo, hi, rule)}
+        from :class:`proxsmc.tuning.guidelines.Basis`; None: no guideline."""
+        return None
+
+    @staticmethod
+    def tuning_held(basis, controller) -> dict:
+        """Gains tune --suggest holds at a value (not tuned)."""
+        return {}
 
     T: float = param("s", "sample period", lo=0.0, lo_open=True)
     model: Plant | None = dataclasses.field(default=None, metadata={"internal": True})
@@ -347,6 +375,34 @@ class EPSMC(ModelBased):
     gains: ClassVar[dict[str, int]] = {"KP": L.E_KP, "KD": L.E_KD, "H": L.E_H,
                                        "Gamma": L.E_GAMMA, "m_p": L.E_MP}
     is_proxy: ClassVar[bool] = True
+    law = L.epsmc_law
+    sliding = (L.E_H, False)
+    default_gains = {
+        "pma": {"KP": 40000.0, "KD": 400.0, "H": 5.0, "Gamma": 20.0},
+        "pendulum": {"KP": 10000.0, "KD": 200.0, "H": 10.0, "Gamma": 20.0},
+        "maglev": {"KP": 40000.0, "KD": 400.0, "H": 10.0, "Gamma": 5.0},
+        "msd": {"KP": 10000.0, "KD": 200.0, "H": 10.0, "Gamma": 20.0},
+    }
+    c_export = {"templates": ("proxy.c", "law_epsmc.c"),
+                "call": "${P}_epsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig)"}
+
+    @staticmethod
+    def tuning_rule(b, controller):
+        from .tuning.guidelines import band, decade, h_slope
+
+        h = h_slope(b)
+        return {
+            "KP": band(lambda w: w * w, b, "K_P = w_c^2 (coupling bandwidth pi/(10 T))"),
+            "KD": (2.0 * b.w_c - h, b.w_lo, 4.0 * b.w_hi,
+                   "K_D = 2 sqrt(K_P) - H (damping ratio (K_D + H) / (2 sqrt(K_P)) = 1)"),
+            "H": (h, b.w_ref / 5.0, 10.0 * b.w_ref, "H = 2 w_ref (reference RMS frequency)"),
+            "Gamma": decade(b.accel, "Gamma = |b_hat| (u_max - u_min) / 2 (model at mid "
+                            "input)"),
+        }
+
+    @staticmethod
+    def tuning_held(b, controller):
+        return {"m_p": 0.0}
 
     KP: float = param("1/s^2", "virtual-coupling stiffness K_P", lo=0.0)
     KD: float = param("1/s", "virtual-coupling damping K_D", lo=0.0)
@@ -375,6 +431,45 @@ class PSMC(ModelBased):
     gains: ClassVar[dict[str, int]] = {"KP": L.K_KP, "KI": L.K_KI, "KD": L.K_KD, "H": L.K_H,
                                        "F": L.K_F, "output": L.K_OUT, "u0": L.K_U0}
     is_proxy: ClassVar[bool] = True
+    law = L.psmc_law
+    sliding = (L.K_H, True)
+    default_gains = {
+        "pma": {"KP": 40000.0, "KI": 100000.0, "KD": 400.0, "H": 0.2, "F": 20.0,
+                "output": "model"},
+        "pendulum": {"KP": 10000.0, "KI": 20000.0, "KD": 200.0, "H": 0.1, "F": 20.0,
+                     "output": "model"},
+        "maglev": {"KP": 40000.0, "KI": 100000.0, "KD": 400.0, "H": 0.1, "F": 5.0,
+                   "output": "model"},
+        "msd": {"KP": 10000.0, "KI": 20000.0, "KD": 200.0, "H": 0.1, "F": 20.0,
+                "output": "model"},
+    }
+    c_export = {"templates": ("proxy.c", "law_psmc.c"),
+                "call": "${P}_psmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig)",
+                "adapt_sliding": "    return qd_d - v + (qd - q) / c->H;"}
+
+    @staticmethod
+    def tuning_rule(b, controller):
+        from .tuning.guidelines import band, decade, h_slope
+
+        force = getattr(controller, "output", "model") == "force"
+        s = 1.0 / b.b_op if force else 1.0
+        unit = " / |b_hat|" if force else ""
+        return {
+            "KP": band(lambda w: 3.0 * w * w * s, b, f"K_P = 3 w_c^2{unit} (triple pole at "
+                       "-w_c)"),
+            "KI": band(lambda w: w ** 3 * s, b, f"K_I = w_c^3{unit} (triple pole at -w_c)"),
+            "KD": band(lambda w: 3.0 * w * s, b, f"K_D = 3 w_c{unit} (triple pole at -w_c)"),
+            "H": decade(1.0 / h_slope(b), "H = 1 / (2 w_ref): time constant of the recovery"),
+            "F": decade(b.u_half if force else b.accel,
+                        "F = (u_max - u_min) / 2 (force output)" if force else
+                        "F = |b_hat| (u_max - u_min) / 2 (model at mid input)"),
+        }
+
+    @staticmethod
+    def tuning_held(b, controller):
+        # u0 +- F spans the input range (only where the scenario leaves u0 at 0)
+        return ({"u0": b.u_mid} if getattr(controller, "output", "model") == "force"
+                and getattr(controller, "u0", 0.0) == 0.0 else {})
 
     KP: float = param("1/s^2 (model) or u/q-unit (force)", "PID proportional gain", lo=0.0)
     KI: float = param("1/s^3 (model) or u/(q-unit s) (force)", "PID integral gain", 0.0, lo=0.0)
@@ -406,6 +501,20 @@ class SMC(ModelBased):
     type_name: ClassVar[str] = "smc"
     ctype: ClassVar[int] = L.SMC
     gains: ClassVar[dict[str, int]] = {"H": L.S_H, "Gamma": L.S_GAMMA}
+    law = L.smc_plain_law
+    sliding = (L.S_H, False)
+    default_gains = {"pma": {"H": 5.0, "Gamma": 20.0}, "pendulum": {"H": 10.0, "Gamma": 20.0},
+                     "maglev": {"H": 10.0, "Gamma": 5.0}, "msd": {"H": 10.0, "Gamma": 20.0}}
+    c_export = {"templates": ("law_smc.c",),
+                "call": "${P}_smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig, 0)"}
+
+    @staticmethod
+    def tuning_rule(b, controller):
+        from .tuning.guidelines import decade, h_slope
+
+        return {"H": (h_slope(b), b.w_ref / 5.0, b.w_hi,
+                      "H = 2 w_ref (reference RMS frequency), up to the coupling range"),
+                "Gamma": decade(b.accel, "Gamma = |b_hat| (u_max - u_min) / 2")}
 
     H: float = param("1/s", "sliding-surface slope H", lo=0.0, lo_open=True)
     Gamma: float = param("q-unit/s^2", "switching gain", lo=0.0)
@@ -418,6 +527,22 @@ class SMCBoundaryLayer(ModelBased):
     type_name: ClassVar[str] = "smc-bl"
     ctype: ClassVar[int] = L.SMC_BL
     gains: ClassVar[dict[str, int]] = {"H": L.S_H, "Gamma": L.S_GAMMA, "phi": L.S_PHI}
+    law = L.smc_bl_law
+    sliding = (L.S_H, False)
+    default_gains = {"pma": {"H": 5.0, "Gamma": 20.0, "phi": 0.01},
+                     "pendulum": {"H": 10.0, "Gamma": 20.0, "phi": 0.1},
+                     "maglev": {"H": 10.0, "Gamma": 5.0, "phi": 0.01},
+                     "msd": {"H": 10.0, "Gamma": 20.0, "phi": 0.1}}
+    c_export = {"templates": ("law_smc.c",),
+                "call": "${P}_smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig, 1)"}
+
+    @staticmethod
+    def tuning_rule(b, controller):
+        from .tuning.guidelines import decade
+
+        out = SMC.tuning_rule(b, controller)
+        out["phi"] = decade(b.accel / b.w_c, "phi = Gamma / w_c (linear gain of the layer w_c)")
+        return out
 
     H: float = param("1/s", "sliding-surface slope H", lo=0.0, lo_open=True)
     Gamma: float = param("q-unit/s^2", "switching gain", lo=0.0)
@@ -442,6 +567,27 @@ class STSMC(ModelBased):
     gains: ClassVar[dict[str, int]] = {"H": L.W_H, "k1": L.W_K1, "k2": L.W_K2,
                                        "discretization": L.W_IMPL, "anti_windup": L.W_AW,
                                        "p_cutoff": L.W_PCUT}
+    law = L.stsmc_law
+    sliding = (L.W_H, False)
+    # docs/model-free.md's gains on the PMA (H 1/s, k1 (m/s)^(1/2)/s, k2 m/s^3)
+    default_gains = {"pma": {"H": 20.0, "k1": 20.0, "k2": 400.0}}
+    c_export = {"templates": ("law_stsmc.c",),
+                "call": "${P}_stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig)"}
+    verify_detail = ("super-twisting SMC: no proxy, and V of eq. (12)-(15) is not its "
+                     "Lyapunov function (Moreno & Osorio's is)")
+
+    @staticmethod
+    def tuning_rule(b, controller):
+        import math
+
+        from .tuning.guidelines import decade, h_slope
+
+        lr = b.perturbation_rate
+        text = "L = |b_hat| (u_max - u_min) / 2 w_ref (model error at mid input, at w_ref)"
+        return {"H": (h_slope(b), b.w_ref / 5.0, b.w_hi,
+                      "H = 2 w_ref (reference RMS frequency), up to the coupling range"),
+                "k1": decade(1.5 * math.sqrt(lr), f"k1 = 1.5 sqrt(L) (Levant), {text}"),
+                "k2": decade(1.1 * lr, "k2 = 1.1 L (k2 > L is necessary; Levant)")}
 
     H: float = param("1/s", "sliding-surface slope H", lo=0.0, lo_open=True)
     k1: float = param("(q-unit/s)^(1/2)/s", "gain of the |s|^(1/2) sgn(s) term (k1 > 0: "
@@ -481,6 +627,27 @@ class PID(Controller):
     gains: ClassVar[dict[str, int]] = {"KP": L.P_KP, "KI": L.P_KI, "KD": L.P_KD, "u0": L.P_U0,
                                        "anti_windup": L.P_AW}
     uses_model: ClassVar[bool] = False
+    law = L.pid_std_law
+    # force-type gains: kPa/m... on the PMA, N m/rad... on the pendulum, N/m... on the msd; no
+    # maglev: b < 0 and PID gains are >= 0 with u = u0 + KP e + ..., which destabilises
+    default_gains = {"pma": {"KP": 2e5, "KI": 1e6, "KD": 2000.0, "u0": 400.0},
+                     "pendulum": {"KP": 400.0, "KI": 1000.0, "KD": 20.0, "u0": 0.0},
+                     "msd": {"KP": 2000.0, "KI": 10000.0, "KD": 60.0, "u0": 0.0}}
+    c_export = {"templates": ("law_pid.c",),
+                "call": "${P}_pid_law(t, q, v, qd, qd_d, qd_dd, par, s, sig)",
+                "adapt_sliding": "    (void)q;\n    (void)v;\n    (void)qd;\n    (void)qd_d;\n"
+                                 "    (void)c;\n    return 0.0; /* pid has no estimator */"}
+
+    @staticmethod
+    def tuning_rule(b, controller):
+        from .tuning.guidelines import band
+
+        s = 1.0 / b.b_op
+        return {
+            "KP": band(lambda w: 3.0 * w * w * s, b, "K_P = 3 w_c^2 / |b_hat| (triple pole)"),
+            "KI": band(lambda w: w ** 3 * s, b, "K_I = w_c^3 / |b_hat| (triple pole)"),
+            "KD": band(lambda w: 3.0 * w * s, b, "K_D = 3 w_c / |b_hat| (triple pole)"),
+        }
 
     KP: float = param("u/q-unit", "proportional gain", lo=0.0)
     KI: float = param("u/(q-unit s)", "integral gain", 0.0, lo=0.0)
@@ -496,9 +663,91 @@ class PID(Controller):
         return getattr(self, name)
 
 
-CONTROLLERS: dict[str, type[Controller]] = {c.type_name: c for c in (EPSMC, PSMC, SMC,
-                                                                    SMCBoundaryLayer, STSMC,
-                                                                    PID)}
+CONTROLLERS: dict[str, type[Controller]] = {}  # type name -> class, in registration order
+_BUILTIN_CODES = {"epsmc": L.EPSMC, "psmc": L.PSMC, "smc": L.SMC, "smc-bl": L.SMC_BL,
+                  "pid": L.PID, "stsmc": L.STSMC}  # the built-in laws' codes (fixed)
+
+
+def register_controller(cls: type[Controller]) -> type[Controller]:
+    """Register a control law (a :class:`Controller` subclass that declares its descriptor:
+    ``type_name``, ``gains``, ``law`` and, where it has them, ``sliding``, ``default_gains``,
+    ``tuning_rule``, ``c_export``, ``verify_detail``).  It is then reachable from every
+    command: scenario files, ``simulate``, ``sweep``, ``compare``, ``tune --suggest``,
+    ``verify``, and ``export-c`` (or refused there, naming it, without ``c_export``).  Use as a
+    class decorator; returns the class.  A law registered at run time (not one of proxsmc's)
+    gets the next free code; its runs compile in kernels of their own, keyed by the source of
+    the law's module (:func:`law_source_hash`)."""
+    if not (isinstance(cls, type) and issubclass(cls, Controller)) or cls is Controller:
+        raise ParameterError(f"register_controller takes a Controller subclass, got {cls!r}")
+    name = cls.type_name
+    if not isinstance(name, str) or not name or name != name.strip():
+        raise ParameterError(f"{cls.__name__}: type_name must be a non-empty name, got "
+                             f"{name!r}")
+    if name in CONTROLLERS and CONTROLLERS[name] is not cls:
+        raise ParameterError(f"controller type '{name}' is already registered "
+                             f"({CONTROLLERS[name].__qualname__})")
+    if cls.law is None:
+        raise ParameterError(f"{cls.__name__}: no compiled law (the class attribute 'law')")
+    bad = [g for g, i in cls.gains.items()
+           if not (isinstance(i, int) and L.N_HEADER <= i < L.N_HEADER + L.N_LAW)]
+    if bad:
+        raise ParameterError(f"{cls.__name__}: gains {bad} must map to indices "
+                             f"{L.N_HEADER}..{L.N_HEADER + L.N_LAW - 1} of the parameter vector")
+    if name in _BUILTIN_CODES:
+        cls.ctype = _BUILTIN_CODES[name]
+    elif name not in CONTROLLERS:
+        used = {c.ctype for c in CONTROLLERS.values()} | set(_BUILTIN_CODES.values())
+        cls.ctype = max(used) + 1
+    CONTROLLERS[name] = cls
+    L.install_laws([(c.ctype, c.law, c.sliding) for c in CONTROLLERS.values()])
+    from . import pyloop
+
+    pyloop.forget()  # the interpreted tier's namespace is built again with the new table
+    return cls
+
+
+def unregister_controller(name: str) -> None:
+    """Remove a law registered at run time (proxsmc's own stay)."""
+    cls = CONTROLLERS.get(name)
+    if cls is None:
+        raise ParameterError(f"no controller type '{name}' is registered")
+    if is_builtin(cls):
+        raise ParameterError(f"'{name}' is one of proxsmc's laws: it stays registered")
+    del CONTROLLERS[name]
+    L.install_laws([(c.ctype, c.law, c.sliding) for c in CONTROLLERS.values()])
+    from . import pyloop
+
+    pyloop.forget()
+
+
+def is_builtin(cls: type[Controller]) -> bool:
+    """Whether ``cls`` is one of proxsmc's own laws (its source hashed into the compile
+    cache's folder name; a law registered from elsewhere is keyed by its own source)."""
+    return _BUILTIN_CODES.get(cls.type_name) == cls.ctype and cls.__module__ == __name__
+
+
+def law_source_hash(cls: type[Controller]) -> str:
+    """A short hash of the source of the module that defines ``cls`` and of its law's
+    module ("" for proxsmc's own laws): what a kernel of a law registered at run time is
+    keyed by, so that an edited law compiles afresh."""
+    if is_builtin(cls):
+        return ""
+    import hashlib
+    import inspect
+    import sys
+
+    h = hashlib.sha256(cls.type_name.encode())
+    for mod in {cls.__module__, getattr(py(cls.law), "__module__", cls.__module__)}:
+        try:
+            h.update(inspect.getsource(sys.modules[mod]).encode())
+        except (OSError, TypeError, KeyError):
+            h.update(inspect.getsource(py(cls.law)).encode())
+    return h.hexdigest()[:12]
+
+
+for _cls in (EPSMC, PSMC, SMC, SMCBoundaryLayer, STSMC, PID):
+    register_controller(_cls)
+del _cls
 
 
 def make_controller(type_name: str, **values) -> Controller:

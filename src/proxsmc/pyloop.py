@@ -30,6 +30,8 @@ def python_laws(plant=None, model=None, dist=None) -> dict:
         fn = getattr(obj, "py_func", obj)
         if isinstance(fn, types.FunctionType) and fn.__module__ in {m.__name__ for m in _MODULES}:
             ns[name] = types.FunctionType(fn.__code__, ns, name, fn.__defaults__, fn.__closure__)
+    for name in [n for n in ns if n.startswith("_law_")]:  # the registered laws (their own
+        ns[name] = getattr(ns[name], "py_func", ns[name])  # module's globals: not cloned)
     builtin_fb = ns["plant_fb"]
     builtin_switch = ns["plant_switch"]
     users = {USER_PLANT: plant, USER_MODEL: model}
@@ -84,3 +86,8 @@ def builtin_laws() -> dict:
     if not _BUILTIN:
         _BUILTIN.update(python_laws())
     return _BUILTIN
+
+
+def forget() -> None:
+    """Drop :func:`builtin_laws`'s namespace (a law registered since: built again on use)."""
+    _BUILTIN.clear()

@@ -85,11 +85,6 @@ THEOREM1_NEEDS = ("controller", "model_based", "exact_model", "no_saturation", "
 THEOREM2_NEEDS = THEOREM1_NEEDS[:-1]
 CONTINUOUS_NEEDS = ("controller", "model_based", "exact_state", "velocity_measured", "no_faults",
                     "finite")
-# what a law that is not the paper's lacks (the detail of the "controller" assumption)
-LAW_DETAILS = {"stsmc": "super-twisting SMC: no proxy, and V of eq. (12)-(15) is not its "
-                        "Lyapunov function (Moreno & Osorio's is)"}
-
-
 @dataclass
 class Check:
     """One check: its status (pass / fail / not applicable), why, and its figures."""
@@ -188,8 +183,8 @@ def assumptions_of(scenario, results) -> dict[str, dict[str, Any]]:
 
     c = run.controller
     law = "" if isinstance(c, EPSMC) else f"controller is '{c.type_name}'"
-    if c.type_name in LAW_DETAILS:
-        law += f" ({LAW_DETAILS[c.type_name]})"
+    if type(c).verify_detail:  # what the law lacks for the theorems (its class says)
+        law += f" ({type(c).verify_detail})"
     put("controller", isinstance(c, EPSMC), law)
     est = getattr(c, "estimator", "model")
     put("model_based", est == "model",

@@ -8,59 +8,47 @@ import io
 import json
 import math
 import tomllib
+from collections.abc import Mapping
 
 from . import UserError
 from .simulate import closed_loop_scenario, format_value, output_dir, warn_about, writing
 
-# Default gains of each controller type per plant type, for a controller that the scenario's
-# [controller] table does not hold.  Units are those of the controller classes (SI, q in the
-# plant's position unit; PMA: m and kPa).  Each set was run on the shipped example of that
-# plant and gives a stable, bounded closed loop (see tests/test_cli.py).  The sample period T
-# (and b_min, if set) always come from the scenario's own controller.
-DEFAULT_GAINS: dict[str, dict[str, dict[str, float | str]]] = {
-    "pma": {
-        "epsmc": {"KP": 40000.0, "KD": 400.0, "H": 5.0, "Gamma": 20.0},
-        "smc": {"H": 5.0, "Gamma": 20.0},
-        "smc-bl": {"H": 5.0, "Gamma": 20.0, "phi": 0.01},
-        "psmc": {"KP": 40000.0, "KI": 100000.0, "KD": 400.0, "H": 0.2, "F": 20.0,
-                 "output": "model"},
-        "pid": {"KP": 2e5, "KI": 1e6, "KD": 2000.0, "u0": 400.0},  # force-type: kPa/m...
-        # docs/model-free.md's gains on the PMA (H 1/s, k1 (m/s)^(1/2)/s, k2 m/s^3)
-        "stsmc": {"H": 20.0, "k1": 20.0, "k2": 400.0},
-    },
-    "pendulum": {
-        "epsmc": {"KP": 10000.0, "KD": 200.0, "H": 10.0, "Gamma": 20.0},
-        "smc": {"H": 10.0, "Gamma": 20.0},
-        "smc-bl": {"H": 10.0, "Gamma": 20.0, "phi": 0.1},
-        "psmc": {"KP": 10000.0, "KI": 20000.0, "KD": 200.0, "H": 0.1, "F": 20.0,
-                 "output": "model"},
-        "pid": {"KP": 400.0, "KI": 1000.0, "KD": 20.0, "u0": 0.0},  # N m/rad, N m/(rad s)...
-    },
-    "maglev": {
-        # no PID: b < 0 and PID gains are >= 0 with u = u0 + KP e + ..., which destabilises
-        "epsmc": {"KP": 40000.0, "KD": 400.0, "H": 10.0, "Gamma": 5.0},
-        "smc": {"H": 10.0, "Gamma": 5.0},
-        "smc-bl": {"H": 10.0, "Gamma": 5.0, "phi": 0.01},
-        "psmc": {"KP": 40000.0, "KI": 100000.0, "KD": 400.0, "H": 0.1, "F": 5.0,
-                 "output": "model"},
-    },
-    "msd": {
-        "epsmc": {"KP": 10000.0, "KD": 200.0, "H": 10.0, "Gamma": 20.0},
-        "smc": {"H": 10.0, "Gamma": 20.0},
-        "smc-bl": {"H": 10.0, "Gamma": 20.0, "phi": 0.1},
-        "psmc": {"KP": 10000.0, "KI": 20000.0, "KD": 200.0, "H": 0.1, "F": 20.0,
-                 "output": "model"},
-        "pid": {"KP": 2000.0, "KI": 10000.0, "KD": 60.0, "u0": 0.0},  # N/m, N/(m s), N s/m
-    },
-}
 
-def _registered() -> tuple[str, ...]:
-    from ..controllers import CONTROLLERS  # every type a scenario's [controller] may name
+class _DefaultGains(Mapping):
+    """Plant type -> controller type -> default gains, read from the registered controllers
+    (each class's ``default_gains``, proxsmc.controllers): gains for a controller that the
+    scenario's [controller] table does not hold.  Units are those of the controller classes;
+    the sample period T (and b_min, if set) always come from the scenario's own controller."""
+
+    def _table(self) -> dict:
+        from ..controllers import CONTROLLERS
+
+        out: dict = {}
+        for name, cls in CONTROLLERS.items():
+            for plant, gains in cls.default_gains.items():
+                out.setdefault(plant, {})[name] = dict(gains)
+        return out
+
+    def __getitem__(self, plant):
+        return self._table()[plant]
+
+    def __iter__(self):
+        return iter(self._table())
+
+    def __len__(self):
+        return len(self._table())
+
+
+DEFAULT_GAINS = _DefaultGains()
+
+
+def all_controllers() -> tuple[str, ...]:
+    """Every type a scenario's [controller] may name (the registered controllers)."""
+    from ..controllers import CONTROLLERS
 
     return tuple(CONTROLLERS)
 
 
-ALL_CONTROLLERS = _registered()
 CARRIED = ("T", "b_min")  # taken from the scenario's controller for every other controller
 
 HELP = "run one scenario under several controllers; overlay figure and metrics table"
@@ -93,7 +81,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="scenario TOML file, or the name of a shipped example")
     p.add_argument("--controllers", metavar="LIST", default=None,
                    help="comma-separated controller types, in the order to draw them "
-                        f"(default: all with gains for the plant: {','.join(ALL_CONTROLLERS)})")
+                        f"(default: all with gains for the plant: {','.join(all_controllers())})")
     p.add_argument("--gains", metavar="CTRL:KEY=VALUE,...", action="append", default=[],
                    help="override gains of one controller, e.g. 'psmc:F=30,KI=0' "
                         "(repeatable; values are TOML numbers, strings may be bare)")
@@ -109,9 +97,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def _known(name: str, flag: str) -> str:
     from ..params import suggest
 
-    if name not in ALL_CONTROLLERS:
-        raise UserError(f"{flag}: unknown controller '{name}'" + suggest(name, ALL_CONTROLLERS)
-                        + f"; known: {', '.join(ALL_CONTROLLERS)}")
+    known = all_controllers()
+    if name not in known:
+        raise UserError(f"{flag}: unknown controller '{name}'" + suggest(name, known)
+                        + f"; known: {', '.join(known)}")
     return name
 
 
@@ -178,7 +167,7 @@ def controller_table(scenario, name: str, overrides: dict) -> dict:
 def default_controllers(scenario) -> list[str]:
     own = scenario.controller.type_name
     have = DEFAULT_GAINS.get(scenario.plant.type_name, {})
-    return [c for c in ALL_CONTROLLERS if c == own or c in have]
+    return [c for c in all_controllers() if c == own or c in have]
 
 
 def build_runs(scenario, names: list[str], gains: dict[str, dict]):

@@ -69,11 +69,6 @@ ESTIMATOR_FIELDS = {
     L.X_WIDTH: ("rbf_width", "-", "rbf widths / centre spacing"),
 }
 # the sliding variable of the RBF adaptation, per law (laws.controllers.adapt_sliding)
-ADAPT_SLIDING = {
-    L.PSMC: "    return qd_d - v + (qd - q) / c->H;",
-    L.PID: "    (void)q;\n    (void)v;\n    (void)qd;\n    (void)qd_d;\n    (void)c;\n"
-           "    return 0.0; /* pid has no estimator */",
-}
 ADAPT_SLIDING_DEFAULT = "    return qd_d - v + c->H * (qd - q);"
 SIGNAL_DOCS = {
     "p": "proxy position [q-unit]", "p_dot": "proxy rate [q-unit/s]",
@@ -86,21 +81,6 @@ SIGNAL_DOCS = {
 }
 MODEL_TEMPLATES = {LP.PMA: "model_pma.c", LP.PENDULUM: "model_pendulum.c",
                    LP.MAGLEV: "model_maglev.c", LP.MSD: "model_msd.c"}
-# per law: template(s) and the call in controller_step
-LAWS = {
-    L.EPSMC: (("proxy.c", "law_epsmc.c"),
-              "${P}_epsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig)"),
-    L.PSMC: (("proxy.c", "law_psmc.c"),
-             "${P}_psmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig)"),
-    L.SMC: (("law_smc.c",), "${P}_smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig, 0)"),
-    L.SMC_BL: (("law_smc.c",),
-               "${P}_smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig, 1)"),
-    L.PID: (("law_pid.c",), "${P}_pid_law(t, q, v, qd, qd_d, qd_dd, par, s, sig)"),
-    L.STSMC: (("law_stsmc.c",),
-              "${P}_stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig)"),
-}
-
-
 def _check_layouts():
     """The C side names every entry of the Python vectors; refuse to export otherwise."""
     missing = [i for i in range(L.N_HEADER) if i not in HEADER_FIELDS]
@@ -202,15 +182,17 @@ def generate_c(controller: Controller, *, prefix: str = "psmc",
     if model.ptype not in MODEL_TEMPLATES:
         raise ParameterError(f"model type '{model.type_name}' cannot be exported to C: only "
                              f"the built-in plants ({', '.join(_builtin_names())}) can")
-    if controller.ctype not in LAWS:
-        raise ParameterError(f"controller type '{controller.type_name}' cannot be exported")
+    export = type(controller).c_export
+    if export is None:
+        raise ParameterError(f"controller type '{controller.type_name}' cannot be exported to "
+                             "C: its class declares no C template (c_export)")
     c = controller.to_array()
     m = model.to_array()
     pfields = _param_fields(controller)
     mspecs = field_specs(type(model))
     mfields = [(name, i, mspecs[name]["unit"], mspecs[name]["doc"])
                for i, name in enumerate(model.layout)]
-    law_files, law_call = LAWS[controller.ctype]
+    law_files, law_call = export["templates"], export["call"]
     q_unit, u_unit = model.units["q"], model.units["u"]
     P = {"P": prefix}
     values = {
@@ -229,7 +211,7 @@ def generate_c(controller: Controller, *, prefix: str = "psmc",
         "law_call": Template(law_call).substitute(P),
         "estimator_code": _fill("estimator.c", {
             **P, "EST_TDE": c_double(L.EST_TDE), "EST_RBF": c_double(L.EST_RBF),
-            "adapt_sliding_body": ADAPT_SLIDING.get(controller.ctype, ADAPT_SLIDING_DEFAULT)}),
+            "adapt_sliding_body": export.get("adapt_sliding", ADAPT_SLIDING_DEFAULT)}),
         "EST_MODEL": c_double(L.EST_MODEL),
         "ON_INVALID_HOLD": c_double(L.ON_INVALID_HOLD),
         "clear_signals": "\n".join(f"    sig->{s} = NAN;" for s in L.SIGNALS),

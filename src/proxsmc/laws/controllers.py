@@ -279,19 +279,11 @@ def stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     return u
 
 
-@jit(inline=True)
 def adapt_sliding(ctype, q, v, qd, qd_d, c):
-    """The sliding variable the RBF weights adapt on: eq. (3) with the law's H (PSMC: slope 1/H,
-    its H being a time constant)."""
-    if ctype == PSMC:
-        return qd_d - v + (qd - q) / c[K_H]
-    if ctype == EPSMC:
-        h = c[E_H]
-    elif ctype == STSMC:
-        h = c[W_H]
-    else:
-        h = c[S_H]
-    return qd_d - v + h * (qd - q)
+    """The sliding variable the RBF weights adapt on: eq. (3) with the law's H (its
+    descriptor's ``sliding``: the index of H in ``c`` and whether H is a time constant, as
+    PSMC's).  A table built from the registered laws by :func:`install_laws`."""
+    raise RuntimeError("proxsmc.laws.controllers.install_laws was not called")
 
 
 @jit(inline=True)
@@ -420,16 +412,57 @@ def controller_reset(ctype, q0, v0, c, s):
     s[ST_FEST] = math.nan
 
 
-controller_law = dispatch(globals(), "controller_law",
-                          "ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig", {
-    EPSMC: "epsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)",
-    PSMC: "psmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)",
-    SMC: "smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, False)",
-    SMC_BL: "smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, True)",
-    PID: "pid_law(t, q, v, qd, qd_d, qd_dd, c, s, sig)",
-    STSMC: "stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)",
-}, "math.nan", "Registry dispatch of the control laws (no limits, no model evaluation).",
-    inline="always")
+def controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
+    """Registry dispatch of the control laws (no limits, no model evaluation): a table built
+    from the registered laws by :func:`install_laws`."""
+    raise RuntimeError("proxsmc.laws.controllers.install_laws was not called")
+
+
+LAW_ARGS = "t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig"  # the signature of every law
+
+
+@jit(inline=True)
+def smc_plain_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
+    """SMC with sgn (:func:`smc_law` without the boundary layer)."""
+    return smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, False)
+
+
+@jit(inline=True)
+def smc_bl_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
+    """SMC with the boundary layer (:func:`smc_law`)."""
+    return smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig, True)
+
+
+@jit(inline=True)
+def pid_std_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
+    """:func:`pid_law` in the laws' signature (it takes no model)."""
+    return pid_law(t, q, v, qd, qd_d, qd_dd, c, s, sig)
+
+
+def install_laws(laws) -> None:
+    """Build :func:`controller_law` and :func:`adapt_sliding` from the registered laws
+    (``(code, law function, sliding)`` each, ``sliding`` None or (index of H in ``c``,
+    H is a time constant)): a case names the law's function (one of this module's by its
+    name, so that :mod:`proxsmc.pyloop` runs its clone; another module's bound here as
+    ``_law_<code>``), see :func:`proxsmc._jit.dispatch`.  Called by
+    :mod:`proxsmc.controllers` for the built-in laws, and again when a law registers."""
+    ns = globals()
+    law_cases, slide_cases = {}, {}
+    for code, fn, sliding in laws:
+        name = getattr(py(fn), "__name__", "")
+        if ns.get(name) is not fn:  # a law of another module: bound here by its code
+            name = f"_law_{code}"
+            ns[name] = fn
+        law_cases[code] = f"{name}({LAW_ARGS})"
+        if sliding is not None:
+            i, time_constant = sliding
+            slide_cases[code] = (f"qd_d - v + (qd - q) / c[{i}]" if time_constant
+                                 else f"qd_d - v + c[{i}] * (qd - q)")
+    ns["controller_law"] = dispatch(ns, "controller_law", "ctype, " + LAW_ARGS, law_cases,
+                                    "math.nan", controller_law.__doc__, inline="always")
+    ns["adapt_sliding"] = dispatch(ns, "adapt_sliding", "ctype, q, v, qd, qd_d, c", slide_cases,
+                                   "qd_d - v + c[S_H] * (qd - q)", adapt_sliding.__doc__,
+                                   inline="always")
 
 
 @jit(inline=True)

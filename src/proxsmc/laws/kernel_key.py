@@ -31,6 +31,9 @@ class KernelKey:
     noise: bool
     faults: bool
     est: int = -1  # the controller's estimator of f + d (controllers.EST_*; -1: any)
+    # a hash of the source of a component registered at run time (not one of proxsmc's):
+    # its kernels are its own (the generic kernel knows proxsmc's components only)
+    source: str = ""
 
     def slug(self) -> str:
         def n(x):
@@ -38,7 +41,7 @@ class KernelKey:
 
         return (f"p{n(self.ptype)}_m{n(self.mtype)}_c{n(self.ctype)}_d{n(self.dtype)}"
                 f"_i{self.method}_v{self.vel}_n{int(self.noise)}_f{int(self.faults)}"
-                f"_e{n(self.est)}")
+                f"_e{n(self.est)}" + (f"_s{self.source}" if self.source else ""))
 
     def kind(self):
         """The key as the kernel's ``kind`` argument (what the generic kernel reads)."""

@@ -141,6 +141,8 @@ def kernel(key: KernelKey, parallel: bool = False, lanes: int = 1, mode: str | N
 def _special(key: KernelKey, lanes: int, mode: str | None) -> bool:
     """Whether :func:`kernel` takes the key's specialized kernel (decided, and remembered)."""
     mode = mode or KERNELS
+    if key.source:  # a component registered at run time: the generic kernel lacks it
+        return True
     if mode == "auto":
         special = lanes >= SPECIALIZE_LANES or _small_call_specialized(key)
         if special:  # the key's kernel is there now: its small calls take it too
@@ -184,7 +186,8 @@ def runner(key: KernelKey, method: str, lanes: int, N: int, nsub: int, parallel:
 def _likely_name(key: KernelKey, lanes: int) -> str:
     """The name of the kernel :func:`kernel` would return, without deciding it (no marker
     written): the key's own if its module is in the cache folder or it is taken anyway."""
-    if KERNELS == "specialized" or lanes >= SPECIALIZE_LANES or _path(key).exists():
+    if (KERNELS == "specialized" or key.source or lanes >= SPECIALIZE_LANES
+            or _path(key).exists()):
         return key.slug()
     if KERNELS == "generic" or _MANY_KINDS[0] or (_folder() / _GENERIC_MARK).exists():
         return "generic"

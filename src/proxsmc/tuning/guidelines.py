@@ -41,7 +41,7 @@ their start.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -165,86 +165,45 @@ def basis_of(scenario) -> Basis:
 
 
 # -- one rule per gain: (start, lo, hi, text) ------------------------------------------------
-def _band(g: Callable[[float], float], b: Basis, text: str):
+def band(g: Callable[[float], float], b: Basis, text: str):
     """A coupling gain g(w_c): start g(w_c), range [g(w_lo) / 2, 2 g(w_hi)]."""
     return g(b.w_c), 0.5 * g(b.w_lo), 2.0 * g(b.w_hi), text
 
 
-def _decade(start: float, text: str):
+def decade(start: float, text: str):
     return start, start / 10.0, start * 10.0, text
 
 
-def _h_slope(b: Basis) -> float:
+def h_slope(b: Basis) -> float:
     return min(2.0 * b.w_ref, b.w_c / 10.0)
 
 
-def _epsmc(b: Basis) -> dict:
-    h = _h_slope(b)
-    return {
-        "KP": _band(lambda w: w * w, b, "K_P = w_c^2 (coupling bandwidth pi/(10 T))"),
-        "KD": (2.0 * b.w_c - h, b.w_lo, 4.0 * b.w_hi,
-               "K_D = 2 sqrt(K_P) - H (damping ratio (K_D + H) / (2 sqrt(K_P)) = 1)"),
-        "H": (h, b.w_ref / 5.0, 10.0 * b.w_ref, "H = 2 w_ref (reference RMS frequency)"),
-        "Gamma": _decade(b.accel, "Gamma = |b_hat| (u_max - u_min) / 2 (model at mid input)"),
-    }
+class _Rules(Mapping):
+    """Controller type -> its tuning rule (``tuning_rule`` of the registered class, see
+    proxsmc.controllers.Controller), for the types that have one."""
+
+    def __init__(self, attr: str):
+        self._attr = attr
+
+    def _table(self) -> dict:
+        from ..controllers import CONTROLLERS, Controller
+
+        base = Controller.tuning_rule
+        return {n: getattr(c, self._attr) for n, c in CONTROLLERS.items()
+                if self._attr != "tuning_rule" or c.tuning_rule is not base}
+
+    def __getitem__(self, name):
+        return self._table()[name]
+
+    def __iter__(self):
+        return iter(self._table())
+
+    def __len__(self):
+        return len(self._table())
 
 
-def _psmc(b: Basis, force: bool) -> dict:
-    s = 1.0 / b.b_op if force else 1.0
-    unit = " / |b_hat|" if force else ""
-    return {
-        "KP": _band(lambda w: 3.0 * w * w * s, b, f"K_P = 3 w_c^2{unit} (triple pole at -w_c)"),
-        "KI": _band(lambda w: w ** 3 * s, b, f"K_I = w_c^3{unit} (triple pole at -w_c)"),
-        "KD": _band(lambda w: 3.0 * w * s, b, f"K_D = 3 w_c{unit} (triple pole at -w_c)"),
-        "H": _decade(1.0 / _h_slope(b), "H = 1 / (2 w_ref): time constant of the recovery"),
-        "F": _decade(b.u_half if force else b.accel,
-                     "F = (u_max - u_min) / 2 (force output)" if force else
-                     "F = |b_hat| (u_max - u_min) / 2 (model at mid input)"),
-    }
-
-
-def _smc(b: Basis) -> dict:
-    return {"H": (_h_slope(b), b.w_ref / 5.0, b.w_hi,
-                  "H = 2 w_ref (reference RMS frequency), up to the coupling range"),
-            "Gamma": _decade(b.accel, "Gamma = |b_hat| (u_max - u_min) / 2")}
-
-
-def _smc_bl(b: Basis) -> dict:
-    out = _smc(b)
-    out["phi"] = _decade(b.accel / b.w_c, "phi = Gamma / w_c (linear gain of the layer w_c)")
-    return out
-
-
-def _stsmc(b: Basis) -> dict:
-    lr = b.perturbation_rate
-    text = "L = |b_hat| (u_max - u_min) / 2 w_ref (model error at mid input, at w_ref)"
-    return {"H": (_h_slope(b), b.w_ref / 5.0, b.w_hi,
-                  "H = 2 w_ref (reference RMS frequency), up to the coupling range"),
-            "k1": _decade(1.5 * math.sqrt(lr), f"k1 = 1.5 sqrt(L) (Levant), {text}"),
-            "k2": _decade(1.1 * lr, "k2 = 1.1 L (k2 > L is necessary; Levant)")}
-
-
-def _pid(b: Basis) -> dict:
-    s = 1.0 / b.b_op
-    return {
-        "KP": _band(lambda w: 3.0 * w * w * s, b, "K_P = 3 w_c^2 / |b_hat| (triple pole)"),
-        "KI": _band(lambda w: w ** 3 * s, b, "K_I = w_c^3 / |b_hat| (triple pole)"),
-        "KD": _band(lambda w: 3.0 * w * s, b, "K_D = 3 w_c / |b_hat| (triple pole)"),
-    }
-
-
-RULES: dict[str, Callable] = {
-    "epsmc": lambda b, c: _epsmc(b),
-    "psmc": lambda b, c: _psmc(b, force=getattr(c, "output", "model") == "force"),
-    "smc": lambda b, c: _smc(b),
-    "smc-bl": lambda b, c: _smc_bl(b),
-    "stsmc": lambda b, c: _stsmc(b),
-    "pid": lambda b, c: _pid(b),
-}
-HELD = {"epsmc": lambda b, c: {"m_p": 0.0},
-        # u0 +- F spans the input range (only where the scenario leaves u0 at 0)
-        "psmc": lambda b, c: ({"u0": b.u_mid} if getattr(c, "output", "model") == "force"
-                              and getattr(c, "u0", 0.0) == 0.0 else {})}
+RULES = _Rules("tuning_rule")
+HELD = _Rules("tuning_held")
 
 
 def suggest_gains(scenario) -> Suggestion:
@@ -264,7 +223,7 @@ def suggest_gains(scenario) -> Suggestion:
         ranges[key] = Distribution("log-uniform", (float(lo), float(hi)))
         rules[key] = text
     held = {f"controller.{k}": float(v)
-            for k, v in HELD.get(kind, lambda b, c: {})(b, ctrl).items()}
+            for k, v in HELD[kind](b, ctrl).items()}
     return Suggestion(controller=kind, start=start, ranges=ranges, rules=rules, basis=b,
                       held=held)
 
