@@ -380,22 +380,20 @@ def _measure_lanes(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB
                    dead, QM, VM, R):
     """The measurement chain of every live lane at t_k: true state + noise -> quantization ->
     stuck sensor -> delay -> velocity measurement, into QM, VM; the reference into R."""
-    # a specialized kernel's constants (its branches on them fold away before typing; its
-    # arguments would be literals, which numba types but does not fold)
-    vel_ = vel if GENERIC else VEL
-    noisy = has_noise if GENERIC else NOISE
-    faulty = faults if GENERIC else FAULTS
+    # the tests below are on module constants in a specialized kernel (``FAULTS or (GENERIC
+    # and faults)``: numba folds each operand before it inlines the branch's calls), not on
+    # its arguments (literals, which numba types but does not fold)
     t = k * T
     for j in range(q.shape[0]):
         if dead[j]:
             continue
         qm = q[j]
         vm = v[j]
-        if noisy:
+        if NOISE or (GENERIC and has_noise):
             ni = 0 if noise.shape[0] == 1 else j
             qm += noise[ni, 0, k]
             vm += noise[ni, 1, k]
-        if faulty:
+        if FAULTS or (GENERIC and faults):  # (as in _measure_lanes)
             fj = 0 if fp.shape[0] == 1 else j
             mask = 0
             for kind in range(N_FKIND):
@@ -405,7 +403,10 @@ def _measure_lanes(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB
             qm, vm = _faulty_measurement(fp[fj], T, k, qm, vm, FS[j], BQ[j, :NB[j]],
                                          BV[j, :NB[j]])
         QM[j] = qm
-        VM[j] = velocity_measure(k, vel_, qm, vm, T, _lane(SP, j), _lane(SS, j))
+        if GENERIC:
+            VM[j] = velocity_measure(k, vel, qm, vm, T, _lane(SP, j), _lane(SS, j))
+        else:
+            VM[j] = velocity_measure(k, VEL, qm, vm, T, _lane(SP, j), _lane(SS, j))
         ri = 0 if ref.shape[0] == 1 else j
         R[0, j] = ref[ri, 0, k]
         R[1, j] = ref[ri, 1, k]
@@ -417,7 +418,6 @@ def _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL,
                    U):
     """The controller of every live lane at t_k, its output saturated (and through the
     actuator faults) into U, its signals into SIG."""
-    faulty = faults if GENERIC else FAULTS  # (as in _measure_lanes)
     for j in range(dead.shape[0]):
         if dead[j]:
             continue
@@ -430,7 +430,7 @@ def _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL,
                                         _lane(SIG, j), EST)
         ul = _lane(UL, j)
         u = min(max(uc, ul[0]), ul[1])
-        if faulty:
+        if FAULTS or (GENERIC and faults):  # (as in _measure_lanes)
             u = _faulty_actuator(fp[0 if fp.shape[0] == 1 else j], T, k, u, FS[j])
         U[j] = u
 
@@ -449,7 +449,6 @@ def _metric_lanes(k, T, q, R, U, SIG, UL, MPAR, dead, ACC):
 @jit(inline=True)
 def _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, traj):
     """Sample k of every live lane's trajectory."""
-    faulty = faults if GENERIC else FAULTS  # (as in _measure_lanes)
     dkind = dtype if GENERIC else DTYPE
     for j in range(q.shape[0]):
         if dead[j]:
@@ -466,8 +465,8 @@ def _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, tr
         col[8, k] = disturbance_at(dkind, t, dp[j])
         col[9, k] = QM[j]
         col[10, k] = VM[j]
-        col[11, k] = FS[j, FS_UVALVE] if faulty else U[j]
-        col[12, k] = FS[j, FS_MASK] if faulty else 0.0
+        col[11, k] = FS[j, FS_UVALVE] if (FAULTS or (GENERIC and faults)) else U[j]
+        col[12, k] = FS[j, FS_MASK] if (FAULTS or (GENERIC and faults)) else 0.0
         sig = _lane(SIG, j)
         for i in range(N_SIG):
             col[N_BASE + i, k] = sig[i]

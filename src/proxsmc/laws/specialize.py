@@ -8,10 +8,10 @@
 - *specialized*: the template copied byte for byte into the cache folder (keyed by the
   laws' sources, see :mod:`proxsmc._jit`) and imported under the key's name, from which
   its constants block reads the key (:mod:`proxsmc.laws.kernel_key`), so numba compiles
-  it with the key's values as constants and caches it on disk.  Its branches on the key
-  are folded before numba types them (:mod:`proxsmc._fold`): it compiles only the plant,
-  law, estimator, integrator and features the key uses (the first start of the PMA + epsmc
-  run: BENCHMARKS.md, section 7; the generic kernel compiles for longer).
+  it with the key's values as constants and caches it on disk.  numba prunes its branches
+  on them before typing, and the codes it passes on reach the laws' dispatch tables as
+  constants (:func:`proxsmc._jit.dispatch`): it compiles only the plant, law, estimator,
+  integrator and features the key uses.
 
 Both are the same source, without fastmath: they give the same bits.  ``PROXSMC_KERNELS``
 chooses: ``auto`` (default: specialized for calls of at least :data:`SPECIALIZE_LANES`
