@@ -37,7 +37,8 @@ def _cache_dir() -> str:
     h = hashlib.sha256(numba.__version__.encode())
     here = Path(__file__).parent
     # the laws, this file, and the descriptors from which the laws' tables are built
-    for p in sorted((here / "laws").glob("*.py")) + [Path(__file__), here / "controllers.py"]:
+    for p in sorted((here / "laws").glob("*.py")) + [Path(__file__), here / "controllers.py",
+                                                     here / "plants.py"]:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     root = os.environ.get("PROXSMC_CACHE_DIR") or os.path.join(
@@ -106,24 +107,54 @@ def dispatch(namespace: dict, name: str, signature: str, cases: dict, default: s
     specialized kernel passes its key's codes so) gets its own case alone, so nothing else
     is typed or compiled; a code known at run time gets the if-chain, compiled once as a
     function of its own and called.  Either way the same expression computes the result:
-    the same bits."""
+    the same bits.
+
+    ``inline``, numba's inlining at a call site: ``"never"`` (a call; a constant's case is
+    compiled once per signature), ``"constant"`` (a constant's case inlined: a law inside a
+    lane loop is then straight-line code there, which LLVM vectorizes; the run-time table a
+    call, but inlined into the inner loops of the generic kernel, ``jit(inner=True)``),
+    ``"always"`` (the case, or the whole if-chain, inlined at every call: small tables).
+    ``inner=True``: the run-time table is itself such an inner loop."""
     if inline not in INLINE:
         raise ValueError(f"inline must be one of {INLINE}, got {inline!r}")
     args = [a.strip() for a in signature.split(",")]
     code, sig = args[0], ", ".join(args)
-    lines = [f"def {name}({sig}):", f"    {doc!r}"] if doc else [f"def {name}({sig}):"]
-    for value, expr in cases.items():
-        lines += [f"    if {code} == {value!r}:", f"        return {expr}"]
-    lines.append(f"    return {default}")
-    func = _define(namespace, name, "\n".join(lines))
+    cases = dict(cases)  # the live table: set_cases replaces it
+    state = {"source": ""}
+
+    def source_of() -> str:
+        lines = [f"def {name}({sig}):", f"    {doc!r}"] if doc else [f"def {name}({sig}):"]
+        for value, expr in cases.items():
+            lines += [f"    if {code} == {value!r}:", f"        return {expr}"]
+        lines.append(f"    return {default}")
+        return "\n".join(lines)
+
+    state["source"] = source_of()
+    func = _define(namespace, name, state["source"])
+    impls: dict = {}
+
+    def set_cases(new_cases: dict) -> None:
+        """Replace the table (a component registered or removed): the same function object,
+        so every module that imported it sees the new table.  Its Python code is defined
+        again; in compiled code, constant codes resolve against the new table from now on,
+        and the run-time table is compiled again when next typed (what numba has compiled,
+        in this process or on disk, keeps the table it was compiled with: a component
+        registered at run time is never reached through a run-time code, see
+        proxsmc.laws.kernel_key)."""
+        cases.clear()
+        cases.update(new_cases)
+        state["source"] = source_of()
+        func.__code__ = _define(namespace, name, state["source"]).__code__
+        impls.clear()
+
+    func.set_cases = set_cases
+    func.cases = cases
     if DISABLED:
         return func
     if inner:
         _INNER.add((func.__module__, func.__qualname__))
     from numba import types
     from numba.extending import overload
-
-    impls: dict = {}
 
     def choose(code_type, *_):
         value = _literal(code_type, types)
@@ -132,8 +163,10 @@ def dispatch(namespace: dict, name: str, signature: str, cases: dict, default: s
             key = _RUNTIME
         impl = impls.get(key)
         if impl is None:
-            if key is _RUNTIME:  # the table, compiled once and called from every site
-                table = numba.njit(**JIT_OPTIONS)(func)
+            if key is _RUNTIME and inline == "always":  # the if-chain, at each call site
+                impl = _define(namespace, name, state["source"])
+            elif key is _RUNTIME:  # the table, compiled once and called from every site
+                table = numba.njit(**JIT_OPTIONS)(_define(namespace, name, state["source"]))
                 impl = _define({**namespace, "_table": table}, name,
                                f"def {name}({sig}):\n    return _table({sig})")
             else:

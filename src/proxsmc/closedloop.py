@@ -184,6 +184,7 @@ def kernel_key(run: Run, noise: np.ndarray):
     from .controllers import law_source_hash
     from .laws.integrate import METHODS
     from .laws.specialize import KernelKey
+    from .plants import plant_source_hash
 
     fp = run.faults.vector()
     return KernelKey(ptype=run.plant.ptype, mtype=run.model.ptype, ctype=run.controller.ctype,
@@ -191,7 +192,19 @@ def kernel_key(run: Run, noise: np.ndarray):
                      vel=run.sensor.mode, noise=bool(noise.shape[1]),
                      faults=bool(np.isfinite(fp[0:2 * E.N_FKIND:2]).any()),
                      est=int(run.controller.to_array()[X_EST]),
-                     source=law_source_hash(type(run.controller)))
+                     source=_sources(law_source_hash(type(run.controller)),
+                                     plant_source_hash(type(run.plant)),
+                                     plant_source_hash(type(run.model))))
+
+
+def _sources(*hashes: str) -> str:
+    """One key of the hashes of a run's components registered at run time ("": none)."""
+    import hashlib
+
+    parts = [h for h in hashes if h]
+    if not parts:
+        return ""
+    return hashlib.sha256(":".join(hashes).encode()).hexdigest()[:12]
 
 
 def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:

@@ -31,9 +31,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ._jit import py
 from .laws import controllers as L
-from .params import Checked, ParameterError, check_fields, field_specs, param
+from .params import Checked, ParameterError, check_fields, field_specs, param, source_hash
 from .plants import Plant
 
 __all__ = ["Controller", "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "STSMC", "PID",
@@ -114,11 +113,18 @@ class Controller(metaclass=Checked):
         object.__setattr__(self, "_c", self.to_array())
         object.__setattr__(self, "_m", self.model.to_array())
         object.__setattr__(self, "_mtype", self.model.ptype)
+        object.__setattr__(self, "_pylaws", None)
         if not self.model.compiled:
             from .pyloop import USER_MODEL, python_laws
 
             object.__setattr__(self, "_mtype", USER_MODEL)
             object.__setattr__(self, "_pylaws", python_laws(None, self.model))
+        elif law_source_hash(type(self)) or _plant_source_hash(type(self.model)):
+            # a law or model registered at run time: step() runs the laws interpreted (the
+            # compiled step's tables, cached on disk, know proxsmc's own components only)
+            from .pyloop import python_laws
+
+            object.__setattr__(self, "_pylaws", python_laws())
 
     # -- configuration ----------------------------------------------------------
     def with_model(self, model: Plant) -> Controller:
@@ -180,7 +186,7 @@ class Controller(metaclass=Checked):
                     raise ParameterError(f"{self.type_name}.step: {name} must be a real "
                                          f"number, got {x!r}")
             t, q, qdot, qd, qd_dot, qd_ddot = (float(x) for x in args)
-        if self._mtype < 0:
+        if self._pylaws is not None:
             step = self._pylaws["controller_step"]
         else:
             step = L.controller_step
@@ -720,6 +726,12 @@ def unregister_controller(name: str) -> None:
     pyloop.forget()
 
 
+def _plant_source_hash(cls) -> str:
+    from .plants import plant_source_hash
+
+    return plant_source_hash(cls)
+
+
 def is_builtin(cls: type[Controller]) -> bool:
     """Whether ``cls`` is one of proxsmc's own laws (its source hashed into the compile
     cache's folder name; a law registered from elsewhere is keyed by its own source)."""
@@ -727,22 +739,9 @@ def is_builtin(cls: type[Controller]) -> bool:
 
 
 def law_source_hash(cls: type[Controller]) -> str:
-    """A short hash of the source of the module that defines ``cls`` and of its law's
-    module ("" for proxsmc's own laws): what a kernel of a law registered at run time is
-    keyed by, so that an edited law compiles afresh."""
-    if is_builtin(cls):
-        return ""
-    import hashlib
-    import inspect
-    import sys
-
-    h = hashlib.sha256(cls.type_name.encode())
-    for mod in {cls.__module__, getattr(py(cls.law), "__module__", cls.__module__)}:
-        try:
-            h.update(inspect.getsource(sys.modules[mod]).encode())
-        except (OSError, TypeError, KeyError):
-            h.update(inspect.getsource(py(cls.law)).encode())
-    return h.hexdigest()[:12]
+    """"" for proxsmc's own laws, else the hash of the source of the law's modules
+    (:func:`proxsmc.params.source_hash`): what its kernels are keyed by."""
+    return "" if is_builtin(cls) else source_hash(cls, (cls.law,))
 
 
 for _cls in (EPSMC, PSMC, SMC, SMCBoundaryLayer, STSMC, PID):

@@ -202,3 +202,23 @@ def build(cls, values: dict, where: str, extra_ok: tuple = ()):
         raise
     except ParameterError as exc:
         raise ScenarioError(f"[{where}] {exc}") from None
+
+
+def source_hash(cls, functions=()) -> str:
+    """A short hash of the source of the modules that define ``cls`` and ``functions``
+    (compiled or not): what the kernels of a component registered at run time are keyed by
+    (:mod:`proxsmc.laws.kernel_key`), so that an edited component compiles afresh."""
+    import hashlib
+    import inspect
+    import sys
+
+    h = hashlib.sha256(cls.__qualname__.encode())
+    mods = {cls.__module__} | {getattr(getattr(f, "py_func", f), "__module__", cls.__module__)
+                               for f in functions}
+    for mod in sorted(mods):
+        try:
+            h.update(inspect.getsource(sys.modules[mod]).encode())
+        except (OSError, TypeError, KeyError):  # no source file (a REPL, exec): the functions'
+            for f in functions:
+                h.update(getattr(f, "py_func", f).__code__.co_code)
+    return h.hexdigest()[:12]

@@ -25,10 +25,11 @@ from . import tier
 from ._jit import py
 from .laws import integrate as _I
 from .laws import plants as L
-from .params import Checked, ParameterError, check_fields, param
+from .params import Checked, ParameterError, check_fields, param, source_hash
 
 __all__ = ["Plant", "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant",
-           "UserPlant", "PLANTS", "PMA_PRESETS", "make_plant"]
+           "UserPlant", "PLANTS", "PMA_PRESETS", "make_plant", "register_plant",
+           "unregister_plant"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -41,9 +42,21 @@ class Plant(metaclass=Checked):
     (``b_min_default``), and the declared operating range of ``q``.
     """
 
-    type_name: ClassVar[str] = ""
-    ptype: ClassVar[int] = L.USER
-    layout: ClassVar[tuple[str, ...]] = ()
+    # the descriptor: what proxsmc knows of a compiled plant is declared on its class, and
+    # the compiled tables, the CLI's lists and export-c read it from the registered classes
+    # (register_plant)
+    type_name: ClassVar[str] = ""  # its name in scenario files
+    ptype: ClassVar[int] = L.USER  # its code in the compiled tables (given at registration)
+    layout: ClassVar[tuple[str, ...]] = ()  # the parameter vector: field names, in order
+    # its compiled equations: fb(<fb_args>) -> (f, b), fb_args some of "q, v, t, mode, p"
+    # (proxsmc.laws.plants.FB_ARGS; p the parameter vector of ``layout``)
+    fb_law: ClassVar[Callable | None] = None
+    fb_args: ClassVar[str] = "q, v, t, mode, p"
+    # the switching function s(q, v, p) whose sign selects the mode (None: no modes)
+    switch_law: ClassVar[Callable | None] = None
+    # q'' affine in (q, q') within a mode at a held input: the exact integrator applies
+    linear: ClassVar[bool] = False
+    c_model: ClassVar[str | None] = None  # its C template for export-c (None: none)
     units: ClassVar[dict[str, str]] = {"q": "m", "u": "-"}
     b_sign: ClassVar[float] = 1.0
     b_min_default: ClassVar[float] = 1e-9
@@ -109,13 +122,13 @@ class Plant(metaclass=Checked):
         p = self.to_array() if p is None else p
         lo, hi = (self.u_min, self.u_max) if u_lim is None else u_lim
         out = np.empty((6, 2))
-        fn = _I.STATE_JACOBIANS[self.ptype]
+        fn = _I.plant_jacobians
         if tier.interpreted_ok():  # a few evaluations: not worth numba's start (~0.5 s)
             from .pyloop import builtin_laws
 
-            fn = builtin_laws()[fn.__name__]
-        fn(np.ascontiguousarray(p, dtype=np.float64), float(q), float(v), float(lo), float(hi),
-           out)
+            fn = builtin_laws()["plant_jacobians"]
+        fn(self.ptype, np.ascontiguousarray(p, dtype=np.float64), float(q), float(v), float(lo),
+           float(hi), out)
         return _finite_pairs(out.tolist())
 
     @property
@@ -286,6 +299,11 @@ class PMA(Plant):
     ptype: ClassVar[int] = L.PMA
     layout: ClassVar[tuple[str, ...]] = ("mass", "g", "K0", "K1", "F0", "F1", "B0i", "B1i",
                                          "B0d", "B1d")
+    fb_law = L.pma_fb
+    fb_args = "q, v, mode, p"
+    switch_law = L.pma_switch
+    linear = True
+    c_model = "model_pma.c"
     units: ClassVar[dict[str, str]] = {"q": "m", "u": "kPa"}
     b_sign: ClassVar[float] = 1.0
     b_min_default: ClassVar[float] = 2e-3
@@ -336,6 +354,9 @@ class Pendulum(Plant):
     type_name: ClassVar[str] = "pendulum"
     ptype: ClassVar[int] = L.PENDULUM
     layout: ClassVar[tuple[str, ...]] = ("m", "l", "g", "c")
+    fb_law = L.pendulum_fb
+    fb_args = "q, v, p"
+    c_model = "model_pendulum.c"
     units: ClassVar[dict[str, str]] = {"q": "rad", "u": "N m"}
     b_min_default: ClassVar[float] = 1e-6
     q_range: ClassVar[tuple[float, float]] = (-4 * math.pi, 4 * math.pi)
@@ -360,6 +381,9 @@ class MagLev(Plant):
     type_name: ClassVar[str] = "maglev"
     ptype: ClassVar[int] = L.MAGLEV
     layout: ClassVar[tuple[str, ...]] = ("m", "k", "g")
+    fb_law = L.maglev_fb
+    fb_args = "q, v, p"
+    c_model = "model_maglev.c"
     units: ClassVar[dict[str, str]] = {"q": "m", "u": "A^2"}
     b_sign: ClassVar[float] = -1.0
     b_min_default: ClassVar[float] = 0.1
@@ -380,6 +404,10 @@ class MassSpringDamper(Plant):
     type_name: ClassVar[str] = "msd"
     ptype: ClassVar[int] = L.MSD
     layout: ClassVar[tuple[str, ...]] = ("m", "c", "k")
+    fb_law = L.msd_fb
+    fb_args = "q, v, p"
+    linear = True
+    c_model = "model_msd.c"
     units: ClassVar[dict[str, str]] = {"q": "m", "u": "N"}
     b_min_default: ClassVar[float] = 1e-9
     q_range: ClassVar[tuple[float, float]] = (-1.0, 1.0)
@@ -524,8 +552,84 @@ class CallablePlant(UserPlant):
         return self.b_func(q, v, t, *mode)
 
 
-PLANTS: dict[str, type[Plant]] = {c.type_name: c for c in (PMA, Pendulum, MagLev,
-                                                           MassSpringDamper)}
+PLANTS: dict[str, type[Plant]] = {}  # type name -> class, in registration order
+_BUILTIN_CODES = {"pma": L.PMA, "pendulum": L.PENDULUM, "maglev": L.MAGLEV, "msd": L.MSD}
+
+
+def register_plant(cls: type[Plant]) -> type[Plant]:
+    """Register a compiled plant (a :class:`Plant` subclass that declares its descriptor:
+    ``type_name``, ``layout``, ``fb_law`` and ``fb_args``, and where it has them
+    ``switch_law``, ``linear``, ``c_model``).  It is then reachable from scenario files and
+    every command (``export-c`` refuses it, naming it, without ``c_model``).  Use as a class
+    decorator; returns the class.  A plant registered at run time (not one of proxsmc's)
+    gets the next free code; its runs compile in kernels of their own, keyed by the source
+    of its module.  (A plant written in Python, :class:`UserPlant`, is not registered.)"""
+    if not (isinstance(cls, type) and issubclass(cls, Plant)) or cls is Plant or (
+            issubclass(cls, UserPlant)):
+        raise ParameterError(f"register_plant takes a compiled Plant subclass, got {cls!r}")
+    name = cls.type_name
+    if not isinstance(name, str) or not name or name != name.strip():
+        raise ParameterError(f"{cls.__name__}: type_name must be a non-empty name, got "
+                             f"{name!r}")
+    if name in PLANTS and PLANTS[name] is not cls:
+        raise ParameterError(f"plant type '{name}' is already registered "
+                             f"({PLANTS[name].__qualname__})")
+    if cls.fb_law is None:
+        raise ParameterError(f"{cls.__name__}: no compiled equations (the class attribute "
+                             "'fb_law')")
+    args = [a.strip() for a in cls.fb_args.split(",")]
+    known = [a.strip() for a in L.FB_ARGS.split(",")]
+    if not args or any(a not in known for a in args):
+        raise ParameterError(f"{cls.__name__}: fb_args {cls.fb_args!r} must name some of "
+                             f"{L.FB_ARGS!r}")
+    fields = {f.name for f in dataclasses.fields(cls)}
+    if not cls.layout or any(k not in fields for k in cls.layout):
+        raise ParameterError(f"{cls.__name__}: layout {cls.layout!r} must name its fields")
+    if name in _BUILTIN_CODES:
+        cls.ptype = _BUILTIN_CODES[name]
+    elif name not in PLANTS:
+        used = {c.ptype for c in PLANTS.values()} | set(_BUILTIN_CODES.values())
+        cls.ptype = max(used) + 1
+    PLANTS[name] = cls
+    _install()
+    return cls
+
+
+def unregister_plant(name: str) -> None:
+    """Remove a plant registered at run time (proxsmc's own stay)."""
+    cls = PLANTS.get(name)
+    if cls is None:
+        raise ParameterError(f"no plant type '{name}' is registered")
+    if is_builtin(cls):
+        raise ParameterError(f"'{name}' is one of proxsmc's plants: it stays registered")
+    del PLANTS[name]
+    _install()
+
+
+def is_builtin(cls: type[Plant]) -> bool:
+    """Whether ``cls`` is one of proxsmc's own compiled plants."""
+    return _BUILTIN_CODES.get(cls.type_name) == cls.ptype and cls.__module__ == __name__
+
+
+def plant_source_hash(cls: type[Plant]) -> str:
+    """"" for proxsmc's own plants and for Python plants (which are not compiled), else the
+    hash of the source of the plant's modules: what its kernels are keyed by."""
+    if cls.ptype < 0 or is_builtin(cls):
+        return ""
+    return source_hash(cls, tuple(f for f in (cls.fb_law, cls.switch_law) if f is not None))
+
+
+def _install() -> None:
+    L.install_plants([(c.ptype, c.fb_law, c.fb_args, c.switch_law, c.linear)
+                      for c in PLANTS.values()])
+    from . import pyloop
+
+    pyloop.forget()  # the interpreted tier's namespace is built again with the new tables
+
+
+for _cls in (PMA, Pendulum, MagLev, MassSpringDamper):
+    register_plant(_cls)
+del _cls
 
 
 def make_plant(type_name: str, **values) -> Plant:

@@ -17,7 +17,6 @@ from string import Template
 
 from ..controllers import Controller, SMCBoundaryLayer
 from ..laws import controllers as L
-from ..laws import plants as LP
 from ..params import ParameterError, field_specs
 
 __all__ = ["generate_c", "file_names", "PREFIX_RE"]
@@ -79,8 +78,6 @@ SIGNAL_DOCS = {
     "invalid": "1 if the measurement (or the law's result) was refused",
     "w": "super-twisting integral w (after the step)", "w_norm": "||W|| of the rbf weights",
 }
-MODEL_TEMPLATES = {LP.PMA: "model_pma.c", LP.PENDULUM: "model_pendulum.c",
-                   LP.MAGLEV: "model_maglev.c", LP.MSD: "model_msd.c"}
 def _check_layouts():
     """The C side names every entry of the Python vectors; refuse to export otherwise."""
     missing = [i for i in range(L.N_HEADER) if i not in HEADER_FIELDS]
@@ -179,9 +176,10 @@ def generate_c(controller: Controller, *, prefix: str = "psmc",
     if model is None:
         raise ParameterError(f"{controller.type_name}: no nominal model; use "
                              "controller.with_model(plant)")
-    if model.ptype not in MODEL_TEMPLATES:
-        raise ParameterError(f"model type '{model.type_name}' cannot be exported to C: only "
-                             f"the built-in plants ({', '.join(_builtin_names())}) can")
+    if type(model).c_model is None:
+        raise ParameterError(f"model type '{model.type_name}' cannot be exported to C: its "
+                             "class declares no C model (c_model); the plants that can: "
+                             f"{', '.join(_builtin_names())}")
     export = type(controller).c_export
     if export is None:
         raise ParameterError(f"controller type '{controller.type_name}' cannot be exported to "
@@ -206,7 +204,7 @@ def generate_c(controller: Controller, *, prefix: str = "psmc",
                                          "(i along q, j along q') [q-unit/s^2]")]),
         "signal_fields": _field_lines([(s, SIGNAL_DOCS[s]) for s in L.SIGNALS]),
         "signal_names": ",".join(L.SIGNALS),
-        "model_code": _fill(MODEL_TEMPLATES[model.ptype], P),
+        "model_code": _fill(type(model).c_model, P),
         "law_code": "\n".join(_fill(f, P) for f in law_files),
         "law_call": Template(law_call).substitute(P),
         "estimator_code": _fill("estimator.c", {
@@ -237,4 +235,4 @@ def _zero_state(ref: str) -> str:
 def _builtin_names():
     from ..plants import PLANTS
 
-    return [cls.type_name for cls in PLANTS.values() if cls.ptype in MODEL_TEMPLATES]
+    return [cls.type_name for cls in PLANTS.values() if cls.c_model is not None]

@@ -279,11 +279,12 @@ def stsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     return u
 
 
-def adapt_sliding(ctype, q, v, qd, qd_d, c):
-    """The sliding variable the RBF weights adapt on: eq. (3) with the law's H (its
-    descriptor's ``sliding``: the index of H in ``c`` and whether H is a time constant, as
-    PSMC's).  A table built from the registered laws by :func:`install_laws`."""
-    raise RuntimeError("proxsmc.laws.controllers.install_laws was not called")
+# filled from the registered laws by install_laws (the sliding of each law's ``sliding``)
+adapt_sliding = dispatch(globals(), "adapt_sliding", "ctype, q, v, qd, qd_d, c", {},
+                         "qd_d - v + c[S_H] * (qd - q)",
+                         "The sliding variable the RBF weights adapt on: eq. (3) with the "
+                         "law's H (its descriptor's ``sliding``: the index of H in ``c`` and "
+                         "whether H is a time constant, as PSMC's).", inline="always")
 
 
 @jit(inline=True)
@@ -412,13 +413,11 @@ def controller_reset(ctype, q0, v0, c, s):
     s[ST_FEST] = math.nan
 
 
-def controller_law(ctype, t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
-    """Registry dispatch of the control laws (no limits, no model evaluation): a table built
-    from the registered laws by :func:`install_laws`."""
-    raise RuntimeError("proxsmc.laws.controllers.install_laws was not called")
-
-
 LAW_ARGS = "t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig"  # the signature of every law
+# filled from the registered laws by install_laws
+controller_law = dispatch(globals(), "controller_law", "ctype, " + LAW_ARGS, {}, "math.nan",
+                          "Registry dispatch of the control laws (no limits, no model "
+                          "evaluation).", inline="always")
 
 
 @jit(inline=True)
@@ -458,11 +457,8 @@ def install_laws(laws) -> None:
             i, time_constant = sliding
             slide_cases[code] = (f"qd_d - v + (qd - q) / c[{i}]" if time_constant
                                  else f"qd_d - v + c[{i}] * (qd - q)")
-    ns["controller_law"] = dispatch(ns, "controller_law", "ctype, " + LAW_ARGS, law_cases,
-                                    "math.nan", controller_law.__doc__, inline="always")
-    ns["adapt_sliding"] = dispatch(ns, "adapt_sliding", "ctype, q, v, qd, qd_d, c", slide_cases,
-                                   "qd_d - v + c[S_H] * (qd - q)", adapt_sliding.__doc__,
-                                   inline="always")
+    controller_law.set_cases(law_cases)
+    adapt_sliding.set_cases(slide_cases)
 
 
 @jit(inline=True)

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import math
 
+import numba
+
 from .._jit import dispatch, jit
 from .disturbance import (
     CONSTANT,
@@ -41,7 +43,7 @@ from .disturbance import (
     disturbance_at,
     sine_phase,
 )
-from .plants import MAGLEV, MSD, PENDULUM, PMA, mode_of, plant_fb, plant_linear, plant_switch
+from .plants import mode_of, plant_fb, plant_linear, plant_switch
 
 RADAU, RK4, EXACT = 0, 1, 2
 METHODS = {"radau": RADAU, "rk4": RK4, "exact": EXACT}
@@ -644,8 +646,8 @@ def state_jacobians(ptype, pp, q, v, lo, hi, out):
     inputs lo, hi and (lo + hi) / 2 in modes 0 and 1: into row 2 i + mode of ``out`` (6, 2),
     i the input's index.  What :class:`proxsmc.plants.Plant` chooses a run's integrator and
     substeps from, in one call (a sweep makes it for every run): through
-    :data:`STATE_JACOBIANS`, a function per plant type, so that a first start compiles only
-    its own plant's equations."""
+    :func:`plant_jacobians`, compiled per plant type, so that a first start compiles only its
+    own plant's equations."""
     dq = 1e-7 * (1.0 + abs(q))
     dv = 1e-7 * (1.0 + abs(v))
     for i in range(3):
@@ -657,28 +659,12 @@ def state_jacobians(ptype, pp, q, v, lo, hi, out):
 
 
 @jit(inner=True)
-def _jacobians_pma(pp, q, v, lo, hi, out):
-    state_jacobians(PMA, pp, q, v, lo, hi, out)
-
-
-@jit(inner=True)
-def _jacobians_pendulum(pp, q, v, lo, hi, out):
-    state_jacobians(PENDULUM, pp, q, v, lo, hi, out)
-
-
-@jit(inner=True)
-def _jacobians_maglev(pp, q, v, lo, hi, out):
-    state_jacobians(MAGLEV, pp, q, v, lo, hi, out)
-
-
-@jit(inner=True)
-def _jacobians_msd(pp, q, v, lo, hi, out):
-    state_jacobians(MSD, pp, q, v, lo, hi, out)
-
-
-# state_jacobians of each built-in plant type: (pp, q, v, lo, hi, out)
-STATE_JACOBIANS = {PMA: _jacobians_pma, PENDULUM: _jacobians_pendulum,
-                   MAGLEV: _jacobians_maglev, MSD: _jacobians_msd}
+def plant_jacobians(ptype, pp, q, v, lo, hi, out):
+    """:func:`state_jacobians` of plant ``ptype``, compiled for each plant type apart
+    (``numba.literally``: the type is a constant in each), so that a first start compiles
+    only its own plant's equations: what :class:`proxsmc.plants.Plant` calls."""
+    numba.literally(ptype)
+    state_jacobians(ptype, pp, q, v, lo, hi, out)
 
 
 @jit

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from .._jit import dispatch, jit
+from .._jit import dispatch, jit, py
 
 PMA, PENDULUM, MAGLEV, MSD = 0, 1, 2, 3
 USER = -1
@@ -67,34 +67,61 @@ def msd_fb(q, v, p):
     return (-p[MSD_K] * q - p[MSD_C] * v) / m, 1.0 / m
 
 
-plant_fb = dispatch(globals(), "plant_fb", "ptype, q, v, t, mode, p", {
-    PMA: "pma_fb(q, v, mode, p)",
-    PENDULUM: "pendulum_fb(q, v, p)",
-    MAGLEV: "maglev_fb(q, v, p)",
-    MSD: "msd_fb(q, v, p)",
-}, "(math.nan, math.nan)", "Registry dispatch: ``(f, b)`` of built-in plant ``ptype``.",
-    inline="constant")
-
-
 @jit(inline=True)
-def plant_switch(ptype, q, v, p):
-    """Switching function: its sign (>= 0 -> mode 1) selects the plant's mode."""
-    if ptype == PMA:
-        return v
-    return 1.0
+def pma_switch(q, v, p):
+    """The PMA's switching function: the contraction velocity (damping of inflation for
+    x' >= 0, of deflation below)."""
+    return v
 
 
-@jit(inline=True)
-def plant_has_modes(ptype):
-    """Whether the plant's equations switch on the state (then switches are located)."""
-    return ptype == PMA or ptype < 0
+FB_ARGS = "q, v, t, mode, p"  # what a plant's fb may take, in this order
+
+# the tables over the plant types: empty here, filled from the registered plants by
+# install_plants (proxsmc.plants registers the built-in ones on import)
+plant_fb = dispatch(globals(), "plant_fb", "ptype, " + FB_ARGS, {}, "(math.nan, math.nan)",
+                    "Registry dispatch: ``(f, b)`` of plant ``ptype`` in ``mode``.",
+                    inline="constant")
+plant_switch = dispatch(globals(), "plant_switch", "ptype, q, v, p", {}, "1.0",
+                        "Switching function: its sign (>= 0 -> mode 1) selects the plant's "
+                        "mode (1.0 for a plant without modes).", inline="always")
+# a user's Python plant (ptype < 0, proxsmc.pyloop) may switch: its switches are located
+plant_has_modes = dispatch(globals(), "plant_has_modes", "ptype", {}, "ptype < 0",
+                           "Whether the plant's equations switch on the state (then switches "
+                           "are located).", inline="always")
+plant_linear = dispatch(globals(), "plant_linear", "ptype", {}, "False",
+                        "Whether q'' = f + b u is affine in (q, q') within a mode at a held u "
+                        "(the PMA, the mass-spring-damper): then the exact integrator applies "
+                        "(laws.integrate.exact_step).", inline="always")
 
 
-@jit(inline=True)
-def plant_linear(ptype):
-    """Whether q'' = f + b u is affine in (q, q') within a mode at a held u (the PMA, the
-    mass-spring-damper): then the exact integrator applies (laws.integrate.exact_step)."""
-    return ptype == PMA or ptype == MSD
+def install_plants(plants) -> None:
+    """Build :func:`plant_fb`, :func:`plant_switch`, :func:`plant_has_modes` and
+    :func:`plant_linear` from the registered plants: ``(code, fb, fb_args, switch, linear)``
+    each (``fb_args`` the names of :data:`FB_ARGS` that ``fb`` takes; ``switch`` None for a
+    plant without modes).  A function of this module is named by its name (so that
+    :mod:`proxsmc.pyloop` runs its clone), another module's bound here as ``_reg_*``.
+    Called by :mod:`proxsmc.plants` for the built-in plants and when a plant registers."""
+    ns = globals()
+
+    def named(fn, what, code):
+        name = getattr(py(fn), "__name__", "")
+        if ns.get(name) is not fn:
+            name = f"_reg_{what}_{code}"
+            ns[name] = fn
+        return name
+
+    fb, switch, modes, linear = {}, {}, {}, {}
+    for code, f, args, sw, lin in plants:
+        fb[code] = f"{named(f, 'fb', code)}({args})"
+        if sw is not None:
+            switch[code] = f"{named(sw, 'switch', code)}(q, v, p)"
+            modes[code] = "True"
+        if lin:
+            linear[code] = "True"
+    plant_fb.set_cases(fb)
+    plant_switch.set_cases(switch)
+    plant_has_modes.set_cases(modes)
+    plant_linear.set_cases(linear)
 
 
 @jit(inline=True)
