@@ -705,10 +705,7 @@ def register_controller(cls: type[Controller]) -> type[Controller]:
         used = {c.ctype for c in CONTROLLERS.values()} | set(_BUILTIN_CODES.values())
         cls.ctype = max(used) + 1
     CONTROLLERS[name] = cls
-    L.install_laws([(c.ctype, c.law, c.sliding) for c in CONTROLLERS.values()])
-    from . import pyloop
-
-    pyloop.forget()  # the interpreted tier's namespace is built again with the new table
+    _install()
     return cls
 
 
@@ -720,10 +717,14 @@ def unregister_controller(name: str) -> None:
     if is_builtin(cls):
         raise ParameterError(f"'{name}' is one of proxsmc's laws: it stays registered")
     del CONTROLLERS[name]
+    _install()
+
+
+def _install() -> None:
     L.install_laws([(c.ctype, c.law, c.sliding) for c in CONTROLLERS.values()])
     from . import pyloop
 
-    pyloop.forget()
+    pyloop.forget()  # the interpreted tier's namespace is built again with the new tables
 
 
 def _plant_source_hash(cls) -> str:
