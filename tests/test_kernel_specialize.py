@@ -143,50 +143,36 @@ def test_parallel_kernels_are_cached_on_disk(monkeypatch):
         assert os.path.exists(index), f"{fn.py_func.__module__}.{fn.__name__} is not cached"
 
 
-def test_small_calls_get_specialized_kernels_first_then_the_generic_one(monkeypatch, tmp_path):
-    """``auto`` for calls below SPECIALIZE_LANES: the first keys a cache sees get their own
-    kernel (it compiles only what they use), later new keys the generic one (one compile
-    for every key), a key whose kernel is there keeps it; a large call is always
-    specialized.  (Which one is a question of compile time only: they give the same bits.)"""
+def test_auto_specializes_except_small_calls_of_a_job_of_many_kinds(monkeypatch, tmp_path):
+    """``auto``: a call gets its key's own kernel (it compiles only what it uses), except a
+    call of fewer than SPECIALIZE_LANES runs inside many_kinds() (reproduce, compare, the
+    test suite), which gets the generic one; a large call is always specialized.  The choice
+    is the same whatever the cache folder holds.  (Which one is a question of compile time
+    only: they give the same bits.)"""
     from proxsmc import _jit
     from proxsmc.laws import lockstep, specialize
 
-    monkeypatch.setattr(_jit, "CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(specialize, "KERNELS", "auto")
     monkeypatch.setattr(specialize, "_MODULES", {})
-    monkeypatch.setattr(specialize, "_CHOSEN", {})
-    keys = [KernelKey(0, 0, c, 0, integrate.EXACT, 0, False, False) for c in range(4)]
-    first = [specialize.kernel(k) for k in keys[:specialize.SPECIALIZE_FIRST]]
-    assert all(fn is not lockstep.run_lanes for fn in first)
-    assert specialize.kernel(keys[specialize.SPECIALIZE_FIRST]) is lockstep.run_lanes
-    assert specialize.kernel(keys[-1], parallel=True) is lockstep.run_blocks
-    assert specialize.kernel(keys[0]) is first[0]
-    big = specialize.kernel(keys[-1], lanes=specialize.SPECIALIZE_LANES)
-    assert big is module_for(keys[-1]).run_lanes is not lockstep.run_lanes
-    assert specialize.kernel(keys[-1]) is big  # now in the cache: small calls get it too
+    keys = [KernelKey(0, 0, c, 0, integrate.EXACT, 0, False, False) for c in range(3)]
+    choices = []
+    for cache in (tmp_path / "empty", tmp_path / "full"):
+        monkeypatch.setattr(_jit, "CACHE_DIR", str(cache))
+        monkeypatch.setattr(specialize, "_MANY_KINDS", [0])
+        alone = [specialize.kernel(k) for k in keys]
+        assert all(fn is not lockstep.run_lanes for fn in alone)
+        assert len({id(fn) for fn in alone}) == len(keys)
+        with specialize.many_kinds():
+            small = [specialize.kernel(k) for k in keys]
+            big = specialize.kernel(keys[0], lanes=specialize.SPECIALIZE_LANES)
+            assert specialize.kernel(keys[0], parallel=True) is lockstep.run_blocks
+        assert small == [lockstep.run_lanes] * len(keys)
+        assert big is alone[0]
+        choices.append([fn.__module__ for fn in alone + small + [big]])
+        monkeypatch.setattr(specialize, "_MODULES", {})
+    assert choices[0] == choices[1]  # the second cache held every kernel: the same choice
     monkeypatch.setattr(specialize, "KERNELS", "generic")
     assert specialize.kernel(keys[0]) is lockstep.run_lanes
-
-
-def test_a_job_of_many_kinds_gets_the_generic_kernel_first(monkeypatch, tmp_path):
-    """Within many_kinds() (reproduce, compare) a new key's small call gets the generic
-    kernel even in an empty cache; a key whose kernel the cache holds keeps it; outside,
-    the first keys get their own again."""
-    from proxsmc import _jit
-    from proxsmc.laws import lockstep, specialize
-
-    monkeypatch.setattr(_jit, "CACHE_DIR", str(tmp_path))
-    monkeypatch.setattr(specialize, "KERNELS", "auto")
-    monkeypatch.setattr(specialize, "_MODULES", {})
-    monkeypatch.setattr(specialize, "_CHOSEN", {})
-    a, b = (KernelKey(0, 0, c, 0, integrate.EXACT, 0, False, False) for c in range(2))
-    own = specialize.kernel(a, lanes=specialize.SPECIALIZE_LANES)
-    with specialize.many_kinds():
-        assert specialize.kernel(b) is lockstep.run_lanes
-        assert specialize.kernel(a) is own
-    monkeypatch.setattr(specialize, "_GENERIC_MARK", "another-mark")  # as a fresh cache,
-    monkeypatch.setattr(specialize, "_CHOSEN", {})  # in a fresh process
-    assert specialize.kernel(b) is not lockstep.run_lanes
 
 
 @pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")

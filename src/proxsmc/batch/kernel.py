@@ -15,6 +15,7 @@ reference or the noise keeps O(runs) memory.
 
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import dataclass, field
 
@@ -23,12 +24,13 @@ import numpy as np
 from ..closedloop import Run, kernel_key
 from ..laws import engine as E
 from ..laws.integrate import METHODS, RADAU
-from ..laws.specialize import runner
+from ..laws.specialize import SPECIALIZE_LANES, many_kinds, runner
 from ..params import ParameterError
 
 _METHOD_NAMES = {v: k for k, v in METHODS.items()}
 
-__all__ = ["VECTORS", "RunRow", "row_of", "Group", "group_rows", "run_group", "simulate_runs"]
+__all__ = ["VECTORS", "RunRow", "row_of", "Group", "group_rows", "run_group", "run_groups",
+           "simulate_runs"]
 
 # the per-run parameter vectors of the kernel, in the order of the flattened row
 VECTORS = ("pp", "mp", "cp", "dp", "sp", "x0", "nsub", "ulim", "met_par", "fp", "pp_load")
@@ -176,6 +178,17 @@ def run_group(g: Group, record: bool = False) -> tuple[np.ndarray, np.ndarray | 
 LANES_SERIAL = 64  # groups up to this many runs run on one thread (threads would gain little)
 
 
+def run_groups(groups: list[Group], record: bool = False):
+    """:func:`run_group` of each group in turn, yielding (group, metrics, trajectories).
+    Small groups of two kinds or more share the generic kernel (one compile serves them
+    all: a specialized kernel compiles in about 60 % of the generic one's time, BENCHMARKS.md
+    section 7), as within :func:`proxsmc.laws.specialize.many_kinds`."""
+    small = {g.shape[0] for g in groups if g.size < SPECIALIZE_LANES}
+    with many_kinds() if len(small) > 1 else contextlib.nullcontext():
+        for g in groups:
+            yield (g, *run_group(g, record))
+
+
 def simulate_runs(runs: list[Run], record: bool = False):
     """Simulate prepared runs side by side: metrics (len(runs), N_MET) in the given order and,
     if ``record``, a list of trajectories ((N+1, N_COL) each; runs may differ in N)."""
@@ -183,8 +196,7 @@ def simulate_runs(runs: list[Run], record: bool = False):
     rows = [row_of(r, cache) for r in runs]
     met = np.empty((len(runs), E.N_MET))
     trajs: list = [None] * len(runs)
-    for g in group_rows(rows):
-        m, tr = run_group(g, record)
+    for g, m, tr in run_groups(group_rows(rows), record):
         met[g.index] = m
         if record:
             for j, i in enumerate(g.index):

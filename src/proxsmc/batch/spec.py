@@ -25,7 +25,7 @@ from ..laws import engine as E
 from ..params import ParameterError, ScenarioError
 from ..scenario import Scenario, load_scenario, to_toml
 from .distributions import Distribution, parse_distribution
-from .kernel import run_group, simulate_runs
+from .kernel import run_groups, simulate_runs
 from .plan import Plan, WarningTally, collect_warnings, make_plan, scenario_with
 
 __all__ = ["SweepSpec", "make_spec", "run_chunk", "CHUNK_WORK", "MAX_CHUNK", "MIN_CHUNK"]
@@ -257,8 +257,7 @@ def run_chunk(spec: SweepSpec, start: int, stop: int, tally: WarningTally | None
     groups = spec.get_plan().groups(values, n, tally=tally, first=start)
     if own:
         tally.emit(n)
-    for g in groups:
-        m, _ = run_group(g, record=False)
+    for g, m, _ in run_groups(groups):
         met[g.index] = m
     cols: dict[str, Any] = {"run": np.arange(start, stop, dtype=np.int64)}
     for k in spec.keys:

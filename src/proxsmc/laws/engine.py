@@ -10,6 +10,7 @@ commit (``benchmarks/run.py --old-commit``).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,6 +30,54 @@ from .sensors import (  # noqa: F401  (the velocity modes, re-exported for the c
     VEL_TRUE,
     velocity_measure,
 )
+
+
+class LaneWork(NamedTuple):
+    """The work arrays of the generic lockstep kernel, for B lanes (numba types a NamedTuple
+    field by field: the kernel reads them by name, at no cost)."""
+
+    q: np.ndarray  # (B,) positions
+    v: np.ndarray  # (B,) velocities
+    P: np.ndarray  # (N_PPARAM, B) the plant's parameters, a row per entry
+    D: np.ndarray  # (N_DPARAM, B) the disturbance's
+    R: np.ndarray  # (3, B) the reference qd, qd', qd'' at t_k
+    fails: np.ndarray  # (B,) failed implicit steps
+    dead: np.ndarray  # (B,) bool: the lane stopped (non-finite state)
+    FS: np.ndarray  # (B, N_FSTATE) the faults' state
+    NB: np.ndarray  # (B,) int64: the delay buffer's length
+    BQ: np.ndarray  # (B, nbuf) the delayed positions
+    BV: np.ndarray  # (B, nbuf) the delayed velocities
+    alone: np.ndarray  # (B,) the substep from which a lane goes on alone (a switch inside)
+    U: np.ndarray  # (B,) the held input
+    QM: np.ndarray  # (B,) the measured position
+    VM: np.ndarray  # (B,) the measured velocity
+    S: np.ndarray  # (B, N_STATE) the controllers' state
+    SS: np.ndarray  # (B, N_SSTATE) the velocity estimators' state
+    SIG: np.ndarray  # (B, N_SIG) the controllers' signals
+    ACC: np.ndarray  # (B, N_ACC) the metrics' accumulators
+
+
+class BlockWork(NamedTuple):
+    """The work arrays of a specialized lockstep kernel: :class:`LaneWork`'s first twelve,
+    then one block ``W`` (a row per entry: U, QM, VM, the controller state S, the sensor
+    state SS, the signals SIG, the accumulators ACC, then the controller, model, sensor,
+    limit and metric parameters; one base pointer, so that the lane loops need no alias
+    checks between their arrays and vectorize)."""
+
+    q: np.ndarray
+    v: np.ndarray
+    P: np.ndarray
+    D: np.ndarray
+    R: np.ndarray
+    fails: np.ndarray
+    dead: np.ndarray
+    FS: np.ndarray
+    NB: np.ndarray
+    BQ: np.ndarray
+    BV: np.ndarray
+    alone: np.ndarray
+    W: np.ndarray  # (rows, B rounded up to a row length)
+
 
 # u: the input sent to the actuator (saturated, rate limited) and held over the interval;
 # u_plant: the input the plant sees at t_k (differs from u behind a valve lag);

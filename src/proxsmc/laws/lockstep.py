@@ -63,6 +63,8 @@ from proxsmc.laws.engine import (
     N_ACC,
     N_BASE,
     N_FKIND,
+    BlockWork,
+    LaneWork,
     fault_on,
     metrics_add,
     metrics_finish,
@@ -207,13 +209,10 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
 
 def workspace(faults, pp, mp, cp, dp, sp, x0, ulim, met_par, fp):
     """The work arrays of :func:`_run_lanes` for the B runs of ``pp``'s rows, initialized:
-    the state (q, v), the plant and disturbance parameters entry-major (P, D: a row per
-    entry), the references R, the failure counts, dead flags, fault state, delay buffer
-    lengths and buffers, the lanes going on alone; then the generic kernel's lane-major
-    vectors (U, QM, VM, S, SS, SIG, ACC) or a specialized kernel's work block W (a row per
-    entry: U, QM, VM, S, SS, SIG, ACC, then the controller, model, sensor, limit and metric
-    parameters).  Allocated here, not in the compiled loop: numpy's allocation functions
-    compiled for every shape and dtype it asked for were about 1.3 s of a first start."""
+    the generic kernel's :class:`~proxsmc.laws.engine.LaneWork` or a specialized kernel's
+    :class:`~proxsmc.laws.engine.BlockWork` (named fields).  Allocated here, not in the
+    compiled loop: numpy's allocation functions compiled for every shape and dtype it asked
+    for were about 1.3 s of a first start."""
     B = pp.shape[0]
     FS = np.full((B, N_FSTATE), math.nan)
     FS[:, FS_UPREV] = 0.0
@@ -228,15 +227,16 @@ def workspace(faults, pp, mp, cp, dp, sp, x0, ulim, met_par, fp):
               np.zeros(B, dtype=np.bool_), FS, NB, np.zeros((B, nbuf)), np.zeros((B, nbuf)),
               np.empty(B))
     if GENERIC:
-        return common + (np.zeros(B), np.empty(B), np.empty(B), np.zeros((B, N_STATE)),
-                         np.zeros((B, N_SSTATE)), np.empty((B, N_SIG)), np.empty((B, N_ACC)))
+        return LaneWork(*common, U=np.zeros(B), QM=np.empty(B), VM=np.empty(B),
+                        S=np.zeros((B, N_STATE)), SS=np.zeros((B, N_SSTATE)),
+                        SIG=np.empty((B, N_SIG)), ACC=np.empty((B, N_ACC)))
     parts = (cp, mp, sp, ulim, met_par)
     o = 3 + N_STATE + N_SSTATE + N_SIG + N_ACC
     W = np.zeros((o + sum(x.shape[1] for x in parts), py(_row_length)(B)))
     for x in parts:
         W[o:o + x.shape[1], :B] = x.T
         o += x.shape[1]
-    return common + (W,)
+    return BlockWork(*common, W=W)
 
 
 @jit(nogil=True)
@@ -265,26 +265,26 @@ def _run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_p
         faults = FAULTS
     B = pp.shape[0]
     record = traj.shape[0] == B
-    q = ws[0]
-    v = ws[1]
-    P = ws[2]  # the plant's parameters, entry-major (a row per entry)
-    D = ws[3]  # the disturbance's
-    R = ws[4]  # the reference at t_k of each lane
-    fails = ws[5]
-    dead = ws[6]
-    FS = ws[7]
-    NB = ws[8]  # delay buffer length of each lane
-    BQ = ws[9]
-    BV = ws[10]
-    alone = ws[11]  # the substep from which a lane goes on alone (a switch inside)
+    q = ws.q
+    v = ws.v
+    P = ws.P  # the plant's parameters, entry-major (a row per entry)
+    D = ws.D  # the disturbance's
+    R = ws.R  # the reference at t_k of each lane
+    fails = ws.fails
+    dead = ws.dead
+    FS = ws.FS
+    NB = ws.NB  # delay buffer length of each lane
+    BQ = ws.BQ
+    BV = ws.BV
+    alone = ws.alone  # the substep from which a lane goes on alone (a switch inside)
     if GENERIC:  # lane-major vectors (``_lane``): each lane's as controller_step takes them
-        U = ws[12]
-        QM = ws[13]
-        VM = ws[14]
-        S = ws[15]
-        SS = ws[16]
-        SIG = ws[17]
-        ACC = ws[18]
+        U = ws.U
+        QM = ws.QM
+        VM = ws.VM
+        S = ws.S
+        SS = ws.SS
+        SIG = ws.SIG
+        ACC = ws.ACC
         CP = cp
         MP = mp
         SP = sp
@@ -292,7 +292,7 @@ def _run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_p
         MPAR = met_par
     else:  # entry-major: one work block, a row per entry (one base pointer: the lane loops
         # need no alias checks between their arrays, and vectorize)
-        W = ws[12]
+        W = ws.W
         U = W[0]
         QM = W[1]
         VM = W[2]

@@ -14,13 +14,12 @@
   integrator and features the key uses.
 
 Both are the same source, without fastmath: they give the same bits.  ``PROXSMC_KERNELS``
-chooses: ``auto`` (default: specialized for calls of at least :data:`SPECIALIZE_LANES`
-runs; a smaller call gets the kernel already in the cache, else a specialized one while the
-cache holds fewer than :data:`SPECIALIZE_FIRST`, else the generic one: a first run compiles
-only what it needs, a session of many kinds of runs compiles the generic kernel once; a job
-known to run many kinds, within :func:`many_kinds`, takes the generic one from the start),
-``generic`` or ``specialized``.  Only the kernels a process uses are compiled, when first
-used.
+chooses: ``auto`` (default: the key's specialized kernel, which compiles only what the run
+uses, except for the calls of fewer than :data:`SPECIALIZE_LANES` runs made within
+:func:`many_kinds`, a job that declares it runs many kinds of runs, which all share the
+generic kernel, compiled once; the choice depends on the call and its job only, never on
+what the cache folder holds), ``generic`` or ``specialized``.  Only the kernels a process
+uses are compiled, when first used.
 """
 
 from __future__ import annotations
@@ -39,7 +38,6 @@ from .kernel_key import KERNEL_KEYS, KernelKey
 __all__ = ["KernelKey", "kernel", "module_for", "many_kinds", "SPECIALIZE_LANES"]
 
 SPECIALIZE_LANES = 256
-SPECIALIZE_FIRST = 2  # specialized kernels a cache gets for small calls before the generic one
 KERNELS = os.environ.get("PROXSMC_KERNELS", "auto")
 if KERNELS not in ("auto", "generic", "specialized"):
     raise ValueError(f"PROXSMC_KERNELS must be auto, generic or specialized, got {KERNELS!r}")
@@ -80,53 +78,19 @@ def module_for(key: KernelKey):
     return mod
 
 
-_GENERIC_MARK = "generic-kernel-used"
 _MANY_KINDS = [0]  # > 0 inside many_kinds()
 
 
 @contextlib.contextmanager
 def many_kinds():
-    """The scope of a job that runs many kinds of runs (``proxsmc reproduce``, ``compare``):
-    its small calls get the generic kernel from the first one (compiled once for all of
-    them) instead of a specialized kernel for each of its first keys, unless the cache
-    already holds the key's own."""
+    """The scope of a job that runs many kinds of runs (``proxsmc reproduce``, ``compare``,
+    the test suite): its small calls get the generic kernel, compiled once for all of them,
+    instead of a specialized kernel for each key."""
     _MANY_KINDS[0] += 1
     try:
         yield
     finally:
         _MANY_KINDS[0] -= 1
-
-
-_CHOSEN: dict = {}  # (cache folder, key) -> the choice below, made once per process
-
-
-def _small_call_specialized(key: KernelKey) -> bool:
-    """:func:`_choose_for_small_call`, once per key and cache folder in a process (no file
-    system look-up at every run)."""
-    memo = (_jit.CACHE_DIR, key)
-    hit = _CHOSEN.get(memo)
-    if hit is None:
-        hit = _CHOSEN[memo] = _choose_for_small_call(key)
-    return hit
-
-
-def _choose_for_small_call(key: KernelKey) -> bool:
-    """``auto``'s choice for a call of fewer than SPECIALIZE_LANES runs (a run alone, a small
-    group), from what the cache folder already holds: the key's own kernel if it is there;
-    else the generic one if that is there; else the key's own kernel while the cache holds
-    fewer than SPECIALIZE_FIRST of them (it compiles only what the run uses, in less time
-    than the generic one, and runs faster), and the generic one after that (one compile
-    serves every key from then on)."""
-    if _path(key).exists():
-        return True
-    folder = _folder()
-    if (folder / _GENERIC_MARK).exists():
-        return False
-    if not _MANY_KINDS[0] and len(list(folder.glob("lockstep_*.py"))) < SPECIALIZE_FIRST:
-        return True
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / _GENERIC_MARK).touch()
-    return False
 
 
 def kernel(key: KernelKey, parallel: bool = False, lanes: int = 1, mode: str | None = None):
@@ -139,15 +103,13 @@ def kernel(key: KernelKey, parallel: bool = False, lanes: int = 1, mode: str | N
 
 
 def _special(key: KernelKey, lanes: int, mode: str | None) -> bool:
-    """Whether :func:`kernel` takes the key's specialized kernel (decided, and remembered)."""
+    """Whether :func:`kernel` takes the key's specialized kernel: a function of the call
+    and of the job around it only, never of what the cache folder holds."""
     mode = mode or KERNELS
     if key.source:  # a component registered at run time: the generic kernel lacks it
         return True
     if mode == "auto":
-        special = lanes >= SPECIALIZE_LANES or _small_call_specialized(key)
-        if special:  # the key's kernel is there now: its small calls take it too
-            _CHOSEN[(_jit.CACHE_DIR, key)] = True
-        return special
+        return lanes >= SPECIALIZE_LANES or not _MANY_KINDS[0]
     return mode == "specialized"
 
 
@@ -171,24 +133,13 @@ def runner(key: KernelKey, method: str, lanes: int, N: int, nsub: int, parallel:
     :mod:`proxsmc.tier` decides (same arguments as ``run_lanes``, same bits)."""
     from .. import tier
 
+    special = _special(key, lanes, None)
+    name = key.slug() if special else "generic"
+
     def compiled(announce):
-        special = _special(key, lanes, None)
-        name = key.slug() if special else "generic"
         if not tier.is_built(name):
             announce(f"compiling the {_label(key, not special)} kernel (first start only)...")
         mod = module_for(key) if special else lockstep
         return (mod.run_blocks if parallel else mod.run_lanes), name
 
-    return tier.runner(_likely_name(key, lanes), method, lanes, N, nsub, compiled,
-                       many=bool(_MANY_KINDS[0]))
-
-
-def _likely_name(key: KernelKey, lanes: int) -> str:
-    """The name of the kernel :func:`kernel` would return, without deciding it (no marker
-    written): the key's own if its module is in the cache folder or it is taken anyway."""
-    if (KERNELS == "specialized" or key.source or lanes >= SPECIALIZE_LANES
-            or _path(key).exists()):
-        return key.slug()
-    if KERNELS == "generic" or _MANY_KINDS[0] or (_folder() / _GENERIC_MARK).exists():
-        return "generic"
-    return key.slug()
+    return tier.runner(name, method, lanes, N, nsub, compiled, many=bool(_MANY_KINDS[0]))
