@@ -246,6 +246,18 @@ def _define(namespace: dict, name: str, source: str):
     return fn
 
 
+def bind(namespace: dict, fn, what: str, code) -> str:
+    """The name by which a case of a dispatch defined in ``namespace`` calls the component
+    function ``fn``: its own name when ``fn`` is that namespace's (so that
+    :mod:`proxsmc.pyloop` runs its clone), else ``_reg_<what>_<code>``, bound there (a
+    component of another module, registered at run time)."""
+    name = getattr(py(fn), "__name__", "")
+    if namespace.get(name) is not fn:
+        name = f"_reg_{what}_{code}"
+        namespace[name] = fn
+    return name
+
+
 def py(func):
     """The pure-Python function behind a possibly compiled law."""
     return getattr(func, "py_func", func)

@@ -173,15 +173,16 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
 
 
 def exact_allowed(disturbance: Disturbance) -> bool:
-    """Whether a run allows the exact step: a built-in disturbance (whose forced response it
-    has in closed form; behind a valve lag it steps Radau, see
-    :func:`proxsmc.laws.integrate.radau_by_radius`)."""
-    return disturbance.compiled
+    """Whether a run allows the exact step: a disturbance whose forced response it has in
+    closed form (its descriptor's ``exact``: proxsmc's own kinds; behind a valve lag it steps
+    Radau, see :func:`proxsmc.laws.integrate.radau_by_radius`)."""
+    return type(disturbance).exact
 
 
 def kernel_key(run: Run, noise: np.ndarray):
     """The compile-time choices of ``run``'s kernel (see :mod:`proxsmc.laws.specialize`)."""
     from .controllers import law_source_hash
+    from .disturbances import disturbance_source_hash
     from .laws.integrate import METHODS
     from .laws.specialize import KernelKey
     from .plants import plant_source_hash
@@ -194,7 +195,8 @@ def kernel_key(run: Run, noise: np.ndarray):
                      est=int(run.controller.to_array()[X_EST]),
                      source=_sources(law_source_hash(type(run.controller)),
                                      plant_source_hash(type(run.plant)),
-                                     plant_source_hash(type(run.model))))
+                                     plant_source_hash(type(run.model)),
+                                     disturbance_source_hash(type(run.disturbance))))
 
 
 def _sources(*hashes: str) -> str:

@@ -14,14 +14,25 @@ from .laws import sensors as S
 from .params import ParameterError, check_fields, param
 
 __all__ = ["Disturbance", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",
-           "CallableDisturbance", "Sensor", "DISTURBANCES", "make_disturbance"]
+           "CallableDisturbance", "Sensor", "DISTURBANCES", "make_disturbance",
+           "register_disturbance", "unregister_disturbance"]
 
 
 @dataclass(frozen=True, kw_only=True)
 class Disturbance:
+    """A disturbance kind's descriptor: its scenario name ``type_name``, its code ``dtype``,
+    its parameters (the dataclass fields, with units), their places in the vector ``dp``
+    (``layout``, from ``D_A0``), its compiled law ``law(t, dp)`` (None: d = 0) and whether
+    the exact integrator has its forced response in closed form (``exact``: proxsmc's own
+    kinds; a run with another kind steps RK4 or Radau).  A subclass becomes a scenario's
+    ``[disturbance] type`` through
+    :func:`register_disturbance`."""
+
     type_name: ClassVar[str] = ""
     dtype: ClassVar[int] = L.NONE
     layout: ClassVar[tuple[str, ...]] = ()
+    law: ClassVar[Any] = None
+    exact: ClassVar[bool] = True
 
     def __post_init__(self):
         check_fields(self)
@@ -38,7 +49,9 @@ class Disturbance:
         return d
 
     def __call__(self, t: float) -> float:
-        return float(L.disturbance(float(t), self.to_array()))
+        """d(t), by the kind's own compiled law [q-unit/s^2]."""
+        law = type(self).law
+        return 0.0 if law is None else float(law(float(t), self.to_array()))
 
     def to_dict(self) -> dict[str, Any]:
         out = {"type": self.type_name}
@@ -58,6 +71,7 @@ class ConstantDisturbance(Disturbance):
     type_name: ClassVar[str] = "constant"
     dtype: ClassVar[int] = L.CONSTANT
     layout: ClassVar[tuple[str, ...]] = ("value",)
+    law: ClassVar[Any] = L.constant_d
     value: float = param("q-unit/s^2", "constant acceleration disturbance")
 
 
@@ -68,6 +82,7 @@ class SineDisturbance(Disturbance):
     type_name: ClassVar[str] = "sine"
     dtype: ClassVar[int] = L.SINE
     layout: ClassVar[tuple[str, ...]] = ("amplitude", "frequency", "phase", "offset")
+    law: ClassVar[Any] = L.sine_d
     amplitude: float = param("q-unit/s^2", "amplitude")
     frequency: float = param("Hz", "frequency", lo=0.0)
     phase: float = param("rad", "phase", 0.0)
@@ -81,6 +96,7 @@ class StepDisturbance(Disturbance):
     type_name: ClassVar[str] = "step"
     dtype: ClassVar[int] = L.STEP
     layout: ClassVar[tuple[str, ...]] = ("time", "before", "after")
+    law: ClassVar[Any] = L.step_d
     time: float = param("s", "switching time", lo=0.0)
     before: float = param("q-unit/s^2", "value before", 0.0)
     after: float = param("q-unit/s^2", "value after")
@@ -91,6 +107,7 @@ class CallableDisturbance(Disturbance):
     """A user function ``d(t)``; runs on the pure-Python path."""
 
     type_name: ClassVar[str] = "callable"
+    exact: ClassVar[bool] = False
     func: Callable = dataclasses.field(default=None, metadata={"internal": True})
 
     def __post_init__(self):
@@ -110,8 +127,67 @@ class CallableDisturbance(Disturbance):
         return float(self.func(t))
 
 
-DISTURBANCES = {c.type_name: c for c in (NoDisturbance, ConstantDisturbance, SineDisturbance,
-                                         StepDisturbance)}
+DISTURBANCES: dict[str, type[Disturbance]] = {}  # type name -> class, in registration order
+_BUILTIN = ("none", "constant", "sine", "step")
+
+
+def register_disturbance(cls: type[Disturbance]) -> type[Disturbance]:
+    """Register a compiled disturbance kind (a :class:`Disturbance` subclass declaring
+    ``type_name``, ``layout`` (at most four parameters) and ``law``): it is then a scenario's
+    ``[disturbance] type``, and its law is compiled into the kernels that use it.  Returns
+    the class (usable as a decorator).  A kind registered at run time gets the next free
+    code; runs with it take their own kernels (keyed by its source)."""
+    name = cls.type_name
+    if not name:
+        raise ParameterError(f"{cls.__name__}: a disturbance needs a type_name")
+    if name in DISTURBANCES and DISTURBANCES[name] is not cls:
+        raise ParameterError(f"disturbance type '{name}' is already registered "
+                             f"({DISTURBANCES[name].__qualname__})")
+    if len(cls.layout) > L.N_DPARAM - L.D_A0:
+        raise ParameterError(f"{cls.__name__}: at most {L.N_DPARAM - L.D_A0} parameters "
+                             f"in its vector, got {len(cls.layout)}")
+    if name not in _BUILTIN and name not in DISTURBANCES:
+        if cls.exact:
+            raise ParameterError(f"{cls.__name__}: exact = True is for proxsmc's own kinds "
+                                 "(the exact step's closed-form forced responses)")
+        if cls.law is None:
+            raise ParameterError(f"{cls.__name__}: no compiled law (the class attribute "
+                                 "'law', d = law(t, dp))")
+        cls.dtype = max(c.dtype for c in DISTURBANCES.values()) + 1
+    DISTURBANCES[name] = cls
+    _install()
+    return cls
+
+
+def unregister_disturbance(name: str) -> None:
+    """Remove a disturbance kind registered at run time (proxsmc's own stay)."""
+    if name not in DISTURBANCES:
+        raise ParameterError(f"no disturbance type '{name}' is registered")
+    if name in _BUILTIN:
+        raise ParameterError(f"'{name}' is one of proxsmc's own disturbances")
+    del DISTURBANCES[name]
+    _install()
+
+
+def disturbance_source_hash(cls: type[Disturbance]) -> str:
+    """"" for proxsmc's own kinds and for Python ones (not compiled), else the hash of the
+    source of the kind's modules: what its kernels are keyed by."""
+    if cls.type_name in _BUILTIN or cls.law is None:
+        return ""
+    from .params import source_hash
+
+    return source_hash(cls, (cls.law,))
+
+
+def _install() -> None:
+    L.install_disturbances([(c.dtype, c.law) for c in DISTURBANCES.values()])
+    from . import pyloop
+
+    pyloop.forget()
+
+
+for _cls in (NoDisturbance, ConstantDisturbance, SineDisturbance, StepDisturbance):
+    register_disturbance(_cls)
 
 
 def make_disturbance(type_name: str, **values) -> Disturbance:

@@ -30,8 +30,8 @@ def python_laws(plant=None, model=None, dist=None) -> dict:
         fn = getattr(obj, "py_func", obj)
         if isinstance(fn, types.FunctionType) and fn.__module__ in {m.__name__ for m in _MODULES}:
             ns[name] = types.FunctionType(fn.__code__, ns, name, fn.__defaults__, fn.__closure__)
-    for name in [n for n in ns if n.startswith(("_law_", "_reg_"))]:  # the components of
-        ns[name] = getattr(ns[name], "py_func", ns[name])  # other modules: not cloned
+    for name in [n for n in ns if n.startswith("_reg_")]:  # the components of other
+        ns[name] = getattr(ns[name], "py_func", ns[name])  # modules (_jit.bind): not cloned
     builtin_fb = ns["plant_fb"]
     builtin_switch = ns["plant_switch"]
     users = {USER_PLANT: plant, USER_MODEL: model}

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from .._jit import dispatch, jit, py
+from .._jit import bind, dispatch, jit, py
 from .plants import mode_of, plant_fb, plant_switch
 
 EPSMC, PSMC, SMC, SMC_BL, PID, STSMC = 0, 1, 2, 3, 4, 5
@@ -441,18 +441,13 @@ def pid_std_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
 def install_laws(laws) -> None:
     """Build :func:`controller_law` and :func:`adapt_sliding` from the registered laws
     (``(code, law function, sliding)`` each, ``sliding`` None or (index of H in ``c``,
-    H is a time constant)): a case names the law's function (one of this module's by its
-    name, so that :mod:`proxsmc.pyloop` runs its clone; another module's bound here as
-    ``_law_<code>``), see :func:`proxsmc._jit.dispatch`.  Called by
+    H is a time constant)): a case calls the law's function by the name
+    :func:`proxsmc._jit.bind` gives it, see :func:`proxsmc._jit.dispatch`.  Called by
     :mod:`proxsmc.controllers` for the built-in laws, and again when a law registers."""
     ns = globals()
     law_cases, slide_cases = {}, {}
     for code, fn, sliding in laws:
-        name = getattr(py(fn), "__name__", "")
-        if ns.get(name) is not fn:  # a law of another module: bound here by its code
-            name = f"_law_{code}"
-            ns[name] = fn
-        law_cases[code] = f"{name}({LAW_ARGS})"
+        law_cases[code] = f"{bind(ns, fn, 'law', code)}({LAW_ARGS})"
         if sliding is not None:
             i, time_constant = sliding
             slide_cases[code] = (f"qd_d - v + (qd - q) / c[{i}]" if time_constant

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from .._jit import dispatch, jit
+from .._jit import bind, dispatch, jit
 
 NONE, CONSTANT, SINE, STEP = 0, 1, 2, 3
 DYNAMIC = -2  # "read the kind from the vector": for kernels not specialized on the kind
@@ -31,12 +31,39 @@ def sine_value(s, dp):
     return dp[D_A0] * s + dp[D_A3]
 
 
-disturbance_kind = dispatch(globals(), "disturbance_kind", "kind, t, dp", {
-    CONSTANT: "dp[D_A0]",
-    SINE: "sine_value(math.sin(sine_phase(t, dp)), dp)",
-    STEP: "dp[D_A2] if t >= dp[D_A0] else dp[D_A1]",
-}, "0.0", "d(t). constant: a0; sine: a0 sin(2 pi a1 t + a2) + a3; step: a1 before t = a0, "
-   "a2 after; none (or an unknown kind): 0.")
+@jit(inline=True)
+def constant_d(t, dp):
+    """constant: a0."""
+    return dp[D_A0]
+
+
+@jit(inline=True)
+def sine_d(t, dp):
+    """sine: a0 sin(2 pi a1 t + a2) + a3."""
+    return sine_value(math.sin(sine_phase(t, dp)), dp)
+
+
+@jit(inline=True)
+def step_d(t, dp):
+    """step: a1 before t = a0, a2 from then on."""
+    return dp[D_A2] if t >= dp[D_A0] else dp[D_A1]
+
+
+DIST_ARGS = "t, dp"  # the signature of every disturbance's law
+
+# filled from the registered disturbances by install_disturbances (proxsmc.disturbances)
+disturbance_kind = dispatch(globals(), "disturbance_kind", "kind, " + DIST_ARGS, {}, "0.0",
+                            "d(t) of the disturbance kind ``kind`` (none, or an unknown "
+                            "kind: 0).")
+
+
+def install_disturbances(kinds) -> None:
+    """Build :func:`disturbance_kind` from the registered disturbances: ``(code, law)``
+    each, ``law(t, dp)`` compiled (named as :func:`proxsmc._jit.bind` says)."""
+    ns = globals()
+    disturbance_kind.set_cases({code: f"{bind(ns, fn, 'dist', code)}({DIST_ARGS})"
+                                for code, fn in kinds if fn is not None})
+
 
 disturbance_at = dispatch(globals(), "disturbance_at", "kind, t, dp", {
     DYNAMIC: "disturbance_kind(dp[D_TYPE], t, dp)",

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from .._jit import dispatch, jit, py
+from .._jit import bind, dispatch, jit
 
 PMA, PENDULUM, MAGLEV, MSD = 0, 1, 2, 3
 USER = -1
@@ -98,23 +98,14 @@ def install_plants(plants) -> None:
     """Build :func:`plant_fb`, :func:`plant_switch`, :func:`plant_has_modes` and
     :func:`plant_linear` from the registered plants: ``(code, fb, fb_args, switch, linear)``
     each (``fb_args`` the names of :data:`FB_ARGS` that ``fb`` takes; ``switch`` None for a
-    plant without modes).  A function of this module is named by its name (so that
-    :mod:`proxsmc.pyloop` runs its clone), another module's bound here as ``_reg_*``.
+    plant without modes; the functions named as :func:`proxsmc._jit.bind` says).
     Called by :mod:`proxsmc.plants` for the built-in plants and when a plant registers."""
     ns = globals()
-
-    def named(fn, what, code):
-        name = getattr(py(fn), "__name__", "")
-        if ns.get(name) is not fn:
-            name = f"_reg_{what}_{code}"
-            ns[name] = fn
-        return name
-
     fb, switch, modes, linear = {}, {}, {}, {}
     for code, f, args, sw, lin in plants:
-        fb[code] = f"{named(f, 'fb', code)}({args})"
+        fb[code] = f"{bind(ns, f, 'fb', code)}({args})"
         if sw is not None:
-            switch[code] = f"{named(sw, 'switch', code)}(q, v, p)"
+            switch[code] = f"{bind(ns, sw, 'switch', code)}(q, v, p)"
             modes[code] = "True"
         if lin:
             linear[code] = "True"
