@@ -38,12 +38,12 @@ from proxsmc import (
 from proxsmc.faults import FAULT_BITS, Faults
 from proxsmc.laws import engine as E
 from proxsmc.laws.controllers import SIGNALS
-from proxsmc.laws.sensors import VELOCITY_MODES
+from proxsmc.sensors import VELOCITY_ESTIMATORS
 
 PLANT_KINDS = ("pma", "pendulum", "maglev", "msd")
 CONTROLLER_KINDS = ("epsmc", "psmc", "smc", "smc-bl", "stsmc", "pid")
 PERIODS = (2.5e-4, 5e-4, 1e-3, 2e-3, 5e-3)
-VELOCITIES = tuple(VELOCITY_MODES)  # true, difference, filtered, levant
+VELOCITIES = tuple(VELOCITY_ESTIMATORS)  # true, difference, filtered, levant
 MASS_KEY = {"pma": "mass", "pendulum": "m", "maglev": "m", "msd": "m"}
 # where references and initial positions are drawn (inside each plant's declared q_range)
 NOMINAL = {"pendulum": (-1.5, 1.5), "maglev": (0.004, 0.03), "msd": (-0.5, 0.5)}

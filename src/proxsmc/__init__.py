@@ -12,7 +12,6 @@ from .controllers import CONTROLLERS, EPSMC, PID, PSMC, SMC, STSMC, Controller, 
 from .disturbances import (
     CallableDisturbance,
     ConstantDisturbance,
-    Sensor,
     SineDisturbance,
     StepDisturbance,
 )
@@ -22,6 +21,7 @@ from .params import ParameterError, RangeWarning, ScenarioError
 from .plants import PLANTS, PMA, CallablePlant, MagLev, MassSpringDamper, Pendulum, Plant, UserPlant
 from .references import REFERENCES, Constant, MinJerk, Multisine, Reference, Samples, Sine, Step
 from .scenario import Scenario, example_names, load_scenario
+from .sensors import Sensor
 from .simulate import SimulationResult, simulate
 from .tuning import suggest_gains, tune
 

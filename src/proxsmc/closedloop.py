@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from .controllers import Controller
-from .disturbances import Disturbance, NoDisturbance, Sensor
+from .disturbances import Disturbance, NoDisturbance
 from .faults import Faults
 from .laws import engine as E
 from .laws.controllers import SIGNALS, X_EST
@@ -23,6 +23,7 @@ from .params import ParameterError, finite_number
 from .plants import Plant
 from .references import Reference
 from .result import SimulationResult
+from .sensors import Sensor
 
 __all__ = ["Run", "prepare", "execute", "kernel_key", "metrics_of", "result_from",
            "exact_allowed", "MAX_SAMPLES"]

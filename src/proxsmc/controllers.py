@@ -37,7 +37,7 @@ from .plants import Plant
 
 __all__ = ["Controller", "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "STSMC", "PID",
            "CONTROLLERS", "make_controller", "EstimatorWarning", "ESTIMATOR_KEYS",
-           "register_controller", "unregister_controller"]
+           "Estimator", "ESTIMATOR_CLASSES", "register_controller", "unregister_controller"]
 
 _STEP_ARGS = ("t", "q", "qdot", "qd", "qd_dot", "qd_ddot")
 
@@ -213,13 +213,121 @@ class EstimatorWarning(UserWarning):
     operating range (docs/model-free.md): the estimation error may grow instead of decay."""
 
 
-ESTIMATORS = {"model": L.EST_MODEL, "tde": L.EST_TDE, "rbf": L.EST_RBF}
+class Estimator:
+    """An estimator's descriptor: how a model-based law gets ``f + d`` (docs/model-free.md).
+
+    ``name`` (the controller key ``estimator``), ``code`` (``X_EST``), ``keys`` (the
+    controller keys it owns, declared with their units on :class:`ModelBased`; refused with
+    any other estimator), ``required`` (those it cannot do without), ``defaults`` (what the
+    others default to), ``law`` (compiled: ``(f_hat + d_hat, b_hat) = law(ctype, t, q, v, qd,
+    qd', f_model, b_model, c, s, sig)``, :data:`proxsmc.laws.controllers.EST_ARGS`; None for
+    the nominal model itself), :meth:`check` (the checks of a controller with it) and
+    :meth:`fill` (its entries of the parameter vector).  :data:`ESTIMATORS`,
+    :data:`ESTIMATOR_KEYS`, the compiled table and the C export's codes are built from the
+    descriptors."""
+
+    name: ClassVar[str] = ""
+    code: ClassVar[int] = -1
+    keys: ClassVar[tuple[str, ...]] = ()
+    required: ClassVar[tuple[str, ...]] = ()
+    defaults: ClassVar[dict[str, Any]] = {}
+    law: ClassVar[Any] = None
+
+    @classmethod
+    def value(cls, ctrl, key):
+        """The controller's ``key``, or this estimator's default for it."""
+        v = getattr(ctrl, key)
+        return cls.defaults.get(key) if v is None else v
+
+    @classmethod
+    def check(cls, ctrl) -> None:
+        """Refuse what this estimator cannot do with ``ctrl`` (its model may be None)."""
+
+    @classmethod
+    def fill(cls, ctrl, c: np.ndarray) -> None:
+        """Write this estimator's entries of ``ctrl``'s parameter vector ``c``."""
+
+
+class ModelEstimator(Estimator):
+    """The nominal model's ``f_hat`` (the paper's law)."""
+
+    name = "model"
+    code = L.EST_MODEL
+
+
+class TimeDelayEstimator(Estimator):
+    """Time-delay estimation: ``a_hat_{k-1} - b_bar u_{k-1}``, optionally low-passed."""
+
+    name = "tde"
+    code = L.EST_TDE
+    keys = ("b_bar", "tde_cutoff")
+    law = L.tde_law
+
+    @classmethod
+    def check(cls, ctrl) -> None:
+        if ctrl.tde_cutoff is not None and not ctrl.tde_cutoff < 0.5 / ctrl.T:
+            raise ParameterError(f"tde_cutoff ({ctrl.tde_cutoff:g} Hz) must be below the "
+                                 f"Nyquist frequency 1 / (2 T) = {0.5 / ctrl.T:g} Hz of T = "
+                                 f"{ctrl.T:g} s")
+        if ctrl.model is not None and ctrl.b_bar is not None:
+            lo, hi = ctrl.model.operating_range()
+            if math.isfinite(lo) and math.isfinite(hi):
+                qs = np.linspace(lo, hi, 21)
+                ctrl.check_tde_condition(ctrl.model, qs, np.zeros(1), "the nominal model")
+
+    @classmethod
+    def fill(cls, ctrl, c: np.ndarray) -> None:
+        c[L.X_CUT] = 0.0 if ctrl.tde_cutoff is None else ctrl.tde_cutoff
+
+
+class RBFEstimator(Estimator):
+    """An online RBF network ``f_hat = [f_model +] W' phi(q, q')`` with projection."""
+
+    name = "rbf"
+    code = L.EST_RBF
+    keys = ("b_bar", "rbf_nq", "rbf_nv", "rbf_q_min", "rbf_q_max", "rbf_v_max", "rbf_width",
+            "rbf_gain", "rbf_w_max", "rbf_prior")
+    required = ("rbf_v_max", "rbf_gain", "rbf_w_max")
+    defaults = {"rbf_nq": 7, "rbf_nv": 7, "rbf_width": 1.0, "rbf_prior": "model"}
+    law = L.rbf_law
+
+    @classmethod
+    def q_range(cls, ctrl) -> tuple[float, float]:
+        lo, hi = ctrl.model.operating_range()
+        return (lo if ctrl.rbf_q_min is None else ctrl.rbf_q_min,
+                hi if ctrl.rbf_q_max is None else ctrl.rbf_q_max)
+
+    @classmethod
+    def check(cls, ctrl) -> None:
+        nq, nv = cls.value(ctrl, "rbf_nq"), cls.value(ctrl, "rbf_nv")
+        if nq * nv > L.N_RBF_MAX:
+            raise ParameterError(f"rbf_nq * rbf_nv must be <= {L.N_RBF_MAX}, got {nq} * {nv}")
+        if ctrl.model is not None:
+            lo, hi = cls.q_range(ctrl)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ParameterError(f"rbf_q_min ({lo!r}) must be finite and below rbf_q_max "
+                                     f"({hi!r}); set both for a model without a finite "
+                                     "operating range")
+
+    @classmethod
+    def fill(cls, ctrl, c: np.ndarray) -> None:
+        c[L.X_NQ] = cls.value(ctrl, "rbf_nq")
+        c[L.X_NV] = cls.value(ctrl, "rbf_nv")
+        c[L.X_QLO], c[L.X_QHI] = cls.q_range(ctrl)
+        c[L.X_VMAX] = ctrl.rbf_v_max
+        c[L.X_GW] = ctrl.rbf_gain
+        c[L.X_WMAX] = ctrl.rbf_w_max
+        c[L.X_PRIOR] = 1.0 if cls.value(ctrl, "rbf_prior") == "model" else 0.0
+        c[L.X_WIDTH] = cls.value(ctrl, "rbf_width")
+
+
+ESTIMATOR_CLASSES: dict[str, type[Estimator]] = {
+    c.name: c for c in (ModelEstimator, TimeDelayEstimator, RBFEstimator)}
+ESTIMATORS = {name: c.code for name, c in ESTIMATOR_CLASSES.items()}  # name -> X_EST code
 # the keys owned by each estimator (refused with the others)
-ESTIMATOR_KEYS = {"tde": ("b_bar", "tde_cutoff"),
-                  "rbf": ("b_bar", "rbf_nq", "rbf_nv", "rbf_q_min", "rbf_q_max", "rbf_v_max",
-                          "rbf_width", "rbf_gain", "rbf_w_max", "rbf_prior")}
-_RBF_REQUIRED = ("rbf_v_max", "rbf_gain", "rbf_w_max")
+ESTIMATOR_KEYS = {name: c.keys for name, c in ESTIMATOR_CLASSES.items() if c.keys}
 _ALL_EST_KEYS = tuple(dict.fromkeys(k for ks in ESTIMATOR_KEYS.values() for k in ks))
+L.install_estimators([(c.code, c.law) for c in ESTIMATOR_CLASSES.values()])
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -262,48 +370,19 @@ class ModelBased(Controller):
                 raise ParameterError(f"{key} is a parameter of estimator = "
                                      f"{' or '.join(repr(u) for u in users)}, not of "
                                      f"estimator = '{self.estimator}'")
-        if self.estimator == "rbf":
-            for key in _RBF_REQUIRED:
-                if getattr(self, key) is None:
-                    spec = field_specs(type(self))[key]
-                    raise ParameterError(f"estimator = 'rbf' needs {key} ({spec['doc']}, "
-                                         f"{spec['unit']})")
-            if self._rbf("rbf_nq") * self._rbf("rbf_nv") > L.N_RBF_MAX:
-                raise ParameterError(f"rbf_nq * rbf_nv must be <= {L.N_RBF_MAX}, got "
-                                     f"{self._rbf('rbf_nq')} * {self._rbf('rbf_nv')}")
+        est = ESTIMATOR_CLASSES[self.estimator]
+        for key in est.required:
+            if getattr(self, key) is None:
+                spec = field_specs(type(self))[key]
+                raise ParameterError(f"estimator = '{est.name}' needs {key} ({spec['doc']}, "
+                                     f"{spec['unit']})")
         if self.b_bar is not None and self.b_bar == 0.0:
             raise ParameterError("b_bar must not be 0 (the law divides by it)")
-        if self.tde_cutoff is not None and not self.tde_cutoff < 0.5 / self.T:
-            raise ParameterError(f"tde_cutoff ({self.tde_cutoff:g} Hz) must be below the Nyquist "
-                                 f"frequency 1 / (2 T) = {0.5 / self.T:g} Hz of T = {self.T:g} s")
-        if self.model is None:
-            return
-        if self.b_bar is not None and self.b_bar * self.model.b_sign < 0.0:
+        if self.model is not None and self.b_bar is not None \
+                and self.b_bar * self.model.b_sign < 0.0:
             raise ParameterError(f"b_bar ({self.b_bar!r}) must have the model's input "
                                  f"direction (sign {self.model.b_sign:+g})")
-        if self.estimator == "rbf":
-            lo, hi = self._rbf_q_range()
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-                raise ParameterError(f"rbf_q_min ({lo!r}) must be finite and below rbf_q_max "
-                                     f"({hi!r}); set both for a model without a finite "
-                                     "operating range")
-        if self.estimator == "tde" and self.b_bar is not None:
-            lo, hi = self.model.operating_range()
-            if math.isfinite(lo) and math.isfinite(hi):
-                qs = np.linspace(lo, hi, 21)
-                self.check_tde_condition(self.model, qs, np.zeros(1), "the nominal model")
-
-    _RBF_DEFAULTS: ClassVar[dict[str, Any]] = {"rbf_nq": 7, "rbf_nv": 7, "rbf_width": 1.0,
-                                               "rbf_prior": "model"}
-
-    def _rbf(self, key):
-        value = getattr(self, key)
-        return self._RBF_DEFAULTS[key] if value is None else value
-
-    def _rbf_q_range(self) -> tuple[float, float]:
-        lo, hi = self.model.operating_range()
-        return (lo if self.rbf_q_min is None else self.rbf_q_min,
-                hi if self.rbf_q_max is None else self.rbf_q_max)
+        est.check(self)
 
     def tde_ratio(self, plant: Plant, q, v) -> np.ndarray:
         """``b / b_bar`` of ``plant`` over the grid ``q x v`` (b_bar: the constant ``b_bar`` or
@@ -336,27 +415,20 @@ class ModelBased(Controller):
 
     def to_array(self) -> np.ndarray:
         c = super().to_array()
-        c[L.X_EST] = ESTIMATORS[self.estimator]
+        est = ESTIMATOR_CLASSES[self.estimator]
+        c[L.X_EST] = est.code
         c[L.X_BBAR] = math.nan if self.b_bar is None else self.b_bar
-        c[L.X_CUT] = 0.0 if self.tde_cutoff is None else self.tde_cutoff
-        if self.estimator == "rbf":
-            c[L.X_NQ] = self._rbf("rbf_nq")
-            c[L.X_NV] = self._rbf("rbf_nv")
-            c[L.X_QLO], c[L.X_QHI] = self._rbf_q_range()
-            c[L.X_VMAX] = self.rbf_v_max
-            c[L.X_GW] = self.rbf_gain
-            c[L.X_WMAX] = self.rbf_w_max
-            c[L.X_PRIOR] = 1.0 if self._rbf("rbf_prior") == "model" else 0.0
-            c[L.X_WIDTH] = self._rbf("rbf_width")
+        c[L.X_CUT] = 0.0
+        est.fill(self, c)
         return c
 
     def to_dict(self) -> dict[str, Any]:
         out = super().to_dict()
-        if self.estimator == "rbf":  # the defaults filled in, as the parameter vector has them
-            for key in self._RBF_DEFAULTS:
-                out[key] = self._rbf(key)
-            if self.model is not None:
-                out["rbf_q_min"], out["rbf_q_max"] = self._rbf_q_range()
+        est = ESTIMATOR_CLASSES[self.estimator]
+        for key in est.defaults:  # the defaults filled in, as the parameter vector has them
+            out[key] = est.value(self, key)
+        if est is RBFEstimator and self.model is not None:
+            out["rbf_q_min"], out["rbf_q_max"] = RBFEstimator.q_range(self)
         return out
 
     @property
@@ -364,8 +436,26 @@ class ModelBased(Controller):
         """The RBF weights (rbf_nq x rbf_nv, row i: centre i along q) of the last step."""
         if self.estimator != "rbf":
             raise ParameterError(f"{self.type_name}: estimator is '{self.estimator}', not 'rbf'")
-        nq, nv = self._rbf("rbf_nq"), self._rbf("rbf_nv")
+        nq, nv = (RBFEstimator.value(self, k) for k in ("rbf_nq", "rbf_nv"))
         return self._state[L.ST_RBF:L.ST_RBF + nq * nv].reshape(nq, nv).copy()
+
+
+def check_estimators(estimators: dict[str, type[Estimator]]) -> None:
+    """Refuse estimator descriptors whose keys are not :class:`ModelBased` fields (declared
+    there with their units and ranges) or whose codes collide."""
+    fields = field_specs(ModelBased)
+    for name, cls in estimators.items():
+        bad = [k for k in (*cls.keys, *cls.required, *cls.defaults) if k not in fields]
+        if bad:
+            raise TypeError(f"estimator '{name}': keys without a ModelBased field: {bad}")
+        if not set(cls.required) | set(cls.defaults) <= set(cls.keys):
+            raise TypeError(f"estimator '{name}': required and defaulted keys must be its own")
+    codes = [c.code for c in estimators.values()]
+    if len(set(codes)) != len(codes):
+        raise TypeError(f"estimator codes collide: {codes}")
+
+
+check_estimators(ESTIMATOR_CLASSES)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

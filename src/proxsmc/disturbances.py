@@ -1,4 +1,7 @@
-"""Disturbances ``d(t)`` of eq. (1) (an acceleration, q-unit/s^2) and the sensor model."""
+"""Disturbances ``d(t)`` of eq. (1) (an acceleration, q-unit/s^2), one descriptor per kind.
+
+(:class:`Sensor`, the measurement model, lives in :mod:`proxsmc.sensors`; it is imported
+here too, where it was declared before.)"""
 
 from __future__ import annotations
 
@@ -10,8 +13,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .laws import disturbance as L
-from .laws import sensors as S
 from .params import ParameterError, check_fields, param
+from .sensors import Sensor  # noqa: F401  (its former home)
 
 __all__ = ["Disturbance", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",
            "CallableDisturbance", "Sensor", "DISTURBANCES", "make_disturbance",
@@ -198,80 +201,3 @@ def make_disturbance(type_name: str, **values) -> Disturbance:
                              + suggest(type_name, DISTURBANCES)
                              + f"; known: {', '.join(DISTURBANCES)}")
     return DISTURBANCES[type_name](**values)
-
-
-@dataclass(frozen=True, kw_only=True)
-class Sensor:
-    """Measurement model: white Gaussian noise (seeded) and how the velocity is measured.
-
-    ``velocity = "true"`` measures q' directly (plus ``noise_qdot``);
-    ``"difference"`` takes the backward difference of the measured position;
-    ``"filtered"`` passes that difference through a Butterworth low-pass of ``order`` 1 or
-    2 (default 2) with ``cutoff`` [Hz] (Tustin, prewarped);
-    ``"levant"`` is Levant's robust exact differentiator with ``L`` [q-unit/s^2] a bound
-    of ``|q''|`` (implicit Euler).  See :mod:`proxsmc.laws.sensors`.  ``cutoff`` and
-    ``order`` belong to ``"filtered"`` only, ``L`` to ``"levant"`` only.
-    """
-
-    noise_q: float = param("q-unit", "standard deviation of the position noise", 0.0, lo=0.0)
-    noise_qdot: float = param("q-unit/s", "standard deviation of the velocity noise", 0.0,
-                              lo=0.0)
-    velocity: str = param("-", "velocity measurement", "true", kind=str,
-                          choices=tuple(S.VELOCITY_MODES))
-    cutoff: float | None = param("Hz", "cutoff of the velocity low-pass (velocity = "
-                                 "'filtered')", None, lo=0.0, lo_open=True)
-    order: int | None = param("-", "order of the velocity low-pass, 1 or 2 (velocity = "
-                              "'filtered', default 2)", None, kind=int, lo=1, hi=2)
-    L: float | None = param("q-unit/s^2", "bound of |q''| for Levant's differentiator "
-                            "(velocity = 'levant')", None, lo=0.0, lo_open=True)
-    seed: int = param("-", "noise seed", 0, kind=int, lo=0)
-
-    def __post_init__(self):
-        check_fields(self)
-        own = {"filtered": ("cutoff", "order"), "levant": ("L",)}
-        mine = own.get(self.velocity, ())
-        for key in ("cutoff", "order", "L"):
-            if key not in mine and getattr(self, key) is not None:
-                users = [m for m, ks in own.items() if key in ks]
-                raise ParameterError(f"{key} is a parameter of velocity = "
-                                     f"'{users[0]}', not of velocity = '{self.velocity}'")
-        if self.velocity == "filtered":
-            if self.cutoff is None:
-                raise ParameterError("velocity = 'filtered' needs cutoff, the low-pass "
-                                     "cutoff [Hz]")
-            if self.order is None:
-                object.__setattr__(self, "order", 2)
-        if self.velocity == "levant" and self.L is None:
-            raise ParameterError("velocity = 'levant' needs L, a bound of |q''| [q-unit/s^2] "
-                                 "(the differentiator's Lipschitz constant)")
-
-    @property
-    def mode(self) -> int:
-        """The velocity mode of :mod:`proxsmc.laws.sensors` (``VEL_*``)."""
-        return S.VELOCITY_MODES[self.velocity]
-
-    def check_period(self, T: float) -> None:
-        """Refuse a cutoff at or above the Nyquist frequency of the sample period ``T``."""
-        if self.cutoff is not None and not self.cutoff < 0.5 / T:
-            raise ParameterError(f"sensor.cutoff ({self.cutoff!r} Hz) must be below the Nyquist "
-                                 f"frequency 1 / (2 T) = {0.5 / T:g} Hz of T = {T!r} s")
-
-    def to_array(self, T: float) -> np.ndarray:
-        """The velocity estimator's parameter vector ``sp`` at sample period ``T`` [s]."""
-        self.check_period(T)
-        return S.sensor_vector(self.mode, T, self.cutoff, self.order, self.L)
-
-    def lag(self, T: float) -> float:
-        """Low-frequency lag [s] of the velocity estimate behind q' (0 for ``"true"``)."""
-        return S.estimator_lag(self.mode, T, self.to_array(T))
-
-    def noise(self, n: int) -> np.ndarray:
-        """(2, n) noise samples, or a (2, 0) array when there is no noise."""
-        if self.noise_q == 0.0 and self.noise_qdot == 0.0:
-            return np.zeros((2, 0))
-        rng = np.random.default_rng(self.seed)
-        return np.stack([rng.normal(0.0, self.noise_q, n), rng.normal(0.0, self.noise_qdot, n)])
-
-    def to_dict(self):
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-                if getattr(self, f.name) is not None}

@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -42,6 +42,17 @@ FAULT_BITS = E.FAULT_BITS
 
 @dataclass(frozen=True, kw_only=True)
 class _Window:
+    """A fault kind's descriptor: its ``[faults]`` key ``name``, its index in the compiled
+    fault vector and bit mask (``index``: the ``F_*`` of :mod:`proxsmc.laws.engine`, where
+    the loop applies it), its window and parameters (the dataclass fields, with units), the
+    parameter the loop reads and its place in the vector (``slot``: (field, ``FP_*``)), and
+    for the faults drawn into the measurement noise beforehand, :meth:`draw`."""
+
+    name: ClassVar[str] = ""
+    index: ClassVar[int] = -1
+    slot: ClassVar[tuple[str, int] | None] = None
+    drawn: ClassVar[bool] = False  # drawn into the noise by :meth:`draw`
+
     start: float = param("s", "when the fault begins", lo=0.0)
     duration: float | None = param("s", "how long it lasts (omitted: to the end of the run)",
                                    None, lo=0.0, lo_open=True)
@@ -58,38 +69,76 @@ class _Window:
         tol = 1e-9 * (t[1] - t[0]) if len(t) > 1 else 0.0
         return (t >= self.start - tol) & (t < self.start + self.span - tol)
 
+    def draw(self, rng: np.random.Generator, t: np.ndarray, out: np.ndarray) -> None:
+        """Add this fault to the measurement noise ``out`` (2, len(t)), drawing from
+        ``rng`` (the drawn kinds, in the order of the vector)."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class NoiseBurst(_Window):
     """Extra white Gaussian measurement noise during the window."""
 
+    name = "noise_burst"
+    index = E.F_BURST
+    drawn = True
+
     std_q: float = param("q-unit", "standard deviation added to the position", lo=0.0)
     std_qdot: float = param("q-unit/s", "standard deviation added to the velocity", 0.0, lo=0.0)
+
+    def draw(self, rng, t, out):
+        m = self.mask(t)
+        out[0, m] += rng.normal(0.0, self.std_q, m.sum()) if self.std_q > 0 else 0.0
+        out[1, m] += rng.normal(0.0, self.std_qdot, m.sum()) if self.std_qdot > 0 else 0.0
 
 
 @dataclass(frozen=True, kw_only=True)
 class Spikes(_Window):
     """Single-sample outliers of +-magnitude on the position, Poisson with ``rate``."""
 
+    name = "spikes"
+    index = E.F_SPIKE
+    drawn = True
+
     magnitude: float = param("q-unit", "size of a spike", lo=0.0, lo_open=True)
     rate: float = param("1/s", "mean number of spikes per second", lo=0.0, lo_open=True)
+
+    def draw(self, rng, t, out):
+        n = len(t)
+        dt = t[1] - t[0] if n > 1 else 1.0
+        hit = self.mask(t) & (rng.random(n) < min(self.rate * dt, 1.0))
+        out[0, hit] += self.magnitude * rng.choice([-1.0, 1.0], hit.sum())
 
 
 @dataclass(frozen=True, kw_only=True)
 class Dropout(_Window):
     """Lost samples: the measurement is NaN with ``probability`` at each sample."""
 
+    name = "dropout"
+    index = E.F_DROP
+    drawn = True
+
     probability: float = param("-", "share of samples lost in the window", 1.0, lo=0.0, hi=1.0)
+
+    def draw(self, rng, t, out):
+        m = self.mask(t) & (rng.random(len(t)) < self.probability)
+        out[:, m] = np.nan
 
 
 @dataclass(frozen=True, kw_only=True)
 class Stuck(_Window):
     """The sensor repeats the value it had when the fault began."""
 
+    name = "stuck"
+    index = E.F_STUCK
+
 
 @dataclass(frozen=True, kw_only=True)
 class Delay(_Window):
     """The controller sees the measurement of ``samples`` periods ago."""
+
+    name = "delay"
+    index = E.F_DELAY
+    slot = ("samples", E.FP_DELAY_N)
 
     samples: int = param("-", "delay in sample periods", kind=int, lo=1, hi=E.MAX_DELAY)
 
@@ -98,12 +147,20 @@ class Delay(_Window):
 class Quantization(_Window):
     """The position measurement is rounded to a multiple of ``step``."""
 
+    name = "quantization"
+    index = E.F_QUANT
+    slot = ("step", E.FP_QUANT_STEP)
+
     step: float = param("q-unit", "quantization step", lo=0.0, lo_open=True)
 
 
 @dataclass(frozen=True, kw_only=True)
 class RateLimit(_Window):
     """The actuator input changes by at most ``rate`` per second."""
+
+    name = "rate_limit"
+    index = E.F_RATE
+    slot = ("rate", E.FP_RATE)
 
     rate: float = param("u-unit/s", "largest input rate", lo=0.0, lo_open=True)
 
@@ -112,12 +169,33 @@ class RateLimit(_Window):
 class Valve(_Window):
     """The plant input follows the command through a first-order lag (pressure dynamics)."""
 
+    name = "valve"
+    index = E.F_VALVE
+    slot = ("tau", E.FP_VALVE_TAU)
+
     tau: float = param("s", "time constant", lo=0.0, lo_open=True)
 
 
-_KINDS: dict[str, type] = {"noise_burst": NoiseBurst, "spikes": Spikes, "dropout": Dropout,
-                           "stuck": Stuck, "delay": Delay, "quantization": Quantization,
-                           "rate_limit": RateLimit, "valve": Valve}
+# the fault kinds by [faults] key, in the order of the compiled vector (the drawn ones draw
+# in this order); the load change (plant overrides) is Faults' own
+_KINDS: dict[str, type[_Window]] = {c.name: c for c in sorted(
+    (NoiseBurst, Spikes, Dropout, Stuck, Delay, Quantization, RateLimit, Valve),
+    key=lambda c: c.index)}
+
+
+def check_kinds(kinds: dict[str, type[_Window]]) -> None:
+    """Refuse fault descriptors whose index is not their name's place in the compiled
+    vector (:data:`proxsmc.laws.engine.FAULT_KINDS`) or whose slot is outside it."""
+    for name, cls in kinds.items():
+        if name not in FAULT_KINDS or cls.index != FAULT_KINDS.index(name):
+            raise TypeError(f"fault '{name}': index {cls.index} is not its place in "
+                            "proxsmc.laws.engine.FAULT_KINDS")
+        if cls.slot is not None and not 2 * E.N_FKIND <= cls.slot[1] < E.N_FPARAM:
+            raise TypeError(f"fault '{name}': slot {cls.slot} is outside the parameters of "
+                            "the fault vector")
+
+
+check_kinds(_KINDS)
 
 
 def fault_names(mask: int) -> list[str]:
@@ -175,22 +253,16 @@ class Faults:
     def vector(self) -> np.ndarray:
         """The kernel's fault vector (windows and parameters)."""
         fp = E.no_faults()
-        for name, item in self.items.items():
-            kind = FAULT_KINDS.index(name)
-            fp[2 * kind] = item.start
-            fp[2 * kind + 1] = item.span
+        for item in self.items.values():
+            fp[2 * item.index] = item.start
+            fp[2 * item.index + 1] = item.span
+            if item.slot is not None:
+                field, at = item.slot
+                fp[at] = getattr(item, field)
         if self.load_change is not None:
             w = self.load_change["window"]
             fp[2 * E.F_LOAD] = w.start
             fp[2 * E.F_LOAD + 1] = w.span
-        if "delay" in self.items:
-            fp[E.FP_DELAY_N] = self.items["delay"].samples
-        if "quantization" in self.items:
-            fp[E.FP_QUANT_STEP] = self.items["quantization"].step
-        if "rate_limit" in self.items:
-            fp[E.FP_RATE] = self.items["rate_limit"].rate
-        if "valve" in self.items:
-            fp[E.FP_VALVE_TAU] = self.items["valve"].tau
         return fp
 
     def load_plant(self, plant):
@@ -201,26 +273,14 @@ class Faults:
 
     def noise(self, base: np.ndarray, t: np.ndarray) -> np.ndarray:
         """The measurement noise (2, N+1) with bursts, spikes and dropouts added (seeded)."""
-        if not any(k in self.items for k in ("noise_burst", "spikes", "dropout")):
+        drawn = [self.items[k] for k, c in _KINDS.items() if c.drawn and k in self.items]
+        if not drawn:
             return base
         n = len(t)
         out = base.copy() if base.shape[1] == n else np.zeros((2, n))
         rng = np.random.default_rng([self.seed, 0x5EED])
-        if "noise_burst" in self.items:
-            b = self.items["noise_burst"]
-            m = b.mask(t)
-            out[0, m] += rng.normal(0.0, b.std_q, m.sum()) if b.std_q > 0 else 0.0
-            out[1, m] += rng.normal(0.0, b.std_qdot, m.sum()) if b.std_qdot > 0 else 0.0
-        if "spikes" in self.items:
-            s = self.items["spikes"]
-            m = s.mask(t)
-            dt = t[1] - t[0] if n > 1 else 1.0
-            hit = m & (rng.random(n) < min(s.rate * dt, 1.0))
-            out[0, hit] += s.magnitude * rng.choice([-1.0, 1.0], hit.sum())
-        if "dropout" in self.items:
-            d = self.items["dropout"]
-            m = d.mask(t) & (rng.random(n) < d.probability)
-            out[:, m] = np.nan
+        for item in drawn:  # in the vector's order: the draws of every earlier version
+            item.draw(rng, t, out)
         return out
 
     def to_dict(self) -> dict[str, Any]:

@@ -37,9 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .disturbances import DISTURBANCES, Disturbance, Sensor
+from .disturbances import DISTURBANCES, Disturbance
 from .faults import Faults
 from .params import ParameterError, ScenarioError, build, finite_number, suggest
+from .sensors import Sensor
 
 __all__ = ["OpenLoopRun", "INPUT_KEYS", "OPEN_LOOP_TABLES", "build_open_loop", "python_open_loop"]
 

@@ -24,12 +24,13 @@ import numpy as np
 
 from ._files import to_toml
 from .controllers import CONTROLLERS
-from .disturbances import DISTURBANCES, Sensor
+from .disturbances import DISTURBANCES
 from .faults import Faults
 from .params import ParameterError, ScenarioError, build, finite_number, suggest
 from .plants import INTEGRATORS
 from .references import REFERENCES
 from .rig.protocol import IoSettings
+from .sensors import Sensor
 from .tables import plant_from, table_of, type_of
 
 __all__ = ["Scenario", "load_scenario", "scenario_from_dict", "example_names", "example_path",

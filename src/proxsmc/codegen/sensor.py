@@ -12,9 +12,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..disturbances import Sensor
 from ..laws import sensors as S
 from ..params import ParameterError
+from ..sensors import Sensor
 from .generate import PREFIX_RE, _field_lines, _fill, c_double
 
 __all__ = ["generate_sensor_c", "export_sensor_c", "sensor_file_names"]
@@ -63,11 +63,7 @@ def generate_sensor_c(sensor: Sensor, T: float, *, prefix: str = "psmc", q_unit:
     sp = sensor.to_array(T)
     params = [PARAM_FIELDS[i] for i in range(S.N_SPARAM)]
     states = [STATE_FIELDS[i] for i in range(S.N_SSTATE)]
-    detail = ""
-    if sensor.velocity == "filtered":
-        detail = f" (order {sensor.order}, cutoff {sensor.cutoff:g} Hz)"
-    elif sensor.velocity == "levant":
-        detail = f" (L = {sensor.L:g})"
+    detail = sensor.estimator.describe(sensor)
     values = {
         "P": prefix, "GUARD": f"{prefix.upper()}_VELOCITY_H", "version": __version__,
         "source": source.replace("*/", "* /"), "q_unit": q_unit, "T": f"{T:g}",

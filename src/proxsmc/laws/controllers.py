@@ -371,11 +371,33 @@ def _b_bar(c, bh):
     return bh if math.isnan(bb) else bb
 
 
-_estimator = dispatch(globals(), "_estimator",
-                      "est, ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig", {
-    EST_TDE: "(tde_estimate(t, v, fh, _b_bar(c, bh), c, s), _b_bar(c, bh))",
-    EST_RBF: "(rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig), _b_bar(c, bh))",
-}, "(math.nan, _b_bar(c, bh))", "(f_hat + d_hat, b_hat) of estimator ``est``.")
+EST_ARGS = "ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig"  # the signature of every estimator
+
+
+@jit(inline=True)
+def tde_law(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig):
+    """The time-delay estimator in the estimators' signature: (f_hat + d_hat, b_bar)."""
+    return tde_estimate(t, v, fh, _b_bar(c, bh), c, s), _b_bar(c, bh)
+
+
+@jit(inline=True)
+def rbf_law(ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig):
+    """The RBF network in the estimators' signature: (f_hat + d_hat, b_bar)."""
+    return rbf_estimate(ctype, q, v, qd, qd_d, fh, c, s, sig), _b_bar(c, bh)
+
+
+# filled from the estimators' descriptors by install_estimators (proxsmc.controllers)
+_estimator = dispatch(globals(), "_estimator", "est, " + EST_ARGS, {},
+                      "(math.nan, _b_bar(c, bh))", "(f_hat + d_hat, b_hat) of estimator ``est``.")
+
+
+def install_estimators(estimators) -> None:
+    """Build :func:`_estimator` from the estimators' descriptors: ``(code, law)`` each (law
+    None: the nominal model's f_hat, which controller_step evaluates itself)."""
+    ns = globals()
+    _estimator.set_cases({code: f"{bind(ns, fn, 'est', code)}({EST_ARGS})"
+                          for code, fn in estimators if fn is not None})
+
 
 estimate = dispatch(globals(), "estimate", "est, ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig", {
     EST_ANY: "_estimator(c[X_EST], ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig)",

@@ -35,8 +35,6 @@ import numpy as np
 from .._jit import jit
 
 VEL_TRUE, VEL_DIFF, VEL_FILTERED, VEL_LEVANT = range(4)
-VELOCITY_MODES = {"true": VEL_TRUE, "difference": VEL_DIFF, "filtered": VEL_FILTERED,
-                  "levant": VEL_LEVANT}
 
 SP_B0, SP_B1, SP_B2, SP_A1, SP_A2, SP_L, SP_LAM0, SP_LAM1 = range(8)
 N_SPARAM = 8

@@ -117,13 +117,13 @@ def _label(key: KernelKey, generic: bool) -> str:
     """``pma/epsmc`` (and the estimator): the kernel's name on the compile line."""
     if generic:
         return "generic (every plant and law)"
-    from ..controllers import CONTROLLERS
+    from ..controllers import CONTROLLERS, ESTIMATOR_CLASSES, ModelEstimator
     from ..plants import PLANTS
-    from .controllers import EST_RBF, EST_TDE
 
     plants = {c.ptype: n for n, c in PLANTS.items() if getattr(c, "ptype", None) is not None}
     laws = {c.ctype: n for n, c in CONTROLLERS.items()}
-    est = {EST_TDE: "/tde", EST_RBF: "/rbf"}.get(key.est, "")
+    est = {c.code: f"/{n}" for n, c in ESTIMATOR_CLASSES.items() if c is not ModelEstimator}
+    est = est.get(key.est, "")
     return f"{plants.get(key.ptype, 'user')}/{laws.get(key.ctype, key.ctype)}{est}"
 
 
