@@ -122,10 +122,8 @@ class ThrowawayPD(ModelBased):
 
     @staticmethod
     def tuning_rule(b, controller):
-        from proxsmc.tuning.guidelines import band
-
-        return {"KP": band(lambda w: w * w, b, "K_P = w_c^2"),
-                "KD": band(lambda w: 2.0 * w, b, "K_D = 2 w_c")}
+        return {"KP": b.band(lambda w: w * w, "K_P = w_c^2"),
+                "KD": b.band(lambda w: 2.0 * w, "K_D = 2 w_c")}
 
 
 @pytest.fixture

@@ -484,15 +484,13 @@ class EPSMC(ModelBased):
 
     @staticmethod
     def tuning_rule(b, controller):
-        from .tuning.guidelines import band, decade, h_slope
-
-        h = h_slope(b)
+        h = b.h_slope
         return {
-            "KP": band(lambda w: w * w, b, "K_P = w_c^2 (coupling bandwidth pi/(10 T))"),
+            "KP": b.band(lambda w: w * w, "K_P = w_c^2 (coupling bandwidth pi/(10 T))"),
             "KD": (2.0 * b.w_c - h, b.w_lo, 4.0 * b.w_hi,
                    "K_D = 2 sqrt(K_P) - H (damping ratio (K_D + H) / (2 sqrt(K_P)) = 1)"),
             "H": (h, b.w_ref / 5.0, 10.0 * b.w_ref, "H = 2 w_ref (reference RMS frequency)"),
-            "Gamma": decade(b.accel, "Gamma = |b_hat| (u_max - u_min) / 2 (model at mid "
+            "Gamma": b.decade(b.accel, "Gamma = |b_hat| (u_max - u_min) / 2 (model at mid "
                             "input)"),
         }
 
@@ -545,18 +543,16 @@ class PSMC(ModelBased):
 
     @staticmethod
     def tuning_rule(b, controller):
-        from .tuning.guidelines import band, decade, h_slope
-
         force = getattr(controller, "output", "model") == "force"
         s = 1.0 / b.b_op if force else 1.0
         unit = " / |b_hat|" if force else ""
         return {
-            "KP": band(lambda w: 3.0 * w * w * s, b, f"K_P = 3 w_c^2{unit} (triple pole at "
+            "KP": b.band(lambda w: 3.0 * w * w * s, f"K_P = 3 w_c^2{unit} (triple pole at "
                        "-w_c)"),
-            "KI": band(lambda w: w ** 3 * s, b, f"K_I = w_c^3{unit} (triple pole at -w_c)"),
-            "KD": band(lambda w: 3.0 * w * s, b, f"K_D = 3 w_c{unit} (triple pole at -w_c)"),
-            "H": decade(1.0 / h_slope(b), "H = 1 / (2 w_ref): time constant of the recovery"),
-            "F": decade(b.u_half if force else b.accel,
+            "KI": b.band(lambda w: w ** 3 * s, f"K_I = w_c^3{unit} (triple pole at -w_c)"),
+            "KD": b.band(lambda w: 3.0 * w * s, f"K_D = 3 w_c{unit} (triple pole at -w_c)"),
+            "H": b.decade(1.0 / b.h_slope, "H = 1 / (2 w_ref): time constant of the recovery"),
+            "F": b.decade(b.u_half if force else b.accel,
                         "F = (u_max - u_min) / 2 (force output)" if force else
                         "F = |b_hat| (u_max - u_min) / 2 (model at mid input)"),
         }
@@ -606,11 +602,9 @@ class SMC(ModelBased):
 
     @staticmethod
     def tuning_rule(b, controller):
-        from .tuning.guidelines import decade, h_slope
-
-        return {"H": (h_slope(b), b.w_ref / 5.0, b.w_hi,
+        return {"H": (b.h_slope, b.w_ref / 5.0, b.w_hi,
                       "H = 2 w_ref (reference RMS frequency), up to the coupling range"),
-                "Gamma": decade(b.accel, "Gamma = |b_hat| (u_max - u_min) / 2")}
+                "Gamma": b.decade(b.accel, "Gamma = |b_hat| (u_max - u_min) / 2")}
 
     H: float = param("1/s", "sliding-surface slope H", lo=0.0, lo_open=True)
     Gamma: float = param("q-unit/s^2", "switching gain", lo=0.0)
@@ -634,10 +628,8 @@ class SMCBoundaryLayer(ModelBased):
 
     @staticmethod
     def tuning_rule(b, controller):
-        from .tuning.guidelines import decade
-
         out = SMC.tuning_rule(b, controller)
-        out["phi"] = decade(b.accel / b.w_c, "phi = Gamma / w_c (linear gain of the layer w_c)")
+        out["phi"] = b.decade(b.accel / b.w_c, "phi = Gamma / w_c (linear gain of the layer w_c)")
         return out
 
     H: float = param("1/s", "sliding-surface slope H", lo=0.0, lo_open=True)
@@ -676,14 +668,13 @@ class STSMC(ModelBased):
     def tuning_rule(b, controller):
         import math
 
-        from .tuning.guidelines import decade, h_slope
 
         lr = b.perturbation_rate
         text = "L = |b_hat| (u_max - u_min) / 2 w_ref (model error at mid input, at w_ref)"
-        return {"H": (h_slope(b), b.w_ref / 5.0, b.w_hi,
+        return {"H": (b.h_slope, b.w_ref / 5.0, b.w_hi,
                       "H = 2 w_ref (reference RMS frequency), up to the coupling range"),
-                "k1": decade(1.5 * math.sqrt(lr), f"k1 = 1.5 sqrt(L) (Levant), {text}"),
-                "k2": decade(1.1 * lr, "k2 = 1.1 L (k2 > L is necessary; Levant)")}
+                "k1": b.decade(1.5 * math.sqrt(lr), f"k1 = 1.5 sqrt(L) (Levant), {text}"),
+                "k2": b.decade(1.1 * lr, "k2 = 1.1 L (k2 > L is necessary; Levant)")}
 
     H: float = param("1/s", "sliding-surface slope H", lo=0.0, lo_open=True)
     k1: float = param("(q-unit/s)^(1/2)/s", "gain of the |s|^(1/2) sgn(s) term (k1 > 0: "
@@ -736,13 +727,11 @@ class PID(Controller):
 
     @staticmethod
     def tuning_rule(b, controller):
-        from .tuning.guidelines import band
-
         s = 1.0 / b.b_op
         return {
-            "KP": band(lambda w: 3.0 * w * w * s, b, "K_P = 3 w_c^2 / |b_hat| (triple pole)"),
-            "KI": band(lambda w: w ** 3 * s, b, "K_I = w_c^3 / |b_hat| (triple pole)"),
-            "KD": band(lambda w: 3.0 * w * s, b, "K_D = 3 w_c / |b_hat| (triple pole)"),
+            "KP": b.band(lambda w: 3.0 * w * w * s, "K_P = 3 w_c^2 / |b_hat| (triple pole)"),
+            "KI": b.band(lambda w: w ** 3 * s, "K_I = w_c^3 / |b_hat| (triple pole)"),
+            "KD": b.band(lambda w: 3.0 * w * s, "K_D = 3 w_c / |b_hat| (triple pole)"),
         }
 
     KP: float = param("u/q-unit", "proportional gain", lo=0.0)

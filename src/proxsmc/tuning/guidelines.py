@@ -83,6 +83,21 @@ class Basis:
         """The super-twisting's ``L``: :attr:`accel` changing at ``w_ref`` [q-unit/s^3]."""
         return self.accel * self.w_ref
 
+    @property
+    def h_slope(self) -> float:
+        """The starting sliding slope H [1/s]: twice the reference's frequency, at most a
+        tenth of the coupling bandwidth."""
+        return min(2.0 * self.w_ref, self.w_c / 10.0)
+
+    def band(self, g: Callable[[float], float], text: str):
+        """A coupling gain g(w_c): start g(w_c), range [g(w_lo) / 2, 2 g(w_hi)]."""
+        return g(self.w_c), 0.5 * g(self.w_lo), 2.0 * g(self.w_hi), text
+
+    @staticmethod
+    def decade(start: float, text: str):
+        """A gain known to a decade: start, range [start / 10, 10 start]."""
+        return start, start / 10.0, start * 10.0, text
+
     def to_dict(self) -> dict[str, float]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__} | {
             "accel": self.accel, "perturbation_rate": self.perturbation_rate}
@@ -165,19 +180,6 @@ def basis_of(scenario) -> Basis:
 
 
 # -- one rule per gain: (start, lo, hi, text) ------------------------------------------------
-def band(g: Callable[[float], float], b: Basis, text: str):
-    """A coupling gain g(w_c): start g(w_c), range [g(w_lo) / 2, 2 g(w_hi)]."""
-    return g(b.w_c), 0.5 * g(b.w_lo), 2.0 * g(b.w_hi), text
-
-
-def decade(start: float, text: str):
-    return start, start / 10.0, start * 10.0, text
-
-
-def h_slope(b: Basis) -> float:
-    return min(2.0 * b.w_ref, b.w_c / 10.0)
-
-
 class _Rules(Mapping):
     """Controller type -> its tuning rule (``tuning_rule`` of the registered class, see
     proxsmc.controllers.Controller), for the types that have one."""
