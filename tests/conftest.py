@@ -1,5 +1,5 @@
 """Shared fixtures: one tuned closed loop per built-in plant, with its references; the
-suite as one job of many kinds (its small calls share the generic kernel).
+suite's runs on the generic kernel (see below).
 
 ``loop`` (parametrized over every built-in plant) gives the plant, nominal and
 aggressive (saturating) gains for EPSMC and PSMC, and references inside the plant's
@@ -8,7 +8,14 @@ operating range; ``ref_name`` parametrizes over the reference kinds.
 
 from __future__ import annotations
 
+import os
 from types import SimpleNamespace
+
+# The suite runs every plant, law, estimator and feature: its runs, here and in the
+# commands it starts, share the generic kernel (compiled once), as proxsmc reproduce's do.
+# The tests of the specialized kernels and of a user's first start ask for them (and a
+# component registered at run time always gets its own).
+os.environ.setdefault("PROXSMC_KERNELS", "generic")
 
 import pytest
 
@@ -74,17 +81,6 @@ def make_loop(name):
         raise KeyError(name)
     return SimpleNamespace(name=name, plant=plant, epsmc=e, psmc=p, epsmc_sat=e_sat,
                            psmc_sat=p_sat, refs=refs, q0_far=q0_far)
-
-
-@pytest.fixture(scope="session", autouse=True)
-def _a_job_of_many_kinds():
-    """The test suite runs every plant, law and estimator: its small calls share the generic
-    kernel, compiled once (proxsmc.laws.specialize.many_kinds), as reproduce's do; the tests
-    of the specialized kernels ask for them, and large calls get them anyway."""
-    from proxsmc.laws.specialize import many_kinds
-
-    with many_kinds():
-        yield
 
 
 @pytest.fixture(params=PLANT_NAMES)

@@ -201,7 +201,7 @@ def test_python_refusing_the_arithmetic_falls_back_to_the_compiled_law(auto, mon
 # -- what a new user meets ----------------------------------------------------------------------
 def _cli(cache: Path, *argv, engine="auto"):
     env = dict(os.environ, PROXSMC_CACHE_DIR=str(cache), PROXSMC_ENGINE=engine,
-               MPLBACKEND="Agg")
+               PROXSMC_KERNELS="auto", MPLBACKEND="Agg")  # as a user meets it
     code = "from proxsmc.cli import main; raise SystemExit(main())"
     return subprocess.run([sys.executable, "-c", code, *argv], env=env, capture_output=True,
                           text=True, timeout=600)

@@ -46,9 +46,9 @@ if _jit.DISABLED:  # PROXSMC_DISABLE_JIT: nothing is compiled
 
 # the interpreted seconds a process may spend before it compiles: about one first compile
 # of a kernel here (the PMA + EPSMC kernel: 8-9 s on the 2-core benchmark machine; the
-# generic kernel of many_kinds() about 30 s)
+# generic kernel about 14.5 s)
 BUDGET_S = 8.0
-BUDGET_MANY_S = 25.0
+BUDGET_MANY_S = 15.0  # the generic kernel's
 # interpreted seconds per lane, sample and substep by integrator: the slowest of the shipped
 # scenarios measured here, rounded up (exact: 40-290 us a sample, 290 for SMC, whose input
 # switches every sample; RK4 60-100 us a substep); Radau's is a guess at several times RK4's
@@ -134,7 +134,8 @@ def runner(name: str, method: str, lanes: int, N: int, nsub: int, compiled,
     :func:`proxsmc.laws.lockstep.run_lanes`.  ``name``: the kernel the call would compile
     (its marker in the cache folder); ``compiled(announce)`` returns the compiled kernel and
     the name of the one it took, calling ``announce(line)`` first if that one has to be
-    compiled (called only when used: getting the kernel compiles it)."""
+    compiled (called only when used: getting the kernel compiles it); ``many``: the kernel
+    is the generic one, whose compile costs more (:data:`BUDGET_MANY_S`)."""
 
     def run_compiled(*args):
         fn, built = compiled(_say)

@@ -142,4 +142,4 @@ def runner(key: KernelKey, method: str, lanes: int, N: int, nsub: int, parallel:
         mod = module_for(key) if special else lockstep
         return (mod.run_blocks if parallel else mod.run_lanes), name
 
-    return tier.runner(name, method, lanes, N, nsub, compiled, many=bool(_MANY_KINDS[0]))
+    return tier.runner(name, method, lanes, N, nsub, compiled, many=not special)
