@@ -577,3 +577,25 @@ def test_exact_method_behind_a_valve_lag_matches_a_tight_integration(mass):
     sol = solve_ivp(rhs, (t0, t0 + T), [q0, v0], method="DOP853", rtol=1e-13, atol=1e-16)
     assert abs(q1 - sol.y[0, -1]) <= 1e-7 * abs(sol.y[0, -1] - q0)
     assert abs(v1 - sol.y[1, -1]) <= 1e-8 * max(abs(v0), abs(sol.y[1, -1]))
+
+
+@pytest.mark.parametrize("name", ["pma", "maglev"])
+def test_the_compiled_jacobians_compile_once_per_plant_type(name, monkeypatch):
+    """The integrator choice's Jacobians, compiled (as after a compiled kernel has run), are
+    built once per plant type: later calls compile nothing (a sweep calls them for every
+    run; numba.literally called from Python would retype and fail at every call)."""
+    from numba.core import event
+
+    from proxsmc import tier
+
+    monkeypatch.setattr(tier, "interpreted_ok", lambda: False)
+    plant = make_loop(name).plant
+    q = float(np.mean(plant.operating_range())) if name == "maglev" else 0.033
+    first = plant.spectral_radius(q, 0.0)
+    with event.install_recorder("numba:compile") as rec:
+        again = [plant.spectral_radius(q, 0.01 * i) for i in range(5)]
+    assert rec.buffer == [], [e for e in rec.buffer][:2]
+    assert again[0] == first and all(np.isfinite(again))
+    # the same numbers as the interpreted Jacobians
+    monkeypatch.setattr(tier, "interpreted_ok", lambda: True)
+    assert plant.spectral_radius(q, 0.0) == first

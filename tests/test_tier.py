@@ -154,7 +154,9 @@ def test_auto_interprets_small_calls_and_compiles_big_ones(auto):
     assert not tier.choose("k", "exact", lanes=1, N=10_000, nsub=1)  # ~3 s interpreted
     assert tier.choose("k", "exact", lanes=100, N=10_000, nsub=1)  # ~300 s: compile
     assert tier.choose("k", "radau", lanes=1, N=10_000, nsub=4)  # Radau interpreted is slow
-    assert not tier.choose("k", "exact", lanes=5, N=10_000, nsub=1, many=True)  # compare
+    # ~12 s interpreted: beyond a specialized kernel's compile, within the generic one's
+    assert tier.choose("k", "exact", lanes=4, N=10_000, nsub=1)
+    assert not tier.choose("k", "exact", lanes=4, N=10_000, nsub=1, many=True)
 
 
 def test_auto_compiles_once_the_interpreted_budget_is_spent(auto):

@@ -38,7 +38,8 @@ def _cache_dir() -> str:
     here = Path(__file__).parent
     # the laws, this file, and the descriptors from which the laws' tables are built
     for p in sorted((here / "laws").glob("*.py")) + [Path(__file__), here / "controllers.py",
-                                                     here / "plants.py"]:
+                                                     here / "plants.py",
+                                                     here / "disturbances.py"]:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     root = os.environ.get("PROXSMC_CACHE_DIR") or os.path.join(
@@ -50,7 +51,7 @@ def _cache_dir() -> str:
 # (a dispatch's constant case, see dispatch) and warns "variable ... is not in scope" about
 # the phi nodes of an inlined conditional expression; the compiled code is right (the bitwise
 # tests hold it equal to the interpreted laws).  A user of proxsmc is not asked to report it
-warnings.filterwarnings("ignore", message=r"variable '.*' is not in scope", module=r"numba\.")
+warnings.filterwarnings("ignore", message=r"variable '.*' is not in scope")
 
 CACHE_DIR = _cache_dir()
 if not DISABLED:

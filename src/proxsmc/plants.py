@@ -122,13 +122,16 @@ class Plant(metaclass=Checked):
         p = self.to_array() if p is None else p
         lo, hi = (self.u_min, self.u_max) if u_lim is None else u_lim
         out = np.empty((6, 2))
-        fn = _I.plant_jacobians
-        if tier.interpreted_ok():  # a few evaluations: not worth numba's start (~0.5 s)
+        args = (np.ascontiguousarray(p, dtype=np.float64), float(q), float(v), float(lo),
+                float(hi), out)
+        # a few evaluations: not worth numba's start (~0.5 s); a plant registered at run time
+        # has no compiled Jacobians cached under its code (jacobians_of)
+        if tier.interpreted_ok() or not is_builtin(type(self)):
             from .pyloop import builtin_laws
 
-            fn = builtin_laws()["plant_jacobians"]
-        fn(self.ptype, np.ascontiguousarray(p, dtype=np.float64), float(q), float(v), float(lo),
-           float(hi), out)
+            builtin_laws()["plant_jacobians"](self.ptype, *args)
+        else:
+            _I.jacobians_of(self.ptype)(*args)
         return _finite_pairs(out.tolist())
 
     @property

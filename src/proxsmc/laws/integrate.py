@@ -662,9 +662,32 @@ def state_jacobians(ptype, pp, q, v, lo, hi, out):
 def plant_jacobians(ptype, pp, q, v, lo, hi, out):
     """:func:`state_jacobians` of plant ``ptype``, compiled for each plant type apart
     (``numba.literally``: the type is a constant in each), so that a first start compiles
-    only its own plant's equations: what :class:`proxsmc.plants.Plant` calls."""
+    only its own plant's equations.  Called from compiled code with a constant type (from
+    Python, numba would type the argument as a plain integer first and fail, at every call:
+    Python calls :func:`jacobians_of` instead)."""
     numba.literally(ptype)
     state_jacobians(ptype, pp, q, v, lo, hi, out)
+
+
+_JACOBIANS: dict = {}
+
+
+def jacobians_of(ptype: int):
+    """``fn(pp, q, v, lo, hi, out)``: :func:`plant_jacobians` of the built-in plant type
+    ``ptype``, compiled with the type as a constant (a closure's constant: numba caches one
+    version per value on disk), called from Python by :class:`proxsmc.plants.Plant`.  (A
+    plant registered at run time is not cached this way: its code is not its identity across
+    processes; its Jacobians run interpreted.)"""
+    fn = _JACOBIANS.get(ptype)
+    if fn is None:
+        code = int(ptype)
+
+        @jit
+        def jacobians(pp, q, v, lo, hi, out):
+            plant_jacobians(code, pp, q, v, lo, hi, out)
+
+        fn = _JACOBIANS[ptype] = jacobians
+    return fn
 
 
 @jit
