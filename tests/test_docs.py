@@ -100,12 +100,13 @@ def test_the_api_check_fails_on_a_missing_entry():
 def test_scenario_page_lists_every_key_with_its_unit():
     from proxsmc import faults as F
     from proxsmc.controllers import CONTROLLERS
-    from proxsmc.disturbances import DISTURBANCES, Sensor
+    from proxsmc.disturbances import DISTURBANCES
     from proxsmc.openloop import INPUT_KEYS
     from proxsmc.params import field_specs
     from proxsmc.plants import PLANTS
     from proxsmc.references import REFERENCES
     from proxsmc.scenario import SIMULATION_KEYS, TABLES
+    from proxsmc.sensors import Sensor
 
     page = D.scenario_page()
     for table in TABLES:

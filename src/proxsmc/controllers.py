@@ -223,8 +223,8 @@ class Estimator:
     qd', f_model, b_model, c, s, sig)``, :data:`proxsmc.laws.controllers.EST_ARGS`; None for
     the nominal model itself), :meth:`check` (the checks of a controller with it) and
     :meth:`fill` (its entries of the parameter vector).  :data:`ESTIMATORS`,
-    :data:`ESTIMATOR_KEYS`, the compiled table and the C export's codes are built from the
-    descriptors."""
+    :data:`ESTIMATOR_KEYS`, the ``estimator`` key's choices and the compiled table are built
+    from the descriptors (the C export's ``estimator.c`` restates the tde and rbf laws)."""
 
     name: ClassVar[str] = ""
     code: ClassVar[int] = -1
