@@ -34,6 +34,7 @@ API_MODULES = (
     "proxsmc.controllers",
     "proxsmc.references",
     "proxsmc.disturbances",
+    "proxsmc.sensors",
     "proxsmc.faults",
     "proxsmc.scenario",
     "proxsmc.simulate",

@@ -37,9 +37,9 @@ def _cache_dir() -> str:
     h = hashlib.sha256(numba.__version__.encode())
     here = Path(__file__).parent
     # the laws, this file, and the descriptors from which the laws' tables are built
-    for p in sorted((here / "laws").glob("*.py")) + [Path(__file__), here / "controllers.py",
-                                                     here / "plants.py",
-                                                     here / "disturbances.py"]:
+    # (a plant's compiled equations live with its descriptor, in plants/)
+    for p in (sorted((here / "laws").glob("*.py")) + sorted((here / "plants").glob("*.py"))
+              + [Path(__file__), here / "controllers.py", here / "disturbances.py"]):
         h.update(p.name.encode())
         h.update(p.read_bytes())
     root = os.environ.get("PROXSMC_CACHE_DIR") or os.path.join(

@@ -17,7 +17,7 @@ from .params import ParameterError, check_fields, param
 from .sensors import Sensor  # noqa: F401  (its former home)
 
 __all__ = ["Disturbance", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",
-           "CallableDisturbance", "Sensor", "DISTURBANCES", "make_disturbance",
+           "CallableDisturbance", "DISTURBANCES", "make_disturbance",
            "register_disturbance", "unregister_disturbance"]
 
 

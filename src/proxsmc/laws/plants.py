@@ -6,73 +6,18 @@ damping between inflation and deflation on the sign of the contraction
 velocity); :func:`plant_switch` returns the switching function whose sign
 selects the mode, so that the integrator can locate the switch exactly.
 
-Parameter vectors (float64 arrays; layouts fixed by the ``*_P`` index names):
+The plants' own equations live with their descriptors (:mod:`proxsmc.plants`, a module
+each); this module holds their codes and the tables the registered plants fill.
 """
 
 from __future__ import annotations
 
-import math
+import math  # noqa: F401  (the tables' cases and defaults use it)
 
 from .._jit import bind, dispatch, jit
 
 PMA, PENDULUM, MAGLEV, MSD = 0, 1, 2, 3
 USER = -1
-
-# PMA, eq. (24)-(26) in the stable form M x'' + B(P) x' + K(P) x = F(P) - M g
-PMA_MASS, PMA_G, PMA_K0, PMA_K1, PMA_F0, PMA_F1, PMA_B0I, PMA_B1I, PMA_B0D, PMA_B1D = range(10)
-# pendulum / single robot joint: q'' = -(g/l) sin q - c q' + u / (m l^2)
-PEN_M, PEN_L, PEN_G, PEN_C = range(4)
-# magnetic levitation, q = air gap below the magnet: q'' = g - (k/m) u / q^2, u = i^2
-MAG_M, MAG_K, MAG_G = range(3)
-# mass-spring-damper: m q'' + c q' + k q = u
-MSD_M, MSD_C, MSD_K = range(3)
-
-
-@jit(inline=True)
-def pma_fb(q, v, mode, p):
-    """Eq. (26): f = (F0 - M g - B0 x' - K0 x)/M, b = (F1 - B1 x' - K1 x)/M.
-
-    ``mode`` 1 (x' >= 0, contracting/inflating) uses B0i, B1i; 0 uses B0d, B1d.
-    """
-    m = p[PMA_MASS]
-    # both sets loaded, then selected: no branch, so a lockstep kernel vectorizes it
-    b0i = p[PMA_B0I]
-    b1i = p[PMA_B1I]
-    b0d = p[PMA_B0D]
-    b1d = p[PMA_B1D]
-    b0 = b0i if mode == 1 else b0d
-    b1 = b1i if mode == 1 else b1d
-    f = (p[PMA_F0] - m * p[PMA_G] - b0 * v - p[PMA_K0] * q) / m
-    b = (p[PMA_F1] - b1 * v - p[PMA_K1] * q) / m
-    return f, b
-
-
-@jit(inline=True)
-def pendulum_fb(q, v, p):
-    """q'' = -(g/l) sin q - c q' + u/(m l^2)."""
-    ell = p[PEN_L]
-    return -(p[PEN_G] / ell) * math.sin(q) - p[PEN_C] * v, 1.0 / (p[PEN_M] * ell * ell)
-
-
-@jit(inline=True)
-def maglev_fb(q, v, p):
-    """q'' = g - (k/m) u / q^2 with u = i^2 (b < 0: more current pulls the ball up)."""
-    return p[MAG_G], -p[MAG_K] / (p[MAG_M] * q * q)
-
-
-@jit(inline=True)
-def msd_fb(q, v, p):
-    """q'' = (-k q - c q' + u)/m."""
-    m = p[MSD_M]
-    return (-p[MSD_K] * q - p[MSD_C] * v) / m, 1.0 / m
-
-
-@jit(inline=True)
-def pma_switch(q, v, p):
-    """The PMA's switching function: the contraction velocity (damping of inflation for
-    x' >= 0, of deflation below)."""
-    return v
-
 
 FB_ARGS = "q, v, t, mode, p"  # what a plant's fb may take, in this order
 

@@ -1,13 +1,9 @@
-"""Plants of the class ``q'' = f(q, q', t) + b(q, q', t) u + d(t)`` (eq. 1).
+"""The plant base class, the plants written in Python, and the registry of compiled plants.
 
-Every built-in plant is a frozen dataclass of validated parameters whose
-equations live once in :mod:`proxsmc.laws.plants`.  A controller's nominal
-model is a plant object too: give it other parameters to study model error.
-
-User-defined plants: :class:`CallablePlant` from two callables ``f(q, v, t)``
-and ``b(q, v, t)``, or a subclass of :class:`UserPlant` defining ``f`` and
-``b``.  They run through the pure-Python path of the simulator (same loop,
-same integrator, not compiled).
+Every compiled plant is a :class:`Plant` subclass in a module of its own (this package's
+:mod:`~proxsmc.plants.pma`, :mod:`~proxsmc.plants.pendulum`, ...), holding its descriptor
+and its compiled equations; :func:`register_plant` fills the compiled tables of
+:mod:`proxsmc.laws.plants` from the registered classes.
 """
 
 from __future__ import annotations
@@ -21,15 +17,14 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from . import tier
-from ._jit import py
-from .laws import integrate as _I
-from .laws import plants as L
-from .params import Checked, ParameterError, check_fields, param, source_hash
+from .. import tier
+from .._jit import py
+from ..laws import integrate as _I
+from ..laws import plants as L
+from ..params import Checked, ParameterError, check_fields, param, source_hash
 
-__all__ = ["Plant", "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant",
-           "UserPlant", "PLANTS", "PMA_PRESETS", "make_plant", "register_plant",
-           "unregister_plant"]
+__all__ = ["Plant", "CallablePlant", "UserPlant", "PLANTS", "make_plant", "register_plant",
+           "unregister_plant", "is_builtin", "plant_source_hash"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -57,11 +52,24 @@ class Plant(metaclass=Checked):
     # q'' affine in (q, q') within a mode at a held input: the exact integrator applies
     linear: ClassVar[bool] = False
     c_model: ClassVar[str | None] = None  # its C template for export-c (None: none)
+    # named parameter sets (a scenario's ``preset = "..."``): name -> field values
+    presets: ClassVar[dict[str, dict[str, float]]] = {}
     units: ClassVar[dict[str, str]] = {"q": "m", "u": "-"}
     b_sign: ClassVar[float] = 1.0
     b_min_default: ClassVar[float] = 1e-9
     # the declared measurement range of q: a controller refuses positions outside it
     q_range: ClassVar[tuple[float, float]] = (-math.inf, math.inf)
+
+    @classmethod
+    def from_preset(cls, preset: str, **overrides) -> Plant:
+        """The plant of the named parameter set, with ``overrides`` (e.g. ``mass=10.0``)."""
+        if preset not in cls.presets:
+            from ..params import suggest
+
+            known = ", ".join(cls.presets) or "none"
+            raise ParameterError(f"unknown {cls.type_name or cls.__name__} preset '{preset}'"
+                                 + suggest(preset, cls.presets) + f"; known: {known}")
+        return cls(**{**cls.presets[preset], **overrides})
 
     def __post_init__(self):
         check_fields(self)
@@ -127,7 +135,7 @@ class Plant(metaclass=Checked):
         # a few evaluations: not worth numba's start (~0.5 s); a plant registered at run time
         # has no compiled Jacobians cached under its code (jacobians_of)
         if tier.interpreted_ok() or not is_builtin(type(self)):
-            from .pyloop import builtin_laws
+            from ..pyloop import builtin_laws
 
             builtin_laws()["plant_jacobians"](self.ptype, *args)
         else:
@@ -163,7 +171,7 @@ class Plant(metaclass=Checked):
         ``"radau"`` force a method; exact is refused where it does not apply, RK4 beyond its
         stability limit.  ``p``, ``u_lim``: as in :meth:`spectral_radius`."""
         if integrator not in INTEGRATORS:
-            from .params import suggest
+            from ..params import suggest
 
             raise ParameterError(f"simulation.integrator must be one of "
                                  f"{', '.join(INTEGRATORS)}, got {integrator!r}"
@@ -279,149 +287,6 @@ def _radius_2x2(jq: float, jv: float) -> float:
 
 
 # ---------------------------------------------------------------------------------------
-PMA_PRESETS: dict[str, dict[str, float]] = {
-    # Reynolds et al. 2003 via Lilly & Quesada 2004, converted to SI lengths (REFERENCE 4)
-    "reynolds2003": dict(K0=5710.0, K1=30.7, F0=179.2, F1=1.39, B0i=1010.0, B1i=6.91,
-                         B0d=600.0, B1d=-0.803, u_min=207.0, u_max=621.0),
-}
-
-
-@dataclass(frozen=True, kw_only=True)
-class PMA(Plant):
-    """Pneumatic muscle, Reynolds three-element model, eq. (24)-(26), stable form.
-
-    ``M x'' + B(P) x' + K(P) x = F(P) - M g`` with ``K = K0 + K1 P``,
-    ``F = F0 + F1 P``, ``B = B0i + B1i P`` while ``x' >= 0`` (contracting,
-    inflation) and ``B0d + B1d P`` while ``x' < 0`` (deflation). ``x`` is the
-    contraction in m (0 = fully deflated), the input ``P`` the pressure in kPa.
-    Coefficients have no defaults: take them from a preset
-    (``PMA.from_preset("reynolds2003", mass=10.0)``) or give them all.
-    """
-
-    type_name: ClassVar[str] = "pma"
-    ptype: ClassVar[int] = L.PMA
-    layout: ClassVar[tuple[str, ...]] = ("mass", "g", "K0", "K1", "F0", "F1", "B0i", "B1i",
-                                         "B0d", "B1d")
-    fb_law = L.pma_fb
-    fb_args = "q, v, mode, p"
-    switch_law = L.pma_switch
-    linear = True
-    c_model = "model_pma.c"
-    units: ClassVar[dict[str, str]] = {"q": "m", "u": "kPa"}
-    b_sign: ClassVar[float] = 1.0
-    b_min_default: ClassVar[float] = 2e-3
-    q_range: ClassVar[tuple[float, float]] = (0.0, 0.06)
-
-    mass: float = param("kg", "moving (hanging) mass M", lo=0.0, lo_open=True)
-    K0: float = param("N/m", "spring coefficient, constant part")
-    K1: float = param("N/(m kPa)", "spring coefficient, pressure slope")
-    F0: float = param("N", "contractile force, constant part")
-    F1: float = param("N/kPa", "contractile force, pressure slope")
-    B0i: float = param("N s/m", "damping while inflating (x' >= 0), constant part")
-    B1i: float = param("N s/(m kPa)", "damping while inflating, pressure slope")
-    B0d: float = param("N s/m", "damping while deflating (x' < 0), constant part")
-    B1d: float = param("N s/(m kPa)", "damping while deflating, pressure slope")
-    g: float = param("m/s^2", "gravitational acceleration", 9.81, lo=0.0)
-    u_min: float = param("kPa", "lowest pressure", 207.0)
-    u_max: float = param("kPa", "highest pressure", 621.0)
-
-    @classmethod
-    def from_preset(cls, preset: str = "reynolds2003", **overrides) -> PMA:
-        if preset not in PMA_PRESETS:
-            from .params import suggest
-
-            raise ParameterError(f"unknown PMA preset '{preset}'" + suggest(preset, PMA_PRESETS)
-                                 + f"; known: {', '.join(PMA_PRESETS)}")
-        return cls(**{**PMA_PRESETS[preset], **overrides})
-
-    def static_contraction(self, P: float) -> float:
-        """Equilibrium contraction at pressure P [kPa]: x = (F - M g) / K [m]."""
-        return (self.F0 + self.F1 * P - self.mass * self.g) / (self.K0 + self.K1 * P)
-
-    def reachable_band(self) -> tuple[float, float]:
-        """Static contractions at u_min and u_max [m]: where references must stay."""
-        a, b = self.static_contraction(self.u_min), self.static_contraction(self.u_max)
-        return min(a, b), max(a, b)
-
-    def operating_range(self) -> tuple[float, float]:
-        return self.reachable_band()
-
-
-@dataclass(frozen=True, kw_only=True)
-class Pendulum(Plant):
-    """Single robot joint / pendulum: ``q'' = -(g/l) sin q - c q' + u / (m l^2)``.
-
-    ``q`` in rad (0 hanging down), ``u`` the joint torque in N m.
-    """
-
-    type_name: ClassVar[str] = "pendulum"
-    ptype: ClassVar[int] = L.PENDULUM
-    layout: ClassVar[tuple[str, ...]] = ("m", "l", "g", "c")
-    fb_law = L.pendulum_fb
-    fb_args = "q, v, p"
-    c_model = "model_pendulum.c"
-    units: ClassVar[dict[str, str]] = {"q": "rad", "u": "N m"}
-    b_min_default: ClassVar[float] = 1e-6
-    q_range: ClassVar[tuple[float, float]] = (-4 * math.pi, 4 * math.pi)
-
-    m: float = param("kg", "point mass at the tip", 1.0, lo=0.0, lo_open=True)
-    l: float = param("m", "length", 0.5, lo=0.0, lo_open=True)  # noqa: E741
-    g: float = param("m/s^2", "gravitational acceleration", 9.81, lo=0.0)
-    c: float = param("1/s", "viscous damping per unit inertia", 0.1, lo=0.0)
-    u_min: float = param("N m", "lowest torque", -20.0)
-    u_max: float = param("N m", "highest torque", 20.0)
-
-
-@dataclass(frozen=True, kw_only=True)
-class MagLev(Plant):
-    """Magnetic levitation ball below an electromagnet: ``q'' = g - (k/m) u / q^2``.
-
-    ``q`` is the air gap in m (positive downwards), the input ``u = i^2`` the
-    squared coil current in A^2; ``b = -k / (m q^2)`` is negative and depends
-    on the state. Open loop unstable.
-    """
-
-    type_name: ClassVar[str] = "maglev"
-    ptype: ClassVar[int] = L.MAGLEV
-    layout: ClassVar[tuple[str, ...]] = ("m", "k", "g")
-    fb_law = L.maglev_fb
-    fb_args = "q, v, p"
-    c_model = "model_maglev.c"
-    units: ClassVar[dict[str, str]] = {"q": "m", "u": "A^2"}
-    b_sign: ClassVar[float] = -1.0
-    b_min_default: ClassVar[float] = 0.1
-    q_range: ClassVar[tuple[float, float]] = (0.0005, 0.05)
-
-    m: float = param("kg", "ball mass", 0.05, lo=0.0, lo_open=True)
-    k: float = param("N m^2/A^2", "magnetic force constant (F = k i^2 / q^2)", 1e-4,
-                     lo=0.0, lo_open=True)
-    g: float = param("m/s^2", "gravitational acceleration", 9.81, lo=0.0)
-    u_min: float = param("A^2", "lowest squared current", 0.0, lo=0.0)
-    u_max: float = param("A^2", "highest squared current", 4.0, lo=0.0)
-
-
-@dataclass(frozen=True, kw_only=True)
-class MassSpringDamper(Plant):
-    """Linear mass-spring-damper: ``m q'' + c q' + k q = u`` (u a force in N, q in m)."""
-
-    type_name: ClassVar[str] = "msd"
-    ptype: ClassVar[int] = L.MSD
-    layout: ClassVar[tuple[str, ...]] = ("m", "c", "k")
-    fb_law = L.msd_fb
-    fb_args = "q, v, p"
-    linear = True
-    c_model = "model_msd.c"
-    units: ClassVar[dict[str, str]] = {"q": "m", "u": "N"}
-    b_min_default: ClassVar[float] = 1e-9
-    q_range: ClassVar[tuple[float, float]] = (-1.0, 1.0)
-
-    m: float = param("kg", "mass", 1.0, lo=0.0, lo_open=True)
-    c: float = param("N s/m", "damping", 2.0, lo=0.0)
-    k: float = param("N/m", "stiffness", 20.0, lo=0.0)
-    u_min: float = param("N", "lowest force", -100.0)
-    u_max: float = param("N", "highest force", 100.0)
-
-
 # ---------------------------------------------------------------------------------------
 @dataclass(frozen=True, kw_only=True)
 class UserPlant(Plant):
@@ -611,7 +476,8 @@ def unregister_plant(name: str) -> None:
 
 def is_builtin(cls: type[Plant]) -> bool:
     """Whether ``cls`` is one of proxsmc's own compiled plants."""
-    return _BUILTIN_CODES.get(cls.type_name) == cls.ptype and cls.__module__ == __name__
+    return (_BUILTIN_CODES.get(cls.type_name) == cls.ptype
+            and cls.__module__.rsplit(".", 1)[0] == __package__)
 
 
 def plant_source_hash(cls: type[Plant]) -> str:
@@ -625,27 +491,22 @@ def plant_source_hash(cls: type[Plant]) -> str:
 def _install() -> None:
     L.install_plants([(c.ptype, c.fb_law, c.fb_args, c.switch_law, c.linear)
                       for c in PLANTS.values()])
-    from . import pyloop
+    from .. import pyloop
 
     pyloop.forget()  # the interpreted tier's namespace is built again with the new tables
-
-
-for _cls in (PMA, Pendulum, MagLev, MassSpringDamper):
-    register_plant(_cls)
-del _cls
 
 
 def make_plant(type_name: str, **values) -> Plant:
     """Build a registered plant by its scenario name (``preset`` understood by ``pma``)."""
     if type_name not in PLANTS:
-        from .params import suggest
+        from ..params import suggest
 
         raise ParameterError(f"unknown plant type '{type_name}'" + suggest(type_name, PLANTS)
                              + f"; known: {', '.join(PLANTS)}")
     cls = PLANTS[type_name]
     preset = values.pop("preset", None)
     if preset is not None:
-        if cls is not PMA:
+        if not cls.presets:
             raise ParameterError(f"plant type '{type_name}' has no presets")
-        return PMA.from_preset(preset, **values)
+        return cls.from_preset(preset, **values)
     return cls(**values)
