@@ -78,14 +78,18 @@ def test_runs_together_equal_runs_alone_bit_for_bit():
 
 @pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
 @pytest.mark.parametrize("name,values", [
+    # each case a kernel key of its own (a specialized compile, about 10 s): the features
+    # are grouped, each at least once: a sine disturbance with the time-delay estimator; the
+    # stiff PMA (0.2 kg, many exact substeps) with the RBF network; the pendulum's RK4 with
+    # its own law; sensor noise with a delay fault
     ("pma-tracking", {"disturbance.type": "sine", "disturbance.amplitude": 1.0,
-                      "disturbance.frequency": 2.0}),
+                      "disturbance.frequency": 2.0, "controller.estimator": "tde",
+                      "controller.tde_cutoff": 50.0}),
     ("pma-tracking", {"plant.mass": 0.2, "reference.offset": 0.040,
-                      "reference.amplitude": 0.001}),
+                      "reference.amplitude": 0.001, "controller.estimator": "rbf",
+                      "controller.rbf_v_max": 0.01, "controller.rbf_gain": 1e4,
+                      "controller.rbf_w_max": 50.0}),
     ("pendulum-tracking", {"controller": None}),
-    ("pma-tracking", {"controller.estimator": "tde", "controller.tde_cutoff": 50.0}),
-    ("pma-tracking", {"controller.estimator": "rbf", "controller.rbf_v_max": 0.01,
-                      "controller.rbf_gain": 1e4, "controller.rbf_w_max": 50.0}),
     ("msd-tracking", {"sensor.noise_q": 1e-5, "faults.delay.start": 0.01,
                       "faults.delay.samples": 2}),
 ])
