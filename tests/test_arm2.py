@@ -182,3 +182,27 @@ def test_the_tip_and_the_parameters():
         A.Arm2Parameters(m1=-1.0)
     assert list(A.Arm2Parameters().to_array()) == [
         1.0, 1.0, 0.5, 0.5, 0.25, 0.25, 1.0 / 48.0, 1.0 / 48.0, 0.0, 0.0, 9.81]
+
+
+def test_against_pinocchio_on_the_urdf_of_the_same_arm(tmp_path):
+    """M (CRBA), C q' + g (RNEA at zero acceleration) and g against Pinocchio on the arm's
+    URDF, gravity along -y: 1e-12."""
+    pin = pytest.importorskip("pinocchio")
+    path = tmp_path / "arm2.urdf"
+    path.write_text(A.arm2_urdf(P))
+    model = pin.buildModelFromUrdf(str(path))
+    model.gravity.linear = np.array([0.0, -P.g, 0.0])
+    data = model.createData()
+    assert model.nq == 2
+    for q1, q2, v1, v2 in STATES:
+        q, v = np.array([q1, q2]), np.array([v1, v2])
+        m = pin.crba(model, data, q)
+        m = np.triu(m) + np.triu(m, 1).T  # CRBA fills the upper triangle
+        assert np.allclose(mass(q), m, rtol=0, atol=1e-12)
+        nle = pin.rnea(model, data, q, v, np.zeros(2))
+        assert np.allclose(A.arm2_bias(q1, q2, v1, v2, p), nle, rtol=0, atol=1e-12)
+        grav = pin.computeGeneralizedGravity(model, data, q)
+        assert np.allclose(A.arm2_gravity(q1, q2, p), grav, rtol=0, atol=1e-12)
+        a = pin.aba(model, data, q, v, np.array([0.7, -0.4]))
+        assert np.allclose(A.arm2_forward(q1, q2, v1, v2, 0.7, -0.4, p), a, rtol=1e-12,
+                           atol=1e-11)

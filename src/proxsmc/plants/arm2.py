@@ -34,7 +34,7 @@ from .._jit import jit
 from ..params import Checked, check_fields, param
 
 __all__ = ["ARM2_LAYOUT", "Arm2Parameters", "arm2_mass", "arm2_coriolis", "arm2_gravity",
-           "arm2_bias", "arm2_forward", "arm2_energy", "arm2_tip"]
+           "arm2_bias", "arm2_forward", "arm2_energy", "arm2_tip", "arm2_urdf"]
 
 ARM2_LAYOUT = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "fv1", "fv2", "g")
 A_M1, A_M2, A_L1, A_L2, A_LC1, A_LC2, A_I1, A_I2, A_FV1, A_FV2, A_G = range(len(ARM2_LAYOUT))
@@ -136,3 +136,34 @@ class Arm2Parameters(metaclass=Checked):
     def to_array(self) -> np.ndarray:
         """The parameter vector of :data:`ARM2_LAYOUT`."""
         return np.array([float(getattr(self, k)) for k in ARM2_LAYOUT])
+
+
+def arm2_urdf(params: Arm2Parameters, name: str = "arm2") -> str:
+    """The same arm as a URDF robot (two revolute joints about z, the links along their x
+    axes, the centres of mass on them): what a rigid-body library (Pinocchio) computes the
+    same ``M``, ``C q' + g`` from, with gravity set along -y (URDF has no gravity; friction
+    is not part of it).  The inertias about the links' x and y axes, which the planar motion
+    never excites, are set equal to ``izz``."""
+    if not isinstance(params, Arm2Parameters):
+        from ..params import ParameterError
+
+        raise ParameterError(f"arm2_urdf takes Arm2Parameters, got {type(params).__name__}")
+
+    def link(i: int, m: float, lc: float, izz: float) -> str:
+        return (f'  <link name="link{i}">\n    <inertial>\n'
+                f'      <origin xyz="{lc!r} 0 0" rpy="0 0 0"/>\n'
+                f'      <mass value="{m!r}"/>\n'
+                f'      <inertia ixx="{izz!r}" ixy="0" ixz="0" iyy="{izz!r}" iyz="0" '
+                f'izz="{izz!r}"/>\n    </inertial>\n  </link>\n')
+
+    def joint(i: int, parent: str, x: float) -> str:
+        return (f'  <joint name="joint{i}" type="revolute">\n'
+                f'    <parent link="{parent}"/>\n    <child link="link{i}"/>\n'
+                f'    <origin xyz="{x!r} 0 0" rpy="0 0 0"/>\n    <axis xyz="0 0 1"/>\n'
+                f'    <limit lower="-1e3" upper="1e3" effort="1e6" velocity="1e6"/>\n'
+                f'  </joint>\n')
+
+    P = params
+    return (f'<?xml version="1.0"?>\n<robot name="{name}">\n  <link name="base"/>\n'
+            + joint(1, "base", 0.0) + link(1, P.m1, P.lc1, P.I1)
+            + joint(2, "link1", P.l1) + link(2, P.m2, P.lc2, P.I2) + "</robot>\n")
