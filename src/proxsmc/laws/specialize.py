@@ -84,7 +84,8 @@ _MANY_KINDS = [0]  # > 0 inside many_kinds()
 @contextlib.contextmanager
 def many_kinds():
     """The scope of a job that runs many kinds of runs (``proxsmc reproduce``, ``compare``,
-    the test suite): its small calls get the generic kernel, compiled once for all of them,
+    a sweep or run list of small groups of several kinds: :func:`proxsmc.batch.kernel.
+    run_groups`): its small calls get the generic kernel, compiled once for all of them,
     instead of a specialized kernel for each key."""
     _MANY_KINDS[0] += 1
     try:
