@@ -91,6 +91,42 @@ def implicit_sgn_solve(x0, xstar, alpha, bound):
 
 
 @jit(inline=True)
+def ball_sgn_solve(x0, xstar, alpha, bound, x, force):
+    """The vector form of :func:`implicit_sgn_solve` with one isotropic bound (the "ball"
+    proxy of n joints): the unique ``x`` with ``alpha (x - x0) in bound * Sgn(xstar - x)``,
+    ``Sgn(y) = y / ||y||`` for ``y != 0`` and the closed unit ball at 0, alpha > 0.
+
+    It is the optimality condition of the strictly convex
+    ``min_x alpha / 2 ||x - x0||^2 + bound ||xstar - x||``, so the solution is unique and, with
+    ``d = xstar - x0``: ``x = xstar`` and ``force = alpha d`` when ``alpha ||d|| <= bound``;
+    otherwise ``x = x0 + (bound / alpha) d / ||d||`` and ``force = bound d / ||d||`` (then
+    ``xstar - x = d (1 - bound / (alpha ||d||))`` points along ``d``, so the inclusion
+    holds).  A saturated coupling keeps the direction of ``d``, and ``||force|| <= bound``
+    (to one rounding of the norm).  Writes ``x`` and ``force`` (arrays of the size of ``x0``); returns whether the
+    bound was reached.  (Per joint, a box of bounds, is :func:`implicit_sgn_solve` on each.)"""
+    n2 = 0.0
+    for i in range(x0.shape[0]):
+        di = xstar[i] - x0[i]
+        n2 += di * di
+    norm = math.sqrt(n2)
+    lim = bound / alpha
+    if norm <= lim:
+        for i in range(x0.shape[0]):
+            x[i] = xstar[i]
+            force[i] = alpha * (xstar[i] - x0[i])
+        if norm > 0.0 and alpha * norm > bound:  # rounding at the boundary: keep the bound
+            for i in range(x0.shape[0]):
+                force[i] *= bound / (alpha * norm)
+        return False
+    scale = lim / norm
+    for i in range(x0.shape[0]):
+        di = xstar[i] - x0[i]
+        x[i] = x0[i] + scale * di
+        force[i] = bound * (di / norm)
+    return True
+
+
+@jit(inline=True)
 def epsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     """Extended model-based PSMC, eq. (2)-(7), backward Euler, exact closed form."""
     T = c[C_T]
