@@ -102,8 +102,9 @@ def ball_sgn_solve(x0, xstar, alpha, bound, x, force):
     otherwise ``x = x0 + (bound / alpha) d / ||d||`` and ``force = bound d / ||d||`` (then
     ``xstar - x = d (1 - bound / (alpha ||d||))`` points along ``d``, so the inclusion
     holds).  A saturated coupling keeps the direction of ``d``, and ``||force|| <= bound``
-    (to one rounding of the norm).  Writes ``x`` and ``force`` (arrays of the size of ``x0``); returns whether the
-    bound was reached.  (Per joint, a box of bounds, is :func:`implicit_sgn_solve` on each.)"""
+    (to one rounding of the norm).  Writes ``x`` and ``force`` (arrays of the size of
+    ``x0``); returns whether the bound was reached.  (Per joint, a box of bounds, is
+    :func:`implicit_sgn_solve` on each.)"""
     n2 = 0.0
     for i in range(x0.shape[0]):
         di = xstar[i] - x0[i]
