@@ -32,7 +32,17 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .laws import controllers as L
-from .params import Checked, ParameterError, check_fields, field_specs, param, source_hash
+from .params import (
+    Checked,
+    ParameterError,
+    check_fields,
+    check_registrable,
+    field_specs,
+    param,
+    registered_code,
+    source_hash,
+    unregister,
+)
 from .plants import Plant
 
 __all__ = ["Controller", "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "STSMC", "PID",
@@ -764,13 +774,7 @@ def register_controller(cls: type[Controller]) -> type[Controller]:
     the law's module (:func:`law_source_hash`)."""
     if not (isinstance(cls, type) and issubclass(cls, Controller)) or cls is Controller:
         raise ParameterError(f"register_controller takes a Controller subclass, got {cls!r}")
-    name = cls.type_name
-    if not isinstance(name, str) or not name or name != name.strip():
-        raise ParameterError(f"{cls.__name__}: type_name must be a non-empty name, got "
-                             f"{name!r}")
-    if name in CONTROLLERS and CONTROLLERS[name] is not cls:
-        raise ParameterError(f"controller type '{name}' is already registered "
-                             f"({CONTROLLERS[name].__qualname__})")
+    name = check_registrable(CONTROLLERS, cls, "controller")
     if cls.law is None:
         raise ParameterError(f"{cls.__name__}: no compiled law (the class attribute 'law')")
     bad = [g for g, i in cls.gains.items()
@@ -778,11 +782,7 @@ def register_controller(cls: type[Controller]) -> type[Controller]:
     if bad:
         raise ParameterError(f"{cls.__name__}: gains {bad} must map to indices "
                              f"{L.N_HEADER}..{L.N_HEADER + L.N_LAW - 1} of the parameter vector")
-    if name in _BUILTIN_CODES:
-        cls.ctype = _BUILTIN_CODES[name]
-    elif name not in CONTROLLERS:
-        used = {c.ctype for c in CONTROLLERS.values()} | set(_BUILTIN_CODES.values())
-        cls.ctype = max(used) + 1
+    cls.ctype = registered_code(CONTROLLERS, name, _BUILTIN_CODES, "ctype")
     CONTROLLERS[name] = cls
     _install()
     return cls
@@ -790,13 +790,7 @@ def register_controller(cls: type[Controller]) -> type[Controller]:
 
 def unregister_controller(name: str) -> None:
     """Remove a law registered at run time (proxsmc's own stay)."""
-    cls = CONTROLLERS.get(name)
-    if cls is None:
-        raise ParameterError(f"no controller type '{name}' is registered")
-    if is_builtin(cls):
-        raise ParameterError(f"'{name}' is one of proxsmc's laws: it stays registered")
-    del CONTROLLERS[name]
-    _install()
+    unregister(CONTROLLERS, name, "controller", is_builtin, _install)
 
 
 def _install() -> None:

@@ -13,7 +13,14 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .laws import disturbance as L
-from .params import ParameterError, check_fields, param
+from .params import (
+    ParameterError,
+    check_fields,
+    check_registrable,
+    param,
+    registered_code,
+    unregister,
+)
 from .sensors import Sensor  # noqa: F401  (its former home)
 
 __all__ = ["Disturbance", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",
@@ -131,7 +138,7 @@ class CallableDisturbance(Disturbance):
 
 
 DISTURBANCES: dict[str, type[Disturbance]] = {}  # type name -> class, in registration order
-_BUILTIN = ("none", "constant", "sine", "step")
+_BUILTIN = {"none": L.NONE, "constant": L.CONSTANT, "sine": L.SINE, "step": L.STEP}
 
 
 def register_disturbance(cls: type[Disturbance]) -> type[Disturbance]:
@@ -140,12 +147,7 @@ def register_disturbance(cls: type[Disturbance]) -> type[Disturbance]:
     ``[disturbance] type``, and its law is compiled into the kernels that use it.  Returns
     the class (usable as a decorator).  A kind registered at run time gets the next free
     code; runs with it take their own kernels (keyed by its source)."""
-    name = cls.type_name
-    if not name:
-        raise ParameterError(f"{cls.__name__}: a disturbance needs a type_name")
-    if name in DISTURBANCES and DISTURBANCES[name] is not cls:
-        raise ParameterError(f"disturbance type '{name}' is already registered "
-                             f"({DISTURBANCES[name].__qualname__})")
+    name = check_registrable(DISTURBANCES, cls, "disturbance")
     if len(cls.layout) > L.N_DPARAM - L.D_A0:
         raise ParameterError(f"{cls.__name__}: at most {L.N_DPARAM - L.D_A0} parameters "
                              f"in its vector, got {len(cls.layout)}")
@@ -156,7 +158,7 @@ def register_disturbance(cls: type[Disturbance]) -> type[Disturbance]:
         if cls.law is None:
             raise ParameterError(f"{cls.__name__}: no compiled law (the class attribute "
                                  "'law', d = law(t, dp))")
-        cls.dtype = max(c.dtype for c in DISTURBANCES.values()) + 1
+    cls.dtype = registered_code(DISTURBANCES, name, _BUILTIN, "dtype")
     DISTURBANCES[name] = cls
     _install()
     return cls
@@ -164,12 +166,8 @@ def register_disturbance(cls: type[Disturbance]) -> type[Disturbance]:
 
 def unregister_disturbance(name: str) -> None:
     """Remove a disturbance kind registered at run time (proxsmc's own stay)."""
-    if name not in DISTURBANCES:
-        raise ParameterError(f"no disturbance type '{name}' is registered")
-    if name in _BUILTIN:
-        raise ParameterError(f"'{name}' is one of proxsmc's own disturbances")
-    del DISTURBANCES[name]
-    _install()
+    unregister(DISTURBANCES, name, "disturbance", lambda c: c.type_name in _BUILTIN,
+               _install)
 
 
 def disturbance_source_hash(cls: type[Disturbance]) -> str:

@@ -204,6 +204,44 @@ def build(cls, values: dict, where: str, extra_ok: tuple = ()):
         raise ScenarioError(f"[{where}] {exc}") from None
 
 
+# -- registries of compiled components (plants, control laws, disturbance kinds) -----------
+def check_registrable(registry: dict, cls, what: str) -> str:
+    """The ``type_name`` of ``cls``, refused when it is not a name or another class holds it
+    in ``registry`` (``what``: "plant", "controller", "disturbance")."""
+    name = cls.type_name
+    if not isinstance(name, str) or not name or name != name.strip():
+        raise ParameterError(f"{cls.__name__}: type_name must be a non-empty name, got "
+                             f"{name!r}")
+    if name in registry and registry[name] is not cls:
+        raise ParameterError(f"{what} type '{name}' is already registered "
+                             f"({registry[name].__qualname__})")
+    return name
+
+
+def registered_code(registry: dict, name: str, builtin_codes: dict, attr: str) -> int:
+    """The code a component registered under ``name`` gets in the compiled tables: its own
+    for proxsmc's components (``builtin_codes``), the one it has if it is registered
+    already, else the next free one (``attr``: the class attribute holding the code)."""
+    if name in builtin_codes:
+        return builtin_codes[name]
+    if name in registry:
+        return getattr(registry[name], attr)
+    used = {getattr(c, attr) for c in registry.values()} | set(builtin_codes.values())
+    return max(used) + 1
+
+
+def unregister(registry: dict, name: str, what: str, builtin, install) -> None:
+    """Remove the component registered at run time under ``name`` and rebuild the tables
+    (``install()``); proxsmc's own (``builtin(cls)``) stay."""
+    cls = registry.get(name)
+    if cls is None:
+        raise ParameterError(f"no {what} type '{name}' is registered")
+    if builtin(cls):
+        raise ParameterError(f"'{name}' is one of proxsmc's own {what}s: it stays registered")
+    del registry[name]
+    install()
+
+
 def source_hash(cls, functions=()) -> str:
     """A short hash of the source of the modules that define ``cls`` and ``functions``
     (compiled or not): what the kernels of a component registered at run time are keyed by

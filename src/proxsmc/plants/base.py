@@ -21,7 +21,16 @@ from .. import tier
 from .._jit import py
 from ..laws import integrate as _I
 from ..laws import plants as L
-from ..params import Checked, ParameterError, check_fields, param, source_hash
+from ..params import (
+    Checked,
+    ParameterError,
+    check_fields,
+    check_registrable,
+    param,
+    registered_code,
+    source_hash,
+    unregister,
+)
 
 __all__ = ["Plant", "CallablePlant", "UserPlant", "PLANTS", "make_plant", "register_plant",
            "unregister_plant", "is_builtin", "plant_source_hash"]
@@ -435,13 +444,7 @@ def register_plant(cls: type[Plant]) -> type[Plant]:
     if not (isinstance(cls, type) and issubclass(cls, Plant)) or cls is Plant or (
             issubclass(cls, UserPlant)):
         raise ParameterError(f"register_plant takes a compiled Plant subclass, got {cls!r}")
-    name = cls.type_name
-    if not isinstance(name, str) or not name or name != name.strip():
-        raise ParameterError(f"{cls.__name__}: type_name must be a non-empty name, got "
-                             f"{name!r}")
-    if name in PLANTS and PLANTS[name] is not cls:
-        raise ParameterError(f"plant type '{name}' is already registered "
-                             f"({PLANTS[name].__qualname__})")
+    name = check_registrable(PLANTS, cls, "plant")
     if cls.fb_law is None:
         raise ParameterError(f"{cls.__name__}: no compiled equations (the class attribute "
                              "'fb_law')")
@@ -453,11 +456,7 @@ def register_plant(cls: type[Plant]) -> type[Plant]:
     fields = {f.name for f in dataclasses.fields(cls)}
     if not cls.layout or any(k not in fields for k in cls.layout):
         raise ParameterError(f"{cls.__name__}: layout {cls.layout!r} must name its fields")
-    if name in _BUILTIN_CODES:
-        cls.ptype = _BUILTIN_CODES[name]
-    elif name not in PLANTS:
-        used = {c.ptype for c in PLANTS.values()} | set(_BUILTIN_CODES.values())
-        cls.ptype = max(used) + 1
+    cls.ptype = registered_code(PLANTS, name, _BUILTIN_CODES, "ptype")
     PLANTS[name] = cls
     _install()
     return cls
@@ -465,13 +464,7 @@ def register_plant(cls: type[Plant]) -> type[Plant]:
 
 def unregister_plant(name: str) -> None:
     """Remove a plant registered at run time (proxsmc's own stay)."""
-    cls = PLANTS.get(name)
-    if cls is None:
-        raise ParameterError(f"no plant type '{name}' is registered")
-    if is_builtin(cls):
-        raise ParameterError(f"'{name}' is one of proxsmc's plants: it stays registered")
-    del PLANTS[name]
-    _install()
+    unregister(PLANTS, name, "plant", is_builtin, _install)
 
 
 def is_builtin(cls: type[Plant]) -> bool:
