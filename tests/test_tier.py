@@ -36,8 +36,9 @@ S = importlib.import_module("proxsmc.simulate")
 pytestmark = pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
-    CLOSED_LOOP = [n for n in example_names()
-                   if not getattr(load_scenario(n).run(), "open_loop", False)]
+    CLOSED_LOOP = [n for n in example_names()  # (the robots': tests/test_joints.py)
+                   if not getattr(load_scenario(n).run(), "open_loop", False)
+                   and not load_scenario(n).joints]
 
 
 def _arguments(runs):

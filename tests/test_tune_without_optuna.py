@@ -49,10 +49,10 @@ def test_reproduce_leaves_tuning_out_with_a_note(no_optuna, monkeypatch):
     lines = []
     out = E.run_all(quick=True, progress=lines.append)
     assert [e.key for e in out] == ["tracking", "safety", "robustness", "theorems",
-                                       "modelfree"]
+                                       "modelfree", "robot"]
     assert [k for k, _ in ran] == [e.key for e in out]
     notes = [ln for ln in lines if "tuning" in ln]
     assert notes == ["experiment 6 (tuning) skipped (it needs Optuna: pip install "
                      "'proxsmc[tune]')"]
-    assert "[5/5] running..." in lines
+    assert "[6/6] running..." in lines
     assert left_out(0) == "left out (--tune-trials 0)"

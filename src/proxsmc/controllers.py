@@ -64,6 +64,9 @@ class Controller(metaclass=Checked):
     gains: ClassVar[dict[str, int]] = {}  # gain name -> index in the parameter vector
     uses_model: ClassVar[bool] = True
     is_proxy: ClassVar[bool] = False
+    # the index in c of the coupling's bound of a proxy law whose implicit step
+    # proxsmc.laws.joints.proxy_gap knows (the n-joint "ball" proxy); None: no ball
+    proxy_bound: ClassVar[int | None] = None
     # the compiled law, f(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig) -> u (a proxsmc jit
     # function; proxsmc.laws.controllers.LAW_ARGS)
     law: ClassVar[Callable | None] = None
@@ -482,9 +485,11 @@ class EPSMC(ModelBased):
                                        "Gamma": L.E_GAMMA, "m_p": L.E_MP}
     is_proxy: ClassVar[bool] = True
     law = L.epsmc_law
+    proxy_bound = L.E_GAMMA
     sliding = (L.E_H, False)
     default_gains = {
         "pma": {"KP": 40000.0, "KD": 400.0, "H": 5.0, "Gamma": 20.0},
+        "arm2": {"KP": 2500.0, "KD": 100.0, "H": 5.0, "Gamma": 60.0},  # per joint, rad/s^2
         "pendulum": {"KP": 10000.0, "KD": 200.0, "H": 10.0, "Gamma": 20.0},
         "maglev": {"KP": 40000.0, "KD": 400.0, "H": 10.0, "Gamma": 5.0},
         "msd": {"KP": 10000.0, "KD": 200.0, "H": 10.0, "Gamma": 20.0},
@@ -536,10 +541,13 @@ class PSMC(ModelBased):
                                        "F": L.K_F, "output": L.K_OUT, "u0": L.K_U0}
     is_proxy: ClassVar[bool] = True
     law = L.psmc_law
+    proxy_bound = L.K_F
     sliding = (L.K_H, True)
     default_gains = {
         "pma": {"KP": 40000.0, "KI": 100000.0, "KD": 400.0, "H": 0.2, "F": 20.0,
                 "output": "model"},
+        "arm2": {"KP": 2700.0, "KI": 27000.0, "KD": 90.0, "H": 0.2, "F": 60.0,
+                 "output": "model"},
         "pendulum": {"KP": 10000.0, "KI": 20000.0, "KD": 200.0, "H": 0.1, "F": 20.0,
                      "output": "model"},
         "maglev": {"KP": 40000.0, "KI": 100000.0, "KD": 400.0, "H": 0.1, "F": 5.0,
@@ -606,6 +614,7 @@ class SMC(ModelBased):
     law = L.smc_plain_law
     sliding = (L.S_H, False)
     default_gains = {"pma": {"H": 5.0, "Gamma": 20.0}, "pendulum": {"H": 10.0, "Gamma": 20.0},
+                     "arm2": {"H": 20.0, "Gamma": 20.0},
                      "maglev": {"H": 10.0, "Gamma": 5.0}, "msd": {"H": 10.0, "Gamma": 20.0}}
     c_export = {"templates": ("law_smc.c",),
                 "call": "${P}_smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig, 0)"}
@@ -632,7 +641,8 @@ class SMCBoundaryLayer(ModelBased):
     default_gains = {"pma": {"H": 5.0, "Gamma": 20.0, "phi": 0.01},
                      "pendulum": {"H": 10.0, "Gamma": 20.0, "phi": 0.1},
                      "maglev": {"H": 10.0, "Gamma": 5.0, "phi": 0.01},
-                     "msd": {"H": 10.0, "Gamma": 20.0, "phi": 0.1}}
+                     "msd": {"H": 10.0, "Gamma": 20.0, "phi": 0.1},
+                     "arm2": {"H": 20.0, "Gamma": 20.0, "phi": 0.5}}
     c_export = {"templates": ("law_smc.c",),
                 "call": "${P}_smc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, par, s, sig, 1)"}
 
@@ -729,7 +739,8 @@ class PID(Controller):
     # maglev: b < 0 and PID gains are >= 0 with u = u0 + KP e + ..., which destabilises
     default_gains = {"pma": {"KP": 2e5, "KI": 1e6, "KD": 2000.0, "u0": 400.0},
                      "pendulum": {"KP": 400.0, "KI": 1000.0, "KD": 20.0, "u0": 0.0},
-                     "msd": {"KP": 2000.0, "KI": 10000.0, "KD": 60.0, "u0": 0.0}}
+                     "msd": {"KP": 2000.0, "KI": 10000.0, "KD": 60.0, "u0": 0.0},
+                     "arm2": {"KP": 400.0, "KI": 400.0, "KD": 20.0, "u0": 0.0}}  # N m/rad
     c_export = {"templates": ("law_pid.c",),
                 "call": "${P}_pid_law(t, q, v, qd, qd_d, qd_dd, par, s, sig)",
                 "adapt_sliding": "    (void)q;\n    (void)v;\n    (void)qd;\n    (void)qd_d;\n"

@@ -81,7 +81,8 @@ def param(
     lo, hi : float, optional
         Admissible closed range; ``lo_open`` makes the lower bound strict.
     kind : type
-        ``float``, ``int``, ``bool`` or ``str``.
+        ``float``, ``int``, ``bool`` or ``str``; ``tuple``: one float per joint of an
+        n-joint robot (a number for every joint, or a list), each within the range.
     choices : tuple, optional
         Admissible values for a string parameter.
     """
@@ -122,6 +123,17 @@ def finite_number(value) -> bool:
 def _coerce(where: str, name: str, value: Any, meta: dict) -> Any:
     kind = meta.get("kind", float)
     label = f"{where}.{name}" if where else name
+    if kind is list:  # a list of names
+        if not isinstance(value, list | tuple) or not all(isinstance(x, str) for x in value):
+            raise ParameterError(f"{label} must be a list of strings, got {value!r}")
+        return tuple(value)
+    if kind is tuple:  # one value per joint: a number (every joint) or a list of numbers
+        items = list(value) if isinstance(value, list | tuple) else [value]
+        if not items:
+            raise ParameterError(f"{label} must be a number or a non-empty list of numbers, "
+                                 f"got {value!r}")
+        one = {**meta, "kind": float}
+        return tuple(_coerce(where, f"{name}[{i}]", x, one) for i, x in enumerate(items))
     if kind is bool:
         if not isinstance(value, bool):
             raise ParameterError(f"{label} must be true or false, got {value!r}")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_result", "plot_compare"]
+__all__ = ["plot_result", "plot_compare", "plot_joints"]
 
 
 def _figure(n_axes: int, title: str | None):
@@ -153,6 +153,72 @@ def plot_compare(results: dict, path=None, title: str | None = None):
         ax.legend(loc="best", fontsize="small").set_zorder(100)
         ax.grid(True, lw=0.3)
     axes[-1].set_xlabel(f"time [{tu}]")
+    if path is not None:
+        _save(fig, path)
+    return fig
+
+
+def plot_joints(result, path=None, title: str | None = None, path_axes: bool = True):
+    """An n-joint run (:class:`proxsmc.robot.JointResult`): each joint's position and
+    reference, the errors, the torques with their limits, the proxies' couplings; and, for
+    a plant that knows its end effector (``arm2``), its path in the plane beside the
+    reference's.  Returns the figure; saved if ``path``."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    d = result.data
+    n = result.n
+    t = d["t"]
+    tip = path_axes and "x" in d
+    fig = Figure(figsize=(11.0 if tip else 8.0, 8.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    grid = fig.add_gridspec(4, 2 if tip else 1, width_ratios=(2.2, 1.0) if tip else None)
+    axes = [fig.add_subplot(grid[0, 0])]
+    axes += [fig.add_subplot(grid[i, 0], sharex=axes[0]) for i in range(1, 4)]
+    colors = [f"C{i}" for i in range(n)]
+    plant = result.scenario.get("plant", {}) if result.scenario else {}
+    for i in range(n):
+        k = f"_{i + 1}"
+        c = colors[i]
+        axes[0].plot(t, d["qd" + k], "--", color=c, lw=0.9)
+        axes[0].plot(t, d["q" + k], color=c, lw=1.2,
+                     label=f"$q_{i + 1}$ (dashed: $q_{{d,{i + 1}}}$)")
+        axes[1].plot(t, d["e" + k], color=c, lw=1.0, label=f"$e_{i + 1}$")
+        axes[2].plot(t, d["u" + k], color=c, lw=0.8, label=f"$u_{i + 1}$")
+        fc = d["coupling" + k]
+        if np.isfinite(fc).any():
+            axes[3].plot(t, fc, color=c, lw=0.9, label=f"$f_{{c,{i + 1}}}$")
+        for key in ("u_min", "u_max"):
+            lim = plant.get(key)
+            if isinstance(lim, list) and len(lim) == n:
+                lim = lim[i]
+            if isinstance(lim, int | float) and math.isfinite(lim):
+                axes[2].axhline(lim, color=c, lw=0.6, ls=":")
+    axes[0].set_ylabel("joint position [rad]")
+    axes[1].set_ylabel("error [rad]")
+    axes[1].axhline(0.0, color="0.6", lw=0.6)
+    axes[2].set_ylabel("torque [N m]")
+    axes[3].set_ylabel("coupling $f_c$")
+    axes[3].set_xlabel("time [s]")
+    for ax in axes:
+        ax.legend(loc="upper right", fontsize=7, ncol=n)
+        ax.grid(True, lw=0.3)
+    if tip:
+        ax = fig.add_subplot(grid[:, 1])
+        ax.plot(d["xd"], d["yd"], "k--", lw=0.9, label="reference")
+        ax.plot(d["x"], d["y"], color="C3", lw=1.2, label="end effector")
+        ax.plot(d["x"][:1], d["y"][:1], "o", color="C3", ms=4, label="start")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_title("end-effector path", fontsize=9)
+        ax.legend(fontsize=7)
+        ax.grid(True, lw=0.3)
+    sc = result.scenario or {}
+    label = title if title is not None else (
+        f"{sc.get('controller', {}).get('type')} ({sc.get('controller', {}).get('proxy')} proxy)"
+        f" on {plant.get('type')}")
+    fig.suptitle(label)
     if path is not None:
         _save(fig, path)
     return fig

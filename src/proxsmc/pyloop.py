@@ -12,17 +12,28 @@ from __future__ import annotations
 import builtins
 import types
 
-from .laws import controllers, disturbance, engine, integrate, lockstep, plants, sensors
+from .laws import (
+    controllers,
+    disturbance,
+    engine,
+    integrate,
+    joints,
+    lockstep,
+    plants,
+    sensors,
+)
 
-_MODULES = (plants, disturbance, sensors, integrate, controllers, engine, lockstep)
+_MODULES = (plants, disturbance, sensors, integrate, controllers, engine, lockstep, joints)
 USER_PLANT = plants.USER
 USER_MODEL = plants.USER - 1
 
 
-def python_laws(plant=None, model=None, dist=None) -> dict:
+def python_laws(plant=None, model=None, dist=None, robot=None, robot_model=None) -> dict:
     """A namespace of pure-Python law functions in which ``USER_PLANT`` / ``USER_MODEL``
-    dispatch to ``plant`` / ``model`` (objects with ``fb(q, v, t)``) and a disturbance
-    vector of type -1 to the callable ``dist(t)``."""
+    dispatch to ``plant`` / ``model`` (objects with ``fb(q, v, t)``), a disturbance
+    vector of type -1 to the callable ``dist(t)``, and the joint plants ``ROBOT`` /
+    ``ROBOT_MODEL`` of :mod:`proxsmc.laws.joints` to ``robot`` / ``robot_model`` (objects
+    with ``accel(q, v, u)`` and ``torque(q, v, a)``: a URDF robot)."""
     ns: dict = {"__builtins__": builtins}
     for mod in _MODULES:
         ns.update({k: v for k, v in vars(mod).items() if not k.startswith("__")})
@@ -55,6 +66,24 @@ def python_laws(plant=None, model=None, dist=None) -> dict:
 
     ns["disturbance_kind"] = disturbance_kind
     ns["plant_fb"] = plant_fb
+    robots = {joints.ROBOT: robot, joints.ROBOT_MODEL: robot_model}
+    builtin_accel = ns["joint_accel"]
+    builtin_torque = ns["joint_torque"]
+
+    def joint_accel(jtype, pp, q, v, u, a):
+        if jtype < 0:
+            a[:] = robots[jtype].accel(q, v, u)
+            return 0
+        return builtin_accel(jtype, pp, q, v, u, a)
+
+    def joint_torque(jtype, pp, q, v, a, u):
+        if jtype < 0:
+            u[:] = robots[jtype].torque(q, v, a)
+            return 0
+        return builtin_torque(jtype, pp, q, v, a, u)
+
+    ns["joint_accel"] = joint_accel
+    ns["joint_torque"] = joint_torque
     ns["plant_switch"] = plant_switch
     return ns
 

@@ -27,7 +27,7 @@ from .controllers import CONTROLLERS
 from .disturbances import DISTURBANCES
 from .faults import Faults
 from .params import ParameterError, ScenarioError, build, finite_number, suggest
-from .plants import INTEGRATORS
+from .plants import INTEGRATORS, is_joint_type
 from .references import REFERENCES
 from .rig.protocol import IoSettings
 from .sensors import Sensor
@@ -73,6 +73,7 @@ class Scenario:
     tables: dict[str, dict[str, Any]]
     source: str = "<dict>"
     base_dir: Path = field(default_factory=Path.cwd)
+    joints = False  # an n-joint robot (proxsmc.robot): its run is a JointRun
 
     def __post_init__(self):
         self.tables = copy.deepcopy(self.tables)
@@ -85,6 +86,20 @@ class Scenario:
             from .openloop import build_open_loop
 
             self._run = build_open_loop(self)
+            return
+        plant_t = doc.get("plant")
+        if isinstance(plant_t, dict) and is_joint_type(plant_t.get("type")):
+            from .robot import build_joint_run  # an n-joint robot: proxsmc.robot
+
+            try:
+                self._run = build_joint_run(doc, self.base_dir)
+            except ScenarioError:
+                raise
+            except ParameterError as exc:
+                raise ScenarioError(str(exc)) from None
+            self.plant, self.model = self._run.plant, self._run.model
+            self.controller = self._run.controllers[0]
+            self.joints = True
             return
         for name in doc:
             if name not in TABLES:

@@ -52,7 +52,7 @@ def simulate(scenario_or_plant, controller: Controller | None = None,
         if controller is not None or reference is not None or options:
             raise ParameterError("simulate(scenario) takes no other arguments")
         run = sc.run()
-        if getattr(run, "open_loop", False):  # an [input] file drives the plant
-            return run.simulate()
+        if getattr(run, "open_loop", False) or getattr(run, "joints", False):
+            return run.simulate()  # an [input] file drives the plant, or an n-joint robot
     traj, met = execute(run, record=True)
     return result_from(run, traj, met)

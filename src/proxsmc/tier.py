@@ -129,19 +129,22 @@ def _say(text: str) -> None:
 
 
 def runner(name: str, method: str, lanes: int, N: int, nsub: int, compiled,
-           many: bool = False):
+           many: bool = False, entry: str = "run_lanes"):
     """The function to call for one kernel call, with the arguments of
     :func:`proxsmc.laws.lockstep.run_lanes`.  ``name``: the kernel the call would compile
     (its marker in the cache folder); ``compiled(announce)`` returns the compiled kernel and
     the name of the one it took, calling ``announce(line)`` first if that one has to be
     compiled (called only when used: getting the kernel compiles it); ``many``: the kernel
-    is the generic one, whose compile costs more (:data:`BUDGET_MANY_S`)."""
+    is the generic one, whose compile costs more (:data:`BUDGET_MANY_S`); ``entry``: the
+    loop's name in :func:`proxsmc.pyloop.builtin_laws` (``joint_loop``: the n-joint loop).
+    The function returns what the loop returns."""
 
     def run_compiled(*args):
         fn, built = compiled(_say)
-        fn(*args)
+        out = fn(*args)
         _mark_built(built)
         _state["compiled_runs"] += 1
+        return out
 
     if choose(name, method, lanes, N, nsub, many):
         return run_compiled
@@ -149,19 +152,19 @@ def runner(name: str, method: str, lanes: int, N: int, nsub: int, compiled,
     def run_interpreted(*args):
         from .pyloop import builtin_laws
 
-        fn = builtin_laws()["run_lanes"]
+        fn = builtin_laws()[entry]
         t0 = time.perf_counter()
         try:
             with warnings.catch_warnings(), _errstate():
                 warnings.simplefilter("ignore")
-                fn(*args)
+                out = fn(*args)
         except (ArithmeticError, ValueError):
             _state["fallbacks"] += 1
-            run_compiled(*args)
-            return
+            return run_compiled(*args)
         finally:
             _state["spent"] += time.perf_counter() - t0
         _state["interpreted_runs"] += 1
+        return out
 
     return run_interpreted
 

@@ -76,12 +76,19 @@ def output_dir(path: str | None, flag: str = "--out") -> Path | None:
     return out
 
 
+JOINT_COMMANDS = ("compare",)  # the commands below simulate that run n-joint robots
+
+
 def closed_loop_scenario(name, command: str):
     """Load a scenario for a command that needs a controller; an open-loop scenario (an
     ``[input]`` file instead of ``[controller]`` and ``[reference]``) is a UserError."""
     from ..scenario import load_scenario
 
     scenario = load_scenario(name)
+    if scenario.joints and command not in JOINT_COMMANDS:
+        raise UserError(f"'{name}' is an n-joint robot ({scenario.plant.type_name}); proxsmc "
+                        f"{command} does not take robots yet (proxsmc "
+                        f"{', '.join(JOINT_COMMANDS)} and simulate do)")
     if scenario.controller is None:
         raise UserError(f"'{name}' is an open-loop scenario ([input] file); proxsmc {command} "
                         f"needs a [controller] and a [reference] (proxsmc simulate runs it)")

@@ -119,6 +119,8 @@ class TrackingEnv(gymnasium.Env):
             sc = sc.with_values({"simulation.duration": _number("duration", duration, 0.0,
                                                                 True)})
         run = sc.run()
+        if sc.joints:
+            raise ParameterError("an n-joint robot cannot be run as a Gym environment yet")
         if run.faults.items or run.faults.load_change:
             raise ParameterError("scenarios with a [faults] table cannot be run as a Gym "
                                  "environment (the fault chain is the simulator's)")

@@ -128,6 +128,33 @@ def ball_sgn_solve(x0, xstar, alpha, bound, x, force):
 
 
 @jit(inline=True)
+def epsmc_gap(q, v, qd, qd_d, qd_dd, c, s):
+    """The implicit step of :func:`epsmc_law` as ``alpha (x - x0) in Gamma Sgn(xstar - x)``:
+    returns ``(x0, xstar, alpha)``, ``x`` the proxy position ``p_k`` (``m_p = 0``) or its
+    rate ``p'_k`` (``m_p > 0``).  Written once: the scalar law solves it with
+    :func:`implicit_sgn_solve`, the n-joint "ball" proxy couples the joints' gaps
+    (:mod:`proxsmc.laws.joints`)."""
+    T = c[C_T]
+    kp = c[E_KP]
+    kd = c[E_KD]
+    h = c[E_H]
+    mp = c[E_MP]
+    P = s[ST_P]
+    if mp == 0.0:
+        # K_P (p-q) + K_D ((p-P)/T - v) in Gamma Sgn(qd' - (p-P)/T + H (qd - p)), eq. (7), m_p = 0
+        alpha = kp + kd / T
+        p0 = (kp * q + kd * P / T + kd * v) / alpha
+        pstar = (qd_d + P / T + h * qd) / (1.0 / T + h)
+        return p0, pstar, alpha
+    # eq. (7) with m_p > 0: backward Euler on p' and p, unknown w = p'_k
+    W = s[ST_PDOT]
+    a = mp / T + mp * h + kp * T + kd
+    w0 = (mp * W / T - kp * (P - q) + kd * v + mp * qd_dd + mp * h * qd_d) / a
+    wstar = (qd_d + h * (qd - P)) / (1.0 + h * T)
+    return w0, wstar, a
+
+
+@jit(inline=True)
 def epsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     """Extended model-based PSMC, eq. (2)-(7), backward Euler, exact closed form."""
     T = c[C_T]
@@ -137,20 +164,12 @@ def epsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     gam = c[E_GAMMA]
     mp = c[E_MP]
     P = s[ST_P]
+    x0, xstar, alpha = epsmc_gap(q, v, qd, qd_d, qd_dd, c, s)
     if mp == 0.0:
-        # K_P (p-q) + K_D ((p-P)/T - v) in Gamma Sgn(qd' - (p-P)/T + H (qd - p)), eq. (7), m_p = 0
-        alpha = kp + kd / T
-        p0 = (kp * q + kd * P / T + kd * v) / alpha
-        pstar = (qd_d + P / T + h * qd) / (1.0 / T + h)
-        p, coupling = implicit_sgn_solve(p0, pstar, alpha, gam)
+        p, coupling = implicit_sgn_solve(x0, xstar, alpha, gam)
         pdot = (p - P) / T
     else:
-        # eq. (7) with m_p > 0: backward Euler on p' and p, unknown w = p'_k
-        W = s[ST_PDOT]
-        a = mp / T + mp * h + kp * T + kd
-        w0 = (mp * W / T - kp * (P - q) + kd * v + mp * qd_dd + mp * h * qd_d) / a
-        wstar = (qd_d + h * (qd - P)) / (1.0 + h * T)
-        pdot, _ = implicit_sgn_solve(w0, wstar, a, gam)
+        pdot, _ = implicit_sgn_solve(x0, xstar, alpha, gam)
         p = P + T * pdot
         coupling = kp * (p - q) + kd * (pdot - v)
     s[ST_P] = p
@@ -164,8 +183,9 @@ def epsmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
 
 
 @jit(inline=True)
-def psmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
-    """Kikuuwe's PSMC: PID coupling, massless proxy, backward Euler, closed form."""
+def psmc_gap(q, v, qd, qd_d, qd_dd, c, s):
+    """The implicit step of :func:`psmc_law` as ``alpha (p - p0) in F Sgn(pstar - p)``:
+    ``(p0, pstar, alpha)`` (see :func:`epsmc_gap`)."""
     T = c[C_T]
     kp = c[K_KP]
     ki = c[K_KI]
@@ -178,6 +198,17 @@ def psmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
     alpha = kp + ki * T + kd / T
     p0 = (kp * q + ki * T * q - ki * a_prev + kd * P / T + kd * v) / alpha
     pstar = (qd + h * qd_d + h * P / T) / (1.0 + h / T)
+    return p0, pstar, alpha
+
+
+@jit(inline=True)
+def psmc_law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
+    """Kikuuwe's PSMC: PID coupling, massless proxy, backward Euler, closed form."""
+    T = c[C_T]
+    h = c[K_H]
+    P = s[ST_P]
+    a_prev = s[ST_A]
+    p0, pstar, alpha = psmc_gap(q, v, qd, qd_d, qd_dd, c, s)
     p, tau = implicit_sgn_solve(p0, pstar, alpha, c[K_F])
     pdot = (p - P) / T
     s[ST_P] = p

@@ -28,14 +28,17 @@ from .base import (
     register_plant,
     unregister_plant,
 )
+from .joints import JOINT_PLANTS, Arm2, JointPlant, is_joint_type
 from .maglev import MagLev
 from .msd import MassSpringDamper
 from .pendulum import Pendulum
 from .pma import PMA, PMA_PRESETS
+from .urdf import UrdfRobot
 
 __all__ = ["Plant", "PMA", "Pendulum", "MagLev", "MassSpringDamper", "CallablePlant",
            "UserPlant", "PLANTS", "PMA_PRESETS", "INTEGRATORS", "make_plant", "register_plant",
-           "unregister_plant", "is_builtin", "plant_source_hash"]
+           "unregister_plant", "is_builtin", "plant_source_hash", "JointPlant", "Arm2",
+           "UrdfRobot", "JOINT_PLANTS", "is_joint_type"]
 
 for _cls in (PMA, Pendulum, MagLev, MassSpringDamper):
     register_plant(_cls)

@@ -131,6 +131,10 @@ def _figures(experiments, out: Path, say) -> dict[str, bytes]:
         "theorem2-passivity": lambda: F.fig_passivity(th["theorem2"]["report"]),
         "modelfree": lambda: F.fig_modelfree(ex["modelfree"]),
     }
+    if "robot" in ex:
+        from .robot import fig_robot
+
+        todo["robot"] = lambda: fig_robot(ex["robot"])
     png = {}
     for i, (name, make) in enumerate(todo.items(), start=1):
         say(f"[figures {i}/{len(todo)}] {name}.png")
@@ -195,6 +199,10 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None,
     else:
         doc.h(1, R.SECTIONS["tuning"])
         doc.p(f"This experiment was {left_out(tune_trials)}.")
+    if "robot" in ex:
+        from .robot import robot_section
+
+        robot_section(doc, ex["robot"], png, R.SECTIONS["robot"])
     doc.h(1, "This run")
     doc.items(R.machine_lines(meta))
     doc.h(1, "Files")

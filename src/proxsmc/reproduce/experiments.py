@@ -13,6 +13,8 @@
    from position on the robustness cases and a noisy sensor.
 6. tuning: the paper's scenario tuned by ``proxsmc tune`` (:mod:`.tuning`; needs Optuna,
    left out without it).
+7. robot (:mod:`.robot`): the two-link arm's recovery from a large error and its tracking
+   under a 20 % payload error, the laws per joint through the arm's model.
 
 Everything reported comes out of these runs; nothing here holds a result.
 """
@@ -158,9 +160,15 @@ def run_tuning(quick: bool, say: Progress, trials: int | None = None) -> Experim
     return run(quick, say, trials)
 
 
+def run_robot(quick: bool, say: Progress) -> Experiment:
+    from .robot import run_robot as run
+
+    return run(quick, say)
+
+
 RUNNERS = {"tracking": run_tracking, "safety": run_safety, "robustness": run_robustness,
            "theorems": run_theorems, "modelfree": run_modelfree,
-           "tuning": run_tuning}
+           "tuning": run_tuning, "robot": run_robot}
 
 
 def run_all(quick: bool = False, progress: Progress | None = None,

@@ -26,7 +26,7 @@ SAFETY_CONTROLLERS = CONTROLLERS + ("pid-windup",)
 LABELS = {"epsmc": "EPSMC (paper)", "psmc": "PSMC (Kikuuwe)", "smc": "SMC",
           "smc-bl": "SMC, boundary layer", "pid": "PID", "pid-windup": "PID, no anti-windup"}
 PROXY = ("epsmc", "psmc")
-EXPERIMENTS = ("tracking", "safety", "robustness", "theorems", "modelfree", "tuning")
+EXPERIMENTS = ("tracking", "safety", "robustness", "theorems", "modelfree", "tuning", "robot")
 ROBUSTNESS_CASES = {"light-model": "model load -20 % (8 kg)",
                     "heavy-model": "model load +20 % (12 kg)",
                     "disturbance": "disturbance d(t), exact model"}

@@ -27,6 +27,7 @@ SECTIONS = {"tracking": "1. Tracking (the paper's Sect. 4, PMA model)",
             "modelfree": "5. Beyond the paper: model-free PSMC, super-twisting, velocity "
                          "from position",
             "tuning": "6. The paper's scenario tuned by `proxsmc tune`",
+            "robot": "7. Beyond the paper: PSMC on a two-link robot arm",
             "metrics": "All metrics"}
 PRINTED_GAINS = "Gains as printed"  # the subsection of section 1 on the paper's gains
 
@@ -439,7 +440,7 @@ def metric_tables(experiments) -> list[tuple[str, list[str], list[list[str]]]]:
     row of an experiment is left out of its table."""
     out = []
     for ex in experiments:
-        if not ex.records:
+        if not ex.records or ex.key == "robot":  # (its own tables, in its section)
             continue
         cols = [c for c in METRIC_COLUMNS
                 if any(math.isfinite(_m(r, c[1])) for r in ex.records)]
@@ -477,7 +478,7 @@ def summary_rows(experiments) -> list[list[str]]:
     """The terminal's summary table: every run of experiments 1-3, 5, 6, one line each."""
     rows = []
     for ex in experiments:
-        if ex.key == "theorems":
+        if ex.key in ("theorems", "robot"):  # (the robot's: robot_summary_rows)
             continue
         for r in ex.records:
             rows.append([ex.key, r.case, r.controller, mm(_m(r, "rmse")),

@@ -149,8 +149,11 @@ def closed_loop(scenario, what: str = "tune"):
     """The loaded scenario; ParameterError for an open-loop one (an ``[input]`` file: no
     controller to tune)."""
     sc = load_scenario(scenario)
+    name = sc.source if sc.source != "<dict>" else "the scenario"
+    if sc.joints:
+        raise ParameterError(f"{what}: '{name}' is an n-joint robot; {what} does not take "
+                             "robots yet (simulate and compare do)")
     if sc.controller is None:
-        name = sc.source if sc.source != "<dict>" else "the scenario"
         raise ParameterError(f"{what}: '{name}' is an open-loop scenario ([input] file): "
                              "there is no controller to tune; give a scenario with a "
                              "[controller] and a [reference]")

@@ -1,0 +1,246 @@
+"""The sampled closed loop of an n-joint robot, on the scalar laws of each joint.
+
+The plant is ``M(q) q'' + C(q, q') q' + g(q) + F_v q' = u + d``, ``q`` in R^n, a member of
+the class ``q'' = f + B u + d`` with ``B = M^-1`` (the torque ``d`` per joint).  Each joint
+runs its own copy of a control law of :mod:`proxsmc.laws.controllers`, the very function the
+scalar plants use, through :func:`proxsmc.laws.controllers.controller_step` with the double
+integrator ``q_i'' = a_i`` as its model (the mass-spring-damper with ``m = 1``,
+``c = k = 0``: ``f_hat = 0``, ``b_hat = 1``, so the law's output *is* the joint's
+acceleration command ``a_i``, bit for bit).  A model-based law's commands reach the joints
+through the vector model term
+
+    u = M_hat(q) a + C_hat(q, q') q' + g_hat(q) + F_v_hat q'
+
+(computed torque: :func:`joint_torque`), so that with a perfect model each joint's closed
+loop is the law's scalar loop on a double integrator.  A law whose output is already a
+torque (PID; PSMC with ``output = "force"``; a law fed by the time-delay estimator, which
+divides by its constant ``b_bar = 1 / M_bar_ii``) goes to the joint as it is.  The input
+limits are then applied to each joint's torque (after the model term: the coupling bound
+``Gamma`` holds on the commands ``a``, and the torque's limit may cut it further, which the
+``saturated`` signal flags).
+
+``ball``: one isotropic bound ``||f_c|| <= Gamma`` instead of a bound per joint.  The
+implicit step of each joint is ``alpha (x_i - x0_i) in Gamma_i Sgn(xstar_i - x_i)``
+(:func:`proxsmc.laws.controllers.epsmc_gap`); with one ball it is the vector inclusion of
+:func:`proxsmc.laws.controllers.ball_sgn_solve`, whose solution is each joint's own step
+with the bound ``Gamma_i = Gamma |d_i| / ||d||``, ``d = xstar - x0``, once
+``alpha ||d|| > Gamma`` (and ``Gamma`` itself below it).  So the ball runs the same scalar
+law on each joint, with the bound of the step set by the joints together: the saturated
+coupling keeps the direction of ``d``.
+
+The loop is one function for the compiled and the interpreted tier (:mod:`proxsmc.pyloop`
+clones it, and there :func:`joint_accel` / :func:`joint_torque` also reach a Python robot:
+a URDF one through Pinocchio).  The plant steps RK4 with ``nsub`` substeps per period on
+the ``2 n`` states (the arm is smooth: RK4's error is below 1e-10 of the range at the
+shipped settings, ``tests/test_joints.py`` against Radau).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import bind, dispatch, jit
+from .controllers import (
+    EPSMC,
+    N_SIG,
+    PSMC,
+    SIG_COUPLING,
+    SIG_INVALID,
+    SIG_P,
+    SIG_SAT,
+    SIG_SIGMA_P,
+    SIG_SIGMA_Q,
+    controller_reset,
+    controller_step,
+    epsmc_gap,  # noqa: F401  (proxy_gap's cases call them)
+    psmc_gap,  # noqa: F401
+)
+from .disturbance import disturbance_at
+from .plants import MSD
+
+ARM2 = 0  # the joint plants' codes (a Python robot, URDF: negative, proxsmc.pyloop)
+ROBOT, ROBOT_MODEL = -1, -2
+
+# the columns recorded per joint and sample: traj[k, J_*, i]
+JOINT_SIGNALS = ("q", "qdot", "qd", "qd_dot", "u", "a", "p", "coupling", "sigma_p",
+                 "sigma_q", "saturated", "invalid", "d")
+(J_Q, J_V, J_QD, J_QDD, J_U, J_A, J_P, J_COUPLING, J_SIGMA_P, J_SIGMA_Q, J_SAT, J_INVALID,
+ J_D) = range(len(JOINT_SIGNALS))
+N_JSIG = len(JOINT_SIGNALS)
+UNIT_MODEL = np.array([1.0, 0.0, 0.0])  # the mass-spring-damper q'' = u: each joint's model
+
+ACCEL_ARGS = "pp, q, v, u, a"  # a joint plant's forward dynamics writes a = M^-1 (u - n)
+TORQUE_ARGS = "pp, q, v, a, u"  # and its model term writes u = M a + n
+
+joint_accel = dispatch(globals(), "joint_accel", "jtype, " + ACCEL_ARGS, {}, "0",
+                       "Forward dynamics of joint plant ``jtype``: writes ``a``.",
+                       inline="always")
+joint_torque = dispatch(globals(), "joint_torque", "jtype, " + TORQUE_ARGS, {}, "0",
+                        "Model term of joint plant ``jtype``: writes ``u = M(q) a + "
+                        "C q' + g + F_v q'``.", inline="always")
+
+
+def install_joint_plants(plants) -> None:
+    """Build :func:`joint_accel` and :func:`joint_torque` from the compiled joint plants:
+    ``(code, accel, torque)`` each (:mod:`proxsmc.plants.joints`)."""
+    ns = globals()
+    joint_accel.set_cases({code: f"{bind(ns, a, 'jaccel', code)}({ACCEL_ARGS})"
+                           for code, a, _ in plants})
+    joint_torque.set_cases({code: f"{bind(ns, u, 'jtorque', code)}({TORQUE_ARGS})"
+                            for code, _, u in plants})
+
+
+proxy_gap = dispatch(globals(), "proxy_gap", "ctype, q, v, qd, qd_d, qd_dd, c, s", {
+    EPSMC: "epsmc_gap(q, v, qd, qd_d, qd_dd, c, s)",
+    PSMC: "psmc_gap(q, v, qd, qd_d, qd_dd, c, s)",
+}, "(math.nan, math.nan, math.nan)", "``(x0, xstar, alpha)`` of a proxy law's implicit step.",
+    inline="always")
+
+
+@jit(inline=True)
+def _forces(jtype, dk, pp, DP, q, v, u, t, a, tot):
+    """The accelerations at ``(q, v)`` under the held torque ``u`` plus the disturbance."""
+    for i in range(q.shape[0]):
+        tot[i] = u[i] + disturbance_at(dk, t, DP[i])
+    joint_accel(jtype, pp, q, v, tot, a)
+
+
+@jit
+def rk4_joints(jtype, dk, pp, DP, q, v, u, t, h, W):
+    """One classical RK4 step of length ``h`` on ``(q, v)`` in place (``W``: (10, n) work)."""
+    n = q.shape[0]
+    k1v, k2v, k3v, k4v = W[0], W[1], W[2], W[3]
+    k2q, k3q, k4q = W[4], W[5], W[6]
+    qs, vs, tot = W[7], W[8], W[9]
+    _forces(jtype, dk, pp, DP, q, v, u, t, k1v, tot)
+    for i in range(n):
+        qs[i] = q[i] + 0.5 * h * v[i]
+        vs[i] = v[i] + 0.5 * h * k1v[i]
+        k2q[i] = vs[i]
+    _forces(jtype, dk, pp, DP, qs, vs, u, t + 0.5 * h, k2v, tot)
+    for i in range(n):
+        qs[i] = q[i] + 0.5 * h * k2q[i]
+        vs[i] = v[i] + 0.5 * h * k2v[i]
+        k3q[i] = vs[i]
+    _forces(jtype, dk, pp, DP, qs, vs, u, t + 0.5 * h, k3v, tot)
+    for i in range(n):
+        qs[i] = q[i] + h * k3q[i]
+        vs[i] = v[i] + h * k3v[i]
+        k4q[i] = vs[i]
+    _forces(jtype, dk, pp, DP, qs, vs, u, t + h, k4v, tot)
+    for i in range(n):
+        q[i] = q[i] + h / 6.0 * (v[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i])
+        v[i] = v[i] + h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
+
+
+@jit
+def ball_bounds(ctype, bound_at, q, v, R, k, C, S, G):
+    """The per-joint bounds ``G`` of the ball proxy at sample ``k`` (see the module): the
+    joints' bound ``C[i, bound_at]`` (all equal: the law's scalar ``Gamma``) where
+    ``alpha ||d|| <= Gamma``, else ``Gamma |d_i| / ||d||``.  A non-finite gap (a refused
+    measurement, or a proxy not started) leaves every joint its own bound."""
+    n = q.shape[0]
+    gam = C[0, bound_at]
+    n2 = 0.0
+    alpha = 1.0
+    for i in range(n):
+        G[i] = gam
+        x0, xstar, alpha = proxy_gap(ctype, q[i], v[i], R[0, i, k], R[1, i, k], R[2, i, k],
+                                     C[i], S[i])
+        d = xstar - x0
+        n2 += d * d
+    if not math.isfinite(n2):
+        return False
+    norm = math.sqrt(n2)
+    if alpha * norm <= gam:
+        return False
+    for i in range(n):
+        x0, xstar, _ = proxy_gap(ctype, q[i], v[i], R[0, i, k], R[1, i, k], R[2, i, k],
+                                 C[i], S[i])
+        G[i] = gam * (abs(xstar - x0) / norm)
+    return True
+
+
+@jit
+def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
+               through_model, ball, bound_at, traj):
+    """Run ``N`` sample periods of the n-joint closed loop; ``traj[k, J_*, i]`` records
+    sample ``k`` (``traj``: (N + 1, N_JSIG, n)).
+
+    ``jtype`` / ``mtype``: the plant's and the model's codes; ``ctype``: the law's, ``C``
+    (n, N_CPARAM) its parameter vector per joint and ``S`` (n, N_STATE) its state (reset
+    here); ``R`` (3, n, N + 1): ``qd, qd', qd''`` per joint; ``x0``: ``(q_0, q'_0)``;
+    ``ulo, uhi``: the torque limits; ``dk``, ``DP`` (n, N_DPARAM): the disturbance torque per
+    joint; ``through_model``: the law's outputs are accelerations mapped by the model term;
+    ``ball``: one isotropic bound (index ``bound_at`` of ``C``).  Returns the number of
+    samples after which the state was not finite (0: none)."""
+    n = ulo.shape[0]
+    q = x0[:n].copy()
+    v = x0[n:].copy()
+    a = np.zeros(n)
+    u = np.zeros(n)
+    G = np.zeros(n)
+    W = np.zeros((10, n))
+    sig = np.full((n, N_SIG), math.nan)
+    for i in range(n):
+        controller_reset(ctype, q[i], v[i], C[i], S[i])
+    h = T / nsub
+    dead = 0
+    for k in range(N + 1):
+        t = k * T
+        if ball:
+            ball_bounds(ctype, bound_at, q, v, R, k, C, S, G)
+            for i in range(n):
+                gam = C[i, bound_at]
+                C[i, bound_at] = G[i]
+                a[i] = controller_step(ctype, t, q[i], v[i], R[0, i, k], R[1, i, k],
+                                       R[2, i, k], MSD, UNIT_MODEL, C[i], S[i], sig[i])
+                C[i, bound_at] = gam
+        else:
+            for i in range(n):
+                a[i] = controller_step(ctype, t, q[i], v[i], R[0, i, k], R[1, i, k],
+                                       R[2, i, k], MSD, UNIT_MODEL, C[i], S[i], sig[i])
+        if through_model:
+            joint_torque(mtype, mp, q, v, a, u)
+        else:
+            for i in range(n):
+                u[i] = a[i]
+        for i in range(n):
+            sat = 0.0
+            ui = u[i]
+            if not math.isfinite(ui):
+                ui = 0.5 * (ulo[i] + uhi[i])  # (a non-finite model term: the state diverged)
+            if ui > uhi[i]:
+                ui = uhi[i]
+                sat = 1.0
+            elif ui < ulo[i]:
+                ui = ulo[i]
+                sat = 1.0
+            u[i] = ui
+            row = traj[k, :, i]
+            row[J_Q] = q[i]
+            row[J_V] = v[i]
+            row[J_QD] = R[0, i, k]
+            row[J_QDD] = R[1, i, k]
+            row[J_U] = ui
+            row[J_A] = a[i]
+            row[J_P] = sig[i, SIG_P]
+            row[J_COUPLING] = sig[i, SIG_COUPLING]
+            row[J_SIGMA_P] = sig[i, SIG_SIGMA_P]
+            row[J_SIGMA_Q] = sig[i, SIG_SIGMA_Q]
+            row[J_SAT] = max(sat, sig[i, SIG_SAT])
+            row[J_INVALID] = sig[i, SIG_INVALID]
+            row[J_D] = disturbance_at(dk, t, DP[i])
+        if k == N:
+            break
+        for j in range(nsub):
+            rk4_joints(jtype, dk, pp, DP, q, v, u, t + j * h, h, W)
+        finite = True
+        for i in range(n):
+            finite = finite and math.isfinite(q[i]) and math.isfinite(v[i])
+        if not finite and dead == 0:
+            dead = k + 1
+    return dead
+

@@ -1,0 +1,513 @@
+"""n-joint robots in scenarios: a run prepared from the tables, simulated, measured, drawn.
+
+A scenario whose ``[plant] type`` is an n-joint robot (``arm2``, ``urdf``:
+:mod:`proxsmc.plants.joints`) takes vectors wherever a joint needs its own value: a TOML
+array of ``n`` numbers gives one per joint, a number applies to every joint::
+
+    [plant]
+    type = "arm2"
+    m2 = 1.0
+    u_max = [40.0, 15.0]          # N m, per joint (u_min defaults to -u_max... as given)
+
+    [model]                       # the controller's nominal model: overrides of [plant]
+    m2 = 1.2                      # a 20 % payload error on link 2
+
+    [controller]
+    type = "epsmc"                # any law; per joint, on the joint's double integrator
+    KP = [400.0, 400.0]
+    KD = 40.0
+    H = 10.0
+    Gamma = 60.0
+    proxy = "box"                 # "box": |f_c,i| <= Gamma_i; "ball": ||f_c|| <= Gamma
+
+    [reference]
+    type = "sine"
+    amplitude = [0.4, 0.3]        # rad
+    offset = [0.2, -0.3]
+    frequency = 0.5
+
+    [simulation]
+    duration = 4.0
+    q0 = [0.2, -0.3]              # default: the reference at t = 0
+    substeps = 4                  # RK4 substeps per sample period (default 4)
+
+How each joint's law reaches the plant (the model term, the limits, the ball) is
+:mod:`proxsmc.laws.joints`.  ``[disturbance]`` gives a torque per joint [N m];
+``[sensor]``, ``[faults]`` and ``[io]`` are not available for robots yet (refused).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .controllers import CONTROLLERS, Controller, is_builtin
+from .disturbances import DISTURBANCES, Disturbance
+from .laws import controllers as L
+from .laws import joints as LJ
+from .laws.disturbance import DYNAMIC
+from .params import ParameterError, ScenarioError, build, finite_number, suggest
+from .plants import make_plant
+from .plants.joints import JOINT_PLANTS, JointPlant
+from .references import REFERENCES, Reference
+from .result import SimulationResult
+from .tables import table_of, type_of
+
+__all__ = ["JointRun", "JointResult", "build_joint_run", "JOINT_TABLES", "JOINT_SIM_KEYS",
+           "joint_metrics"]
+
+JOINT_TABLES = ("plant", "model", "controller", "reference", "simulation", "disturbance")
+JOINT_SIM_KEYS = {
+    "duration": "simulated time [s], a whole number of sample periods",
+    "q0": "initial joint positions [rad] (default: the reference at t = 0)",
+    "qdot0": "initial joint velocities [rad/s] (default 0)",
+    "substeps": "RK4 substeps per sample period (default 4)",
+    "integrator": "the plant integrator: rk4 (the only one for robots; auto means rk4)",
+    "settle_band": "settling band, fraction of each joint's step (default 0.02)",
+}
+PROXIES = ("box", "ball")
+DEFAULT_SUBSTEPS = 4
+MAX_SAMPLES = 50_000_000
+
+
+def _split(table: dict, n: int, where: str, keep: tuple = ()) -> list[dict]:
+    """One table per joint: an array of ``n`` values gives joint ``i`` its ``i``-th, any
+    other value applies to every joint (``keep``: keys whose value is a list by nature)."""
+    out = [{} for _ in range(n)]
+    for key, value in table.items():
+        if isinstance(value, list) and key not in keep:
+            if len(value) != n:
+                raise ScenarioError(f"[{where}] {key} has {len(value)} values; give one value "
+                                    f"or {n} (one per joint)")
+            for i in range(n):
+                out[i][key] = value[i]
+        else:
+            for i in range(n):
+                out[i][key] = value
+    return out
+
+
+def _merge(dicts: list[dict]) -> dict:
+    """The inverse of :func:`_split`: a value shared by every joint once, else the array."""
+    out = {}
+    for key in dicts[0]:
+        values = [d.get(key) for d in dicts]
+        same = all(v == values[0] for v in values)
+        out[key] = values[0] if same else values
+    return {k: v for k, v in out.items() if v is not None}
+
+
+def _joint_vector(value, n: int, what: str, default) -> np.ndarray:
+    if value is None:
+        return np.array(default, dtype=float)
+    items = value if isinstance(value, list) else [value] * n
+    if len(items) != n:
+        raise ScenarioError(f"[simulation] {what} has {len(items)} values; give one number or "
+                            f"{n} (one per joint)")
+    for x in items:
+        if not finite_number(x):
+            raise ScenarioError(f"[simulation] {what} must be finite numbers, got {x!r}")
+    return np.array(items, dtype=float)
+
+
+def _plant_from(table: dict, where: str) -> JointPlant:
+    table = dict(table)
+    kind = type_of(table, where, JOINT_PLANTS)
+    return build(JOINT_PLANTS[kind], table, where)
+
+
+@dataclass
+class JointRun:
+    """A prepared n-joint run: the robot and its model, one controller per joint (the same
+    law), the references per joint, the initial state and the integrator's substeps."""
+
+    plant: JointPlant
+    model: JointPlant
+    controllers: list[Controller]
+    references: list[Reference]
+    disturbances: list[Disturbance]
+    proxy: str
+    duration: float
+    q0: np.ndarray
+    qdot0: np.ndarray
+    substeps: int
+    settle_band: float
+    N: int
+    tables: dict = field(default_factory=dict)
+    joints = True  # (a closed-loop Run of a scalar plant has no such attribute)
+
+    @property
+    def n(self) -> int:
+        return self.plant.n
+
+    @property
+    def T(self) -> float:
+        return self.controllers[0].T
+
+    @property
+    def law(self) -> type[Controller]:
+        return type(self.controllers[0])
+
+    @property
+    def through_model(self) -> bool:
+        """Whether the law's outputs are accelerations, mapped to torques by the model term
+        (else they are torques: PID, PSMC output = "force", an estimator's law)."""
+        c = self.controllers[0]
+        return (c.uses_model and getattr(c, "estimator", "model") == "model"
+                and getattr(c, "output", "model") == "model")
+
+    def times(self) -> np.ndarray:
+        return np.arange(self.N + 1) * self.T
+
+    def ref_array(self) -> np.ndarray:
+        """(3, n, N + 1): ``qd, qd', qd''`` of each joint on the sample grid."""
+        t = self.times()
+        out = np.empty((3, self.n, self.N + 1))
+        for i, r in enumerate(self.references):
+            out[:, i, :] = np.stack(r.evaluate(t))
+        return out
+
+    def controller_arrays(self) -> np.ndarray:
+        """(n, N_CPARAM): each joint's parameter vector, its header set for the joint loop:
+        no position range; an acceleration command unlimited (the torque's limits act after
+        the model term) with 0 as its safe value, a torque output limited to the joint's
+        limits with the safe value ``u_safe`` (default 0 N m within them)."""
+        C = np.empty((self.n, L.N_CPARAM))
+        lo, hi = self.plant.limits
+        accel = self.through_model
+        for i, ctrl in enumerate(self.controllers):
+            c = ctrl.to_array()
+            c[L.C_QLO], c[L.C_QHI] = -math.inf, math.inf
+            if accel:
+                c[L.C_UMIN], c[L.C_UMAX], c[L.C_USAFE] = -math.inf, math.inf, 0.0
+            else:
+                c[L.C_UMIN], c[L.C_UMAX] = lo[i], hi[i]
+                safe = ctrl.u_safe if ctrl.u_safe is not None else min(max(0.0, lo[i]), hi[i])
+                c[L.C_USAFE] = safe
+            C[i] = c
+        return C
+
+    def arrays(self) -> dict[str, Any]:
+        lo, hi = self.plant.limits
+        law = self.law
+        return dict(pp=self.plant.to_array(), mp=self.model.to_array(),
+                    C=self.controller_arrays(), S=np.zeros((self.n, L.N_STATE)),
+                    R=self.ref_array(), x0=np.concatenate([self.q0, self.qdot0]),
+                    ulo=lo, uhi=hi, DP=np.stack([d.to_array() for d in self.disturbances]),
+                    bound_at=int(law.proxy_bound) if self.proxy == "ball" else 0)
+
+    def execute(self) -> tuple[np.ndarray, int]:
+        """Run the closed loop: ``(traj, dead)`` (see :func:`proxsmc.laws.joints.joint_loop`)."""
+        from . import tier
+
+        a = self.arrays()
+        traj = np.full((self.N + 1, LJ.N_JSIG, self.n), math.nan)
+        jt = self.plant.jtype if self.plant.compiled else LJ.ROBOT
+        mt = self.model.jtype if self.model.compiled else LJ.ROBOT_MODEL
+        args = (jt, mt, self.law.ctype, a["pp"], a["mp"], a["C"], a["S"], a["R"], a["x0"],
+                self.T, self.N, self.substeps, a["ulo"], a["uhi"], DYNAMIC, a["DP"],
+                self.through_model, self.proxy == "ball", a["bound_at"], traj)
+        python = not (self.plant.compiled and self.model.compiled and is_builtin(self.law)
+                      and all(d.compiled for d in self.disturbances))
+        if python:
+            from .pyloop import python_laws
+
+            ns = python_laws(robot=self.plant, robot_model=self.model)
+            dead = ns["joint_loop"](*args)
+        else:
+            name = f"joints-{self.plant.type_name}"
+
+            def compiled(announce):
+                if not tier.is_built(name):
+                    announce(f"compiling the {self.plant.type_name} joint kernel (first start "
+                             "only)...")
+                return LJ.joint_loop, name
+
+            run = tier.runner(name, "rk4", self.n, self.N, self.substeps, compiled,
+                              entry="joint_loop")
+            dead = run(*args)
+        return traj, int(dead)
+
+    def simulate(self) -> JointResult:
+        traj, dead = self.execute()
+        return result_of(self, traj, dead)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved scenario: every table with its defaults, per joint where they
+        differ (it loads back to the same run)."""
+        ctrl = _merge([{k: v for k, v in c.to_dict().items() if k != "type"}
+                       for c in self.controllers])
+        for key in ("b_min", "on_invalid"):  # the joint's header, set by the joint loop
+            ctrl.pop(key, None)
+        ref = _merge([r.to_dict() for r in self.references])
+        out = {"plant": self.plant.to_dict(),
+               "controller": {"type": self.law.type_name, "proxy": self.proxy, **ctrl},
+               "reference": ref,
+               "simulation": {"duration": self.duration, "q0": self.q0.tolist(),
+                              "qdot0": self.qdot0.tolist(), "substeps": self.substeps,
+                              "integrator": "rk4", "settle_band": self.settle_band}}
+        if "model" in self.tables:
+            out["model"] = dict(self.tables["model"])
+        if any(d.type_name != "none" for d in self.disturbances):
+            out["disturbance"] = _merge([d.to_dict() for d in self.disturbances])
+        return out
+
+
+def build_joint_run(doc: dict, base_dir: Path | None = None) -> JointRun:
+    """The :class:`JointRun` of a scenario's tables (an n-joint ``[plant]``; a relative URDF
+    ``file`` is looked up next to the scenario, in ``base_dir``, first)."""
+    for name in doc:
+        if name not in JOINT_TABLES:
+            if name in ("sensor", "faults", "io", "input"):
+                raise ScenarioError(f"[{name}] is not available for n-joint robots yet "
+                                    f"(robots take: {', '.join(JOINT_TABLES)})")
+            raise ScenarioError(f"unknown table [{name}]" + suggest(name, JOINT_TABLES)
+                                + f"; known tables: {', '.join(JOINT_TABLES)}")
+    for name in ("plant", "controller", "reference", "simulation"):
+        if name not in doc:
+            raise ScenarioError(f"missing table [{name}]")
+    plant_t = table_of(doc, "plant")
+    f = plant_t.get("file")
+    if base_dir is not None and isinstance(f, str) and not Path(f).is_absolute() \
+            and (base_dir / f).is_file():
+        plant_t["file"] = str(base_dir / f)
+    plant = _plant_from(plant_t, "plant")
+    n = plant.n
+    model_t = table_of(doc, "model")
+    if "type" in model_t and model_t["type"] != plant_t.get("type"):
+        raise ScenarioError(f"[model] type must be the plant's ('{plant_t.get('type')}') for "
+                            "a robot: give the model's differences as keys of [model]")
+    model = _plant_from({**plant_t, **{k: v for k, v in model_t.items() if k != "type"}},
+                        "model")
+    if model.n != n:
+        raise ScenarioError(f"[model] has {model.n} joints, the plant {n}")
+    controllers, proxy = _controllers(table_of(doc, "controller"), plant, model)
+    references = _references(table_of(doc, "reference"), n)
+    dist_t = table_of(doc, "disturbance")
+    dkind = type_of(dist_t, "disturbance", DISTURBANCES, default="none")
+    disturbances = [build(DISTURBANCES[dkind], t, "disturbance")
+                    for t in _split(dist_t, n, "disturbance")]
+    sim = table_of(doc, "simulation")
+    for key in sim:
+        if key not in JOINT_SIM_KEYS:
+            raise ScenarioError(f"[simulation] unknown key '{key}'" + suggest(key, JOINT_SIM_KEYS)
+                                + f"; known keys: {', '.join(JOINT_SIM_KEYS)}")
+    if "duration" not in sim:
+        raise ScenarioError(f"[simulation] missing required key 'duration' "
+                            f"({JOINT_SIM_KEYS['duration']})")
+    integrator = sim.get("integrator", "rk4")
+    if integrator not in ("rk4", "auto"):
+        raise ScenarioError(f"[simulation] integrator: robots step rk4 (or auto), got "
+                            f"{integrator!r}")
+    substeps = sim.get("substeps", DEFAULT_SUBSTEPS)
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+        raise ScenarioError(f"[simulation] substeps must be a positive integer, got "
+                            f"{substeps!r}")
+    for key in ("duration", "settle_band"):
+        if key in sim and not finite_number(sim[key]):
+            raise ScenarioError(f"[simulation] {key} must be a finite number, got "
+                                f"{sim[key]!r}")
+    T = controllers[0].T
+    duration = float(sim["duration"])
+    steps = duration / T
+    N = int(round(steps))
+    if not duration > 0.0 or abs(steps - N) > 1e-9 * max(1.0, steps):
+        raise ScenarioError(f"[simulation] duration ({duration!r} s) must be a positive whole "
+                            f"number of sample periods (T = {T!r} s)")
+    if N > MAX_SAMPLES:
+        raise ScenarioError(f"[simulation] duration: {N} samples is more than {MAX_SAMPLES}")
+    start = [float(r.evaluate(np.zeros(1))[0][0]) for r in references]
+    q0 = _joint_vector(sim.get("q0"), n, "q0", start)
+    qdot0 = _joint_vector(sim.get("qdot0"), n, "qdot0", np.zeros(n))
+    band = float(sim.get("settle_band", 0.02))
+    if not 0.0 < band < 1.0:
+        raise ScenarioError(f"[simulation] settle_band must lie in (0, 1), got {band!r}")
+    run = JointRun(plant=plant, model=model, controllers=controllers, references=references,
+                   disturbances=disturbances, proxy=proxy, duration=duration, q0=q0,
+                   qdot0=qdot0, substeps=substeps, settle_band=band, N=N,
+                   tables={k: dict(v) for k, v in doc.items() if isinstance(v, dict)})
+    if getattr(controllers[0], "estimator", "model") == "tde":
+        run = _with_tde_defaults(run, doc)
+    return run
+
+
+def _controllers(table: dict, plant: JointPlant, model: JointPlant):
+    kind = type_of(table, "controller", CONTROLLERS)
+    cls = CONTROLLERS[kind]
+    proxy = table.pop("proxy", "box")
+    if proxy not in PROXIES:
+        raise ScenarioError(f"[controller] proxy must be one of {', '.join(PROXIES)}, got "
+                            f"{proxy!r}" + (suggest(proxy, PROXIES) if isinstance(proxy, str)
+                                            else ""))
+    if proxy == "ball":
+        if getattr(cls, "proxy_bound", None) is None:
+            raise ScenarioError(f"[controller] proxy = 'ball' needs a proxy law with one "
+                                f"coupling bound (epsmc, psmc), not '{kind}'")
+        arrays = [k for k, v in table.items() if isinstance(v, list)]
+        if arrays:
+            raise ScenarioError(f"[controller] proxy = 'ball' takes scalar gains (one "
+                                f"isotropic bound): {arrays[0]} is an array")
+    if table.get("estimator") == "rbf":
+        raise ScenarioError("[controller] estimator = 'rbf' is not available for robots yet "
+                            "(model and tde are)")
+    n = plant.n
+    lo, hi = plant.limits
+    out = []
+    for i, t in enumerate(_split(table, n, "controller")):
+        unit = make_plant("msd", m=1.0, c=0.0, k=0.0, u_min=float(lo[i]), u_max=float(hi[i]))
+        try:
+            ctrl = build(cls, t, "controller").with_model(unit)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{exc} (joint {i + 1})") from None
+        except ParameterError as exc:
+            raise ScenarioError(f"[controller] {exc} (joint {i + 1})") from None
+        out.append(ctrl)
+    return out, proxy
+
+
+def _with_tde_defaults(run: JointRun, doc: dict) -> JointRun:
+    """TDE with a constant ``M_bar``: ``b_bar = 1 / M_bar`` per joint, by default
+    ``M_bar = lambda_min(M_hat(q_0)) I / 2``, half the smallest eigenvalue of the model's
+    inertia at the start.  The time-delay estimate converges where
+    ``||I - M(q)^-1 M_bar|| < 1`` (Youcef-Toumi & Ito 1990; Hsia 1989); the diagonal of
+    ``M`` itself fails it on a two-link arm, whose inertia is far from diagonal, while
+    ``lambda_min I / 2`` keeps every eigenvalue of ``M^-1 M_bar`` in (0, 1/2] at q_0, a
+    margin for the configurations the arm moves through (on ``arm2-tracking`` ``lambda_min``
+    itself, without the margin, lets joint 2 diverge: measured)."""
+    m_bar = 0.5 * float(np.linalg.eigvalsh(run.model.mass(run.q0))[0])
+    ctrls = [c if c.b_bar is not None else c.replace(b_bar=1.0 / m_bar)
+             for c in run.controllers]
+    return dataclasses.replace(run, controllers=ctrls)
+
+
+def _references(table: dict, n: int) -> list[Reference]:
+    kind = type_of(table, "reference", REFERENCES)
+    if kind == "csv":
+        raise ScenarioError("[reference] type = 'csv' is not available for robots yet")
+    return [build(REFERENCES[kind], t, "reference") for t in _split(table, n, "reference")]
+
+
+# -- the result -----------------------------------------------------------------------------
+@dataclass
+class JointResult(SimulationResult):
+    """An n-joint run: ``result["q"]`` is (N + 1, n), the flat columns ``q_1 .. q_n``
+    (``result.data``, ``to_pandas()``, the trajectory files) hold each joint's signals."""
+
+    n: int = 0
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name in self.data:
+            return self.data[name]
+        if f"{name}_1" in self.data:
+            return np.column_stack([self.data[f"{name}_{i + 1}"] for i in range(self.n)])
+        raise KeyError(name)
+
+    def plot(self, path=None, title: str | None = None):
+        from .plotting import plot_joints
+
+        return plot_joints(self, path=path, title=title)
+
+
+def _column(traj, j, i):
+    return np.ascontiguousarray(traj[:, j, i])
+
+
+def result_of(run: JointRun, traj: np.ndarray, dead: int) -> JointResult:
+    n = run.n
+    data = {"t": run.times()}
+    for j, name in enumerate(LJ.JOINT_SIGNALS):
+        for i in range(n):
+            data[f"{name}_{i + 1}"] = _column(traj, j, i)
+    for i in range(n):
+        data[f"e_{i + 1}"] = data[f"qd_{i + 1}"] - data[f"q_{i + 1}"]
+    if run.plant.tip(np.zeros(n)) is not None:
+        q = traj[:, LJ.J_Q, :]
+        qd = traj[:, LJ.J_QD, :]
+        xy = np.array([run.plant.tip(row) for row in q])
+        xyd = np.array([run.plant.tip(row) for row in qd])
+        data["x"], data["y"] = xy[:, 0].copy(), xy[:, 1].copy()
+        data["xd"], data["yd"] = xyd[:, 0].copy(), xyd[:, 1].copy()
+    units = {"t": "s"}
+    for i in range(n):
+        for name, unit in (("q", "rad"), ("qdot", "rad/s"), ("qd", "rad"), ("qd_dot", "rad/s"),
+                           ("u", "N m"), ("p", "rad"), ("e", "rad"), ("d", "N m"),
+                           ("a", "rad/s^2" if run.through_model else "N m")):
+            units[f"{name}_{i + 1}"] = unit
+    for name in ("x", "y", "xd", "yd"):
+        if name in data:
+            units[name] = "m"
+    metrics = joint_metrics(run, data, dead)
+    return JointResult(data=data, metrics=metrics, scenario=run.to_dict(), units=units, n=n)
+
+
+def _settling(t, e, band) -> float:
+    outside = np.nonzero(np.abs(e) > band)[0]
+    if outside.size == 0:
+        return 0.0
+    last = outside[-1]
+    return math.nan if last == len(t) - 1 else float(t[last + 1])
+
+
+def joint_metrics(run: JointRun, data: dict, dead: int) -> dict[str, float]:
+    """Per joint (suffix ``_i``) and overall: ``rmse`` [rad] (overall: over every joint and
+    sample), ``max_abs_error`` [rad] (overall: the largest joint's), ``max_error_norm``
+    ``max_k ||e_k||`` [rad], ``iae`` [rad s] (overall: the sum), ``overshoot`` past a
+    set point [rad] (NaN for a moving reference; overall: the largest), ``settling_time``
+    [s] into ``settle_band`` of the step (overall: the last joint's), ``u_rms``, ``u_peak``
+    [N m], ``peak_coupling`` [law unit] (overall ``peak_coupling_norm`` ``max_k ||f_c||``),
+    ``saturated_fraction`` (of the samples; overall: any joint), ``tip_max_error`` [m] (the
+    end effector, where the plant knows it), ``diverged`` (1: the state went non-finite)."""
+    n = run.n
+    t = data["t"]
+    T = run.T
+    E = np.column_stack([data[f"e_{i + 1}"] for i in range(n)])
+    U = np.column_stack([data[f"u_{i + 1}"] for i in range(n)])
+    Fc = np.column_stack([data[f"coupling_{i + 1}"] for i in range(n)])
+    S = np.column_stack([data[f"saturated_{i + 1}"] for i in range(n)])
+    m: dict[str, float] = {}
+    over, settle = [], []
+    for i in range(n):
+        e = E[:, i]
+        k = f"_{i + 1}"
+        m["rmse" + k] = float(np.sqrt(np.mean(e * e)))
+        m["max_abs_error" + k] = float(np.max(np.abs(e)))
+        m["iae" + k] = float(np.sum(np.abs(e)) * T)
+        sp = run.references[i].setpoint()
+        if sp is None:
+            over.append(math.nan)
+            settle.append(math.nan)
+        else:
+            step = sp - run.q0[i]
+            direction = 1.0 if step >= 0.0 else -1.0
+            q = data[f"q_{i + 1}"]
+            over.append(max(0.0, float(np.max(direction * (q - sp)))))
+            settle.append(_settling(t, sp - q, run.settle_band * abs(step))
+                          if step != 0.0 else 0.0)
+        m["overshoot" + k] = over[-1]
+        m["settling_time" + k] = settle[-1]
+        m["u_rms" + k] = float(np.sqrt(np.mean(U[:, i] ** 2)))
+        m["u_peak" + k] = float(np.max(np.abs(U[:, i])))
+        fc = Fc[:, i]
+        m["peak_coupling" + k] = float(np.nanmax(np.abs(fc))) if np.isfinite(fc).any() \
+            else math.nan
+        m["saturated_fraction" + k] = float(np.mean(S[:, i] > 0.0))
+    m["rmse"] = float(np.sqrt(np.mean(E * E)))
+    m["max_abs_error"] = float(np.max(np.abs(E)))
+    m["max_error_norm"] = float(np.max(np.sqrt(np.sum(E * E, axis=1))))
+    m["iae"] = float(sum(m[f"iae_{i + 1}"] for i in range(n)))
+    m["overshoot"] = float(np.nanmax(over)) if np.isfinite(over).any() else math.nan
+    m["settling_time"] = float(np.max(settle)) if np.isfinite(settle).all() else math.nan
+    m["u_peak"] = float(np.max(np.abs(U)))
+    m["peak_coupling_norm"] = (float(np.nanmax(np.sqrt(np.sum(Fc * Fc, axis=1))))
+                               if np.isfinite(Fc).any() else math.nan)
+    m["saturated_fraction"] = float(np.mean(np.any(S > 0.0, axis=1)))
+    if "x" in data:
+        m["tip_max_error"] = float(np.max(np.hypot(data["x"] - data["xd"],
+                                                    data["y"] - data["yd"])))
+    m["diverged"] = 1.0 if dead else 0.0
+    return m

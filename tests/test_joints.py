@@ -1,0 +1,362 @@
+"""n-joint robots (issue 20): the closed loop of proxsmc.laws.joints against independent
+oracles (a Radau closed loop with the law written out from the paper, the scalar engine on
+each joint's double integrator, Pinocchio's dynamics of the same arm), the bound of the
+ball proxy, the torque limits, both tiers bit for bit, and the refusals."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import proxsmc
+from proxsmc.laws import controllers as L
+from proxsmc.laws import joints as LJ
+from proxsmc.params import ParameterError, ScenarioError
+from proxsmc.plants.arm2 import Arm2Parameters, arm2_urdf
+from proxsmc.pyloop import python_laws
+from proxsmc.scenario import load_scenario, scenario_from_dict
+
+
+def _arm_tables(**changes):
+    doc = {
+        "plant": {"type": "arm2", "fv1": 0.05, "fv2": 0.05, "u_min": [-30.0, -15.0],
+                  "u_max": [30.0, 15.0]},
+        "controller": {"type": "epsmc", "T": 0.001, "KP": 2500.0, "KD": 100.0, "H": 2.0,
+                       "Gamma": 60.0, "proxy": "ball"},
+        "reference": {"type": "constant", "value": [0.3, 0.6]},
+        "simulation": {"duration": 0.5, "q0": [-0.7, 1.6]},
+    }
+    for dotted, value in changes.items():
+        table, _, key = dotted.partition("__")
+        if value is None:
+            doc[table].pop(key, None)
+        else:
+            doc.setdefault(table, {})[key] = value
+    return doc
+
+
+def _oracle(run):
+    """The closed loop written out independently: eq. (7) of the paper with m_p = 0 in
+    closed form per joint (box) or as the projection onto the ball, eq. (6) on the joint's
+    double integrator, the arm's model term, the torque limits, and the plant over each
+    period by scipy's Radau (rtol 1e-10, atol 1e-12)."""
+    c = run.controllers[0]
+    KP, KD, H, G, T = c.KP, c.KD, c.H, c.Gamma, c.T
+    lo, hi = run.plant.limits
+    R = run.ref_array()
+    q, v = run.q0.copy(), run.qdot0.copy()
+    P = q.copy()
+    out_q, out_p = [], []
+    alpha = KP + KD / T
+    for k in range(run.N + 1):
+        qd, qdd, qddd = R[0, :, k], R[1, :, k], R[2, :, k]
+        p0 = (KP * q + KD * P / T + KD * v) / alpha
+        pstar = (qdd + P / T + H * qd) / (1.0 / T + H)
+        d = pstar - p0
+        if run.proxy == "ball":
+            norm = np.linalg.norm(d)
+            p = pstar if alpha * norm <= G else p0 + (G / alpha) * d / norm
+        else:
+            p = p0 + np.clip(d, -G / alpha, G / alpha)
+        fc = alpha * (p - p0)
+        a = fc - H * v + H * qdd + qddd
+        u = np.clip(run.model.mass(q) @ a + run.model.bias(q, v), lo, hi)
+        out_q.append(q.copy())
+        out_p.append(p.copy())
+        P = p
+        if k == run.N:
+            break
+        sol = solve_ivp(lambda t, x, u=u: np.concatenate([x[2:], run.plant.accel(x[:2], x[2:],
+                                                                                  u)]),
+                        (k * T, (k + 1) * T), np.concatenate([q, v]), method="Radau",
+                        rtol=1e-10, atol=1e-12)
+        q, v = sol.y[:2, -1].copy(), sol.y[2:, -1].copy()
+    return np.array(out_q), np.array(out_p)
+
+
+@pytest.mark.parametrize("proxy", ["ball", "box"])
+def test_the_closed_loop_against_an_independent_radau_loop(proxy):
+    """Recovery from 1 rad on each joint (the coupling saturates for about 0.1 s) with a
+    20 % payload error in the model: q and the proxy agree with the oracle loop within 1e-8
+    of each joint's range at every sample."""
+    sc = scenario_from_dict(_arm_tables(controller__proxy=proxy, model__m2=1.2))
+    res = proxsmc.simulate(sc)
+    q_ref, p_ref = _oracle(sc.run())
+    span = np.ptp(q_ref, axis=0)
+    assert np.all(np.abs(res["q"] - q_ref) <= 1e-8 * span)
+    assert np.all(np.abs(res["p"] - p_ref) <= 1e-8 * span)
+    assert np.mean(np.linalg.norm(res["coupling"], axis=1) > 59.999) > 0.05  # it saturated
+
+
+def test_a_broken_oracle_disagrees():
+    """The comparison above can fail: the oracle with the ball's direction replaced by the
+    box's saturation differs from the ball run by far more than the tolerance."""
+    sc = scenario_from_dict(_arm_tables(simulation__q0=[-0.7, 0.9]))  # unequal errors
+    ball = proxsmc.simulate(sc)
+    box = sc.with_values({"controller.proxy": "box"})
+    q_box, _ = _oracle(box.run())
+    span = np.ptp(q_box, axis=0)
+    assert np.max(np.abs(ball["q"] - q_box) / span) > 1e-3
+
+
+def test_the_ball_bounds_the_coupling_norm_and_keeps_its_direction():
+    sc = scenario_from_dict(_arm_tables(simulation__q0=[-0.7, 0.9], simulation__duration=1.0))
+    res = proxsmc.simulate(sc)
+    fc = res["coupling"]
+    norm = np.linalg.norm(fc, axis=1)
+    assert np.all(norm <= 60.0 * (1.0 + 4e-16 * 4))
+    sat = norm > 60.0 * (1 - 1e-12)
+    assert sat.sum() > 20
+    # the saturated coupling points along xstar - x0, recomputed from the recorded samples
+    # by the solve of laws.controllers (ball_sgn_solve) on the same gaps
+    box = proxsmc.simulate(sc.with_values({"controller.proxy": "box"}))
+    assert np.max(np.linalg.norm(box["coupling"], axis=1)) > 60.0 * 1.2  # the box does not
+    x, force = np.zeros(2), np.zeros(2)
+    c = sc.run().controllers[0]
+    alpha = c.KP + c.KD / c.T
+    p, q, v = res["p"], res["q"], res["qdot"]
+    for k in np.nonzero(sat)[0][:50]:
+        P = p[k - 1] if k else q[0]
+        x0 = (c.KP * q[k] + c.KD * P / c.T + c.KD * v[k]) / alpha
+        xstar = (res["qd_dot"][k] + P / c.T + c.H * res["qd"][k]) / (1.0 / c.T + c.H)
+        assert L.ball_sgn_solve(x0, xstar, alpha, 60.0, x, force)
+        assert np.allclose(fc[k], force, rtol=0, atol=1e-10)
+        assert np.allclose(p[k], x, rtol=0, atol=1e-12)
+
+
+def test_with_a_perfect_model_each_joint_accelerates_as_its_law_commands():
+    """The model term decouples the joints: with an exact model and no limit reached, the
+    arm's acceleration at each sample is the laws' command, q_k'' = a_k (1e-9), and each
+    joint follows the scalar engine's run of the same law on the double integrator
+    m = 1, c = k = 0 up to the drift of M and C q' + g within a period (a torque held
+    over T: O(T), 5e-4 rad here)."""
+    doc = _arm_tables(controller__proxy="box", plant__u_min=-1e3, plant__u_max=1e3,
+                      reference__value=None, reference__type="sine",
+                      reference__amplitude=[0.4, 0.3], reference__frequency=1.0,
+                      reference__offset=[0.1, 0.2], simulation__q0=None,
+                      simulation__duration=1.0)
+    sc = scenario_from_dict(doc)
+    res = proxsmc.simulate(sc)
+    assert res.metrics["saturated_fraction"] == 0.0
+    arm = sc.run().plant
+    q, v, u, a = res["q"], res["qdot"], res["u"], res["a"]
+    for k in range(0, 1001, 37):
+        assert np.allclose(arm.accel(q[k], v[k], u[k]), a[k], rtol=1e-9, atol=1e-9)
+    broken = scenario_from_dict({**doc, "model": {"m2": 1.2}}).run().model
+    assert not np.allclose(broken.torque(q[500], v[500], a[500]), u[500], rtol=1e-6)
+    for i in range(2):
+        scalar = {"plant": {"type": "msd", "m": 1.0, "c": 0.0, "k": 0.0, "u_min": -1e6,
+                            "u_max": 1e6},
+                  "controller": {k: v for k, v in doc["controller"].items() if k != "proxy"},
+                  "reference": {"type": "sine", "amplitude": [0.4, 0.3][i], "frequency": 1.0,
+                                "offset": [0.1, 0.2][i]},
+                  "simulation": {"duration": 1.0}}
+        one = proxsmc.simulate(scenario_from_dict(scalar))
+        assert np.max(np.abs(res[f"q_{i + 1}"] - one["q"])) < 5e-4
+
+
+def test_torque_limits_hold_at_every_sample_and_are_flagged():
+    sc = scenario_from_dict(_arm_tables(controller__type="pid", controller__proxy=None,
+                                        controller__KP=400.0, controller__KI=400.0,
+                                        controller__KD=20.0, controller__H=None,
+                                        controller__Gamma=None))
+    res = proxsmc.simulate(sc)
+    u = res["u"]
+    assert np.all(u >= [-30.0, -15.0]) and np.all(u <= [30.0, 15.0])
+    at = np.isclose(np.abs(u), [30.0, 15.0], rtol=0, atol=0)
+    assert at.any()
+    assert np.array_equal(res["saturated"] > 0, at)
+
+
+def _loop_args(sc):
+    run = sc.run()
+    a = run.arrays()
+    traj = np.full((run.N + 1, LJ.N_JSIG, run.n), math.nan)
+    return [run.plant.jtype, run.model.jtype, run.law.ctype, a["pp"], a["mp"], a["C"], a["S"],
+            a["R"], a["x0"], run.T, run.N, run.substeps, a["ulo"], a["uhi"], -2, a["DP"],
+            run.through_model, run.proxy == "ball", a["bound_at"], traj]
+
+
+@pytest.mark.parametrize("changes", [{}, {"controller__proxy": "box"},
+                                     {"controller__estimator": "tde", "controller__proxy": "box",
+                                      "model__m2": 1.2}])
+def test_compiled_and_interpreted_loops_give_the_same_bits(changes):
+    sc = scenario_from_dict(_arm_tables(**changes))
+    compiled = _loop_args(sc)
+    interpreted = _loop_args(sc)
+    assert LJ.joint_loop(*compiled) == python_laws()["joint_loop"](*interpreted) == 0
+    a, b = compiled[-1], interpreted[-1]
+    assert np.array_equal(a.view(np.uint64), b.view(np.uint64))
+
+
+@pytest.mark.parametrize("name", ["arm2-tracking", "arm2-recovery"])
+def test_the_shipped_arm_examples_give_the_same_bits_in_both_tiers(name):
+    sc = load_scenario(name)
+    compiled, interpreted = _loop_args(sc), _loop_args(sc)
+    assert LJ.joint_loop(*compiled) == python_laws()["joint_loop"](*interpreted)
+    assert np.array_equal(compiled[-1].view(np.uint64), interpreted[-1].view(np.uint64))
+
+
+def test_energy_is_conserved_by_the_rk4_step_without_input_and_friction():
+    arm = proxsmc.plants.Arm2()
+    rk4 = python_laws()["rk4_joints"]
+    q, v = np.array([0.4, -0.3]), np.array([1.0, -2.0])
+    e0 = arm.energy(q, v)
+    W = np.zeros((10, 2))
+    for k in range(4000):
+        rk4(LJ.ARM2, 0, arm.to_array(), np.zeros((2, 5)), q, v, np.zeros(2), k * 2.5e-4,
+            2.5e-4, W)
+    assert abs(arm.energy(q, v) - e0) < 1e-10 * abs(e0)
+    # and against Radau
+    sol = solve_ivp(lambda t, x: np.concatenate([x[2:], arm.accel(x[:2], x[2:], np.zeros(2))]),
+                    (0.0, 1.0), [0.4, -0.3, 1.0, -2.0], method="Radau", rtol=1e-11, atol=1e-13)
+    assert np.allclose(q, sol.y[:2, -1], rtol=0, atol=1e-9)
+
+
+def test_a_urdf_robot_of_the_same_arm_runs_the_same_closed_loop(tmp_path):
+    """type = "urdf" (Pinocchio) on the URDF of arm2 gives arm2's closed loop (1e-9 rad)."""
+    pytest.importorskip("pinocchio")
+    path = tmp_path / "arm2.urdf"
+    path.write_text(arm2_urdf(Arm2Parameters()))
+    doc = _arm_tables(model__m2=1.2)
+    ref = proxsmc.simulate(scenario_from_dict(doc))
+    # the same robot from its URDF: friction and gravity from the scenario (the model's 20 %
+    # payload on link 2: a second URDF)
+    heavy = tmp_path / "heavy.urdf"
+    heavy.write_text(arm2_urdf(Arm2Parameters(m2=1.2)))
+    udoc = _arm_tables()
+    udoc["plant"] = {"type": "urdf", "file": str(path), "gravity": [0.0, -9.81, 0.0],
+                     "fv": 0.05, "u_min": [-30.0, -15.0], "u_max": [30.0, 15.0]}
+    udoc["model"] = {"file": str(heavy)}
+    res = proxsmc.simulate(scenario_from_dict(udoc))
+    assert np.max(np.abs(res["q"] - ref["q"])) < 1e-9
+    assert np.max(np.abs(res["u"] - ref["u"])) < 1e-6
+
+
+def test_the_shipped_urdf_robot():
+    pytest.importorskip("pinocchio")
+    res = proxsmc.simulate("urdf-planar3-tracking")
+    assert res["q"].shape == (2001, 3)
+    assert res.metrics["diverged"] == 0.0
+    assert res.metrics["rmse"] < 2e-3
+    assert res.metrics["peak_coupling_norm"] <= 60.0 * (1 + 1e-15 * 4)
+
+
+def test_result_shapes_columns_and_the_resolved_scenario_round_trip(tmp_path):
+    sc = load_scenario("arm2-tracking")
+    res = proxsmc.simulate(sc)
+    assert res["q"].shape == (4001, 2)
+    cols = res.to_pandas().columns
+    assert {"q_1", "q_2", "u_1", "u_2", "coupling_1", "x", "y"} <= set(cols)
+    assert "q" not in cols
+    path = tmp_path / "again.toml"
+    path.write_text(sc.to_toml())
+    again = proxsmc.simulate(load_scenario(path))
+    assert json.dumps(again.metrics) == json.dumps(res.metrics)
+    assert np.array_equal(again["q"], res["q"])
+
+
+@pytest.mark.parametrize("law,extra", [
+    ("epsmc", {}), ("psmc", {"output": "model"}), ("smc", {}), ("smc-bl", {}), ("pid", {}),
+    ("psmc", {"output": "force", "KP": 400.0, "KI": 400.0, "KD": 20.0, "F": 30.0, "H": 0.2}),
+    ("epsmc", {"estimator": "tde"}),
+])
+def test_every_law_tracks_the_arm_with_the_payload_error(law, extra):
+    from proxsmc.controllers import CONTROLLERS
+
+    sc = load_scenario("arm2-tracking")
+    gains = dict(CONTROLLERS[law].default_gains["arm2"])
+    gains.update(extra)
+    res = proxsmc.simulate(sc.with_controller(law, T=0.001, **gains))
+    m = res.metrics
+    assert m["diverged"] == 0.0
+    assert m["rmse"] < 0.015, m["rmse"]
+    assert np.all(np.isfinite(res["u"]))
+
+
+def test_recovery_psmc_without_overshoot_pid_with():
+    """Kikuuwe's safety argument, measured (reproduce's robot experiment, quick)."""
+    from proxsmc.reproduce.robot import run_robot
+
+    ex = run_robot(True, lambda line: None)
+    ep = ex.get("recovery", "epsmc").metrics
+    pid = ex.get("recovery", "pid").metrics
+    assert ep["overshoot"] == 0.0 and pid["overshoot"] > 0.05
+    assert ep["peak_coupling_norm"] <= 60.0 * (1 + 1e-15 * 4)
+    assert pid["saturated_fraction"] > ep["saturated_fraction"]
+
+
+@pytest.mark.parametrize("changes,match", [
+    ({"controller__KP": [1.0, 2.0, 3.0], "controller__proxy": "box"}, r"KP has 3 values"),
+    ({"controller__proxy": "bal"}, r"proxy must be one of box, ball.*did you mean 'ball'"),
+    ({"controller__KP": [2500.0, 2000.0]}, r"ball' takes scalar gains.*KP"),
+    ({"controller__type": "smc", "controller__KP": None, "controller__KD": None,
+      "controller__Gamma": 20.0}, r"proxy = 'ball' needs a proxy law"),
+    ({"sensor__noise_q": 1e-3}, r"\[sensor\] is not available for n-joint robots"),
+    ({"model__type": "pma"}, r"\[model\] type must be the plant's"),
+    ({"plant__m3": 1.0}, r"\[plant\] unknown key 'm3'"),
+    ({"plant__u_max": [30.0, 15.0, 1.0]}, r"u_max has 3 values"),
+    ({"plant__u_min": [40.0, -15.0]}, r"joint 1: u_min \(40.0\) must be below u_max"),
+    ({"plant__m1": -1.0}, r"m1 must be > 0"),
+    ({"controller__estimator": "rbf"}, r"rbf' is not available for robots"),
+    ({"simulation__integrator": "radau"}, r"robots step rk4"),
+    ({"simulation__q0": [0.1, 0.2, 0.3]}, r"q0 has 3 values"),
+    ({"simulation__duration": 0.0005}, r"whole number of sample periods"),
+    ({"controller__KP": -1.0}, r"KP must be >= 0.*joint 1"),
+])
+def test_bad_robot_scenarios_are_refused_naming_the_key(changes, match):
+    with pytest.raises(ScenarioError, match=match):
+        scenario_from_dict(_arm_tables(**changes))
+
+
+def test_bad_urdf_input(tmp_path):
+    pytest.importorskip("pinocchio")
+    doc = _arm_tables()
+    doc["plant"] = {"type": "urdf", "file": "nope.urdf"}
+    with pytest.raises(ParameterError, match=r"no URDF file 'nope.urdf'.*planar3.urdf"):
+        scenario_from_dict(doc)
+    doc["plant"] = {"type": "urdf", "file": "planar3.urdf", "joints": ["shoulder", "knee"]}
+    with pytest.raises(ParameterError, match=r"no joint 'knee'.*shoulder, elbow, wrist"):
+        scenario_from_dict(doc)
+    # a subset of joints: the others locked
+    doc["plant"] = {"type": "urdf", "file": "planar3.urdf", "joints": ["shoulder", "elbow"],
+                    "gravity": [0.0, -9.81, 0.0]}
+    assert scenario_from_dict(doc).run().n == 2
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot")
+    doc["plant"] = {"type": "urdf", "file": str(bad)}
+    with pytest.raises(ParameterError, match="not a URDF"):
+        scenario_from_dict(doc)
+
+
+def _cli(*args):
+    exe = Path(sys.executable).with_name("proxsmc")
+    return subprocess.run([exe, *args], capture_output=True, text=True, timeout=300)
+
+
+def test_cli_simulates_a_robot_and_refuses_what_does_not_take_one_yet(tmp_path):
+    out = tmp_path / "r"
+    p = _cli("simulate", "arm2-recovery", "--out", str(out), "--plot")
+    assert p.returncode == 0, p.stderr
+    assert (out / "trajectory.png").stat().st_size > 10_000
+    header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["t", "q_1", "q_2"]
+    for cmd in (["verify", "arm2-tracking"], ["export-c", "arm2-tracking", "--out",
+                                              str(tmp_path / "c")],
+                ["tune", "arm2-tracking", "--suggest"]):
+        p = _cli(*cmd)
+        assert p.returncode == 2, (cmd, p.stderr)
+        assert "Traceback" not in p.stderr and "robot" in p.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[plant]\ntype = "arm2"\n[controller]\ntype = "epsmc"\nT = 0.001\n'
+                   'KP = [1.0, 2.0, 3.0]\nKD = 1.0\nH = 1.0\nGamma = 1.0\n'
+                   '[reference]\ntype = "constant"\nvalue = 0.0\n[simulation]\nduration = 1.0\n')
+    p = _cli("simulate", str(bad))
+    assert p.returncode == 2 and "KP has 3 values" in p.stderr and "Traceback" not in p.stderr
