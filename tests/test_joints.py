@@ -348,9 +348,8 @@ def test_cli_simulates_a_robot_and_refuses_what_does_not_take_one_yet(tmp_path):
     assert (out / "trajectory.png").stat().st_size > 10_000
     header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
     assert header[:3] == ["t", "q_1", "q_2"]
-    for cmd in (["verify", "arm2-tracking"], ["export-c", "arm2-tracking", "--out",
-                                              str(tmp_path / "c")],
-                ["tune", "arm2-tracking", "--suggest"]):
+    for cmd in (["export-c", "arm2-tracking", "--out", str(tmp_path / "c")],
+                ["tune", "arm2-tracking", "--suggest"], ["rig", "arm2-tracking"]):
         p = _cli(*cmd)
         assert p.returncode == 2, (cmd, p.stderr)
         assert "Traceback" not in p.stderr and "robot" in p.stderr
@@ -360,3 +359,96 @@ def test_cli_simulates_a_robot_and_refuses_what_does_not_take_one_yet(tmp_path):
                    '[reference]\ntype = "constant"\nvalue = 0.0\n[simulation]\nduration = 1.0\n')
     p = _cli("simulate", str(bad))
     assert p.returncode == 2 and "KP has 3 values" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_a_robot_sweep_gives_each_run_its_own_metrics_and_resumes(tmp_path):
+    from proxsmc.batch import sweep
+
+    sc = scenario_from_dict(_arm_tables(simulation__duration=0.3))
+    grid = [0.8, 1.0, 1.4]
+    df = sweep(sc, {"plant.m2": ("grid", grid)}, out=tmp_path / "s")
+    assert list(df["plant.m2"]) == grid
+    for i, m2 in enumerate(grid):
+        one = proxsmc.simulate(sc.with_values({"plant.m2": m2}))
+        for k, v in one.metrics.items():
+            got = df[k].iat[i]
+            assert got == v or (math.isnan(v) and math.isnan(got)), (m2, k)
+    assert len(set(df["rmse"])) == 3  # the varied mass reached the runs
+    again = sweep(sc, {"plant.m2": ("grid", grid)}, out=tmp_path / "s")
+    assert again.attrs["sweep"]["reused_chunks"] == [0]
+    assert again["rmse"].tolist() == df["rmse"].tolist()
+
+
+def test_cli_sweeps_a_robot_with_trajectories(tmp_path):
+    out = tmp_path / "sw"
+    p = _cli("sweep", "arm2-recovery", "--vary", "plant.m2=uniform:0.8:1.6", "--samples", "6",
+             "--out", str(out), "--keep", "0,3")
+    assert p.returncode == 0, p.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs"] == 6 and "peak_coupling_norm" in summary["metrics"]
+    header = (out / "trajectories" / "run-000003.csv").read_text().split("\n", 1)[0]
+    assert header.startswith("t,q_1,q_2,")
+
+
+def _verify_tables(proxy="ball", **changes):
+    doc = {"plant": {"type": "arm2", "fv1": 0.05, "fv2": 0.05, "u_min": -100.0, "u_max": 100.0},
+           "controller": {"type": "epsmc", "T": 0.002, "KP": 400.0, "KD": 40.0, "H": 5.0,
+                          "Gamma": 20.0, "proxy": proxy},
+           "reference": {"type": "sine", "amplitude": [0.5, 0.4], "offset": [0.3, 0.6],
+                         "frequency": 0.5},
+           "simulation": {"duration": 2.0, "q0": [0.0, 0.3]}}
+    for dotted, value in changes.items():
+        table, _, key = dotted.partition("__")
+        doc.setdefault(table, {})[key] = value
+    return doc
+
+
+@pytest.mark.parametrize("proxy", ["ball", "box"])
+def test_verify_checks_the_theorems_on_the_arm_with_the_coupling_saturated(proxy):
+    from proxsmc.analysis import verify
+
+    sc = scenario_from_dict(_verify_tables(proxy))
+    res = proxsmc.simulate(sc)
+    peak = res.metrics["peak_coupling_norm" if proxy == "ball" else "peak_coupling_1"]
+    assert peak >= 20.0 * (1 - 1e-9)  # the switching term is active
+    report = verify(sc, levels=3)
+    assert report.passed
+    for name in ("theorem1.nonincreasing", "theorem1.identity", "theorem2.passivity"):
+        assert report.check(name).status == "pass", report.format()
+    assert report.check("theorem1.identity").values["order"] > 0.8
+    assert report.check("continuous.convergence").status == "not applicable"
+
+
+def test_verify_fails_with_the_box_switching_term_on_a_ball_run():
+    """A broken V' (the box's switching sum_i Gamma |sigma_p,i| on a ball run, where
+    Gamma ||sigma_p|| is right) leaves a defect that does not vanish with T."""
+    import dataclasses
+
+    from proxsmc.analysis.certificate import _check_identity
+    from proxsmc.analysis.joints import _assumptions, joint_terms
+    from proxsmc.analysis.lyapunov import identity_defect
+
+    sc = scenario_from_dict(_verify_tables("ball", simulation__q0=[-0.4, 0.9]))
+    periods = [0.002, 0.001, 0.0005]
+    scs = [sc.with_values({"controller.T": T}) for T in periods]
+    results = [s.run().simulate() for s in scs]
+    a = _assumptions(sc, results)
+    right = [identity_defect(joint_terms(r, s.run()), False) for r, s in zip(results, scs,
+                                                                          strict=True)]
+    wrong = [identity_defect(joint_terms(r, dataclasses.replace(s.run(), proxy="box")), False)
+             for r, s in zip(results, scs, strict=True)]
+    assert _check_identity(a, periods, right).status == "pass"
+    assert _check_identity(a, periods, wrong).status == "fail"
+
+
+def test_verify_of_a_robot_with_model_error_or_a_disturbance():
+    from proxsmc.analysis import verify
+
+    heavy = verify(scenario_from_dict(_verify_tables(model__m2=1.2)), levels=2)
+    assert heavy.check("theorem1.identity").status == "not applicable"
+    assert "m2" in heavy.check("theorem1.identity").reason
+    dist = verify(scenario_from_dict(_verify_tables(
+        disturbance__type="sine", disturbance__amplitude=[2.0, 1.0],
+        disturbance__frequency=1.5)), levels=3)
+    assert dist.check("theorem1.identity").status == "not applicable"
+    assert dist.check("theorem2.passivity").status == "pass", dist.format()

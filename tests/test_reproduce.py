@@ -39,7 +39,7 @@ from proxsmc.reproduce.report import SECTIONS, mm, num
 matplotlib.use("Agg")
 PNG = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("overview", "tracking-printed", "tracking-tuned", "safety", "robustness",
-           "theorem1-lyapunov", "theorem1-identity", "theorem2-passivity", "modelfree")
+           "theorem1-lyapunov", "theorem1-identity", "theorem2-passivity", "modelfree", "robot")
 try:
     import optuna  # noqa: F401
 
@@ -135,6 +135,10 @@ def test_report_and_summary_print_the_runs_numbers(report):
     for r in report["rows"]:
         if r["experiment"] == "theorems":
             continue
+        if r["experiment"] == "robot":  # in mrad (the arm's joints)
+            rmse = f"{1e3 * float(r['rmse']):.3g}"
+            assert rmse in md and rmse in stdout, (r["case"], r["controller"])
+            continue
         rmse = mm(float(r["rmse"]))
         assert rmse in md and rmse in stdout, (r["experiment"], r["case"], r["controller"])
     pid = _row(report["rows"], "safety", "recovery", "pid")
@@ -194,10 +198,10 @@ def test_findings_are_generated_from_metrics_csv(report):
 def test_progress_on_stderr(report):
     err = report["stderr"]
     keys = ("tracking", "safety", "robustness", "theorems", "modelfree") + (
-        ("tuning",) if "tuning-pareto" in FIGURES else ())
+        ("tuning",) if "tuning-pareto" in FIGURES else ()) + ("robot",)
     for i, key in enumerate(keys, start=1):
         assert f"[{i}/{len(keys)}] {key}:" in err
-    assert "[figures 9/9]" in err
+    assert "[figures 10/10]" in err
     assert f"[1/{len(keys)}]" not in report["stdout"]
 
 

@@ -59,7 +59,7 @@ from .result import SimulationResult
 from .tables import table_of, type_of
 
 __all__ = ["JointRun", "JointResult", "build_joint_run", "JOINT_TABLES", "JOINT_SIM_KEYS",
-           "joint_metrics"]
+           "joint_metrics", "execute_many", "sweep_rows"]
 
 JOINT_TABLES = ("plant", "model", "controller", "reference", "simulation", "disturbance")
 JOINT_SIM_KEYS = {
@@ -425,17 +425,16 @@ def result_of(run: JointRun, traj: np.ndarray, dead: int) -> JointResult:
             data[f"{name}_{i + 1}"] = _column(traj, j, i)
     for i in range(n):
         data[f"e_{i + 1}"] = data[f"qd_{i + 1}"] - data[f"q_{i + 1}"]
-    if run.plant.tip(np.zeros(n)) is not None:
-        q = traj[:, LJ.J_Q, :]
-        qd = traj[:, LJ.J_QD, :]
-        xy = np.array([run.plant.tip(row) for row in q])
-        xyd = np.array([run.plant.tip(row) for row in qd])
+    xy = run.plant.tips(traj[:, LJ.J_Q, :])
+    if xy is not None:
+        xyd = run.plant.tips(traj[:, LJ.J_QD, :])
         data["x"], data["y"] = xy[:, 0].copy(), xy[:, 1].copy()
         data["xd"], data["yd"] = xyd[:, 0].copy(), xyd[:, 1].copy()
     units = {"t": "s"}
     for i in range(n):
         for name, unit in (("q", "rad"), ("qdot", "rad/s"), ("qd", "rad"), ("qd_dot", "rad/s"),
-                           ("u", "N m"), ("p", "rad"), ("e", "rad"), ("d", "N m"),
+                           ("u", "N m"), ("p", "rad"), ("p_dot", "rad/s"), ("e", "rad"),
+                           ("d", "N m"),
                            ("a", "rad/s^2" if run.through_model else "N m")):
             units[f"{name}_{i + 1}"] = unit
     for name in ("x", "y", "xd", "yd"):
@@ -443,6 +442,33 @@ def result_of(run: JointRun, traj: np.ndarray, dead: int) -> JointResult:
             units[name] = "m"
     metrics = joint_metrics(run, data, dead)
     return JointResult(data=data, metrics=metrics, scenario=run.to_dict(), units=units, n=n)
+
+
+def execute_many(runs: list[JointRun], threads: int | None = None) -> list[tuple]:
+    """:meth:`JointRun.execute` of many runs, ``threads`` at a time (default: the CPUs;
+    the compiled loop releases the GIL), compiled from the first run (a heavy job:
+    :func:`proxsmc.tier.heavy`): ``[(traj, dead), ...]`` in order."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    from . import tier
+
+    if not runs:
+        return []
+    threads = threads or min(len(runs), os.cpu_count() or 1)
+    with tier.heavy():
+        first = runs[0].execute()  # (compiles, or loads, the kernel once)
+        if threads == 1 or len(runs) == 1:
+            return [first] + [r.execute() for r in runs[1:]]
+        with ThreadPoolExecutor(threads) as pool:
+            return [first] + list(pool.map(JointRun.execute, runs[1:]))
+
+
+def sweep_rows(runs: list[JointRun]) -> dict[str, np.ndarray]:
+    """The metric columns of a sweep's runs (:func:`joint_metrics`, one row per run)."""
+    rows = [result_of(run, traj, dead).metrics
+            for run, (traj, dead) in zip(runs, execute_many(runs), strict=True)]
+    return {k: np.array([r[k] for r in rows]) for k in rows[0]} if rows else {}
 
 
 def _settling(t, e, band) -> float:
@@ -459,7 +485,8 @@ def joint_metrics(run: JointRun, data: dict, dead: int) -> dict[str, float]:
     ``max_k ||e_k||`` [rad], ``iae`` [rad s] (overall: the sum), ``overshoot`` past a
     set point [rad] (NaN for a moving reference; overall: the largest), ``settling_time``
     [s] into ``settle_band`` of the step (overall: the last joint's), ``u_rms``, ``u_peak``
-    [N m], ``peak_coupling`` [law unit] (overall ``peak_coupling_norm`` ``max_k ||f_c||``),
+    [N m], ``tv_u`` the torque's total variation per second [N m/s] (chattering; overall:
+    the sum), ``peak_coupling`` [law unit] (overall ``peak_coupling_norm`` ``max_k ||f_c||``),
     ``saturated_fraction`` (of the samples; overall: any joint), ``tip_max_error`` [m] (the
     end effector, where the plant knows it), ``diverged`` (1: the state went non-finite)."""
     n = run.n
@@ -492,6 +519,7 @@ def joint_metrics(run: JointRun, data: dict, dead: int) -> dict[str, float]:
         m["settling_time" + k] = settle[-1]
         m["u_rms" + k] = float(np.sqrt(np.mean(U[:, i] ** 2)))
         m["u_peak" + k] = float(np.max(np.abs(U[:, i])))
+        m["tv_u" + k] = float(np.sum(np.abs(np.diff(U[:, i]))) / (t[-1] - t[0]))
         fc = Fc[:, i]
         m["peak_coupling" + k] = float(np.nanmax(np.abs(fc))) if np.isfinite(fc).any() \
             else math.nan
@@ -503,6 +531,7 @@ def joint_metrics(run: JointRun, data: dict, dead: int) -> dict[str, float]:
     m["overshoot"] = float(np.nanmax(over)) if np.isfinite(over).any() else math.nan
     m["settling_time"] = float(np.max(settle)) if np.isfinite(settle).all() else math.nan
     m["u_peak"] = float(np.max(np.abs(U)))
+    m["tv_u"] = float(sum(m[f"tv_u_{i + 1}"] for i in range(n)))
     m["peak_coupling_norm"] = (float(np.nanmax(np.sqrt(np.sum(Fc * Fc, axis=1))))
                                if np.isfinite(Fc).any() else math.nan)
     m["saturated_fraction"] = float(np.mean(np.any(S > 0.0, axis=1)))

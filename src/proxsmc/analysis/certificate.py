@@ -297,6 +297,10 @@ def verify(scenario, levels: int = 4, continuous: bool = True,
         raise ParameterError(f"levels must be an integer >= 2 (T and at least one halving), "
                              f"got {levels!r}")
     sc = load_scenario(scenario)
+    if sc.joints:  # an n-joint robot: the sum of the joints' V (proxsmc.analysis.joints)
+        from .joints import verify_joints
+
+        return verify_joints(sc, levels, runner=runner, keep_series=keep_series)
     runner = runner or simulate
     run = sc.run()
     ctrl = run.controller

@@ -35,6 +35,9 @@ RADAU_COST = 40  # one Radau substep (Newton iterations, switch search) in RK4 s
 MIN_CHUNK, MAX_CHUNK = 16, 4096
 CHUNK_BYTES = 256 * 2**20  # bound on the per-run large arrays held for one chunk
 MAX_CORNERS = 64
+# a robot's chunk: seconds of work, the compiled loop's cost per joint and substep and the
+# cost of building a run and its metrics (measured on arm2-tracking, 2-core machine)
+JOINT_CHUNK_S, JOINT_SUBSTEP_S, JOINT_RUN_S = 1.0, 2e-7, 3e-3
 
 
 @dataclass
@@ -52,6 +55,11 @@ class SweepSpec:
     @property
     def keys(self) -> tuple[str, ...]:
         return tuple(self.vary)
+
+    @property
+    def joints(self) -> bool:
+        """A sweep of an n-joint robot (:mod:`proxsmc.robot`: its own metrics, no plan)."""
+        return self.scenario.joints
 
     @property
     def grid_keys(self) -> tuple[str, ...]:
@@ -116,7 +124,11 @@ class SweepSpec:
         self.chunk_size = st["chunk_size"]
         self.plan = None
 
-    def get_plan(self) -> Plan:
+    def get_plan(self) -> Plan | None:
+        """How the runs are built from arrays (None for a robot: each run is built from its
+        scenario, which costs well below its simulation)."""
+        if self.joints:
+            return None
         if self.plan is None:
             self.plan = make_plan(self.scenario, self._probes())
         return self.plan
@@ -154,6 +166,13 @@ class SweepSpec:
         for r in runs:
             if not 0 <= r < self.n_runs:
                 raise ParameterError(f"run {r} is not in this sweep (0..{self.n_runs - 1})")
+        if self.joints:
+            out = {}
+            for r in runs:
+                vals = self.values(r, r + 1)
+                out[r] = scenario_with(self.scenario, {k: v[0] for k, v in vals.items()}
+                                       ).run().simulate()
+            return out
         prepared = []
         for r in runs:
             vals = self.values(r, r + 1)
@@ -232,8 +251,12 @@ def _validate(spec: SweepSpec) -> None:
             raise ScenarioError(f"vary: the scenario is invalid at {at}: {exc}") from None
 
 
-def _default_chunk(sc: Scenario, plan: Plan) -> int:
+def _default_chunk(sc: Scenario, plan: Plan | None) -> int:
     run = sc.run()
+    if plan is None:  # a robot: about JOINT_CHUNK_S seconds of its compiled loop per chunk
+        per_run = run.N * run.substeps * run.n * JOINT_SUBSTEP_S + JOINT_RUN_S
+        size = 1 << (max(int(JOINT_CHUNK_S / per_run), 1).bit_length() - 1)
+        return int(min(max(size, MIN_CHUNK), MAX_CHUNK))
     work = max(run.N * run.substeps * (RADAU_COST if run.integrator == "radau" else 1), 1)
     n = max(CHUNK_WORK // work, 1)
     if plan.per_run_bytes:
@@ -251,6 +274,20 @@ def run_chunk(spec: SweepSpec, start: int, stop: int, tally: WarningTally | None
 
     values = spec.values(start, stop)
     n = stop - start
+    if spec.joints:
+        from ..robot import sweep_rows
+
+        own = tally is None
+        tally = WarningTally() if own else tally
+        with collect_warnings() as caught:
+            runs = [scenario_with(spec.scenario, {k: v[i] for k, v in values.items()}).run()
+                    for i in range(n)]
+        tally.add(start, caught)
+        if own:
+            tally.emit(n)
+        cols = {"run": np.arange(start, stop, dtype=np.int64), **{k: values[k]
+                                                                  for k in spec.keys}}
+        return pd.DataFrame({**cols, **sweep_rows(runs)})
     met = np.empty((n, E.N_MET))
     own = tally is None
     tally = WarningTally() if own else tally

@@ -35,9 +35,10 @@ def summarize(df, keys, worst: int = 5, extra: dict | None = None) -> dict[str, 
     n = len(df)
     metrics = {}
     worst_cases = {}
-    for name in METRICS:
-        if name not in df.columns:
-            continue
+    # proxsmc's metrics in their order, then any other metric column (a robot's per joint)
+    names = [m for m in METRICS if m in df.columns]
+    names += [c for c in df.columns if c not in names and c != "run" and c not in keys]
+    for name in names:
         x = df[name].to_numpy(dtype=np.float64)
         fin = np.isfinite(x)
         entry: dict[str, Any] = {"finite": int(fin.sum()), "nan": int(np.isnan(x).sum()),

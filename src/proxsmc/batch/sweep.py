@@ -104,7 +104,7 @@ def run_sweep(spec: SweepSpec, out=None, progress=False, executor=None):
     result.attrs["sweep"] = {"computed_chunks": todo, "reused_chunks": sorted(done),
                              "n_chunks": spec.n_chunks, "chunk_size": spec.chunk_size,
                              "seconds": elapsed,
-                             "column_path": spec.get_plan().fast}
+                             "column_path": "robot" if spec.joints else spec.get_plan().fast}
     return result
 
 

@@ -76,7 +76,7 @@ def output_dir(path: str | None, flag: str = "--out") -> Path | None:
     return out
 
 
-JOINT_COMMANDS = ("compare",)  # the commands below simulate that run n-joint robots
+JOINT_COMMANDS = ("compare", "sweep", "verify")  # the commands besides simulate that run robots
 
 
 def closed_loop_scenario(name, command: str):

@@ -49,6 +49,7 @@ from .controllers import (
     SIG_COUPLING,
     SIG_INVALID,
     SIG_P,
+    SIG_PDOT,
     SIG_SAT,
     SIG_SIGMA_P,
     SIG_SIGMA_Q,
@@ -64,10 +65,10 @@ ARM2 = 0  # the joint plants' codes (a Python robot, URDF: negative, proxsmc.pyl
 ROBOT, ROBOT_MODEL = -1, -2
 
 # the columns recorded per joint and sample: traj[k, J_*, i]
-JOINT_SIGNALS = ("q", "qdot", "qd", "qd_dot", "u", "a", "p", "coupling", "sigma_p",
+JOINT_SIGNALS = ("q", "qdot", "qd", "qd_dot", "u", "a", "p", "p_dot", "coupling", "sigma_p",
                  "sigma_q", "saturated", "invalid", "d")
-(J_Q, J_V, J_QD, J_QDD, J_U, J_A, J_P, J_COUPLING, J_SIGMA_P, J_SIGMA_Q, J_SAT, J_INVALID,
- J_D) = range(len(JOINT_SIGNALS))
+(J_Q, J_V, J_QD, J_QDD, J_U, J_A, J_P, J_PDOT, J_COUPLING, J_SIGMA_P, J_SIGMA_Q, J_SAT,
+ J_INVALID, J_D) = range(len(JOINT_SIGNALS))
 N_JSIG = len(JOINT_SIGNALS)
 UNIT_MODEL = np.array([1.0, 0.0, 0.0])  # the mass-spring-damper q'' = u: each joint's model
 
@@ -163,7 +164,7 @@ def ball_bounds(ctype, bound_at, q, v, R, k, C, S, G):
     return True
 
 
-@jit
+@jit(nogil=True)
 def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
                through_model, ball, bound_at, traj):
     """Run ``N`` sample periods of the n-joint closed loop; ``traj[k, J_*, i]`` records
@@ -227,6 +228,7 @@ def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, d
             row[J_U] = ui
             row[J_A] = a[i]
             row[J_P] = sig[i, SIG_P]
+            row[J_PDOT] = sig[i, SIG_PDOT]
             row[J_COUPLING] = sig[i, SIG_COUPLING]
             row[J_SIGMA_P] = sig[i, SIG_SIGMA_P]
             row[J_SIGMA_Q] = sig[i, SIG_SIGMA_Q]

@@ -98,6 +98,10 @@ class JointPlant(metaclass=Checked):
         """The end effector in the plane of motion (x, y) [m], where the plant knows it."""
         return None
 
+    def tips(self, Q) -> np.ndarray | None:
+        """:meth:`tip` of every row of ``Q`` (m x n): (m, 2) [m], or None."""
+        return None
+
     def to_dict(self) -> dict:
         out = {"type": self.type_name}
         for f in dataclasses.fields(self):
@@ -122,6 +126,13 @@ def arm2_torque_law(pp, q, v, a, u):
     u[0] = m11 * a[0] + m12 * a[1] + n1
     u[1] = m12 * a[0] + m22 * a[1] + n2
     return 0
+
+
+@jit
+def arm2_tips(Q, pp, out):
+    """:func:`proxsmc.plants.arm2.arm2_tip` of every row of ``Q`` into ``out``."""
+    for k in range(Q.shape[0]):
+        out[k, 0], out[k, 1] = arm2_tip(Q[k, 0], Q[k, 1], pp)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -178,6 +189,12 @@ class Arm2(Arm2Parameters, JointPlant):
     def tip(self, q):
         q = np.asarray(q, dtype=float)
         return arm2_tip(float(q[0]), float(q[1]), self.to_array())
+
+    def tips(self, Q):
+        Q = np.ascontiguousarray(Q, dtype=float)
+        out = np.empty((Q.shape[0], 2))
+        arm2_tips(Q, self.to_array(), out)
+        return out
 
     def parameters(self) -> Arm2Parameters:
         return Arm2Parameters(**{k: getattr(self, k) for k in ARM2_LAYOUT})

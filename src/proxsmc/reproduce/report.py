@@ -508,7 +508,13 @@ def summary_text(experiments, found=()) -> str:
         return "\n".join([line, "-" * len(line), *body])
 
     head = f"Findings\n{plain_findings(found)}\n\n" if found else ""
-    return (head + table(SUMMARY_HEADERS, summary_rows(experiments)) + "\n\n"
+    robot = ""
+    for ex in experiments:
+        if ex.key == "robot" and ex.records:
+            from .robot import robot_summary
+
+            robot = "\n\nThe two-link arm (experiment 7)\n" + table(*robot_summary(ex))
+    return (head + table(SUMMARY_HEADERS, summary_rows(experiments)) + robot + "\n\n"
             + table(["scenario", "check", "status"], verify_rows(experiments)))
 
 

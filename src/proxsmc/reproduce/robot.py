@@ -21,7 +21,7 @@ import numpy as np
 from ..scenario import load_scenario
 from .records import Experiment, Progress, RunRecord, _gains
 
-__all__ = ["run_robot", "fig_robot", "robot_section", "ROBOT_CASES"]
+__all__ = ["run_robot", "fig_robot", "robot_section", "robot_summary", "ROBOT_CASES"]
 
 ROBOT_CASES = {"recovery": ("arm2-recovery", ("epsmc", "epsmc-box", "psmc", "smc-bl", "pid")),
                "payload": ("arm2-tracking", ("epsmc", "smc", "pid"))}
@@ -133,12 +133,12 @@ def robot_section(doc, ex: Experiment, png: dict, title: str) -> None:
     rows = []
     for name, r in rec.items():
         m = r.metrics
-        rows.append([LABELS.get(name, name), _f(m["overshoot_1"]), _f(m["overshoot_2"]),
-                     _f(m["settling_time"]), _f(m["peak_coupling_norm"]),
+        rows.append([LABELS.get(name, name), _f(1e3 * m["rmse"]), _f(m["overshoot_1"]),
+                     _f(m["overshoot_2"]), _f(m["settling_time"]), _f(m["peak_coupling_norm"]),
                      _f(m["u_peak"]), f"{100.0 * m['saturated_fraction']:.1f}"])
     doc.h(2, "Recovery from a large error")
-    doc.table(["law", "overshoot q1 [rad]", "overshoot q2 [rad]", "settling [s]",
-               "peak ||f_c||", "peak |u| [N m]", "at a limit [%]"], rows)
+    doc.table(["law", "RMS e [mrad]", "overshoot q1 [rad]", "overshoot q2 [rad]",
+               "settling [s]", "peak ||f_c||", "peak |u| [N m]", "at a limit [%]"], rows)
     ep, pid = rec.get("epsmc"), rec.get("pid")
     if ep and pid:
         m, p = ep.metrics, pid.metrics
@@ -154,8 +154,24 @@ def robot_section(doc, ex: Experiment, png: dict, title: str) -> None:
     for name, r in pay.items():
         m = r.metrics
         rows.append([LABELS.get(name, name), _f(1e3 * m["rmse"]), _f(1e3 * m["max_error_norm"]),
-                     _f(1e3 * m["tip_max_error"]), _f(m["u_peak"]),
+                     _f(1e3 * m["tip_max_error"]), _f(m["tv_u"]), _f(m["u_peak"]),
                      f"{100.0 * m['saturated_fraction']:.1f}"])
     doc.h(2, "Tracking with a 20 % payload error")
     doc.table(["law", "RMS e [mrad]", "max ||e|| [mrad]", "max tip error [mm]",
-               "peak |u| [N m]", "at a limit [%]"], rows)
+               "torque variation [N m/s]", "peak |u| [N m]", "at a limit [%]"], rows)
+
+
+SUMMARY_HEADERS = ["case", "law", "RMS e [mrad]", "max ||e|| [mrad]", "overshoot [rad]",
+                   "peak ||f_c||", "tv_u [N m/s]", "at a limit [%]"]
+
+
+def robot_summary(ex: Experiment) -> tuple[list[str], list[list[str]]]:
+    """The terminal's table of the robot experiment: (headers, rows)."""
+    rows = []
+    for r in ex.records:
+        m = r.metrics
+        rows.append([r.case, LABELS.get(r.controller, r.controller), _f(1e3 * m["rmse"]),
+                     _f(1e3 * m["max_error_norm"]), _f(m["overshoot"]),
+                     _f(m["peak_coupling_norm"]), _f(m["tv_u"]),
+                     f"{100.0 * m['saturated_fraction']:.1f}"])
+    return SUMMARY_HEADERS, rows

@@ -1,0 +1,403 @@
+"""n-joint robots: the two-link arm's closed loop (``arm2-tracking``), timed.
+
+Run from the repository root::
+
+    .venv/bin/python benchmarks/arm2.py        # prints a Markdown section, writes
+                                               # /tmp/arm2_bench.md
+
+1. First start and cached, as a user meets them: ``proxsmc simulate arm2-tracking`` as a
+   subprocess, twice in a fresh empty ``PROXSMC_CACHE_DIR`` (the default engine, ``auto``)
+   and twice in another with ``PROXSMC_ENGINE=compiled`` (the first compiles the joint
+   kernel), beside ``python -c "import numpy, numba"`` (the floor of any start).
+2. Throughput of the compiled n-joint loop :func:`proxsmc.laws.joints.joint_loop` against a
+   yardstick written here: one fused numba kernel of the same closed loop written out
+   directly (the arm's closed-form ``M``, ``C``, ``g``, friction, ``M^-1`` by the 2x2
+   formula; per joint the extended PSMC box step with ``m_p = 0``; the computed-torque model
+   term; the torque limits; RK4 with the scenario's substeps on the 4 states), over ``B``
+   lanes whose plant ``m2`` differs.  proxsmc runs ``joint_loop`` once per lane (it is a
+   single-run loop) on the arrays of the same scenario.  Both are compiled before timing,
+   timed side by side in this process, best of 3 rounds.  The yardstick's ``q`` must agree
+   with proxsmc's to 1e-9 rad at every sample of every lane (asserted).
+
+The yardstick records ``q, q', u, p`` per joint and sample (proxsmc's loop records its 13
+signals per joint); it does not compute the measurement guard and the output limits of
+proxsmc's ``controller_step``, which never bind here (finite measurements, no position
+range, the acceleration command unlimited: the torque limits act after the model term, as
+in the yardstick).
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO = "arm2-tracking"
+B = 64  # lanes (runs) of the throughput benchmark
+M2 = np.linspace(0.7, 1.7, B)  # the plant's m2 per lane [kg] (the model keeps 1.2)
+ROUNDS = 3
+TOL = 1e-9  # rad
+OUT = Path("/tmp/arm2_bench.md")
+NJIT = dict(cache=False, fastmath=False, error_model="numpy")
+
+
+def _bin(name: str) -> Path:
+    venv = ROOT / ".venv" / "bin" / name
+    return venv if venv.exists() else Path(sys.executable).with_name(name)
+
+
+# -- 1. first start and cached ----------------------------------------------------------------
+def fingerprint() -> str:
+    """A hash of proxsmc's sources and shipped scenarios: a change between the two runs of a
+    pair (someone editing the package meanwhile) changes numba's cache key (proxsmc._jit), so
+    the "cached" run would compile again; such a pair is run again."""
+    h = hashlib.sha256()
+    src = ROOT / "src" / "proxsmc"
+    for f in sorted(list(src.rglob("*.py")) + list(src.rglob("*.toml"))):
+        h.update(str(f.relative_to(src)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def _timed(cmd: list, env: dict) -> tuple[float, str]:
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    wall = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise RuntimeError(f"{' '.join(map(str, cmd))} failed ({p.returncode}):\n{p.stderr}")
+    return wall, p.stderr
+
+
+def _env(cache: str | None, engine: str | None) -> dict:
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PROXSMC_CACHE_DIR", "PROXSMC_ENGINE", "PROXSMC_DISABLE_JIT")}
+    if cache is not None:
+        env["PROXSMC_CACHE_DIR"] = cache
+    if engine is not None:
+        env["PROXSMC_ENGINE"] = engine
+    return env
+
+
+def _built(cache: str) -> bool:
+    """Whether a process left the joint kernel's marker in the cache folder (it ran
+    compiled: proxsmc.tier)."""
+    return any(Path(cache).glob("numba-*/built/joints-arm2"))
+
+
+def _pair(cli: list, cache: str, engine: str | None) -> list[tuple]:
+    """The empty-cache run and the cached run in ``cache``: ``(cache, engine, wall)`` each."""
+    out = []
+    for label in ("empty", "cached"):
+        wall, err = _timed(cli, _env(cache, engine))
+        ran = "compiled" if _built(cache) else "interpreted"
+        if "compiling" in err:
+            ran += " (compiles the kernel)"
+        out.append((label, ran, wall))
+    return out
+
+
+def first_start(auto_dir: str, compiled_dir: str) -> tuple[list[tuple], list[str]]:
+    """Rows ``(command, cache, engine, wall s)``, and notes."""
+    rows, notes = [], []
+    floor = [str(_bin("python")), "-c", "import numpy, numba"]
+    for label in ("first", "again"):
+        rows.append(('`python -c "import numpy, numba"`', label, "-",
+                     _timed(floor, _env(None, None))[0]))
+    cli = [str(_bin("proxsmc")), "simulate", SCENARIO]
+    for cache, engine in ((auto_dir, None), (compiled_dir, "compiled")):
+        name = f"`proxsmc simulate {SCENARIO}`" + (f" (`PROXSMC_ENGINE={engine}`)"
+                                                   if engine else " (default: auto)")
+        for attempt in range(3):
+            before = fingerprint()
+            folder = Path(cache) / f"try{attempt}"  # a fresh empty folder for each try
+            folder.mkdir()
+            pair = _pair(cli, str(folder), engine)
+            if fingerprint() == before and len(list(folder.glob("numba-*"))) == 1:
+                break
+            notes.append(f"{name}: proxsmc's sources changed during the pair (an edit "
+                         "meanwhile); the pair was run again in a fresh folder")
+        else:
+            raise RuntimeError("proxsmc's sources keep changing: no clean pair after 3 tries")
+        rows += [(name, label, ran, wall) for label, ran, wall in pair]
+        if engine == "compiled":
+            os.environ["PROXSMC_CACHE_DIR"] = str(folder)  # for this process: see main
+    return rows, notes
+
+
+# -- 2. the yardstick ---------------------------------------------------------------------------
+@numba.njit(inline="always", **NJIT)
+def _arm(q1, q2, v1, v2, m1, m2, l1, lc1, lc2, i1, i2, fv1, fv2, g):
+    """The arm's M (m11, m12, m22) and bias C q' + g + F_v q' (n1, n2), Spong et al. 7.4."""
+    c2 = math.cos(q2)
+    m22 = m2 * lc2 * lc2 + i2
+    m12 = m2 * (lc2 * lc2 + l1 * lc2 * c2) + i2
+    m11 = m1 * lc1 * lc1 + m2 * (l1 * l1 + lc2 * lc2 + 2.0 * l1 * lc2 * c2) + i1 + i2
+    h = -m2 * l1 * lc2 * math.sin(q2)
+    g2 = m2 * lc2 * g * math.cos(q1 + q2)
+    g1 = (m1 * lc1 + m2 * l1) * g * math.cos(q1) + g2
+    n1 = h * v2 * v1 + h * (v1 + v2) * v2 + g1 + fv1 * v1
+    n2 = -h * v1 * v1 + g2 + fv2 * v2
+    return m11, m12, m22, n1, n2
+
+
+@numba.njit(inline="always", **NJIT)
+def _accel(q1, q2, v1, v2, u1, u2, m1, m2, l1, lc1, lc2, i1, i2, fv1, fv2, g):
+    """q'' = M^-1 (u - n), M inverted by the 2x2 formula."""
+    m11, m12, m22, n1, n2 = _arm(q1, q2, v1, v2, m1, m2, l1, lc1, lc2, i1, i2, fv1, fv2, g)
+    r1 = u1 - n1
+    r2 = u2 - n2
+    det = m11 * m22 - m12 * m12
+    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+
+@numba.njit(inline="always", **NJIT)
+def _box(q, v, P, qd, qd_d, qd_dd, T, kp, kd, hh, gam):
+    """One joint's extended PSMC step, m_p = 0, box proxy: (p, a)."""
+    alpha = kp + kd / T
+    p0 = (kp * q + kd * P / T + kd * v) / alpha
+    pstar = (qd_d + P / T + hh * qd) / (1.0 / T + hh)
+    lim = gam / alpha
+    p = p0 + min(max(pstar - p0, -lim), lim)
+    fc = alpha * (p - p0)
+    return p, fc - hh * v + hh * qd_d + qd_dd
+
+
+@numba.njit(**NJIT)
+def yardstick(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, out):
+    """The closed loop of ``B = pp.shape[0]`` lanes, one after the other: plant parameters
+    ``pp[b]`` and model ``mp`` in proxsmc's layout (m1 m2 l1 l2 lc1 lc2 I1 I2 fv1 fv2 g),
+    ``gains`` (KP, KD, H, Gamma), ``R`` (3, 2, N + 1) the reference, ``x0`` (q1 q2 v1 v2);
+    ``out[b, k]``: q1 q2 v1 v2 u1 u2 p1 p2 at sample k.  No allocation."""
+    kp, kd, hh, gam = gains[0], gains[1], gains[2], gains[3]
+    hm1, hm2, hl1, hlc1, hlc2 = mp[0], mp[1], mp[2], mp[4], mp[5]
+    hi1, hi2, hfv1, hfv2, hg = mp[6], mp[7], mp[8], mp[9], mp[10]
+    h = T / nsub
+    for b in range(pp.shape[0]):
+        m1, m2, l1, lc1, lc2 = pp[b, 0], pp[b, 1], pp[b, 2], pp[b, 4], pp[b, 5]
+        i1, i2, fv1, fv2, g = pp[b, 6], pp[b, 7], pp[b, 8], pp[b, 9], pp[b, 10]
+        q1, q2, v1, v2 = x0[0], x0[1], x0[2], x0[3]
+        P1, P2 = q1, q2
+        for k in range(N + 1):
+            P1, a1 = _box(q1, v1, P1, R[0, 0, k], R[1, 0, k], R[2, 0, k], T, kp, kd, hh, gam)
+            P2, a2 = _box(q2, v2, P2, R[0, 1, k], R[1, 1, k], R[2, 1, k], T, kp, kd, hh, gam)
+            m11, m12, m22, n1, n2 = _arm(q1, q2, v1, v2, hm1, hm2, hl1, hlc1, hlc2, hi1, hi2,
+                                         hfv1, hfv2, hg)
+            u1 = min(max(m11 * a1 + m12 * a2 + n1, ulo[0]), uhi[0])
+            u2 = min(max(m12 * a1 + m22 * a2 + n2, ulo[1]), uhi[1])
+            o = out[b, k]
+            o[0], o[1], o[2], o[3] = q1, q2, v1, v2
+            o[4], o[5], o[6], o[7] = u1, u2, P1, P2
+            if k == N:
+                break
+            for _ in range(nsub):
+                k1a, k1b = _accel(q1, q2, v1, v2, u1, u2, m1, m2, l1, lc1, lc2, i1, i2, fv1,
+                                  fv2, g)
+                q2a, q2b = v1 + 0.5 * h * k1a, v2 + 0.5 * h * k1b
+                k2a, k2b = _accel(q1 + 0.5 * h * v1, q2 + 0.5 * h * v2, q2a, q2b, u1, u2, m1,
+                                  m2, l1, lc1, lc2, i1, i2, fv1, fv2, g)
+                q3a, q3b = v1 + 0.5 * h * k2a, v2 + 0.5 * h * k2b
+                k3a, k3b = _accel(q1 + 0.5 * h * q2a, q2 + 0.5 * h * q2b, q3a, q3b, u1, u2,
+                                  m1, m2, l1, lc1, lc2, i1, i2, fv1, fv2, g)
+                q4a, q4b = v1 + h * k3a, v2 + h * k3b
+                k4a, k4b = _accel(q1 + h * q3a, q2 + h * q3b, q4a, q4b, u1, u2, m1, m2, l1,
+                                  lc1, lc2, i1, i2, fv1, fv2, g)
+                q1 = q1 + h / 6.0 * (v1 + 2.0 * q2a + 2.0 * q3a + q4a)
+                q2 = q2 + h / 6.0 * (v2 + 2.0 * q2b + 2.0 * q3b + q4b)
+                v1 = v1 + h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
+                v2 = v2 + h / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
+
+
+# -- 2. proxsmc, and the comparison ---------------------------------------------------------
+def lane_args(m2: float) -> list:
+    """``joint_loop``'s arguments for the scenario with the plant's ``m2`` (as
+    tests/test_joints.py ``_loop_args``, and the disturbance kind of ``JointRun.execute``)."""
+    from proxsmc.laws import joints as LJ
+    from proxsmc.laws.disturbance import DYNAMIC
+    from proxsmc.scenario import load_scenario
+
+    run = load_scenario(SCENARIO).with_values({"plant.m2": float(m2)}).run()
+    assert run.plant.m2 == m2 and run.model.m2 == 1.2 and run.proxy == "box"
+    assert run.law.type_name == "epsmc" and run.through_model and run.substeps == 4
+    a = run.arrays()
+    traj = np.full((run.N + 1, LJ.N_JSIG, run.n), math.nan)
+    return [run.plant.jtype, run.model.jtype, run.law.ctype, a["pp"], a["mp"], a["C"], a["S"],
+            a["R"], a["x0"], run.T, run.N, run.substeps, a["ulo"], a["uhi"], DYNAMIC, a["DP"],
+            run.through_model, run.proxy == "ball", a["bound_at"], traj]
+
+
+def throughput() -> dict:
+    from proxsmc import _jit
+    from proxsmc.laws import joints as LJ
+    from proxsmc.scenario import load_scenario
+
+    run = load_scenario(SCENARIO).run()
+    c = run.controllers[0]
+    assert c.m_p == 0.0
+    cached = (Path(_jit.CACHE_DIR) / "built" / "joints-arm2").exists()
+    facts = dict(T=run.T, duration=run.duration, q0=run.q0.tolist(), qdot0=run.qdot0.tolist(),
+                 m2=run.plant.m2, m2_model=run.model.m2, KP=c.KP, KD=c.KD, H=c.H,
+                 Gamma=c.Gamma, ulo=run.plant.limits[0].tolist(),
+                 uhi=run.plant.limits[1].tolist())
+    lanes = [lane_args(m) for m in M2]
+    a0 = lanes[0]
+    pp = np.stack([la[3] for la in lanes])
+    mp, R, x0, T, N, nsub, ulo, uhi = a0[4], a0[7], a0[8], a0[9], a0[10], a0[11], a0[12], a0[13]
+    gains = np.array([c.KP, c.KD, c.H, c.Gamma])
+    out = np.full((B, N + 1, 8), math.nan)
+
+    def run_proxsmc():
+        for la in lanes:
+            assert LJ.joint_loop(*la) == 0
+
+    def run_yardstick():
+        yardstick(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, out)
+
+    t0 = time.perf_counter()
+    run_proxsmc()  # compiles joint_loop, or loads it from the cache folder
+    warm_proxsmc = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    run_yardstick()
+    warm_yard = time.perf_counter() - t0
+
+    # the yardstick against proxsmc's law (the reference), every lane, every sample
+    dev = np.array([np.max(np.abs(out[b, :, 0:2] - lanes[b][-1][:, LJ.J_Q, :]))
+                    for b in range(B)])
+    devp = np.array([np.max(np.abs(out[b, :, 6:8] - lanes[b][-1][:, LJ.J_P, :]))
+                     for b in range(B)])
+    devu = np.array([np.max(np.abs(out[b, :, 4:6] - lanes[b][-1][:, LJ.J_U, :]))
+                     for b in range(B)])
+    assert np.all(dev <= TOL), f"yardstick q differs from proxsmc's by {dev.max():.3e} rad"
+    same = sum(np.array_equal(out[b, :, 0:2], lanes[b][-1][:, LJ.J_Q, :]) for b in range(B))
+    sat = np.mean([np.mean(la[-1][:, LJ.J_SAT, :] > 0) for la in lanes])
+    gam = np.mean([np.mean(np.abs(la[-1][:, LJ.J_COUPLING, :]) >= c.Gamma * (1 - 1e-12))
+                   for la in lanes])
+
+    rounds = []
+    for _ in range(ROUNDS):  # side by side: one round of each, in turn
+        t0 = time.perf_counter()
+        run_proxsmc()
+        tp = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        run_yardstick()
+        ty = time.perf_counter() - t0
+        rounds.append((tp, ty))
+    return dict(rounds=rounds, N=N, nsub=nsub, dev=float(dev.max()), devp=float(devp.max()),
+                devu=float(devu.max()), same=int(same), warm_proxsmc=warm_proxsmc,
+                warm_yard=warm_yard, sat=float(sat), gam=float(gam), cached=cached,
+                facts=facts)
+
+
+# -- 3. the report --------------------------------------------------------------------------------
+def machine() -> str:
+    model, cores = "unknown CPU", 0
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name") and model == "unknown CPU":
+                    model = line.split(":", 1)[1].strip()
+                elif line.startswith("processor"):
+                    cores += 1
+    except OSError:
+        pass
+    return f"{model}, {cores or os.cpu_count()} cores"
+
+
+def _vec(x) -> str:
+    return "[" + ", ".join(f"{v:g}" for v in x) + "]"
+
+
+def report(rows: list, tp: dict, notes: list) -> str:
+    best_p = min(r[0] for r in tp["rounds"])
+    best_y = min(r[1] for r in tp["rounds"])
+    rp, ry = B / best_p, B / best_y
+    samples = B * (tp["N"] + 1)
+    f = tp["facts"]
+    warm = ("loaded from the cache folder the compiled CLI runs left" if tp["cached"]
+            else "compiled: the sources changed since the CLI runs")
+    lines = [
+        f"## n-joint robots: the two-link arm ({SCENARIO})",
+        "",
+        f"Machine: {machine()}; {datetime.date.today().isoformat()}; Python "
+        f"{platform.python_version()}, numba {numba.__version__}, numpy {np.__version__}; "
+        f"proxsmc sources {fingerprint()}.  `benchmarks/arm2.py`.",
+        "",
+        f"`{SCENARIO}`: EPSMC (KP = {f['KP']:g}, KD = {f['KD']:g}, H = {f['H']:g}, Gamma = "
+        f"{f['Gamma']:g}, m_p = 0) on each joint through the arm's model (computed torque, "
+        f"model m2 = {f['m2_model']:g} kg against the plant's {f['m2']:g}), box proxy, torque "
+        f"limits {_vec(f['ulo'])} .. {_vec(f['uhi'])} N m, T = {1e3 * f['T']:g} ms, "
+        f"{f['duration']:g} s ({tp['N'] + 1} samples), RK4 with {tp['nsub']} substeps, from "
+        f"q0 = {_vec(f['q0'])} rad, q'0 = {_vec(f['qdot0'])} rad/s.",
+        "",
+        "### First start and cached",
+        "",
+        "Each command a fresh process, wall clock (`time.perf_counter` around the "
+        "subprocess); `PROXSMC_CACHE_DIR` a fresh empty folder for the first of each pair "
+        "(one for the default engine, another for `PROXSMC_ENGINE=compiled`), the same folder "
+        "again for the second.  Engine: what the process ran (the joint kernel's marker in "
+        "the cache folder; \"compiles the kernel\": the CLI said so).",
+        "",
+        "| Command | Cache | Engine | Wall [s] |",
+        "|---|---|---|---:|",
+    ]
+    lines += [f"| {c} | {cache} | {eng} | {w:.2f} |" for c, cache, eng, w in rows]
+    lines += [""] + [f"Note: {n}." for n in notes] + ([""] if notes else [])
+    lines += [
+        "### Throughput: `joint_loop` against a hand-written fused kernel",
+        "",
+        f"B = {B} runs of `{SCENARIO}`, the plant's m2 from {M2[0]:g} to {M2[-1]:g} kg "
+        f"(the model's {f['m2_model']:g}).  proxsmc: `proxsmc.laws.joints.joint_loop` called "
+        "once per run (a single-run loop; arrays prepared before timing, 13 signals per "
+        "joint and sample recorded).  Yardstick: one `@njit` kernel (no fastmath, "
+        "`error_model=\"numpy\"`) of the same closed loop written out, the runs one after "
+        "the other, no allocation, q q' u p per joint and sample recorded.  Both called once "
+        f"before timing (proxsmc {tp['warm_proxsmc']:.2f} s, {warm}; yardstick "
+        f"{tp['warm_yard']:.2f} s, compiled), then {ROUNDS} rounds side by side in one "
+        "process, one thread.",
+        "",
+        "| Round | proxsmc [s] | yardstick [s] | proxsmc [runs/s] | yardstick [runs/s] |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for i, (a, b) in enumerate(tp["rounds"]):
+        lines.append(f"| {i + 1} | {a:.3f} | {b:.3f} | {B / a:.1f} | {B / b:.1f} |")
+    lines += [
+        f"| best of {ROUNDS} | {best_p:.3f} | {best_y:.3f} | **{rp:.1f}** | **{ry:.1f}** |",
+        "",
+        f"proxsmc / yardstick: **{rp / ry:.2f}** (runs/s; per sample and run: proxsmc "
+        f"{best_p / samples * 1e9:.0f} ns, yardstick {best_y / samples * 1e9:.0f} ns).",
+        "",
+        f"Agreement, every run and sample: max |q - q_proxsmc| = {tp['dev']:.1e} rad "
+        f"(asserted <= {TOL:.0e}; {tp['same']} of {B} runs bit for bit), proxy p "
+        f"{tp['devp']:.1e} rad, torque u {tp['devu']:.1e} N m.  Of the joint samples, "
+        f"{100 * tp['gam']:.2f} % have the coupling at its bound Gamma and "
+        f"{100 * tp['sat']:.2f} % the torque at its limit.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    with tempfile.TemporaryDirectory(prefix="arm2-auto-") as auto_dir, \
+            tempfile.TemporaryDirectory(prefix="arm2-compiled-") as compiled_dir:
+        rows, notes = first_start(auto_dir, compiled_dir)
+        # this process then loads the joint kernel the compiled CLI runs cached: first_start
+        # set PROXSMC_CACHE_DIR to their folder (proxsmc reads it when first imported, below)
+        tp = throughput()
+    text = report(rows, tp, notes)
+    print(text)
+    OUT.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
