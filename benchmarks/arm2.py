@@ -284,6 +284,7 @@ def throughput() -> dict:
                    for la in lanes])
 
     rounds = []
+    load = [os.getloadavg()[0]]
     for _ in range(ROUNDS):  # side by side: one round of each, in turn
         t0 = time.perf_counter()
         run_proxsmc()
@@ -292,10 +293,11 @@ def throughput() -> dict:
         run_yardstick()
         ty = time.perf_counter() - t0
         rounds.append((tp, ty))
+    load.append(os.getloadavg()[0])
     return dict(rounds=rounds, N=N, nsub=nsub, dev=float(dev.max()), devp=float(devp.max()),
                 devu=float(devu.max()), same=int(same), warm_proxsmc=warm_proxsmc,
                 warm_yard=warm_yard, sat=float(sat), gam=float(gam), cached=cached,
-                facts=facts)
+                facts=facts, load=load)
 
 
 # -- 3. the report --------------------------------------------------------------------------------
@@ -363,7 +365,8 @@ def report(rows: list, tp: dict, notes: list) -> str:
         "the other, no allocation, q q' u p per joint and sample recorded.  Both called once "
         f"before timing (proxsmc {tp['warm_proxsmc']:.2f} s, {warm}; yardstick "
         f"{tp['warm_yard']:.2f} s, compiled), then {ROUNDS} rounds side by side in one "
-        "process, one thread.",
+        f"process, one thread (1-minute load average {tp['load'][0]:.2f} before the rounds, "
+        f"{tp['load'][1]:.2f} after; this process counts about 1).",
         "",
         "| Round | proxsmc [s] | yardstick [s] | proxsmc [runs/s] | yardstick [runs/s] |",
         "|---|---:|---:|---:|---:|",

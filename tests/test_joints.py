@@ -348,8 +348,9 @@ def test_cli_simulates_a_robot_and_refuses_what_does_not_take_one_yet(tmp_path):
     assert (out / "trajectory.png").stat().st_size > 10_000
     header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
     assert header[:3] == ["t", "q_1", "q_2"]
-    for cmd in (["export-c", "arm2-tracking", "--out", str(tmp_path / "c")],
-                ["tune", "arm2-tracking", "--suggest"], ["rig", "arm2-tracking"]):
+    p = _cli("export-c", "arm2-tracking", "--out", str(tmp_path / "c"))
+    assert p.returncode == 0 and "psmc_joint.c" in p.stdout, p.stderr
+    for cmd in (["tune", "arm2-tracking", "--suggest"], ["rig", "arm2-tracking"]):
         p = _cli(*cmd)
         assert p.returncode == 2, (cmd, p.stderr)
         assert "Traceback" not in p.stderr and "robot" in p.stderr
@@ -452,3 +453,49 @@ def test_verify_of_a_robot_with_model_error_or_a_disturbance():
         disturbance__frequency=1.5)), levels=3)
     assert dist.check("theorem1.identity").status == "not applicable"
     assert dist.check("theorem2.passivity").status == "pass", dist.format()
+
+
+@pytest.mark.parametrize("changes", [
+    {},  # the ball, saturated
+    {"controller__proxy": "box", "model__m2": 1.2},
+    {"controller__type": "psmc", "controller__KP": 2700.0, "controller__KI": 27000.0,
+     "controller__KD": 90.0, "controller__H": 0.2, "controller__F": 60.0,
+     "controller__Gamma": None},
+    {"controller__type": "pid", "controller__KP": 400.0, "controller__KI": 400.0,
+     "controller__KD": 20.0, "controller__H": None, "controller__Gamma": None,
+     "controller__proxy": None},
+    {"controller__KP": [2500.0, 1600.0], "controller__proxy": "box",
+     "controller__Gamma": [60.0, 30.0]},
+])
+def test_the_exported_c_robot_matches_the_python_loop(tmp_path, changes):
+    """export-c of a robot: compiled with -Wall -Wextra -Werror -pedantic, fed the logged
+    measurements and references, its torques, commands and couplings equal the Python
+    loop's to 1e-12 (relative to each joint's range)."""
+    import shutil
+
+    from proxsmc.codegen import CFLAGS, export_c
+
+    if shutil.which("cc") is None:
+        pytest.skip("no C compiler")
+    sc = scenario_from_dict(_arm_tables(**changes))
+    res = proxsmc.simulate(sc)
+    export_c(sc, tmp_path, prefix="arm")
+    exe = tmp_path / "arm_harness"
+    subprocess.run(["cc", *CFLAGS, str(tmp_path / "arm.c"), str(tmp_path / "arm_joint.c"),
+                    str(tmp_path / "arm_harness.c"), "-lm", "-o", str(exe)], check=True)
+    R = sc.run().ref_array()
+    rows = np.column_stack([res.time, res["q"], res["qdot"], res["qd"], res["qd_dot"],
+                            R[2].T])
+    text = "\n".join(",".join(repr(float(x)) for x in row) for row in rows)
+    out = subprocess.run([str(exe)], input="header\n" + text + "\n", capture_output=True,
+                         text=True, check=True).stdout
+    got = np.array([[float(x) for x in line.split(",")] for line in out.splitlines()])
+    n = 2
+    for j, name in enumerate(("u", "a", "coupling")):
+        ref = res[name]
+        c = got[:, j * n:(j + 1) * n]
+        if name == "coupling" and not np.isfinite(ref).any():
+            assert np.isnan(c).all()
+            continue
+        span = np.ptp(ref, axis=0) + 1e-300
+        assert np.all(np.abs(c - ref) <= 1e-12 * np.maximum(span, np.abs(ref).max(0))), name

@@ -76,7 +76,8 @@ def output_dir(path: str | None, flag: str = "--out") -> Path | None:
     return out
 
 
-JOINT_COMMANDS = ("compare", "sweep", "verify")  # the commands besides simulate that run robots
+# the commands besides simulate that take n-joint robots
+JOINT_COMMANDS = ("compare", "sweep", "verify", "export-c")
 
 
 def closed_loop_scenario(name, command: str):

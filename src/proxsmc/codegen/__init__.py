@@ -50,7 +50,9 @@ def export_c(scenario_or_controller, out_dir, *, prefix: str = "psmc") -> list[P
     Returns
     -------
     list of Path
-        The files written: header, source, harness; for a scenario whose velocity is
+        The files written: header, source, harness (for a robot, also the joints'
+        ``PREFIX_joint.h`` and ``.c``: :mod:`proxsmc.codegen.robot`); for a scenario whose
+        velocity is
         estimated (``[sensor] velocity = "filtered"`` or ``"levant"``) also the estimator's
         ``PREFIX_velocity.h``, ``.c`` and ``_velocity_harness.c``
         (:mod:`proxsmc.codegen.sensor`).
@@ -64,9 +66,14 @@ def export_c(scenario_or_controller, out_dir, *, prefix: str = "psmc") -> list[P
 
         sc = load_scenario(scenario_or_controller)
         controller, source = sc.controller, f"scenario {sc.source}"
-    files = generate_c(controller, prefix=prefix, source=source)
-    if not isinstance(scenario_or_controller, Controller) and sc.sensor.velocity in (
-            "filtered", "levant"):
+    if not isinstance(scenario_or_controller, Controller) and sc.joints:
+        from .robot import generate_robot_c  # an n-joint robot
+
+        files = generate_robot_c(sc.run(), prefix=prefix, source=source)
+    else:
+        files = generate_c(controller, prefix=prefix, source=source)
+    if not isinstance(scenario_or_controller, Controller) and not sc.joints and \
+            sc.sensor.velocity in ("filtered", "levant"):
         from .sensor import generate_sensor_c
 
         files.update(generate_sensor_c(sc.sensor, controller.T, prefix=prefix, source=source,
