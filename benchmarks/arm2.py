@@ -223,7 +223,6 @@ def lane_args(m2: float) -> list:
     """``joint_loop``'s arguments for the scenario with the plant's ``m2`` (as
     tests/test_joints.py ``_loop_args``, and the disturbance kind of ``JointRun.execute``)."""
     from proxsmc.laws import joints as LJ
-    from proxsmc.laws.disturbance import DYNAMIC
     from proxsmc.scenario import load_scenario
 
     run = load_scenario(SCENARIO).with_values({"plant.m2": float(m2)}).run()
@@ -232,7 +231,8 @@ def lane_args(m2: float) -> list:
     a = run.arrays()
     traj = np.full((run.N + 1, LJ.N_JSIG, run.n), math.nan)
     return [run.plant.jtype, run.model.jtype, run.law.ctype, a["pp"], a["mp"], a["C"], a["S"],
-            a["R"], a["x0"], run.T, run.N, run.substeps, a["ulo"], a["uhi"], DYNAMIC, a["DP"],
+            a["R"], a["x0"], run.T, run.N, run.substeps, a["ulo"], a["uhi"],
+            run.disturbance_kind, a["DP"],
             run.through_model, run.proxy == "ball", a["bound_at"], traj]
 
 

@@ -180,13 +180,17 @@ def _loop_args(sc):
     a = run.arrays()
     traj = np.full((run.N + 1, LJ.N_JSIG, run.n), math.nan)
     return [run.plant.jtype, run.model.jtype, run.law.ctype, a["pp"], a["mp"], a["C"], a["S"],
-            a["R"], a["x0"], run.T, run.N, run.substeps, a["ulo"], a["uhi"], -2, a["DP"],
+            a["R"], a["x0"], run.T, run.N, run.substeps, a["ulo"], a["uhi"],
+            run.disturbance_kind, a["DP"],
             run.through_model, run.proxy == "ball", a["bound_at"], traj]
 
 
 @pytest.mark.parametrize("changes", [{}, {"controller__proxy": "box"},
                                      {"controller__estimator": "tde", "controller__proxy": "box",
-                                      "model__m2": 1.2}])
+                                      "model__m2": 1.2},
+                                     {"disturbance__type": "sine",
+                                      "disturbance__amplitude": [2.0, -1.0],
+                                      "disturbance__frequency": 2.0}])
 def test_compiled_and_interpreted_loops_give_the_same_bits(changes):
     sc = scenario_from_dict(_arm_tables(**changes))
     compiled = _loop_args(sc)
@@ -499,3 +503,19 @@ def test_the_exported_c_robot_matches_the_python_loop(tmp_path, changes):
             continue
         span = np.ptp(ref, axis=0) + 1e-300
         assert np.all(np.abs(c - ref) <= 1e-12 * np.maximum(span, np.abs(ref).max(0))), name
+
+
+def test_no_name_of_the_joint_laws_shadows_another_law_in_the_interpreted_namespace():
+    """proxsmc.pyloop merges the laws' modules into one namespace: a function of
+    laws.joints named like one of laws.integrate (an `advance`) would replace it there."""
+    from proxsmc import pyloop
+
+    seen = {}
+    for mod in pyloop._MODULES:
+        for name, obj in vars(mod).items():
+            if name.startswith("__"):
+                continue
+            if name in seen and seen[name][1] is not obj and (
+                    callable(obj) or callable(seen[name][1])):
+                pytest.fail(f"{mod.__name__}.{name} shadows {seen[name][0]}.{name}")
+            seen.setdefault(name, (mod.__name__, obj))

@@ -51,6 +51,7 @@ from .disturbances import DISTURBANCES, Disturbance
 from .laws import controllers as L
 from .laws import joints as LJ
 from .laws.disturbance import DYNAMIC
+from .laws.disturbance import NONE as D_NONE
 from .params import ParameterError, ScenarioError, build, finite_number, suggest
 from .plants import make_plant
 from .plants.joints import JOINT_PLANTS, JointPlant
@@ -164,6 +165,12 @@ class JointRun:
     def times(self) -> np.ndarray:
         return np.arange(self.N + 1) * self.T
 
+    @property
+    def disturbance_kind(self) -> int:
+        """What the loop passes its disturbance call: NONE when no joint has one (the call is
+        then skipped), else DYNAMIC (each joint's kind from its parameter row)."""
+        return D_NONE if all(d.type_name == "none" for d in self.disturbances) else DYNAMIC
+
     def ref_array(self) -> np.ndarray:
         """(3, n, N + 1): ``qd, qd', qd''`` of each joint on the sample grid."""
         t = self.times()
@@ -210,7 +217,8 @@ class JointRun:
         jt = self.plant.jtype if self.plant.compiled else LJ.ROBOT
         mt = self.model.jtype if self.model.compiled else LJ.ROBOT_MODEL
         args = (jt, mt, self.law.ctype, a["pp"], a["mp"], a["C"], a["S"], a["R"], a["x0"],
-                self.T, self.N, self.substeps, a["ulo"], a["uhi"], DYNAMIC, a["DP"],
+                self.T, self.N, self.substeps, a["ulo"], a["uhi"], self.disturbance_kind,
+                a["DP"],
                 self.through_model, self.proxy == "ball", a["bound_at"], traj)
         python = not (self.plant.compiled and self.model.compiled and is_builtin(self.law)
                       and all(d.compiled for d in self.disturbances))

@@ -58,6 +58,7 @@ from .controllers import (
     epsmc_gap,  # noqa: F401  (proxy_gap's cases call them)
     psmc_gap,  # noqa: F401
 )
+from .disturbance import NONE as D_NONE
 from .disturbance import disturbance_at
 from .plants import MSD
 
@@ -102,15 +103,20 @@ proxy_gap = dispatch(globals(), "proxy_gap", "ctype, q, v, qd, qd_d, qd_dd, c, s
 
 @jit(inline=True)
 def _forces(jtype, dk, pp, DP, q, v, u, t, a, tot):
-    """The accelerations at ``(q, v)`` under the held torque ``u`` plus the disturbance."""
+    """The accelerations at ``(q, v)`` under the held torque ``u`` plus the disturbance
+    (``dk`` NONE: no disturbance, its table not called)."""
+    if dk == D_NONE:
+        joint_accel(jtype, pp, q, v, u, a)
+        return
     for i in range(q.shape[0]):
         tot[i] = u[i] + disturbance_at(dk, t, DP[i])
     joint_accel(jtype, pp, q, v, tot, a)
 
 
-@jit
+@jit(inline=True)
 def rk4_joints(jtype, dk, pp, DP, q, v, u, t, h, W):
-    """One classical RK4 step of length ``h`` on ``(q, v)`` in place (``W``: (10, n) work)."""
+    """One classical RK4 step of length ``h`` on ``(q, v)`` in place (``W``: (10, n) work;
+    ``dk``: the disturbance kind, NONE or DYNAMIC, the kind each joint's vector names)."""
     n = q.shape[0]
     k1v, k2v, k3v, k4v = W[0], W[1], W[2], W[3]
     k2q, k3q, k4q = W[4], W[5], W[6]
@@ -134,6 +140,14 @@ def rk4_joints(jtype, dk, pp, DP, q, v, u, t, h, W):
     for i in range(n):
         q[i] = q[i] + h / 6.0 * (v[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i])
         v[i] = v[i] + h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
+
+
+@jit(nrt=False)
+def advance_joints(jtype, dk, pp, DP, q, v, u, t, h, nsub, W):
+    """``nsub`` RK4 steps of length ``h`` from ``t`` (:func:`rk4_joints`; compiled without
+    reference counting, its views of ``W`` cost nothing)."""
+    for j in range(nsub):
+        rk4_joints(jtype, dk, pp, DP, q, v, u, t + j * h, h, W)
 
 
 @jit
@@ -164,6 +178,55 @@ def ball_bounds(ctype, bound_at, q, v, R, k, C, S, G):
     return True
 
 
+@jit(nrt=False)
+def _sample(k, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
+            through_model, ball, bound_at, traj):
+    """Sample ``k`` of :func:`joint_loop`: each joint's law, the model term, the limits, the
+    record (compiled without reference counting: its views of the joints' rows cost
+    nothing)."""
+    n = q.shape[0]
+    if ball:
+        ball_bounds(ctype, bound_at, q, v, R, k, C, S, G)
+    for i in range(n):
+        gam = C[i, bound_at]
+        if ball:
+            C[i, bound_at] = G[i]
+        a[i] = controller_step(ctype, t, q[i], v[i], R[0, i, k], R[1, i, k], R[2, i, k], MSD,
+                               UNIT_MODEL, C[i], S[i], sig[i])
+        C[i, bound_at] = gam
+    if through_model:
+        joint_torque(mtype, mp, q, v, a, u)
+    else:
+        for i in range(n):
+            u[i] = a[i]
+    for i in range(n):
+        sat = 0.0
+        ui = u[i]
+        if not math.isfinite(ui):
+            ui = 0.5 * (ulo[i] + uhi[i])  # (a non-finite model term: the state diverged)
+        if ui > uhi[i]:
+            ui = uhi[i]
+            sat = 1.0
+        elif ui < ulo[i]:
+            ui = ulo[i]
+            sat = 1.0
+        u[i] = ui
+        traj[k, J_Q, i] = q[i]
+        traj[k, J_V, i] = v[i]
+        traj[k, J_QD, i] = R[0, i, k]
+        traj[k, J_QDD, i] = R[1, i, k]
+        traj[k, J_U, i] = ui
+        traj[k, J_A, i] = a[i]
+        traj[k, J_P, i] = sig[i, SIG_P]
+        traj[k, J_PDOT, i] = sig[i, SIG_PDOT]
+        traj[k, J_COUPLING, i] = sig[i, SIG_COUPLING]
+        traj[k, J_SIGMA_P, i] = sig[i, SIG_SIGMA_P]
+        traj[k, J_SIGMA_Q, i] = sig[i, SIG_SIGMA_Q]
+        traj[k, J_SAT, i] = max(sat, sig[i, SIG_SAT])
+        traj[k, J_INVALID, i] = sig[i, SIG_INVALID]
+        traj[k, J_D, i] = 0.0 if dk == D_NONE else disturbance_at(dk, t, DP[i])
+
+
 @jit(nogil=True)
 def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
                through_model, ball, bound_at, traj):
@@ -173,10 +236,11 @@ def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, d
     ``jtype`` / ``mtype``: the plant's and the model's codes; ``ctype``: the law's, ``C``
     (n, N_CPARAM) its parameter vector per joint and ``S`` (n, N_STATE) its state (reset
     here); ``R`` (3, n, N + 1): ``qd, qd', qd''`` per joint; ``x0``: ``(q_0, q'_0)``;
-    ``ulo, uhi``: the torque limits; ``dk``, ``DP`` (n, N_DPARAM): the disturbance torque per
-    joint; ``through_model``: the law's outputs are accelerations mapped by the model term;
-    ``ball``: one isotropic bound (index ``bound_at`` of ``C``).  Returns the number of
-    samples after which the state was not finite (0: none)."""
+    ``ulo, uhi``: the torque limits; ``dk`` (NONE, or DYNAMIC: each joint's kind from its
+    row), ``DP`` (n, N_DPARAM): the disturbance torque per joint; ``through_model``: the
+    law's outputs are accelerations mapped by the model term; ``ball``: one isotropic bound
+    (index ``bound_at`` of ``C``).  Returns the number of samples after which the state was
+    not finite (0: none)."""
     n = ulo.shape[0]
     q = x0[:n].copy()
     v = x0[n:].copy()
@@ -191,54 +255,11 @@ def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, d
     dead = 0
     for k in range(N + 1):
         t = k * T
-        if ball:
-            ball_bounds(ctype, bound_at, q, v, R, k, C, S, G)
-            for i in range(n):
-                gam = C[i, bound_at]
-                C[i, bound_at] = G[i]
-                a[i] = controller_step(ctype, t, q[i], v[i], R[0, i, k], R[1, i, k],
-                                       R[2, i, k], MSD, UNIT_MODEL, C[i], S[i], sig[i])
-                C[i, bound_at] = gam
-        else:
-            for i in range(n):
-                a[i] = controller_step(ctype, t, q[i], v[i], R[0, i, k], R[1, i, k],
-                                       R[2, i, k], MSD, UNIT_MODEL, C[i], S[i], sig[i])
-        if through_model:
-            joint_torque(mtype, mp, q, v, a, u)
-        else:
-            for i in range(n):
-                u[i] = a[i]
-        for i in range(n):
-            sat = 0.0
-            ui = u[i]
-            if not math.isfinite(ui):
-                ui = 0.5 * (ulo[i] + uhi[i])  # (a non-finite model term: the state diverged)
-            if ui > uhi[i]:
-                ui = uhi[i]
-                sat = 1.0
-            elif ui < ulo[i]:
-                ui = ulo[i]
-                sat = 1.0
-            u[i] = ui
-            row = traj[k, :, i]
-            row[J_Q] = q[i]
-            row[J_V] = v[i]
-            row[J_QD] = R[0, i, k]
-            row[J_QDD] = R[1, i, k]
-            row[J_U] = ui
-            row[J_A] = a[i]
-            row[J_P] = sig[i, SIG_P]
-            row[J_PDOT] = sig[i, SIG_PDOT]
-            row[J_COUPLING] = sig[i, SIG_COUPLING]
-            row[J_SIGMA_P] = sig[i, SIG_SIGMA_P]
-            row[J_SIGMA_Q] = sig[i, SIG_SIGMA_Q]
-            row[J_SAT] = max(sat, sig[i, SIG_SAT])
-            row[J_INVALID] = sig[i, SIG_INVALID]
-            row[J_D] = disturbance_at(dk, t, DP[i])
+        _sample(k, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
+                through_model, ball, bound_at, traj)
         if k == N:
             break
-        for j in range(nsub):
-            rk4_joints(jtype, dk, pp, DP, q, v, u, t + j * h, h, W)
+        advance_joints(jtype, dk, pp, DP, q, v, u, t, h, nsub, W)
         finite = True
         for i in range(n):
             finite = finite and math.isfinite(q[i]) and math.isfinite(v[i])
