@@ -2,8 +2,8 @@
 
 Run from the repository root::
 
-    .venv/bin/python benchmarks/arm2.py        # prints a Markdown section, writes
-                                               # /tmp/arm2_bench.md
+    .venv/bin/python benchmarks/arm2.py        # prints a Markdown section, writes it
+                                               # into BENCHMARKS.md (between its markers)
 
 1. First start and cached, as a user meets them: ``proxsmc simulate arm2-tracking`` as a
    subprocess, twice in a fresh empty ``PROXSMC_CACHE_DIR`` (the default engine, ``auto``)
@@ -49,6 +49,21 @@ M2 = np.linspace(0.7, 1.7, B)  # the plant's m2 per lane [kg] (the model keeps 1
 ROUNDS = 3
 TOL = 1e-9  # rad
 OUT = Path("/tmp/arm2_bench.md")
+BEGIN = "<!-- BEGIN proxsmc n-joint robots (benchmarks/arm2.py) -->"
+END = "<!-- END proxsmc n-joint robots -->"
+
+
+def write_section(text: str, path: Path = ROOT / "BENCHMARKS.md") -> None:
+    """Put ``text`` between this benchmark's markers in BENCHMARKS.md (other sections kept;
+    appended at the end the first time)."""
+    doc = path.read_text() if path.exists() else "# Benchmarks\n"
+    block = f"{BEGIN}\n\n{text.strip()}\n\n{END}"
+    if BEGIN in doc and END in doc:
+        i, j = doc.index(BEGIN), doc.index(END) + len(END)
+        doc = doc[:i] + block + doc[j:]
+    else:
+        doc = doc.rstrip() + "\n\n" + block + "\n"
+    path.write_text(doc)
 NJIT = dict(cache=False, fastmath=False, error_model="numpy")
 
 
@@ -399,6 +414,7 @@ def main() -> int:
     text = report(rows, tp, notes)
     print(text)
     OUT.write_text(text + "\n")
+    write_section(text)
     return 0
 
 

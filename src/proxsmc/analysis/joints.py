@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..controllers import EPSMC
-from .certificate import (
+from .checks import (
     _TITLES,
     NA,
     Check,
