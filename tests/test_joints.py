@@ -354,7 +354,9 @@ def test_cli_simulates_a_robot_and_refuses_what_does_not_take_one_yet(tmp_path):
     assert header[:3] == ["t", "q_1", "q_2"]
     p = _cli("export-c", "arm2-tracking", "--out", str(tmp_path / "c"))
     assert p.returncode == 0 and "psmc_joint.c" in p.stdout, p.stderr
-    for cmd in (["tune", "arm2-tracking", "--suggest"], ["rig", "arm2-tracking"]):
+    p = _cli("tune", "arm2-tracking", "--suggest")
+    assert p.returncode == 0 and "controller.Gamma" in p.stdout, p.stderr
+    for cmd in (["rig", "arm2-tracking"],):
         p = _cli(*cmd)
         assert p.returncode == 2, (cmd, p.stderr)
         assert "Traceback" not in p.stderr and "robot" in p.stderr
@@ -519,3 +521,37 @@ def test_no_name_of_the_joint_laws_shadows_another_law_in_the_interpreted_namesp
                     callable(obj) or callable(seen[name][1])):
                 pytest.fail(f"{mod.__name__}.{name} shadows {seen[name][0]}.{name}")
             seen.setdefault(name, (mod.__name__, obj))
+
+
+def test_tune_suggests_the_joint_gains_from_the_arm():
+    """The guideline sees each joint as the worst case of the arm: inertia max_i M_ii(q0),
+    torque min_i (u_max,i - u_min,i) / 2, so Gamma starts at what every joint can be given."""
+    from proxsmc.tuning import suggest_gains
+
+    sc = load_scenario("arm2-tracking")
+    s = suggest_gains(sc)
+    run = sc.run()
+    M = run.model.mass(run.q0)
+    assert s.basis.b_op == 1.0 / max(M[0, 0], M[1, 1])
+    assert s.basis.u_half == 15.0
+    assert s.start["controller.Gamma"] == pytest.approx(15.0 / max(M[0, 0], M[1, 1]))
+    assert set(s.start) == {"controller.KP", "controller.KD", "controller.H",
+                            "controller.Gamma"}
+
+
+def test_tune_a_robot_over_a_payload_range(tmp_path):
+    pytest.importorskip("optuna")
+    from proxsmc.tuning import tune
+
+    sc = scenario_from_dict(_arm_tables(simulation__duration=0.5))
+    res = tune(sc, vary={"plant.m2": ("uniform", 0.8, 1.6)}, samples=3, trials=5,
+               objectives=["max_error_norm:max", "tv_u:mean"],
+               constraints=["saturated_fraction:max<=0.5"], storage=tmp_path / "s.db")
+    assert res.feasible and len(res.trials) == 5
+    runs = res.runs()
+    df = next(iter(runs.values()))
+    assert len(df) == 3 and "peak_coupling_norm" in df.columns
+    again = proxsmc.simulate(res.tuned)
+    assert again["q"].shape == (501, 2)
+    with pytest.raises(ParameterError, match="no metric 'rmse_3'.*rmse_1, rmse_2"):
+        tune(sc, trials=1, objectives=["rmse_3:mean"], storage=tmp_path / "t.db")

@@ -10,7 +10,7 @@ minus the true position); ``u_k`` the input sent to the actuator (after saturati
 
 from __future__ import annotations
 
-__all__ = ["METRIC_INFO"]
+__all__ = ["METRIC_INFO", "JOINT_METRIC_INFO", "JOINT_METRICS", "is_joint_metric"]
 
 # name -> (unit, definition); q-unit: the plant's position unit (m for the PMA), u-unit: its
 # input unit (kPa for the PMA)
@@ -41,3 +41,39 @@ METRIC_INFO: dict[str, tuple[str, str]] = {
                  "max_abs_error, iae and tv_u_per_s are inf, overshoot and settling_time NaN"),
 }
 
+
+# the metrics of an n-joint robot's run (proxsmc.robot.joint_metrics): name -> (unit,
+# definition); those marked per joint also come as NAME_i for joint i (i = 1..n)
+JOINT_METRIC_INFO: dict[str, tuple[str, str, bool]] = {
+    "rmse": ("rad", "root mean square error over every joint and sample (per joint: its own)",
+             True),
+    "max_abs_error": ("rad", "largest |e_i,k| over the joints and samples", True),
+    "max_error_norm": ("rad", "largest error norm max_k ||e_k||", False),
+    "iae": ("rad s", "sum_k |e_i,k| T (overall: the sum over the joints)", True),
+    "overshoot": ("-", "for a set point: max(0, max_k sign(s_i) (q_i,k - qd_i)) / |s_i| "
+                  "(overall: the largest joint's); NaN for a moving reference", True),
+    "settling_time": ("s", "for a set point: when |q_i - qd_i| stays within settle_band |s_i| "
+                      "(overall: the last joint's); NaN if it never does", True),
+    "u_rms": ("N m", "root mean square torque of the joint", True),
+    "u_peak": ("N m", "largest |u_i,k|", True),
+    "tv_u": ("N m/s", "total variation of the torque per second, sum_k |u_i,k - u_i,k-1| / "
+             "(N T) (overall: the sum): large when the torque chatters", True),
+    "peak_coupling": ("law's coupling unit", "largest |f_c,i,k| of a proxy law", True),
+    "peak_coupling_norm": ("law's coupling unit", "largest ||f_c,k||: at most Gamma with the "
+                           "ball proxy", False),
+    "saturated_fraction": ("-", "share of the samples with the joint's torque at a limit "
+                           "(overall: any joint's)", True),
+    "tip_max_error": ("m", "largest distance of the end effector from the reference's (arm2)",
+                      False),
+    "diverged": ("0 or 1", "1 when the state became non-finite", False),
+}
+JOINT_METRICS = tuple(JOINT_METRIC_INFO)
+
+
+def is_joint_metric(name: str) -> bool:
+    """Whether ``name`` is a robot's metric: one of :data:`JOINT_METRICS`, or a per-joint
+    one with its joint's number (``rmse_2``)."""
+    if name in JOINT_METRIC_INFO:
+        return True
+    base, _, i = name.rpartition("_")
+    return i.isdigit() and int(i) >= 1 and JOINT_METRIC_INFO.get(base, ("", "", False))[2]

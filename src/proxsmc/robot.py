@@ -491,7 +491,8 @@ def joint_metrics(run: JointRun, data: dict, dead: int) -> dict[str, float]:
     """Per joint (suffix ``_i``) and overall: ``rmse`` [rad] (overall: over every joint and
     sample), ``max_abs_error`` [rad] (overall: the largest joint's), ``max_error_norm``
     ``max_k ||e_k||`` [rad], ``iae`` [rad s] (overall: the sum), ``overshoot`` past a
-    set point [rad] (NaN for a moving reference; overall: the largest), ``settling_time``
+    set point as a share of the step (NaN for a moving reference; overall: the largest;
+    :data:`proxsmc.metricinfo.JOINT_METRIC_INFO`), ``settling_time``
     [s] into ``settle_band`` of the step (overall: the last joint's), ``u_rms``, ``u_peak``
     [N m], ``tv_u`` the torque's total variation per second [N m/s] (chattering; overall:
     the sum), ``peak_coupling`` [law unit] (overall ``peak_coupling_norm`` ``max_k ||f_c||``),
@@ -520,7 +521,8 @@ def joint_metrics(run: JointRun, data: dict, dead: int) -> dict[str, float]:
             step = sp - run.q0[i]
             direction = 1.0 if step >= 0.0 else -1.0
             q = data[f"q_{i + 1}"]
-            over.append(max(0.0, float(np.max(direction * (q - sp)))))
+            over.append(max(0.0, float(np.max(direction * (q - sp)))) / abs(step)
+                        if step != 0.0 else 0.0)
             settle.append(_settling(t, sp - q, run.settle_band * abs(step))
                           if step != 0.0 else 0.0)
         m["overshoot" + k] = over[-1]

@@ -137,16 +137,17 @@ def robot_section(doc, ex: Experiment, png: dict, title: str) -> None:
                      _f(m["overshoot_2"]), _f(m["settling_time"]), _f(m["peak_coupling_norm"]),
                      _f(m["u_peak"]), f"{100.0 * m['saturated_fraction']:.1f}"])
     doc.h(2, "Recovery from a large error")
-    doc.table(["law", "RMS e [mrad]", "overshoot q1 [rad]", "overshoot q2 [rad]",
+    doc.table(["law", "RMS e [mrad]", "overshoot q1 [share of step]", "overshoot q2",
                "settling [s]", "peak ||f_c||", "peak |u| [N m]", "at a limit [%]"], rows)
     ep, pid = rec.get("epsmc"), rec.get("pid")
     if ep and pid:
         m, p = ep.metrics, pid.metrics
         doc.p(f"With the ball proxy the coupling's norm peaked at "
-              f"{_f(m['peak_coupling_norm'], 6)} for a bound of {_f(ep.extra['coupling_bound'])} "
-              f"rad/s^2, overshoot {_f(m['overshoot'])} rad, settled in "
-              f"{_f(m['settling_time'])} s. PID overshot by {_f(p['overshoot'])} rad and held a "
-              f"torque limit on {100.0 * p['saturated_fraction']:.1f} % of the samples.")
+              f"{_f(m['peak_coupling_norm'], 6)} for a bound of "
+              f"{_f(ep.extra['coupling_bound'])} rad/s^2, overshoot {_f(m['overshoot'])} of "
+              f"the step, settled in {_f(m['settling_time'])} s. PID overshot by "
+              f"{_f(p['overshoot'])} of the step and held a torque limit on "
+              f"{100.0 * p['saturated_fraction']:.1f} % of the samples.")
     if "robot" in png:
         doc.figure("robot.png", png["robot"], "Recovery of each law, end-effector paths, and the "
                   "tracking error under the payload error.")
@@ -161,7 +162,7 @@ def robot_section(doc, ex: Experiment, png: dict, title: str) -> None:
                "torque variation [N m/s]", "peak |u| [N m]", "at a limit [%]"], rows)
 
 
-SUMMARY_HEADERS = ["case", "law", "RMS e [mrad]", "max ||e|| [mrad]", "overshoot [rad]",
+SUMMARY_HEADERS = ["case", "law", "RMS e [mrad]", "max ||e|| [mrad]", "overshoot [-]",
                    "peak ||f_c||", "tv_u [N m/s]", "at a limit [%]"]
 
 

@@ -83,6 +83,12 @@ def _point(tables, objs, cons, params, trial=None) -> Point:
 
 def _check_defined(tables, objs, cons) -> None:
     for t in objs + cons:
+        for label, df in tables.items():
+            if t.metric not in df.columns:
+                have = [c for c in df.columns if c.rpartition("_")[0] == t.metric.rpartition(
+                    "_")[0]] or [c for c in df.columns if c != "run"]
+                raise ParameterError(f"tune: {t.label}: the runs of {label} have no metric "
+                                     f"'{t.metric}' (they have {', '.join(have)})")
         if math.isnan(t.value(tables)):
             where = f"scenario {t.scenario}" if t.scenario else "any scenario"
             raise ParameterError(f"tune: {t.label} is undefined (NaN) on every run of {where}"
@@ -94,7 +100,10 @@ def _pooled(tables) -> dict[str, float]:
     import numpy as np
 
     out = {}
-    for m in METRICS:
+    first = next(iter(tables.values()))
+    names = [m for m in METRICS if m in first.columns] or [  # (a robot's: its own)
+        c for c in first.columns if c != "run" and first[c].dtype.kind == "f"]
+    for m in names:
         x = np.concatenate([df[m].to_numpy(dtype=np.float64) for df in tables.values()])
         x = x[~np.isnan(x)]
         out[f"{m}:mean"] = float(x.mean()) if x.size else math.nan

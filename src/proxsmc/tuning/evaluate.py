@@ -25,7 +25,8 @@ __all__ = ["Evaluator"]
 @dataclass
 class Evaluator:
     """``evaluator(values) -> {scenario label: DataFrame}``: one row per run of the uncertain
-    set (``run``, the varied keys, every metric of :data:`proxsmc.METRICS`)."""
+    set (``run``, the varied keys, every metric of :data:`proxsmc.METRICS`; of a robot, its
+    metrics per joint and overall, :func:`proxsmc.robot.joint_metrics`)."""
 
     scenarios: dict  # label -> Scenario
     vary: dict
@@ -57,6 +58,10 @@ class Evaluator:
         import pandas as pd
 
         sc = scenario_with(scenario, values)
+        if not self.vary and sc.joints:  # a robot: its joint metrics
+            from ..robot import sweep_rows
+
+            return pd.DataFrame({"run": [0], **sweep_rows([sc.run()])})
         if not self.vary:
             met, _ = simulate_runs([sc.run()])
             return pd.DataFrame({"run": [0], **{m: met[:, j] for j, m in enumerate(METRICS)}})

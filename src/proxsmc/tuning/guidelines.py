@@ -150,9 +150,6 @@ def closed_loop(scenario, what: str = "tune"):
     controller to tune)."""
     sc = load_scenario(scenario)
     name = sc.source if sc.source != "<dict>" else "the scenario"
-    if sc.joints:
-        raise ParameterError(f"{what}: '{name}' is an n-joint robot; {what} does not take "
-                             "robots yet (simulate and compare do)")
     if sc.controller is None:
         raise ParameterError(f"{what}: '{name}' is an open-loop scenario ([input] file): "
                              "there is no controller to tune; give a scenario with a "
@@ -164,6 +161,8 @@ def basis_of(scenario) -> Basis:
     """The quantities the rules use, from a scenario (its model, T and reference)."""
     sc = closed_loop(scenario)
     run = sc.run()
+    if sc.joints:
+        return _robot_basis(run)
     T = float(run.T)
     q_op = float(np.mean(run.ref_array()[0]))
     _, b = run.model.fb(q_op, 0.0, 0.0)
@@ -180,6 +179,36 @@ def basis_of(scenario) -> Basis:
     return Basis(T=T, w_nyquist=wn, w_c=WC_START / T, w_lo=WC_RANGE[0] / T,
                  w_hi=WC_RANGE[1] / T, w_ref=_w_ref(run), q_op=q_op, b_op=b_op, u_half=u_half,
                  u_mid=0.5 * (run.model.u_max + run.model.u_min))
+
+
+def _robot_basis(run) -> Basis:
+    """A robot's basis: each joint's law seen on the joint's worst case as a scalar plant,
+    the largest diagonal inertia of the model at the references' start, ``M_max``, and the
+    smallest half torque range, ``u_half``: ``b_op = 1 / M_max`` [1/(kg m^2)], so that
+    ``accel = u_half / M_max`` [rad/s^2] is the acceleration every joint can be given
+    (the coupling bound's rule); ``w_ref`` the fastest joint's."""
+    T = float(run.T)
+    M = run.model.mass(run.q0)
+    lo, hi = run.model.limits
+    R = run.ref_array()
+    w_ref = max(_w_ref(_OneJoint(R[:, i, :], run.N, T)) for i in range(run.n))
+    wn = math.pi / T
+    return Basis(T=T, w_nyquist=wn, w_c=WC_START / T, w_lo=WC_RANGE[0] / T,
+                 w_hi=WC_RANGE[1] / T, w_ref=w_ref, q_op=float(np.mean(R[0])),
+                 b_op=1.0 / float(np.max(np.diag(M))), u_half=float(np.min(0.5 * (hi - lo))),
+                 u_mid=0.0)
+
+
+@dataclass(frozen=True)
+class _OneJoint:
+    """One joint's reference as :func:`_w_ref` reads a run."""
+
+    ref: np.ndarray
+    N: int
+    T: float
+
+    def ref_array(self) -> np.ndarray:
+        return self.ref
 
 
 # -- one rule per gain: (start, lo, hi, text) ------------------------------------------------
@@ -215,7 +244,7 @@ def suggest_gains(scenario) -> Suggestion:
     """The guideline for the scenario's controller: start values and log-uniform ranges of
     its gains as dotted keys (``controller.KP``...), with the rule of each."""
     sc = closed_loop(scenario)
-    ctrl = sc.run().controller
+    ctrl = sc.controller  # (a robot's: its first joint's, the law's scalar copy)
     kind = ctrl.type_name
     if kind not in RULES:
         raise ParameterError(f"tune: no guideline for controller type '{kind}' (known: "

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..laws.engine import METRICS
+from ..metricinfo import JOINT_METRICS, is_joint_metric
 from ..params import ParameterError, suggest
 
 __all__ = ["Target", "parse_objective", "parse_constraint", "check_constraints", "STATS",
@@ -115,9 +116,11 @@ def _parse(text: str, labels, flag: str, constraint: bool) -> Target:
                              + ("saturated_fraction:max<=0.01" if constraint else "rmse:q95")
                              + f"), got {text!r}")
     metric, stat, scen, op, bound = m.groups()
-    if metric not in METRICS:
+    if metric not in METRICS and not is_joint_metric(metric):
         raise ParameterError(f"{flag} {text!r}: unknown metric '{metric}'"
-                             + suggest(metric, METRICS) + f"; known: {', '.join(METRICS)}")
+                             + suggest(metric, METRICS) + f"; known: {', '.join(METRICS)} "
+                             f"(of a robot: {', '.join(JOINT_METRICS)}, and each with _i for "
+                             "joint i)")
     _stat_fn(stat, f"{flag} {text!r}")
     if scen is not None and scen not in labels:
         raise ParameterError(f"{flag} {text!r}: no scenario '{scen}' in this study"
