@@ -555,3 +555,37 @@ def test_tune_a_robot_over_a_payload_range(tmp_path):
     assert again["q"].shape == (501, 2)
     with pytest.raises(ParameterError, match="no metric 'rmse_3'.*rmse_1, rmse_2"):
         tune(sc, trials=1, objectives=["rmse_3:mean"], storage=tmp_path / "t.db")
+
+
+def test_the_robot_gym_env_with_zero_residual_is_the_closed_loop():
+    gym = pytest.importorskip("gymnasium")
+    from gymnasium.utils.env_checker import check_env
+
+    from proxsmc.interop.gym import JointTrackingEnv
+
+    sc = scenario_from_dict(_arm_tables(simulation__duration=0.3))
+    ref = proxsmc.simulate(sc)
+    env = JointTrackingEnv(sc, error_scale=0.1, action="residual")
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == (10,) and env.action_space.shape == (2,)
+    done, total = False, 0.0
+    while not done:
+        obs, r, term, trunc, info = env.step(np.zeros(2))
+        total += r
+        done = term or trunc
+    tr = env.trajectory()
+    assert np.array_equal(tr["q"], ref["q"]) and np.array_equal(tr["u"][:-1], ref["u"][:-1])
+    assert trunc and not term and -300 <= total < 0
+    # the input mode driven by the recorded torques is the same run
+    inp = JointTrackingEnv(sc, error_scale=0.1)
+    inp.reset(seed=0)
+    for k in range(sc.run().N):
+        inp.step(ref["u"][k])
+    assert np.array_equal(inp.trajectory()["q"], ref["q"])
+    check_env(JointTrackingEnv(sc, error_scale=0.1), skip_render_check=True)
+    env = gym.make("proxsmc/Arm2Tracking-v0")
+    assert env.observation_space.shape == (10,)
+    with pytest.raises(ValueError, match="2 finite numbers"):
+        e = JointTrackingEnv(sc, error_scale=0.1)
+        e.reset()
+        e.step([1.0])

@@ -1,12 +1,16 @@
 """Gymnasium environments (optional extra ``proxsmc[gym]``).
 
-Importing this module registers two environments::
+Importing this module registers three environments::
 
     import gymnasium as gym
     import proxsmc.interop.gym  # noqa: F401  (registers the ids below)
 
     env = gym.make("proxsmc/PMATracking-v0")                  # shipped 'pma-tracking'
     env = gym.make("proxsmc/PendulumTracking-v0", action="residual")
+    env = gym.make("proxsmc/Arm2Tracking-v0")                 # the two-link arm: vectors
+
+(an n-joint robot's scenario is a :class:`JointTrackingEnv`, with Box spaces of n torques
+and 5 n observations; the rest of this text is :class:`TrackingEnv`'s.)
 
 (``gym.make("proxsmc.interop.gym:proxsmc/PMATracking-v0")`` imports it for you.)  Any
 scenario becomes an environment with ``TrackingEnv(scenario, error_scale=...)``.
@@ -66,14 +70,21 @@ from ..laws.disturbance import DYNAMIC
 from ..params import ParameterError
 from ..scenario import Scenario, load_scenario
 
-__all__ = ["TrackingEnv", "ENV_IDS", "register_envs", "TRAJECTORY_COLUMNS"]
+__all__ = ["TrackingEnv", "JointTrackingEnv", "ENV_IDS", "JOINT_ENV_IDS", "register_envs",
+           "TRAJECTORY_COLUMNS"]
 
 ENTRY_POINT = "proxsmc.interop.gym:TrackingEnv"
 ENV_SPECS = {
     "proxsmc/PMATracking-v0": {"scenario": "pma-tracking", "error_scale": 1e-3},
     "proxsmc/PendulumTracking-v0": {"scenario": "pendulum-tracking", "error_scale": 1e-2},
 }
+# n-joint robots (JointTrackingEnv)
+JOINT_ENTRY_POINT = "proxsmc.interop.gym:JointTrackingEnv"
+JOINT_ENV_SPECS = {
+    "proxsmc/Arm2Tracking-v0": {"scenario": "arm2-tracking", "error_scale": 1e-2},
+}
 ENV_IDS = tuple(ENV_SPECS)
+JOINT_ENV_IDS = tuple(JOINT_ENV_SPECS)
 TRAJECTORY_COLUMNS = ("t", "q", "qdot", "u", "qd", "qd_dot", "qd_ddot", "e", "q_meas",
                       "qdot_meas")
 _T, _Q, _V, _U, _QD, _QDD, _QDDD, _E, _QM, _VM = range(len(TRAJECTORY_COLUMNS))
@@ -120,7 +131,8 @@ class TrackingEnv(gymnasium.Env):
                                                                 True)})
         run = sc.run()
         if sc.joints:
-            raise ParameterError("an n-joint robot cannot be run as a Gym environment yet")
+            raise ParameterError("an n-joint robot's environment is JointTrackingEnv "
+                                 "(vector spaces)")
         if run.faults.items or run.faults.load_change:
             raise ParameterError("scenarios with a [faults] table cannot be run as a Gym "
                                  "environment (the fault chain is the simulator's)")
@@ -254,10 +266,160 @@ class TrackingEnv(gymnasium.Env):
 
 
 def register_envs() -> None:
-    """Register :data:`ENV_IDS` with Gymnasium (done on import; repeated calls are no-ops)."""
-    for env_id, kwargs in ENV_SPECS.items():
-        if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=ENTRY_POINT, kwargs=dict(kwargs))
+    """Register :data:`ENV_IDS` and :data:`JOINT_ENV_IDS` with Gymnasium (done on import;
+    repeated calls are no-ops)."""
+    for specs, entry in ((ENV_SPECS, ENTRY_POINT), (JOINT_ENV_SPECS, JOINT_ENTRY_POINT)):
+        for env_id, kwargs in specs.items():
+            if env_id not in gymnasium.registry:
+                gymnasium.register(id=env_id, entry_point=entry, kwargs=dict(kwargs))
 
 
 register_envs()
+
+
+class JointTrackingEnv(gymnasium.Env):
+    """An n-joint robot's scenario as a Gymnasium environment, with vector spaces.
+
+    One step is one sample period: the action sets the joints' torques ``u_k`` (a Box of n
+    within the torque limits, ``action="input"``) or corrects the scenario's own controller
+    (``"residual"``: each joint's law through the model term, as
+    :func:`proxsmc.laws.joints.joint_loop` runs it, plus the action, a Box of n in
+    ``[-residual_limit, residual_limit]``, default half each joint's range); the torques are
+    limited and held while the robot steps RK4 (the loop's own integrator).  Observation
+    (5 n): ``[qd - q, qd' - q', qd, qd', qd'']``, joint by joint in each block.  Reward:
+    ``-min(||e_{k+1}||^2 / error_scale^2, 1) - effort_weight ||(u_k - u_{k-1}) /
+    (u_max - u_min)||^2``; a state that is no longer finite terminates the episode with
+    ``-1`` for each step left.  Action 0 in residual mode is the scenario's closed loop,
+    bit for bit (``tests/test_joints.py``).  ``reset(seed=...)``: ``q0 + q0_spread U(-1, 1)``
+    per joint.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, scenario, *, error_scale: float, action: str = "input",
+                 effort_weight: float = 0.0, residual_limit: float | None = None,
+                 q0_spread: float = 0.0):
+        from ..laws import controllers as L
+        from ..laws import joints as LJ
+        from ..pyloop import python_laws
+
+        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        if not sc.joints:
+            raise ParameterError("JointTrackingEnv takes an n-joint robot's scenario "
+                                 "(TrackingEnv takes the others)")
+        if action not in ("input", "residual"):
+            raise ParameterError(f"action must be 'input' or 'residual', got {action!r}")
+        self.error_scale = _number("error_scale", error_scale, 0.0, True)
+        self.effort_weight = _number("effort_weight", effort_weight, 0.0)
+        self.q0_spread = _number("q0_spread", q0_spread, 0.0)
+        self.action_mode = action
+        self.scenario = sc
+        run = self.run = sc.run()
+        n = run.n
+        if run.plant.compiled and run.model.compiled:
+            self._sample, self._advance = LJ._sample, LJ.advance_joints
+        else:  # a Python robot (URDF): the same functions, interpreted
+            ns = python_laws(robot=run.plant, robot_model=run.model)
+            self._sample, self._advance = ns["_sample"], ns["advance_joints"]
+        self._a = run.arrays()
+        self._jt = run.plant.jtype if run.plant.compiled else LJ.ROBOT
+        self._mt = run.model.jtype if run.model.compiled else LJ.ROBOT_MODEL
+        self._lo, self._hi = self._a["ulo"], self._a["uhi"]
+        self._N_SIG = L.N_SIG
+        if action == "input":
+            lo, hi = self._lo, self._hi
+        else:
+            lim = (0.5 * (self._hi - self._lo) if residual_limit is None
+                   else np.full(n, _number("residual_limit", residual_limit, 0.0, True)))
+            lo, hi = -lim, lim
+        self.action_space = spaces.Box(low=lo, high=hi, shape=(n,), dtype=np.float64)
+        self.observation_space = spaces.Box(low=-np.inf, high=np.inf, shape=(5 * n,),
+                                            dtype=np.float64)
+        self._traj = np.full((run.N + 1, LJ.N_JSIG, n), np.nan)
+        self._k = -1
+        self._done = True
+
+    def _control(self, k):
+        """The scenario's controller at sample k (residual mode's baseline, written into the
+        trajectory); returns the limited torques."""
+        run, a = self.run, self._a
+        self._sample(k, k * run.T, self._mt, run.law.ctype, a["mp"], self._C, self._S,
+                     a["R"], self._q, self._v, self._cmd, self._u, self._G, self._sig,
+                     self._lo, self._hi, run.disturbance_kind, a["DP"], run.through_model,
+                     run.proxy == "ball", a["bound_at"], self._traj)
+        return self._u.copy()
+
+    def _obs(self, k):
+        R = self._a["R"][:, :, k]
+        obs = np.concatenate([R[0] - self._q, R[1] - self._v, R[0], R[1], R[2]])
+        return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        from ..laws import controllers as L
+
+        super().reset(seed=seed)
+        run, n = self.run, self.run.n
+        self._q = run.q0.copy()
+        if self.q0_spread > 0.0:
+            self._q += self.q0_spread * self.np_random.uniform(-1.0, 1.0, size=n)
+        self._v = run.qdot0.copy()
+        self._C = self._a["C"].copy()
+        self._S = np.zeros_like(self._a["S"])
+        for i in range(n):
+            L.controller_reset(run.law.ctype, float(self._q[i]), float(self._v[i]),
+                               self._C[i], self._S[i])
+        self._cmd, self._u, self._G = np.zeros(n), np.zeros(n), np.zeros(n)
+        self._sig = np.full((n, self._N_SIG), np.nan)
+        self._W = np.zeros((10, n))
+        self._traj[:] = np.nan
+        self._k, self._done, self._last = 0, False, None
+        self._base = self._control(0) if self.action_mode == "residual" else None
+        return self._obs(0), {"t": 0.0, "q": self._q.copy(), "qdot": self._v.copy()}
+
+    def step(self, action):
+        from ..laws import joints as LJ
+
+        if self._k < 0:
+            raise RuntimeError("call reset() before step()")
+        if self._done:
+            raise RuntimeError("the episode is over: call reset()")
+        run, n, k = self.run, self.run.n, self._k
+        act = np.asarray(action, dtype=np.float64).reshape(-1)
+        if act.shape != (n,) or not np.all(np.isfinite(act)):
+            raise ValueError(f"the action must be {n} finite numbers, got {action!r}")
+        u = act if self.action_mode == "input" else self._base + act
+        u = np.minimum(np.maximum(u, self._lo), self._hi)
+        if self.action_mode == "input":
+            self._traj[k, LJ.J_Q], self._traj[k, LJ.J_V] = self._q, self._v
+            self._traj[k, LJ.J_QD], self._traj[k, LJ.J_QDD] = self._a["R"][0, :, k], \
+                self._a["R"][1, :, k]
+        self._traj[k, LJ.J_U] = u
+        self._advance(self._jt, run.disturbance_kind, self._a["pp"], self._a["DP"], self._q,
+                      self._v, u, k * run.T, run.T / run.substeps, run.substeps, self._W)
+        self._k = k = k + 1
+        e = self._a["R"][0, :, k] - self._q
+        finite = bool(np.all(np.isfinite(self._q)) and np.all(np.isfinite(self._v)))
+        reward = -min(float(e @ e) / self.error_scale ** 2, 1.0) if finite else -1.0
+        if self._last is not None:
+            du = (u - self._last) / (self._hi - self._lo)
+            reward -= self.effort_weight * float(du @ du)
+        self._last = u
+        terminated = not finite
+        truncated = not terminated and k == run.N
+        self._done = terminated or truncated
+        if terminated:
+            reward -= run.N - k
+        elif self.action_mode == "residual":
+            self._base = self._control(k)
+        else:
+            self._traj[k, LJ.J_Q], self._traj[k, LJ.J_V] = self._q, self._v
+        info = {"t": k * run.T, "q": self._q.copy(), "qdot": self._v.copy(), "u": u.copy()}
+        return self._obs(k), float(reward), terminated, truncated, info
+
+    def trajectory(self) -> dict[str, np.ndarray]:
+        """The episode so far: ``q``, ``qdot``, ``u`` (N + 1, n) and, in residual mode, the
+        baseline's signals, named as :data:`proxsmc.laws.joints.JOINT_SIGNALS`."""
+        from ..laws import joints as LJ
+
+        m = max(self._k, 0) + 1
+        return {name: self._traj[:m, j, :].copy() for j, name in enumerate(LJ.JOINT_SIGNALS)}
