@@ -335,6 +335,8 @@ def _vec(x) -> str:
 
 
 def report(rows: list, tp: dict, notes: list) -> str:
+    from proxsmc.laws.joints import N_JSIG
+
     best_p = min(r[0] for r in tp["rounds"])
     best_y = min(r[1] for r in tp["rounds"])
     rp, ry = B / best_p, B / best_y
@@ -374,8 +376,8 @@ def report(rows: list, tp: dict, notes: list) -> str:
         "",
         f"B = {B} runs of `{SCENARIO}`, the plant's m2 from {M2[0]:g} to {M2[-1]:g} kg "
         f"(the model's {f['m2_model']:g}).  proxsmc: `proxsmc.laws.joints.joint_loop` called "
-        "once per run (a single-run loop; arrays prepared before timing, 13 signals per "
-        "joint and sample recorded).  Yardstick: one `@njit` kernel (no fastmath, "
+        f"once per run (a single-run loop; arrays prepared before timing, {N_JSIG} signals "
+        "per joint and sample recorded).  Yardstick: one `@njit` kernel (no fastmath, "
         "`error_model=\"numpy\"`) of the same closed loop written out, the runs one after "
         "the other, no allocation, q q' u p per joint and sample recorded.  Both called once "
         f"before timing (proxsmc {tp['warm_proxsmc']:.2f} s, {warm}; yardstick "
@@ -404,6 +406,39 @@ def report(rows: list, tp: dict, notes: list) -> str:
     return "\n".join(lines)
 
 
+URDF_SCENARIO = "urdf-planar3-tracking"
+
+
+def urdf_speed() -> str:
+    """A URDF robot (Pinocchio, interpreted): seconds of one ``simulate`` of the shipped
+    three-link arm, best of 3 in this process, and the Pinocchio calls per sample."""
+    try:
+        import pinocchio  # noqa: F401
+    except ImportError:
+        return "The URDF robot was not timed: Pinocchio (proxsmc[robots]) is not installed.\n"
+    import proxsmc
+
+    sc = proxsmc.load_scenario(URDF_SCENARIO)
+    run = sc.run()
+    proxsmc.simulate(sc)
+    best = min(_timed(lambda: proxsmc.simulate(sc)) for _ in range(3))
+    per = best / (run.N + 1)
+    return (f"### A URDF robot through Pinocchio (`{URDF_SCENARIO}`)\n\n"
+            f"The shipped three-link arm (`planar3.urdf`), EPSMC with the ball proxy, "
+            f"T = {run.T:g} s, {run.duration:g} s ({run.N + 1} samples), RK4 with "
+            f"{run.substeps} substeps: one `proxsmc.simulate` in this process (best of 3) "
+            f"takes **{best:.2f} s**, {per * 1e6:.0f} us a sample: per sample "
+            f"{4 * run.substeps} ABA calls (the forward dynamics, four per RK4 substep) and one "
+            f"RNEA call (the model term), with each joint's law interpreted (the loop runs "
+            f"in Python: Pinocchio is called from it).\n")
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
 def main() -> int:
     with tempfile.TemporaryDirectory(prefix="arm2-auto-") as auto_dir, \
             tempfile.TemporaryDirectory(prefix="arm2-compiled-") as compiled_dir:
@@ -411,7 +446,8 @@ def main() -> int:
         # this process then loads the joint kernel the compiled CLI runs cached: first_start
         # set PROXSMC_CACHE_DIR to their folder (proxsmc reads it when first imported, below)
         tp = throughput()
-    text = report(rows, tp, notes)
+        urdf = urdf_speed()
+    text = report(rows, tp, notes) + "\n" + urdf
     print(text)
     OUT.write_text(text + "\n")
     write_section(text)
