@@ -589,3 +589,33 @@ def test_the_robot_gym_env_with_zero_residual_is_the_closed_loop():
         e = JointTrackingEnv(sc, error_scale=0.1)
         e.reset()
         e.step([1.0])
+
+
+def test_the_robot_metrics_follow_their_definitions():
+    """metricinfo.JOINT_METRIC_INFO's definitions, recomputed from the result's columns."""
+    from proxsmc.metricinfo import JOINT_METRIC_INFO, is_joint_metric
+
+    res = proxsmc.simulate(scenario_from_dict(_arm_tables(simulation__q0=[-0.7, 0.9])))
+    m = res.metrics
+    assert all(is_joint_metric(k) for k in m)
+    for name, (_, _, where) in JOINT_METRIC_INFO.items():
+        assert (name in m) == (where != "joint"), name
+        assert (f"{name}_2" in m) == (where != "robot"), name
+    e, u, fc = res["e"], res["u"], res["coupling"]
+    T = 0.001
+    for i in range(2):
+        k = f"_{i + 1}"
+        assert m["rmse" + k] == pytest.approx(math.sqrt(sum(x * x for x in e[:, i]) / len(e)))
+        assert m["iae" + k] == pytest.approx(sum(abs(x) for x in e[:, i]) * T)
+        assert m["tv_u" + k] == pytest.approx(sum(abs(u[j + 1, i] - u[j, i])
+                                                  for j in range(len(u) - 1)) / 0.5)
+        step = [0.3, 0.6][i] - [-0.7, 0.9][i]
+        q = res["q"][:, i]
+        assert m["overshoot" + k] == pytest.approx(max(0.0, max(
+            math.copysign(1.0, step) * (x - [0.3, 0.6][i]) for x in q)) / abs(step))
+    assert m["rmse"] == pytest.approx(math.sqrt((m["rmse_1"] ** 2 + m["rmse_2"] ** 2) / 2))
+    assert m["peak_coupling_norm"] == pytest.approx(max(math.hypot(*row) for row in fc))
+    assert m["saturated_fraction"] == pytest.approx(
+        sum(1 for row in res["saturated"] if row.any()) / len(e))
+    assert m["max_error_norm"] == pytest.approx(max(math.hypot(*row) for row in e))
+    assert not is_joint_metric("rmse_0") and not is_joint_metric("max_error_norm_1")

@@ -43,37 +43,39 @@ METRIC_INFO: dict[str, tuple[str, str]] = {
 
 
 # the metrics of an n-joint robot's run (proxsmc.robot.joint_metrics): name -> (unit,
-# definition); those marked per joint also come as NAME_i for joint i (i = 1..n)
-JOINT_METRIC_INFO: dict[str, tuple[str, str, bool]] = {
+# definition, where): "robot" the run's value only, "joint" NAME_i for joint i only (i = 1..n),
+# "both" the run's and each joint's
+JOINT_METRIC_INFO: dict[str, tuple[str, str, str]] = {
     "rmse": ("rad", "root mean square error over every joint and sample (per joint: its own)",
-             True),
-    "max_abs_error": ("rad", "largest |e_i,k| over the joints and samples", True),
-    "max_error_norm": ("rad", "largest error norm max_k ||e_k||", False),
-    "iae": ("rad s", "sum_k |e_i,k| T (overall: the sum over the joints)", True),
+             "both"),
+    "max_abs_error": ("rad", "largest |e_i,k| over the joints and samples", "both"),
+    "max_error_norm": ("rad", "largest error norm max_k ||e_k||", "robot"),
+    "iae": ("rad s", "sum_k |e_i,k| T (overall: the sum over the joints)", "both"),
     "overshoot": ("-", "for a set point: max(0, max_k sign(s_i) (q_i,k - qd_i)) / |s_i| "
-                  "(overall: the largest joint's); NaN for a moving reference", True),
+                  "(overall: the largest joint's); NaN for a moving reference", "both"),
     "settling_time": ("s", "for a set point: when |q_i - qd_i| stays within settle_band |s_i| "
-                      "(overall: the last joint's); NaN if it never does", True),
-    "u_rms": ("N m", "root mean square torque of the joint", True),
-    "u_peak": ("N m", "largest |u_i,k|", True),
+                      "(overall: the last joint's); NaN if it never does", "both"),
+    "u_rms": ("N m", "root mean square torque of the joint", "joint"),
+    "u_peak": ("N m", "largest |u_i,k|", "both"),
     "tv_u": ("N m/s", "total variation of the torque per second, sum_k |u_i,k - u_i,k-1| / "
-             "(N T) (overall: the sum): large when the torque chatters", True),
-    "peak_coupling": ("law's coupling unit", "largest |f_c,i,k| of a proxy law", True),
+             "(N T) (overall: the sum): large when the torque chatters", "both"),
+    "peak_coupling": ("law's coupling unit", "largest |f_c,i,k| of a proxy law", "joint"),
     "peak_coupling_norm": ("law's coupling unit", "largest ||f_c,k||: at most Gamma with the "
-                           "ball proxy", False),
+                           "ball proxy", "robot"),
     "saturated_fraction": ("-", "share of the samples with the joint's torque at a limit "
-                           "(overall: any joint's)", True),
+                           "(overall: any joint's)", "both"),
     "tip_max_error": ("m", "largest distance of the end effector from the reference's (arm2)",
-                      False),
-    "diverged": ("0 or 1", "1 when the state became non-finite", False),
+                      "robot"),
+    "diverged": ("0 or 1", "1 when the state became non-finite", "robot"),
 }
-JOINT_METRICS = tuple(JOINT_METRIC_INFO)
+JOINT_METRICS = tuple(k for k, v in JOINT_METRIC_INFO.items() if v[2] != "joint")
 
 
 def is_joint_metric(name: str) -> bool:
     """Whether ``name`` is a robot's metric: one of :data:`JOINT_METRICS`, or a per-joint
     one with its joint's number (``rmse_2``)."""
-    if name in JOINT_METRIC_INFO:
+    if name in JOINT_METRICS:
         return True
     base, _, i = name.rpartition("_")
-    return i.isdigit() and int(i) >= 1 and JOINT_METRIC_INFO.get(base, ("", "", False))[2]
+    info = JOINT_METRIC_INFO.get(base)
+    return bool(i.isdigit() and int(i) >= 1 and info is not None and info[2] != "robot")

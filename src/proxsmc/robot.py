@@ -208,11 +208,12 @@ class JointRun:
                     ulo=lo, uhi=hi, DP=np.stack([d.to_array() for d in self.disturbances]),
                     bound_at=int(law.proxy_bound) if self.proxy == "ball" else 0)
 
-    def execute(self) -> tuple[np.ndarray, int]:
-        """Run the closed loop: ``(traj, dead)`` (see :func:`proxsmc.laws.joints.joint_loop`)."""
+    def execute(self, arrays: dict | None = None) -> tuple[np.ndarray, int]:
+        """Run the closed loop: ``(traj, dead)`` (see :func:`proxsmc.laws.joints.joint_loop`);
+        ``arrays``: this run's :meth:`arrays` with entries changed (a sweep's plan)."""
         from . import tier
 
-        a = self.arrays()
+        a = self.arrays() if arrays is None else arrays
         traj = np.full((self.N + 1, LJ.N_JSIG, self.n), math.nan)
         jt = self.plant.jtype if self.plant.compiled else LJ.ROBOT
         mt = self.model.jtype if self.model.compiled else LJ.ROBOT_MODEL
@@ -448,13 +449,14 @@ def result_of(run: JointRun, traj: np.ndarray, dead: int) -> JointResult:
     for name in ("x", "y", "xd", "yd"):
         if name in data:
             units[name] = "m"
-    metrics = joint_metrics(run, data, dead)
+    metrics = joint_metrics(run, traj, dead)
     return JointResult(data=data, metrics=metrics, scenario=run.to_dict(), units=units, n=n)
 
 
-def execute_many(runs: list[JointRun], threads: int | None = None) -> list[tuple]:
-    """:meth:`JointRun.execute` of many runs, ``threads`` at a time (default: the CPUs;
-    the compiled loop releases the GIL), compiled from the first run (a heavy job:
+def execute_many(runs: list, threads: int | None = None) -> list[tuple]:
+    """:meth:`JointRun.execute` of many runs (each a JointRun, or ``(run, arrays)``: the run
+    with its arrays changed), ``threads`` at a time (default: the CPUs; the compiled loop
+    releases the GIL), compiled from the first run (a heavy job:
     :func:`proxsmc.tier.heavy`): ``[(traj, dead), ...]`` in order."""
     import os
     from concurrent.futures import ThreadPoolExecutor
@@ -464,19 +466,99 @@ def execute_many(runs: list[JointRun], threads: int | None = None) -> list[tuple
     if not runs:
         return []
     threads = threads or min(len(runs), os.cpu_count() or 1)
+    def one(item):
+        return item[0].execute(item[1]) if isinstance(item, tuple) else item.execute()
+
     with tier.heavy():
-        first = runs[0].execute()  # (compiles, or loads, the kernel once)
+        first = one(runs[0])  # (compiles, or loads, the kernel once)
         if threads == 1 or len(runs) == 1:
-            return [first] + [r.execute() for r in runs[1:]]
+            return [first] + [one(r) for r in runs[1:]]
         with ThreadPoolExecutor(threads) as pool:
-            return [first] + list(pool.map(JointRun.execute, runs[1:]))
+            return [first] + list(pool.map(one, runs[1:]))
 
 
-def sweep_rows(runs: list[JointRun]) -> dict[str, np.ndarray]:
-    """The metric columns of a sweep's runs (:func:`joint_metrics`, one row per run)."""
-    rows = [result_of(run, traj, dead).metrics
-            for run, (traj, dead) in zip(runs, execute_many(runs), strict=True)]
+def sweep_rows(runs: list) -> dict[str, np.ndarray]:
+    """The metric columns of a sweep's runs (:func:`joint_metrics`, one row per run; a run
+    as :func:`execute_many` takes it)."""
+    rows = []
+    for item, (traj, dead) in zip(runs, execute_many(runs), strict=True):
+        run, a = item if isinstance(item, tuple) else (item, None)
+        rows.append(joint_metrics(run, traj, dead, arrays=a))
     return {k: np.array([r[k] for r in rows]) for k in rows[0]} if rows else {}
+
+
+PATCHABLE = ("pp", "mp", "C", "x0", "ulo", "uhi", "DP")  # arrays a plan may change
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a == b) | (np.isnan(a) & np.isnan(b))
+
+
+class JointPlan:
+    """How a robot sweep makes its runs: a varied key that sets entries of the run's arrays
+    to its value (``plant.m2`` -> the plant's and, unless ``[model]`` sets it, the model's
+    parameter vector) is written into a copy of the base run's arrays; any other key (a
+    reference's amplitude, the period, a TDE default derived from the model) builds its
+    run from the scenario.  Found by probing each key at up to three values: every entry
+    that moves must equal the value at each probe, and nothing else may move."""
+
+    def __init__(self, scenario, probes: dict[str, list]):
+        from .batch.plan import scenario_with
+
+        self.scenario = scenario
+        self.base = scenario.run()
+        self.arrays = self.base.arrays()
+        self.fast: dict[str, list] = {}
+        for key, values in probes.items():
+            values = [v for v in values if isinstance(v, int | float)
+                      and not isinstance(v, bool)][:3]
+            spots = None
+            if len(values) >= 2:
+                probed = [scenario_with(scenario, {key: v}).run().arrays() for v in values]
+                spots = self._spots(probed, values)
+            self.fast[key] = spots
+
+    def _spots(self, probed, values):
+        base = self.arrays
+        spots = []
+        for name, arr in base.items():
+            if isinstance(arr, int):  # bound_at
+                if any(p[name] != arr for p in probed):
+                    return None
+                continue
+            if any(p[name].shape != arr.shape for p in probed):
+                return None
+            flat = arr.ravel()
+            moved = np.zeros(flat.shape, dtype=bool)
+            for p in probed:
+                moved |= ~_same(p[name].ravel(), flat)
+            if moved.any() and name not in PATCHABLE:
+                return None
+            for idx in np.flatnonzero(moved):
+                if not all(p[name].ravel()[idx] == v for p, v in zip(probed, values,
+                                                                       strict=True)):
+                    return None
+                spots.append((name, int(idx)))
+        return spots or None
+
+    def runs(self, values: dict[str, np.ndarray], n: int) -> list:
+        """The chunk's runs, each a ``(run, arrays)`` (patched) or a JointRun (built)."""
+        from .batch.plan import scenario_with
+
+        out = []
+        fast = all(self.fast.get(k) for k in values)
+        for i in range(n):
+            if not fast:
+                out.append(scenario_with(self.scenario, {k: v[i] for k, v in
+                                                         values.items()}).run())
+                continue
+            a = {k: (v.copy() if k in PATCHABLE or k == "S" else v)  # (R: read only)
+                 for k, v in self.arrays.items()}
+            for key, vals in values.items():
+                for name, idx in self.fast[key]:
+                    a[name].ravel()[idx] = float(vals[i])
+            out.append((self.base, a))
+        return out
 
 
 def _settling(t, e, band) -> float:
@@ -487,7 +569,8 @@ def _settling(t, e, band) -> float:
     return math.nan if last == len(t) - 1 else float(t[last + 1])
 
 
-def joint_metrics(run: JointRun, data: dict, dead: int) -> dict[str, float]:
+def joint_metrics(run: JointRun, traj: np.ndarray, dead: int, arrays: dict | None = None
+                  ) -> dict[str, float]:
     """Per joint (suffix ``_i``) and overall: ``rmse`` [rad] (overall: over every joint and
     sample), ``max_abs_error`` [rad] (overall: the largest joint's), ``max_error_norm``
     ``max_k ||e_k||`` [rad], ``iae`` [rad s] (overall: the sum), ``overshoot`` past a
@@ -497,43 +580,55 @@ def joint_metrics(run: JointRun, data: dict, dead: int) -> dict[str, float]:
     [N m], ``tv_u`` the torque's total variation per second [N m/s] (chattering; overall:
     the sum), ``peak_coupling`` [law unit] (overall ``peak_coupling_norm`` ``max_k ||f_c||``),
     ``saturated_fraction`` (of the samples; overall: any joint), ``tip_max_error`` [m] (the
-    end effector, where the plant knows it), ``diverged`` (1: the state went non-finite)."""
+    end effector, where the plant knows it), ``diverged`` (1: the state went non-finite).
+    From the loop's ``traj`` (N + 1, N_JSIG, n); ``arrays``: the run's arrays where a
+    sweep's plan changed them (its initial state and plant parameters)."""
     n = run.n
-    t = data["t"]
+    t = run.times()
     T = run.T
-    E = np.column_stack([data[f"e_{i + 1}"] for i in range(n)])
-    U = np.column_stack([data[f"u_{i + 1}"] for i in range(n)])
-    Fc = np.column_stack([data[f"coupling_{i + 1}"] for i in range(n)])
-    S = np.column_stack([data[f"saturated_{i + 1}"] for i in range(n)])
+    q0 = run.q0 if arrays is None else arrays["x0"][:n]
+    pp = None if arrays is None else arrays["pp"]
+    Q = traj[:, LJ.J_Q, :]
+    E = traj[:, LJ.J_QD, :] - Q
+    U = traj[:, LJ.J_U, :]
+    Fc = traj[:, LJ.J_COUPLING, :]
+    S = traj[:, LJ.J_SAT, :]
     m: dict[str, float] = {}
     over, settle = [], []
+    A = np.abs(E)
+    cols = {  # per joint, over the samples (axis 0): one numpy call for every joint
+        "rmse": np.sqrt(np.mean(E * E, axis=0)), "max_abs_error": np.max(A, axis=0),
+        "iae": np.sum(A, axis=0) * T, "u_rms": np.sqrt(np.mean(U * U, axis=0)),
+        "u_peak": np.max(np.abs(U), axis=0),
+        "tv_u": np.sum(np.abs(np.diff(U, axis=0)), axis=0) / (t[-1] - t[0]),
+        "saturated_fraction": np.mean(S > 0.0, axis=0)}
+    finite_fc = np.isfinite(Fc).any(axis=0)
+    with np.errstate(invalid="ignore"):
+        peak = np.where(finite_fc, np.nanmax(np.where(finite_fc, np.abs(Fc), 0.0), axis=0),
+                        math.nan)
     for i in range(n):
-        e = E[:, i]
-        k = f"_{i + 1}"
-        m["rmse" + k] = float(np.sqrt(np.mean(e * e)))
-        m["max_abs_error" + k] = float(np.max(np.abs(e)))
-        m["iae" + k] = float(np.sum(np.abs(e)) * T)
         sp = run.references[i].setpoint()
         if sp is None:
             over.append(math.nan)
             settle.append(math.nan)
         else:
-            step = sp - run.q0[i]
+            step = sp - q0[i]
             direction = 1.0 if step >= 0.0 else -1.0
-            q = data[f"q_{i + 1}"]
+            q = Q[:, i]
             over.append(max(0.0, float(np.max(direction * (q - sp)))) / abs(step)
                         if step != 0.0 else 0.0)
             settle.append(_settling(t, sp - q, run.settle_band * abs(step))
                           if step != 0.0 else 0.0)
-        m["overshoot" + k] = over[-1]
-        m["settling_time" + k] = settle[-1]
-        m["u_rms" + k] = float(np.sqrt(np.mean(U[:, i] ** 2)))
-        m["u_peak" + k] = float(np.max(np.abs(U[:, i])))
-        m["tv_u" + k] = float(np.sum(np.abs(np.diff(U[:, i]))) / (t[-1] - t[0]))
-        fc = Fc[:, i]
-        m["peak_coupling" + k] = float(np.nanmax(np.abs(fc))) if np.isfinite(fc).any() \
-            else math.nan
-        m["saturated_fraction" + k] = float(np.mean(S[:, i] > 0.0))
+    for i in range(n):
+        k = f"_{i + 1}"
+        for name in ("rmse", "max_abs_error", "iae"):
+            m[name + k] = float(cols[name][i])
+        m["overshoot" + k] = over[i]
+        m["settling_time" + k] = settle[i]
+        for name in ("u_rms", "u_peak", "tv_u"):
+            m[name + k] = float(cols[name][i])
+        m["peak_coupling" + k] = float(peak[i])
+        m["saturated_fraction" + k] = float(cols["saturated_fraction"][i])
     m["rmse"] = float(np.sqrt(np.mean(E * E)))
     m["max_abs_error"] = float(np.max(np.abs(E)))
     m["max_error_norm"] = float(np.max(np.sqrt(np.sum(E * E, axis=1))))
@@ -545,8 +640,9 @@ def joint_metrics(run: JointRun, data: dict, dead: int) -> dict[str, float]:
     m["peak_coupling_norm"] = (float(np.nanmax(np.sqrt(np.sum(Fc * Fc, axis=1))))
                                if np.isfinite(Fc).any() else math.nan)
     m["saturated_fraction"] = float(np.mean(np.any(S > 0.0, axis=1)))
-    if "x" in data:
-        m["tip_max_error"] = float(np.max(np.hypot(data["x"] - data["xd"],
-                                                    data["y"] - data["yd"])))
+    xy = run.plant.tips(Q, pp)
+    if xy is not None:
+        d = xy - run.plant.tips(traj[:, LJ.J_QD, :], pp)
+        m["tip_max_error"] = float(np.max(np.hypot(d[:, 0], d[:, 1])))
     m["diverged"] = 1.0 if dead else 0.0
     return m

@@ -123,6 +123,16 @@ class SweepSpec:
         self.seed = st["seed"]
         self.chunk_size = st["chunk_size"]
         self.plan = None
+        self._joint_plan = None
+
+    def joint_plan(self):
+        """A robot sweep's :class:`proxsmc.robot.JointPlan` (built once)."""
+        if getattr(self, "_joint_plan", None) is None:
+            from ..robot import JointPlan
+
+            with collect_warnings():
+                self._joint_plan = JointPlan(self.scenario, self._probes())
+        return self._joint_plan
 
     def get_plan(self) -> Plan | None:
         """How the runs are built from arrays (None for a robot: each run is built from its
@@ -280,8 +290,7 @@ def run_chunk(spec: SweepSpec, start: int, stop: int, tally: WarningTally | None
         own = tally is None
         tally = WarningTally() if own else tally
         with collect_warnings() as caught:
-            runs = [scenario_with(spec.scenario, {k: v[i] for k, v in values.items()}).run()
-                    for i in range(n)]
+            runs = spec.joint_plan().runs(values, n)
         tally.add(start, caught)
         if own:
             tally.emit(n)

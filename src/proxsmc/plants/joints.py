@@ -98,8 +98,9 @@ class JointPlant(metaclass=Checked):
         """The end effector in the plane of motion (x, y) [m], where the plant knows it."""
         return None
 
-    def tips(self, Q) -> np.ndarray | None:
-        """:meth:`tip` of every row of ``Q`` (m x n): (m, 2) [m], or None."""
+    def tips(self, Q, pp=None) -> np.ndarray | None:
+        """:meth:`tip` of every row of ``Q`` (m x n): (m, 2) [m], or None (``pp``: the
+        parameter vector, default this plant's)."""
         return None
 
     def to_dict(self) -> dict:
@@ -190,10 +191,10 @@ class Arm2(Arm2Parameters, JointPlant):
         q = np.asarray(q, dtype=float)
         return arm2_tip(float(q[0]), float(q[1]), self.to_array())
 
-    def tips(self, Q):
+    def tips(self, Q, pp=None):
         Q = np.ascontiguousarray(Q, dtype=float)
         out = np.empty((Q.shape[0], 2))
-        arm2_tips(Q, self.to_array(), out)
+        arm2_tips(Q, self.to_array() if pp is None else pp, out)
         return out
 
     def parameters(self) -> Arm2Parameters:
