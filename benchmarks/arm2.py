@@ -233,6 +233,105 @@ def yardstick(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, out):
                 v2 = v2 + h / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
 
 
+@numba.njit(parallel=True, **NJIT)
+def yardstick_sweep(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, met):
+    """The yardstick as a sweep: the lanes side by side on every core (``prange``), each
+    recorded into its own buffer and reduced to metrics per joint j (``met[b, 6 j + m]``:
+    RMS error, max |e|, integral |e|, total variation of u per second, max |u|, share of the
+    samples at a torque limit)."""
+    B = pp.shape[0]
+    for b in numba.prange(B):
+        out = np.empty((1, N + 1, 8))
+        yardstick(pp[b:b + 1], mp, gains, R, x0, T, N, nsub, ulo, uhi, out)
+        for j in range(2):
+            se = 0.0
+            me = 0.0
+            ie = 0.0
+            tv = 0.0
+            mu = 0.0
+            sat = 0.0
+            for k in range(N + 1):
+                e = R[0, j, k] - out[0, k, j]
+                u = out[0, k, 4 + j]
+                se += e * e
+                me = max(me, abs(e))
+                ie += abs(e) * T
+                mu = max(mu, abs(u))
+                if u >= uhi[j] or u <= ulo[j]:
+                    sat += 1.0
+                if k > 0:
+                    tv += abs(u - out[0, k - 1, 4 + j])
+            met[b, 6 * j] = math.sqrt(se / (N + 1))
+            met[b, 6 * j + 1] = me
+            met[b, 6 * j + 2] = ie
+            met[b, 6 * j + 3] = tv / (N * T)
+            met[b, 6 * j + 4] = mu
+            met[b, 6 * j + 5] = sat / (N + 1)
+
+
+def sweep_throughput() -> dict:
+    """``proxsmc.sweep`` of B runs (the plant's m2 on a grid; every core: the joint loop on
+    threads; every metric of the robot) against :func:`yardstick_sweep` (every core, six
+    metrics per joint), best of 3 rounds side by side; the RMS errors must agree."""
+    import proxsmc
+    from proxsmc.scenario import load_scenario
+
+    sc = load_scenario(SCENARIO)
+    lanes = [lane_args(m) for m in M2]
+    a0 = lanes[0]
+    c = sc.run().controllers[0]
+    pp = np.stack([la[3] for la in lanes])
+    mp, R, x0, T, N, nsub, ulo, uhi = a0[4], a0[7], a0[8], a0[9], a0[10], a0[11], a0[12], a0[13]
+    gains = np.array([c.KP, c.KD, c.H, c.Gamma])
+    met = np.zeros((B, 12))
+    vary = {"plant.m2": ("grid", [float(m) for m in M2])}
+
+    def run_sweep():
+        return proxsmc.sweep(sc, vary, chunk_size=B)
+
+    df = run_sweep()  # warm: the plan, the threads
+    yardstick_sweep(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, met)  # compiles
+    dev = float(np.max(np.abs(df["rmse_1"].to_numpy() - met[:, 0]) / met[:, 0]))
+    assert dev < 1e-9, f"the sweeps' RMS errors differ by {dev:.3e} (relative)"
+    rounds = []
+    for _ in range(ROUNDS):
+        t0 = time.perf_counter()
+        run_sweep()
+        tp = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        yardstick_sweep(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, met)
+        ty = time.perf_counter() - t0
+        rounds.append((tp, ty))
+    return dict(rounds=rounds, dev=dev, metrics=len([k for k in df.columns
+                                                      if k not in ("run", "plant.m2")]),
+                threads=numba.config.NUMBA_NUM_THREADS)
+
+
+def sweep_report(sw: dict) -> str:
+    best_p = min(r[0] for r in sw["rounds"])
+    best_y = min(r[1] for r in sw["rounds"])
+    lines = [
+        "### Sweep throughput: `proxsmc.sweep` against the yardstick as a sweep",
+        "",
+        f"The same B = {B} runs as a sweep (`--vary plant.m2=grid:...`, one chunk): proxsmc "
+        f"builds the runs by its plan (the varied mass written into the base run's arrays), "
+        f"runs the joint loop on {os.cpu_count()} threads and computes the robot's "
+        f"{sw['metrics']} metrics per run; the yardstick runs its lanes with `prange` on "
+        f"{sw['threads']} threads and reduces each to 6 metrics per joint.  Their RMS errors "
+        f"agree to {sw['dev']:.1e} (relative).  Best of {ROUNDS} rounds, side by side.",
+        "",
+        "| Round | proxsmc.sweep [s] | yardstick sweep [s] | proxsmc [runs/s] | "
+        "yardstick [runs/s] |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for i, (a, b) in enumerate(sw["rounds"]):
+        lines.append(f"| {i + 1} | {a:.3f} | {b:.3f} | {B / a:.1f} | {B / b:.1f} |")
+    lines += [f"| best of {ROUNDS} | {best_p:.3f} | {best_y:.3f} | **{B / best_p:.1f}** | "
+              f"**{B / best_y:.1f}** |", "",
+              f"proxsmc.sweep / yardstick sweep: **{best_y / best_p:.2f}** (target 0.8).", ""]
+    return "\n".join(lines)
+
+
 # -- 2. proxsmc, and the comparison ---------------------------------------------------------
 def lane_args(m2: float) -> list:
     """``joint_loop``'s arguments for the scenario with the plant's ``m2`` (as
@@ -446,8 +545,9 @@ def main() -> int:
         # this process then loads the joint kernel the compiled CLI runs cached: first_start
         # set PROXSMC_CACHE_DIR to their folder (proxsmc reads it when first imported, below)
         tp = throughput()
+        sw = sweep_throughput()
         urdf = urdf_speed()
-    text = report(rows, tp, notes) + "\n" + urdf
+    text = report(rows, tp, notes) + "\n" + sweep_report(sw) + "\n" + urdf
     print(text)
     OUT.write_text(text + "\n")
     write_section(text)

@@ -561,14 +561,6 @@ class JointPlan:
         return out
 
 
-def _settling(t, e, band) -> float:
-    outside = np.nonzero(np.abs(e) > band)[0]
-    if outside.size == 0:
-        return 0.0
-    last = outside[-1]
-    return math.nan if last == len(t) - 1 else float(t[last + 1])
-
-
 def joint_metrics(run: JointRun, traj: np.ndarray, dead: int, arrays: dict | None = None
                   ) -> dict[str, float]:
     """Per joint (suffix ``_i``) and overall: ``rmse`` [rad] (overall: over every joint and
@@ -584,62 +576,41 @@ def joint_metrics(run: JointRun, traj: np.ndarray, dead: int, arrays: dict | Non
     From the loop's ``traj`` (N + 1, N_JSIG, n); ``arrays``: the run's arrays where a
     sweep's plan changed them (its initial state and plant parameters)."""
     n = run.n
-    t = run.times()
-    T = run.T
     q0 = run.q0 if arrays is None else arrays["x0"][:n]
     pp = None if arrays is None else arrays["pp"]
-    Q = traj[:, LJ.J_Q, :]
-    E = traj[:, LJ.J_QD, :] - Q
-    U = traj[:, LJ.J_U, :]
-    Fc = traj[:, LJ.J_COUPLING, :]
-    S = traj[:, LJ.J_SAT, :]
+    sp = np.array([math.nan if (v := r.setpoint()) is None else float(v)
+                   for r in run.references])
+    M = np.empty((n, LJ.N_JM))
+    Rm = np.empty(LJ.N_JR)
+    from . import tier
+    from ._jit import py
+
+    # compiled once a compiled kernel has run in this process, else interpreted (a first
+    # simulate does not wait for a compile: proxsmc.tier)
+    sums = py(LJ.joint_metric_sums) if tier.interpreted_ok() else LJ.joint_metric_sums
+    sums(traj, run.T, sp, np.ascontiguousarray(q0), run.settle_band, M, Rm)
     m: dict[str, float] = {}
-    over, settle = [], []
-    A = np.abs(E)
-    cols = {  # per joint, over the samples (axis 0): one numpy call for every joint
-        "rmse": np.sqrt(np.mean(E * E, axis=0)), "max_abs_error": np.max(A, axis=0),
-        "iae": np.sum(A, axis=0) * T, "u_rms": np.sqrt(np.mean(U * U, axis=0)),
-        "u_peak": np.max(np.abs(U), axis=0),
-        "tv_u": np.sum(np.abs(np.diff(U, axis=0)), axis=0) / (t[-1] - t[0]),
-        "saturated_fraction": np.mean(S > 0.0, axis=0)}
-    finite_fc = np.isfinite(Fc).any(axis=0)
-    with np.errstate(invalid="ignore"):
-        peak = np.where(finite_fc, np.nanmax(np.where(finite_fc, np.abs(Fc), 0.0), axis=0),
-                        math.nan)
-    for i in range(n):
-        sp = run.references[i].setpoint()
-        if sp is None:
-            over.append(math.nan)
-            settle.append(math.nan)
-        else:
-            step = sp - q0[i]
-            direction = 1.0 if step >= 0.0 else -1.0
-            q = Q[:, i]
-            over.append(max(0.0, float(np.max(direction * (q - sp)))) / abs(step)
-                        if step != 0.0 else 0.0)
-            settle.append(_settling(t, sp - q, run.settle_band * abs(step))
-                          if step != 0.0 else 0.0)
     for i in range(n):
         k = f"_{i + 1}"
-        for name in ("rmse", "max_abs_error", "iae"):
-            m[name + k] = float(cols[name][i])
-        m["overshoot" + k] = over[i]
-        m["settling_time" + k] = settle[i]
-        for name in ("u_rms", "u_peak", "tv_u"):
-            m[name + k] = float(cols[name][i])
-        m["peak_coupling" + k] = float(peak[i])
-        m["saturated_fraction" + k] = float(cols["saturated_fraction"][i])
-    m["rmse"] = float(np.sqrt(np.mean(E * E)))
-    m["max_abs_error"] = float(np.max(np.abs(E)))
-    m["max_error_norm"] = float(np.max(np.sqrt(np.sum(E * E, axis=1))))
-    m["iae"] = float(sum(m[f"iae_{i + 1}"] for i in range(n)))
+        for name, j in (("rmse", LJ.JM_RMSE), ("max_abs_error", LJ.JM_MAXE),
+                        ("iae", LJ.JM_IAE), ("overshoot", LJ.JM_OVER),
+                        ("settling_time", LJ.JM_SETTLE), ("u_rms", LJ.JM_URMS),
+                        ("u_peak", LJ.JM_UPEAK), ("tv_u", LJ.JM_TV),
+                        ("peak_coupling", LJ.JM_PEAKC), ("saturated_fraction", LJ.JM_SAT)):
+            m[name + k] = float(M[i, j])
+    K = traj.shape[0]
+    over, settle = M[:, LJ.JM_OVER], M[:, LJ.JM_SETTLE]
+    m["rmse"] = math.sqrt(Rm[LJ.JR_SE] / (K * n))
+    m["max_abs_error"] = float(np.max(M[:, LJ.JM_MAXE]))
+    m["max_error_norm"] = float(Rm[LJ.JR_MAXNORM])
+    m["iae"] = float(np.sum(M[:, LJ.JM_IAE]))
     m["overshoot"] = float(np.nanmax(over)) if np.isfinite(over).any() else math.nan
     m["settling_time"] = float(np.max(settle)) if np.isfinite(settle).all() else math.nan
-    m["u_peak"] = float(np.max(np.abs(U)))
-    m["tv_u"] = float(sum(m[f"tv_u_{i + 1}"] for i in range(n)))
-    m["peak_coupling_norm"] = (float(np.nanmax(np.sqrt(np.sum(Fc * Fc, axis=1))))
-                               if np.isfinite(Fc).any() else math.nan)
-    m["saturated_fraction"] = float(np.mean(np.any(S > 0.0, axis=1)))
+    m["u_peak"] = float(np.max(M[:, LJ.JM_UPEAK]))
+    m["tv_u"] = float(np.sum(M[:, LJ.JM_TV]))
+    m["peak_coupling_norm"] = float(Rm[LJ.JR_PEAKCNORM])
+    m["saturated_fraction"] = float(Rm[LJ.JR_ANYSAT])
+    Q = traj[:, LJ.J_Q, :]
     xy = run.plant.tips(Q, pp)
     if xy is not None:
         d = xy - run.plant.tips(traj[:, LJ.J_QD, :], pp)

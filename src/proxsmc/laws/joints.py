@@ -267,3 +267,102 @@ def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, d
             dead = k + 1
     return dead
 
+
+
+# the metrics of each joint, computed in one pass over a run's record (proxsmc.robot
+# names them: metricinfo.JOINT_METRIC_INFO): JM_*[i] per joint, JR_* of the run
+(JM_RMSE, JM_MAXE, JM_IAE, JM_OVER, JM_SETTLE, JM_URMS, JM_UPEAK, JM_TV, JM_PEAKC,
+ JM_SAT) = range(10)
+N_JM = 10
+JR_SE, JR_MAXNORM, JR_PEAKCNORM, JR_ANYSAT, JR_ANYC = range(5)
+N_JR = 5
+
+
+@jit(nogil=True)
+def joint_metric_sums(traj, T, setpoint, q0, band, M, Rm):
+    """One pass over ``traj`` (N + 1, N_JSIG, n): ``M[i, JM_*]`` per joint (RMS, max and
+    integral of |e|, overshoot past the set point ``setpoint[i]`` as a share of the step
+    (NaN for a moving reference: ``setpoint[i]`` NaN), the settling time into
+    ``band |step|`` (NaN if the run ends outside), RMS, peak and total variation per second
+    of the torque, the peak |coupling| (NaN: none), the share of samples at a limit) and
+    ``Rm[JR_*]`` of the run (sum of e^2 over joints and samples, max ||e||, max ||f_c||
+    (NaN: none), share of samples with any joint at a limit, whether any coupling is
+    finite)."""
+    K = traj.shape[0]
+    n = traj.shape[2]
+    for i in range(n):
+        for j in range(N_JM):
+            M[i, j] = 0.0
+        M[i, JM_PEAKC] = -1.0
+    for j in range(N_JR):
+        Rm[j] = 0.0
+    Rm[JR_PEAKCNORM] = -1.0
+    last_out = np.full(n, -1)
+    for k in range(K):
+        e2 = 0.0
+        c2 = 0.0
+        cfin = False
+        anysat = False
+        for i in range(n):
+            q = traj[k, J_Q, i]
+            e = traj[k, J_QD, i] - q
+            ae = abs(e)
+            M[i, JM_RMSE] += e * e
+            e2 += e * e
+            if ae > M[i, JM_MAXE]:
+                M[i, JM_MAXE] = ae
+            M[i, JM_IAE] += ae
+            u = traj[k, J_U, i]
+            M[i, JM_URMS] += u * u
+            if abs(u) > M[i, JM_UPEAK]:
+                M[i, JM_UPEAK] = abs(u)
+            if k > 0:
+                M[i, JM_TV] += abs(u - traj[k - 1, J_U, i])
+            c = traj[k, J_COUPLING, i]
+            if math.isfinite(c):
+                cfin = True
+                c2 += c * c
+                if abs(c) > M[i, JM_PEAKC]:
+                    M[i, JM_PEAKC] = abs(c)
+            if traj[k, J_SAT, i] > 0.0:
+                M[i, JM_SAT] += 1.0
+                anysat = True
+            sp = setpoint[i]
+            if not math.isnan(sp):
+                step = sp - q0[i]
+                if step != 0.0:
+                    over = (q - sp) if step > 0.0 else (sp - q)
+                    if over / abs(step) > M[i, JM_OVER]:
+                        M[i, JM_OVER] = over / abs(step)
+                    if abs(sp - q) > band * abs(step):
+                        last_out[i] = k
+        Rm[JR_SE] += e2
+        if math.sqrt(e2) > Rm[JR_MAXNORM]:
+            Rm[JR_MAXNORM] = math.sqrt(e2)
+        if cfin:
+            Rm[JR_ANYC] = 1.0
+            if math.sqrt(c2) > Rm[JR_PEAKCNORM]:
+                Rm[JR_PEAKCNORM] = math.sqrt(c2)
+        if anysat:
+            Rm[JR_ANYSAT] += 1.0
+    for i in range(n):
+        M[i, JM_RMSE] = math.sqrt(M[i, JM_RMSE] / K)
+        M[i, JM_IAE] *= T
+        M[i, JM_URMS] = math.sqrt(M[i, JM_URMS] / K)
+        M[i, JM_TV] /= (K - 1) * T
+        M[i, JM_SAT] /= K
+        if M[i, JM_PEAKC] < 0.0:
+            M[i, JM_PEAKC] = math.nan
+        if math.isnan(setpoint[i]):
+            M[i, JM_OVER] = math.nan
+            M[i, JM_SETTLE] = math.nan
+        elif setpoint[i] == q0[i]:
+            M[i, JM_OVER] = 0.0
+            M[i, JM_SETTLE] = 0.0
+        elif last_out[i] == K - 1:
+            M[i, JM_SETTLE] = math.nan
+        else:
+            M[i, JM_SETTLE] = (last_out[i] + 1) * T
+    Rm[JR_ANYSAT] /= K
+    if Rm[JR_PEAKCNORM] < 0.0:
+        Rm[JR_PEAKCNORM] = math.nan
