@@ -520,7 +520,7 @@ def urdf_speed() -> str:
     sc = proxsmc.load_scenario(URDF_SCENARIO)
     run = sc.run()
     proxsmc.simulate(sc)
-    best = min(_timed(lambda: proxsmc.simulate(sc)) for _ in range(3))
+    best = min(_seconds(lambda: proxsmc.simulate(sc)) for _ in range(3))
     per = best / (run.N + 1)
     return (f"### A URDF robot through Pinocchio (`{URDF_SCENARIO}`)\n\n"
             f"The shipped three-link arm (`planar3.urdf`), EPSMC with the ball proxy, "
@@ -532,7 +532,7 @@ def urdf_speed() -> str:
             f"in Python: Pinocchio is called from it).\n")
 
 
-def _timed(fn) -> float:
+def _seconds(fn) -> float:
     t0 = time.perf_counter()
     fn()
     return time.perf_counter() - t0
