@@ -334,20 +334,14 @@ def sweep_report(sw: dict) -> str:
 
 # -- 2. proxsmc, and the comparison ---------------------------------------------------------
 def lane_args(m2: float) -> list:
-    """``joint_loop``'s arguments for the scenario with the plant's ``m2`` (as
-    tests/test_joints.py ``_loop_args``, and the disturbance kind of ``JointRun.execute``)."""
-    from proxsmc.laws import joints as LJ
+    """``joint_loop``'s arguments for the scenario with the plant's ``m2``
+    (:meth:`proxsmc.robot.JointRun.loop_args`)."""
     from proxsmc.scenario import load_scenario
 
     run = load_scenario(SCENARIO).with_values({"plant.m2": float(m2)}).run()
     assert run.plant.m2 == m2 and run.model.m2 == 1.2 and run.proxy == "box"
     assert run.law.type_name == "epsmc" and run.through_model and run.substeps == 4
-    a = run.arrays()
-    traj = np.full((run.N + 1, LJ.N_JSIG, run.n), math.nan)
-    return [run.plant.jtype, run.model.jtype, run.law.ctype, a["pp"], a["mp"], a["C"], a["S"],
-            a["R"], a["x0"], run.T, run.N, run.substeps, a["ulo"], a["uhi"],
-            run.disturbance_kind, a["DP"],
-            run.through_model, run.proxy == "ball", a["bound_at"], traj]
+    return list(run.loop_args())
 
 
 def throughput() -> dict:

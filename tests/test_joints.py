@@ -176,13 +176,7 @@ def test_torque_limits_hold_at_every_sample_and_are_flagged():
 
 
 def _loop_args(sc):
-    run = sc.run()
-    a = run.arrays()
-    traj = np.full((run.N + 1, LJ.N_JSIG, run.n), math.nan)
-    return [run.plant.jtype, run.model.jtype, run.law.ctype, a["pp"], a["mp"], a["C"], a["S"],
-            a["R"], a["x0"], run.T, run.N, run.substeps, a["ulo"], a["uhi"],
-            run.disturbance_kind, a["DP"],
-            run.through_model, run.proxy == "ball", a["bound_at"], traj]
+    return list(sc.run().loop_args())
 
 
 @pytest.mark.parametrize("changes", [{}, {"controller__proxy": "box"},

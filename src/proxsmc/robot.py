@@ -7,7 +7,8 @@ array of ``n`` numbers gives one per joint, a number applies to every joint::
     [plant]
     type = "arm2"
     m2 = 1.0
-    u_max = [40.0, 15.0]          # N m, per joint (u_min defaults to -u_max... as given)
+    u_min = [-40.0, -15.0]        # N m, per joint (default -50 and 50 for every joint)
+    u_max = [40.0, 15.0]
 
     [model]                       # the controller's nominal model: overrides of [plant]
     m2 = 1.2                      # a 20 % payload error on link 2
@@ -76,12 +77,12 @@ DEFAULT_SUBSTEPS = 4
 MAX_SAMPLES = 50_000_000
 
 
-def _split(table: dict, n: int, where: str, keep: tuple = ()) -> list[dict]:
+def _split(table: dict, n: int, where: str) -> list[dict]:
     """One table per joint: an array of ``n`` values gives joint ``i`` its ``i``-th, any
-    other value applies to every joint (``keep``: keys whose value is a list by nature)."""
+    other value applies to every joint."""
     out = [{} for _ in range(n)]
     for key, value in table.items():
-        if isinstance(value, list) and key not in keep:
+        if isinstance(value, list):
             if len(value) != n:
                 raise ScenarioError(f"[{where}] {key} has {len(value)} values; give one value "
                                     f"or {n} (one per joint)")
@@ -208,19 +209,24 @@ class JointRun:
                     ulo=lo, uhi=hi, DP=np.stack([d.to_array() for d in self.disturbances]),
                     bound_at=int(law.proxy_bound) if self.proxy == "ball" else 0)
 
+    def loop_args(self, arrays: dict | None = None) -> tuple:
+        """The arguments of :func:`proxsmc.laws.joints.joint_loop` for this run (``arrays``:
+        its :meth:`arrays`, possibly changed; a fresh record ``traj`` last)."""
+        a = self.arrays() if arrays is None else arrays
+        traj = np.full((self.N + 1, LJ.N_JSIG, self.n), math.nan)
+        jt = self.plant.jtype if self.plant.compiled else LJ.ROBOT
+        mt = self.model.jtype if self.model.compiled else LJ.ROBOT_MODEL
+        return (jt, mt, self.law.ctype, a["pp"], a["mp"], a["C"], a["S"], a["R"], a["x0"],
+                self.T, self.N, self.substeps, a["ulo"], a["uhi"], self.disturbance_kind,
+                a["DP"], self.through_model, self.proxy == "ball", a["bound_at"], traj)
+
     def execute(self, arrays: dict | None = None) -> tuple[np.ndarray, int]:
         """Run the closed loop: ``(traj, dead)`` (see :func:`proxsmc.laws.joints.joint_loop`);
         ``arrays``: this run's :meth:`arrays` with entries changed (a sweep's plan)."""
         from . import tier
 
-        a = self.arrays() if arrays is None else arrays
-        traj = np.full((self.N + 1, LJ.N_JSIG, self.n), math.nan)
-        jt = self.plant.jtype if self.plant.compiled else LJ.ROBOT
-        mt = self.model.jtype if self.model.compiled else LJ.ROBOT_MODEL
-        args = (jt, mt, self.law.ctype, a["pp"], a["mp"], a["C"], a["S"], a["R"], a["x0"],
-                self.T, self.N, self.substeps, a["ulo"], a["uhi"], self.disturbance_kind,
-                a["DP"],
-                self.through_model, self.proxy == "ball", a["bound_at"], traj)
+        args = self.loop_args(arrays)
+        traj = args[-1]
         python = not (self.plant.compiled and self.model.compiled and is_builtin(self.law)
                       and all(d.compiled for d in self.disturbances))
         if python:

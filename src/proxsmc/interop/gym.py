@@ -98,6 +98,18 @@ def _number(name, value, lo=None, lo_open=False):
     return float(value)
 
 
+def _episode_settings(env, sc, action, error_scale, effort_weight, q0_spread) -> None:
+    """The settings both environments check and keep: the action's meaning, the reward's
+    scales, the spread of the initial position, the scenario."""
+    if action not in ("input", "residual"):
+        raise ParameterError(f"action must be 'input' or 'residual', got {action!r}")
+    env.error_scale = _number("error_scale", error_scale, 0.0, True)
+    env.effort_weight = _number("effort_weight", effort_weight, 0.0)
+    env.q0_spread = _number("q0_spread", q0_spread, 0.0)
+    env.action_mode = action
+    env.scenario = sc
+
+
 class TrackingEnv(gymnasium.Env):
     """A proxsmc scenario as a Gymnasium environment (see the module docstring).
 
@@ -139,13 +151,7 @@ class TrackingEnv(gymnasium.Env):
         if not run.compiled:
             raise ParameterError("the Gym environment needs built-in plant, model and "
                                  "disturbance")
-        if action not in ("input", "residual"):
-            raise ParameterError(f"action must be 'input' or 'residual', got {action!r}")
-        self.error_scale = _number("error_scale", error_scale, 0.0, True)
-        self.effort_weight = _number("effort_weight", effort_weight, 0.0)
-        self.q0_spread = _number("q0_spread", q0_spread, 0.0)
-        self.action_mode = action
-        self.scenario = sc
+        _episode_settings(self, sc, action, error_scale, effort_weight, q0_spread)
         self.run = run
         plant = run.plant
         self._pp = plant.to_array()
@@ -307,13 +313,7 @@ class JointTrackingEnv(gymnasium.Env):
         if not sc.joints:
             raise ParameterError("JointTrackingEnv takes an n-joint robot's scenario "
                                  "(TrackingEnv takes the others)")
-        if action not in ("input", "residual"):
-            raise ParameterError(f"action must be 'input' or 'residual', got {action!r}")
-        self.error_scale = _number("error_scale", error_scale, 0.0, True)
-        self.effort_weight = _number("effort_weight", effort_weight, 0.0)
-        self.q0_spread = _number("q0_spread", q0_spread, 0.0)
-        self.action_mode = action
-        self.scenario = sc
+        _episode_settings(self, sc, action, error_scale, effort_weight, q0_spread)
         run = self.run = sc.run()
         n = run.n
         if run.plant.compiled and run.model.compiled:
