@@ -126,9 +126,9 @@ class SweepSpec:
         self._joint_plan = None
 
     def joint_plan(self):
-        """A robot sweep's :class:`proxsmc.robot.JointPlan` (built once)."""
+        """A robot sweep's :class:`proxsmc.batch.joints.JointPlan` (built once)."""
         if getattr(self, "_joint_plan", None) is None:
-            from ..robot import JointPlan
+            from .joints import JointPlan
 
             with collect_warnings():
                 self._joint_plan = JointPlan(self.scenario, self._probes())

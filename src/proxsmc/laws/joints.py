@@ -31,8 +31,8 @@ coupling keeps the direction of ``d``.
 The loop is one function for the compiled and the interpreted tier (:mod:`proxsmc.pyloop`
 clones it, and there :func:`joint_accel` / :func:`joint_torque` also reach a Python robot:
 a URDF one through Pinocchio).  The plant steps RK4 with ``nsub`` substeps per period on
-the ``2 n`` states (the arm is smooth: RK4's error is below 1e-10 of the range at the
-shipped settings, ``tests/test_joints.py`` against Radau).
+the ``2 n`` states (the arm is smooth: the closed loop agrees with one stepped by scipy's
+Radau at rtol 1e-10 within 1e-8 of each joint's range, ``tests/test_joints.py``).
 """
 
 from __future__ import annotations

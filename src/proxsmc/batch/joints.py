@@ -1,0 +1,85 @@
+"""A robot sweep's plan: which varied keys are written into the base run's arrays.
+
+Building a robot's run from its scenario costs about a millisecond (its plant, model,
+controllers per joint, references), a third of the run itself; a sweep over a key that only
+sets entries of the run's arrays writes the values into copies of the base run's arrays
+instead (:class:`JointPlan`).  The scalar plants' plan is :mod:`.plan`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .plan import scenario_with
+
+__all__ = ["JointPlan", "PATCHABLE"]
+
+
+PATCHABLE = ("pp", "mp", "C", "x0", "ulo", "uhi", "DP")  # arrays a plan may change
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a == b) | (np.isnan(a) & np.isnan(b))
+
+
+class JointPlan:
+    """How a robot sweep makes its runs: a varied key that sets entries of the run's arrays
+    to its value (``plant.m2`` -> the plant's and, unless ``[model]`` sets it, the model's
+    parameter vector) is written into a copy of the base run's arrays; any other key (a
+    reference's amplitude, the period, a TDE default derived from the model) builds its
+    run from the scenario.  Found by probing each key at up to three values: every entry
+    that moves must equal the value at each probe, and nothing else may move."""
+
+    def __init__(self, scenario, probes: dict[str, list]):
+        self.scenario = scenario
+        self.base = scenario.run()
+        self.arrays = self.base.arrays()
+        self.fast: dict[str, list] = {}
+        for key, values in probes.items():
+            values = [v for v in values if isinstance(v, int | float)
+                      and not isinstance(v, bool)][:3]
+            spots = None
+            if len(values) >= 2:
+                probed = [scenario_with(scenario, {key: v}).run().arrays() for v in values]
+                spots = self._spots(probed, values)
+            self.fast[key] = spots
+
+    def _spots(self, probed, values):
+        base = self.arrays
+        spots = []
+        for name, arr in base.items():
+            if isinstance(arr, int):  # bound_at
+                if any(p[name] != arr for p in probed):
+                    return None
+                continue
+            if any(p[name].shape != arr.shape for p in probed):
+                return None
+            flat = arr.ravel()
+            moved = np.zeros(flat.shape, dtype=bool)
+            for p in probed:
+                moved |= ~_same(p[name].ravel(), flat)
+            if moved.any() and name not in PATCHABLE:
+                return None
+            for idx in np.flatnonzero(moved):
+                if not all(p[name].ravel()[idx] == v for p, v in zip(probed, values,
+                                                                       strict=True)):
+                    return None
+                spots.append((name, int(idx)))
+        return spots or None
+
+    def runs(self, values: dict[str, np.ndarray], n: int) -> list:
+        """The chunk's runs, each a ``(run, arrays)`` (patched) or a JointRun (built)."""
+        out = []
+        fast = all(self.fast.get(k) for k in values)
+        for i in range(n):
+            if not fast:
+                out.append(scenario_with(self.scenario, {k: v[i] for k, v in
+                                                         values.items()}).run())
+                continue
+            a = {k: (v.copy() if k in PATCHABLE or k == "S" else v)  # (R: read only)
+                 for k, v in self.arrays.items()}
+            for key, vals in values.items():
+                for name, idx in self.fast[key]:
+                    a[name].ravel()[idx] = float(vals[i])
+            out.append((self.base, a))
+        return out
