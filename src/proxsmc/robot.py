@@ -392,8 +392,9 @@ def _with_tde_defaults(run: JointRun, doc: dict) -> JointRun:
     ``||I - M(q)^-1 M_bar|| < 1`` (Youcef-Toumi & Ito 1990; Hsia 1989); the diagonal of
     ``M`` itself fails it on a two-link arm, whose inertia is far from diagonal, while
     ``lambda_min I / 2`` keeps every eigenvalue of ``M^-1 M_bar`` in (0, 1/2] at q_0, a
-    margin for the configurations the arm moves through (on ``arm2-tracking`` ``lambda_min``
-    itself, without the margin, lets joint 2 diverge: measured)."""
+    margin for the configurations the arm moves through (on ``arm2-tracking``, measured:
+    ``diag M_hat(q_0)`` keeps the torques at a limit 95 % of the time, ``lambda_min I`` 54 %,
+    the default never; docs/robots.md)."""
     m_bar = 0.5 * float(np.linalg.eigvalsh(run.model.mass(run.q0))[0])
     ctrls = [c if c.b_bar is not None else c.replace(b_bar=1.0 / m_bar)
              for c in run.controllers]
