@@ -613,3 +613,18 @@ def test_the_robot_metrics_follow_their_definitions():
         sum(1 for row in res["saturated"] if row.any()) / len(e))
     assert m["max_error_norm"] == pytest.approx(max(math.hypot(*row) for row in e))
     assert not is_joint_metric("rmse_0") and not is_joint_metric("max_error_norm_1")
+
+
+def test_compare_draws_a_robot_joint_by_joint():
+    from proxsmc.plotting import plot_compare
+
+    sc = scenario_from_dict(_arm_tables(simulation__duration=0.2))
+    runs = {"epsmc": proxsmc.simulate(sc),
+            "pid": proxsmc.simulate(sc.with_controller("pid", T=0.001, KP=400.0, KD=20.0))}
+    fig = plot_compare(runs)
+    axes = fig.axes
+    assert len(axes) == 5  # q_1, q_2, ||e||, u_1, u_2
+    assert axes[0].get_ylabel() == "$q_1$ [rad]" and axes[4].get_ylabel() == "$u_2$ [N m]"
+    assert axes[2].get_yscale() == "log"
+    labels = [t.get_text() for t in axes[0].get_legend().get_texts()]
+    assert labels == ["reference", "epsmc", "pid"]

@@ -135,6 +135,8 @@ def plot_compare(results: dict, path=None, title: str | None = None):
     if not results:
         raise ValueError("plot_compare needs at least one result")
     first = next(iter(results.values()))
+    if getattr(first, "n", 0):  # an n-joint robot's runs
+        return _compare_joints(results, path, title)
     tu, qu, uu = _units(first)
     fig, axes = _figure(3, title)
     axes[0].plot(first.time, first["qd"], "k--", lw=1.0, label="reference",
@@ -153,6 +155,40 @@ def plot_compare(results: dict, path=None, title: str | None = None):
         ax.legend(loc="best", fontsize="small").set_zorder(100)
         ax.grid(True, lw=0.3)
     axes[-1].set_xlabel(f"time [{tu}]")
+    if path is not None:
+        _save(fig, path)
+    return fig
+
+
+def _compare_joints(results: dict, path, title):
+    """:func:`plot_compare` of robots: each joint's position against its reference, the
+    error norm ``||e||`` (log scale), each joint's torque; a colour per run."""
+    first = next(iter(results.values()))
+    n = first.n
+    fig, axes = _figure(2 * n + 1, title)
+    t = first.time
+    for i in range(n):
+        axes[i].plot(t, first.data[f"qd_{i + 1}"], "k--", lw=1.0, label="reference",
+                     zorder=3 + len(results))
+    for j, (label, r) in enumerate(results.items()):
+        c = f"C{j % 10}"
+        z = 2 + len(results) - j
+        for i in range(n):
+            axes[i].plot(r.time, r.data[f"q_{i + 1}"], color=c, lw=1.0, label=label, zorder=z)
+            axes[n + 1 + i].plot(r.time, r.data[f"u_{i + 1}"], color=c, lw=0.7, alpha=0.8,
+                                 label=label, zorder=z)
+        E = r["e"]
+        axes[n].semilogy(r.time, np.maximum(np.sqrt(np.sum(E * E, axis=1)), 1e-12), color=c,
+                         lw=1.0, label=label, zorder=z)
+    u = first.units
+    for i in range(n):
+        axes[i].set_ylabel(f"$q_{i + 1}$ [{u.get(f'q_{i + 1}', 'rad')}]")
+        axes[n + 1 + i].set_ylabel(f"$u_{i + 1}$ [{u.get(f'u_{i + 1}', 'N m')}]")
+    axes[n].set_ylabel("$||e||$ [rad]")
+    for ax in axes:
+        ax.legend(loc="best", fontsize="x-small", ncol=2).set_zorder(100)
+        ax.grid(True, lw=0.3)
+    axes[-1].set_xlabel("time [s]")
     if path is not None:
         _save(fig, path)
     return fig
