@@ -417,7 +417,35 @@ def test_verify_checks_the_theorems_on_the_arm_with_the_coupling_saturated(proxy
     for name in ("theorem1.nonincreasing", "theorem1.identity", "theorem2.passivity"):
         assert report.check(name).status == "pass", report.format()
     assert report.check("theorem1.identity").values["order"] > 0.8
-    assert report.check("continuous.convergence").status == "not applicable"
+    conv = report.check("continuous.convergence")
+    assert conv.status == "pass" and conv.values["order"] > 0.8, report.format()
+    ident = report.check("continuous.identity")
+    assert ident.status == "pass" and ident.values["residual_max"] < 1e-12, report.format()
+
+
+def test_the_continuous_robot_loop_against_its_identity_and_a_broken_switching_term():
+    """Along the continuous loop (11) V' equals the rhs of (23) to rounding with the ball's
+    switching term Gamma ||sigma_p||; the box's sum_i Gamma |sigma_p,i| in its place leaves
+    a residual of the order of the terms."""
+    import dataclasses
+
+    from proxsmc.analysis.joints import continuous_joints, joint_terms
+
+    sc = scenario_from_dict(_verify_tables("ball", simulation__q0=[-0.4, 0.9],
+                                           simulation__duration=1.0))
+    run = sc.run()
+    cont, vdot, ok = continuous_joints(run, np.linspace(0.0, 1.0, 501))
+    assert ok
+    sp = cont["sigma_p"]
+    assert np.max(np.linalg.norm(cont["coupling"], axis=1)) == pytest.approx(20.0)
+    for r, bound in ((run, 1e-12), (dataclasses.replace(run, proxy="box"), None)):
+        terms = joint_terms(cont, r)
+        res = np.max(np.abs(vdot - terms.rate - terms.supply)) / np.max(terms.size)
+        if bound is not None:
+            assert res < bound
+        else:
+            assert res > 1e-3
+    assert np.any(np.linalg.norm(sp, axis=1) > 0.0)
 
 
 def test_verify_fails_with_the_box_switching_term_on_a_ball_run():

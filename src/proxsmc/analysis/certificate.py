@@ -176,7 +176,8 @@ def verify(scenario, levels: int = 4, continuous: bool = True,
     if sc.joints:  # an n-joint robot: the sum of the joints' V (proxsmc.analysis.joints)
         from .joints import verify_joints
 
-        return verify_joints(sc, levels, runner=runner, keep_series=keep_series)
+        return verify_joints(sc, levels, runner=runner, keep_series=keep_series,
+                             continuous=continuous)
     runner = runner or simulate
     run = sc.run()
     ctrl = run.controller
