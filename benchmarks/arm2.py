@@ -340,7 +340,7 @@ def lane_args(m2: float) -> list:
 
     run = load_scenario(SCENARIO).with_values({"plant.m2": float(m2)}).run()
     assert run.plant.m2 == m2 and run.model.m2 == 1.2 and run.proxy == "box"
-    assert run.law.type_name == "epsmc" and run.through_model and run.substeps == 4
+    assert run.law.type_name == "epsmc" and run.through_model and run.substeps == 1
     return list(run.loop_args())
 
 
@@ -472,7 +472,11 @@ def report(rows: list, tp: dict, notes: list) -> str:
         f"once per run (a single-run loop; arrays prepared before timing, {N_JSIG} signals "
         "per joint and sample recorded).  Yardstick: one `@njit` kernel (no fastmath, "
         "`error_model=\"numpy\"`) of the same closed loop written out, the runs one after "
-        "the other, no allocation, q q' u p per joint and sample recorded.  Both called once "
+        "the other, no allocation, q q' u p per joint and sample recorded.  Both take one RK4 "
+        "step per sample period, the fewest that meets proxsmc's contract (position and "
+        "velocity within 1e-8 of their range against 64 substeps: 2e-12 and 1.7e-11 here; a "
+        "lower-order step would not); the yardstick keeps each lane's state in scalars, it "
+        "does not lay lanes side by side in arrays (not tried).  Both called once "
         f"before timing (proxsmc {tp['warm_proxsmc']:.2f} s, {warm}; yardstick "
         f"{tp['warm_yard']:.2f} s, compiled), then {ROUNDS} rounds side by side in one "
         f"process, one thread (1-minute load average {tp['load'][0]:.2f} before the rounds, "

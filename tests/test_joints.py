@@ -656,3 +656,16 @@ def test_compare_draws_a_robot_joint_by_joint():
     assert axes[2].get_yscale() == "log"
     labels = [t.get_text() for t in axes[0].get_legend().get_texts()]
     assert labels == ["reference", "epsmc", "pid"]
+
+
+@pytest.mark.parametrize("name", ["arm2-tracking", "arm2-recovery"])
+def test_the_default_substeps_meet_the_accuracy_contract(name):
+    """One RK4 step per period (the default) keeps q and q' within 1e-8 of their range of
+    the same loop at 64 substeps (RK4's error falls as h^4: 64 substeps are ~1e7 closer)."""
+    sc = load_scenario(name).with_values({"simulation.duration": 1.0})
+    assert sc.run().substeps == 1
+    one = proxsmc.simulate(sc)
+    fine = proxsmc.simulate(sc.with_values({"simulation.substeps": 64}))
+    for col in ("q", "qdot"):
+        span = np.ptp(fine[col], axis=0)
+        assert np.all(np.abs(one[col] - fine[col]) <= 1e-8 * span), col

@@ -30,7 +30,6 @@ array of ``n`` numbers gives one per joint, a number applies to every joint::
     [simulation]
     duration = 4.0
     q0 = [0.2, -0.3]              # default: the reference at t = 0
-    substeps = 4                  # RK4 substeps per sample period (default 4)
 
 How each joint's law reaches the plant (the model term, the limits, the ball) is
 :mod:`proxsmc.laws.joints`.  ``[disturbance]`` gives a torque per joint [N m];
@@ -68,12 +67,16 @@ JOINT_SIM_KEYS = {
     "duration": "simulated time [s], a whole number of sample periods",
     "q0": "initial joint positions [rad] (default: the reference at t = 0)",
     "qdot0": "initial joint velocities [rad/s] (default 0)",
-    "substeps": "RK4 substeps per sample period (default 4)",
+    "substeps": "RK4 substeps per sample period (default 1)",
     "integrator": "the plant integrator: rk4 (the only one for robots; auto means rk4)",
     "settle_band": "settling band, fraction of each joint's step (default 0.02)",
 }
 PROXIES = ("box", "ball")
-DEFAULT_SUBSTEPS = 4
+# RK4 steps per sample period: one meets the 1e-8-of-range contract with room (measured
+# against 64 substeps: arm2-tracking 2e-12 / 1.7e-11 of the position / velocity range,
+# arm2-recovery 3.8e-12 / 3e-11, the URDF three-link arm 2.4e-11 / 2e-10); the torque is held
+# over the period, so the right-hand side is smooth within it
+DEFAULT_SUBSTEPS = 1
 MAX_SAMPLES = 50_000_000
 
 
@@ -347,7 +350,7 @@ def build_joint_run(doc: dict, base_dir: Path | None = None) -> JointRun:
                    qdot0=qdot0, substeps=substeps, settle_band=band, N=N,
                    tables={k: dict(v) for k, v in doc.items() if isinstance(v, dict)})
     if getattr(controllers[0], "estimator", "model") == "tde":
-        run = _with_tde_defaults(run, doc)
+        run = _with_tde_defaults(run)
     return run
 
 
@@ -385,7 +388,7 @@ def _controllers(table: dict, plant: JointPlant, model: JointPlant):
     return out, proxy
 
 
-def _with_tde_defaults(run: JointRun, doc: dict) -> JointRun:
+def _with_tde_defaults(run: JointRun) -> JointRun:
     """TDE with a constant ``M_bar``: ``b_bar = 1 / M_bar`` per joint, by default
     ``M_bar = lambda_min(M_hat(q_0)) I / 2``, half the smallest eigenvalue of the model's
     inertia at the start.  The time-delay estimate converges where
