@@ -246,8 +246,10 @@ class JointRun:
                              "only)...")
                 return LJ.joint_loop, name
 
+            # (its compile, the generic controller_step with every law, costs as much as the
+            # generic kernel's: that kernel's budget, tier.BUDGET_MANY_S)
             run = tier.runner(name, "rk4", self.n, self.N, self.substeps, compiled,
-                              entry="joint_loop")
+                              many=True, entry="joint_loop")
             dead = run(*args)
         return traj, int(dead)
 

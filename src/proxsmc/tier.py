@@ -36,7 +36,7 @@ from pathlib import Path
 
 from . import _jit
 
-__all__ = ["MODE", "BUDGET_S", "choose", "runner", "on_compile", "heavy", "state"]
+__all__ = ["MODE", "BUDGET_S", "choose", "runner", "on_compile", "heavy", "light", "state"]
 
 MODE = os.environ.get("PROXSMC_ENGINE", "auto")
 if MODE not in ("auto", "compiled", "python"):
@@ -78,6 +78,18 @@ def heavy():
         yield
     finally:
         _HEAVY[0] -= 1
+
+
+@contextlib.contextmanager
+def light():
+    """Inside a :func:`heavy` job, the calls whose kernel the job does not otherwise build
+    (``proxsmc reproduce``'s robot runs): the budget rule decides for them again."""
+    saved = _HEAVY[0]
+    _HEAVY[0] = 0
+    try:
+        yield
+    finally:
+        _HEAVY[0] = saved
 
 
 def on_compile(listener):

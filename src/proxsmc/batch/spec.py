@@ -58,7 +58,7 @@ class SweepSpec:
 
     @property
     def joints(self) -> bool:
-        """A sweep of an n-joint robot (:mod:`proxsmc.robot`: its own metrics, no plan)."""
+        """A sweep of an n-joint robot (:mod:`proxsmc.robot`: its own metrics and plan)."""
         return self.scenario.joints
 
     @property

@@ -47,6 +47,16 @@ def _bound(run) -> float:
 
 
 def run_robot(quick: bool, say: Progress) -> Experiment:
+    """The robot's runs, interpreted or compiled by the budget rule of :mod:`proxsmc.tier`
+    (not the report's heavy scope: their joint kernel is none of the report's others, and
+    its compile, about 25 s, costs more than the eight runs interpreted)."""
+    from .. import tier
+
+    with tier.light():
+        return _run_robot(quick, say)
+
+
+def _run_robot(quick: bool, say: Progress) -> Experiment:
     ex = Experiment("robot", "The two-link arm: recovery from a large error, payload error")
     for case, (source, laws) in ROBOT_CASES.items():
         base = load_scenario(source)
