@@ -8,7 +8,10 @@ to ``build/reliability.json`` (``$PROXSMC_RELIABILITY_JSON`` to put it elsewhere
 ``tools/write_reliability.py`` renders ``RELIABILITY.md`` from that file.
 
 Counts are recorded *before* the test asserts on them, so a failing run records what it
-saw.  Nothing is written when no test recorded figures (e.g. ``pytest tests/test_laws.py``).
+saw.  Nothing is written when no test recorded figures (e.g. ``pytest tests/test_laws.py``),
+nor by the workers of a parallel run (``pytest -n``, the README's test command): each
+worker sees only its share of the tests, so the file comes from a run in one process
+(``tools/write_reliability.py`` names the command).
 
 Hypothesis profiles: ``ci`` (default: few examples, derandomized, so CI is reproducible)
 and ``thorough`` (many more examples, random), chosen with
@@ -123,7 +126,7 @@ class _Plugin:
             self.outcomes[report.nodeid] = {"outcome": outcome, "reason": reason}
 
     def pytest_sessionfinish(self, session, exitstatus):
-        if not FIGURES:
+        if not FIGURES or os.environ.get("PYTEST_XDIST_WORKER"):
             return
         root = Path(self.config.rootpath)
         path = Path(os.environ.get(JSON_ENV) or root / "build" / "reliability.json")

@@ -482,14 +482,17 @@ def test_cli_refuses_another_sweep_in_the_folder(scen_file, tmp_path, capsys):
     assert rc == 2 and "holds another sweep" in err and "samples" in err
 
 
-def test_batch_kernel_is_cached_on_disk():
-    """Compile once: the batch kernel's compiled code lands in the content-keyed cache."""
-    from proxsmc import _jit
+def test_batch_kernel_is_cached_on_disk(monkeypatch):
+    """Compile once: the batch kernel's compiled code lands in the content-keyed cache
+    (compiled for this sweep whatever ran before it in the process: two short runs alone
+    would run interpreted)."""
+    from proxsmc import _jit, tier
 
     if _jit.DISABLED:
         pytest.skip("JIT disabled")
+    monkeypatch.setattr(tier, "MODE", "compiled")
     sweep(_short("pma-tracking", 0.05), {"controller.KP": ("grid", [2e4, 3e4])})
-    assert any(Path(_jit.CACHE_DIR).rglob("lockstep_*.nbi"))
+    assert any(Path(_jit.CACHE_DIR).rglob("lockstep*._run_lanes*.nbi"))
 
 
 def test_warnings_of_many_runs_are_counted_once():
