@@ -42,22 +42,26 @@ def _arm_tables(**changes):
     return doc
 
 
-def _oracle(run):
+def _oracle(run, measure=None):
     """The closed loop written out independently: eq. (7) of the paper with m_p = 0 in
     closed form per joint (box) or as the projection onto the ball, eq. (6) on the joint's
     double integrator, the arm's model term, the torque limits, and the plant over each
-    period by scipy's Radau (rtol 1e-10, atol 1e-12)."""
+    period by scipy's Radau (rtol 1e-10, atol 1e-12).  ``measure(k, q, v, qm_prev)``: the
+    state the controller reads (default: the true one), the law and the model term at it."""
     c = run.controllers[0]
     KP, KD, H, G, T = c.KP, c.KD, c.H, c.Gamma, c.T
     lo, hi = run.plant.limits
     R = run.ref_array()
     q, v = run.q0.copy(), run.qdot0.copy()
-    P = q.copy()
+    P = qm = None
     out_q, out_p = [], []
     alpha = KP + KD / T
     for k in range(run.N + 1):
         qd, qdd, qddd = R[0, :, k], R[1, :, k], R[2, :, k]
-        p0 = (KP * q + KD * P / T + KD * v) / alpha
+        qm_prev = qm
+        qm, vm = (q, v) if measure is None else measure(k, q, v, qm_prev)
+        P = qm.copy() if P is None else P
+        p0 = (KP * qm + KD * P / T + KD * vm) / alpha
         pstar = (qdd + P / T + H * qd) / (1.0 / T + H)
         d = pstar - p0
         if run.proxy == "ball":
@@ -66,8 +70,8 @@ def _oracle(run):
         else:
             p = p0 + np.clip(d, -G / alpha, G / alpha)
         fc = alpha * (p - p0)
-        a = fc - H * v + H * qdd + qddd
-        u = np.clip(run.model.mass(q) @ a + run.model.bias(q, v), lo, hi)
+        a = fc - H * vm + H * qdd + qddd
+        u = np.clip(run.model.mass(qm) @ a + run.model.bias(qm, vm), lo, hi)
         out_q.append(q.copy())
         out_p.append(p.copy())
         P = p
@@ -184,7 +188,9 @@ def _loop_args(sc):
                                       "model__m2": 1.2},
                                      {"disturbance__type": "sine",
                                       "disturbance__amplitude": [2.0, -1.0],
-                                      "disturbance__frequency": 2.0}])
+                                      "disturbance__frequency": 2.0},
+                                     {"sensor__velocity": "levant", "sensor__L": [300.0, 500.0],
+                                      "sensor__noise_q": 1e-4, "sensor__noise_qdot": 1e-3}])
 def test_compiled_and_interpreted_loops_give_the_same_bits(changes):
     sc = scenario_from_dict(_arm_tables(**changes))
     compiled = _loop_args(sc)
@@ -297,7 +303,13 @@ def test_recovery_psmc_without_overshoot_pid_with():
     ({"controller__KP": [2500.0, 2000.0]}, r"ball' takes scalar gains.*KP"),
     ({"controller__type": "smc", "controller__KP": None, "controller__KD": None,
       "controller__Gamma": 20.0}, r"proxy = 'ball' needs a proxy law"),
-    ({"sensor__noise_q": 1e-3}, r"\[sensor\] is not available for n-joint robots"),
+    ({"faults__dropout": 0.1}, r"\[faults\] is not available for n-joint robots"),
+    ({"sensor__seed": [1, 2]}, r"\[sensor\] seed is one number"),
+    ({"sensor__noise_q": [1e-3, 1e-3, 1e-3]}, r"\[sensor\] noise_q has 3 values"),
+    ({"sensor__cutoff": 40.0}, r"cutoff is a parameter of velocity = 'filtered'.*joint 1"),
+    ({"sensor__velocity": "filtered", "sensor__cutoff": [40.0, 600.0]},
+     r"Nyquist.*\(joint 2\)"),
+    ({"sensor__velocity": "levant"}, r"needs L.*joint 1"),
     ({"model__type": "pma"}, r"\[model\] type must be the plant's"),
     ({"plant__m3": 1.0}, r"\[plant\] unknown key 'm3'"),
     ({"plant__u_max": [30.0, 15.0, 1.0]}, r"u_max has 3 values"),
@@ -494,6 +506,7 @@ def test_verify_of_a_robot_with_model_error_or_a_disturbance():
      "controller__proxy": None},
     {"controller__KP": [2500.0, 1600.0], "controller__proxy": "box",
      "controller__Gamma": [60.0, 30.0]},
+    {"sensor__velocity": "difference", "sensor__noise_q": 1e-4},  # fed what the joints read
 ])
 def test_the_exported_c_robot_matches_the_python_loop(tmp_path, changes):
     """export-c of a robot: compiled with -Wall -Wextra -Werror -pedantic, fed the logged
@@ -512,8 +525,8 @@ def test_the_exported_c_robot_matches_the_python_loop(tmp_path, changes):
     subprocess.run(["cc", *CFLAGS, str(tmp_path / "arm.c"), str(tmp_path / "arm_joint.c"),
                     str(tmp_path / "arm_harness.c"), "-lm", "-o", str(exe)], check=True)
     R = sc.run().ref_array()
-    rows = np.column_stack([res.time, res["q"], res["qdot"], res["qd"], res["qd_dot"],
-                            R[2].T])
+    rows = np.column_stack([res.time, res["q_meas"], res["qdot_meas"], res["qd"],
+                            res["qd_dot"], R[2].T])
     text = "\n".join(",".join(repr(float(x)) for x in row) for row in rows)
     out = subprocess.run([str(exe)], input="header\n" + text + "\n", capture_output=True,
                          text=True, check=True).stdout
@@ -669,3 +682,144 @@ def test_the_default_substeps_meet_the_accuracy_contract(name):
     for col in ("q", "qdot"):
         span = np.ptp(fine[col], axis=0)
         assert np.all(np.abs(one[col] - fine[col]) <= 1e-8 * span), col
+
+
+# -- the measurement: [sensor] per joint -------------------------------------------------------
+def _encoder_noise(run, std, seed):
+    """(n, N + 1): joint i's position noise, numpy's normal stream [seed, i] (the contract
+    of [sensor] seed for robots)."""
+    return np.array([np.random.default_rng([seed, i]).normal(0.0, s, run.N + 1)
+                     for i, s in enumerate(std)])
+
+
+@pytest.mark.parametrize("proxy", ["box", "ball"])
+def test_noisy_encoders_and_differenced_velocity_against_the_independent_loop(proxy):
+    """Each joint's controller reads its encoder (the position plus its own noise stream)
+    and the backward difference of it: the closed loop agrees with the oracle loop fed the
+    same measurement (written out here) within 1e-8 of each joint's range at every sample;
+    the same oracle fed the true velocity disagrees, so the check can fail."""
+    std, seed = [2e-5, 5e-5], 7
+    sc = scenario_from_dict(_arm_tables(
+        controller__proxy=proxy, model__m2=1.2, sensor__velocity="difference",
+        sensor__noise_q=std, sensor__seed=seed))
+    run = sc.run()
+    res = proxsmc.simulate(sc)
+    nz = _encoder_noise(run, std, seed)
+    T = run.T
+
+    def encoder(k, q, v, qm_prev):
+        qm = q + nz[:, k]
+        return qm, (v if k == 0 else (qm - qm_prev) / T)
+
+    def encoder_true_velocity(k, q, v, qm_prev):
+        return q + nz[:, k], v
+
+    q_ref, p_ref = _oracle(run, encoder)
+    span = np.ptp(q_ref, axis=0)
+    assert np.all(np.abs(res["q"] - q_ref) <= 1e-8 * span)
+    assert np.all(np.abs(res["p"] - p_ref) <= 1e-8 * span)
+    assert np.array_equal(res["q_meas"], res["q"] + nz.T)
+    q_bad, _ = _oracle(run, encoder_true_velocity)
+    assert np.max(np.abs(res["q"] - q_bad) / span) > 1e-6
+
+
+def test_the_filtered_velocity_of_each_joint_is_scipys_butterworth_and_the_law_reads_it():
+    """velocity = "filtered", a cutoff per joint: each joint's estimate is scipy's
+    Butterworth (butter + lfilter, started at rest on the initial velocity) of the
+    difference of its noisy position, to 1e-9; the law's sigma_q and the model term are
+    computed from the measured state (and differ from the true state's)."""
+    from scipy import signal
+
+    cut, std, seed = [40.0, 60.0], [1e-4, 5e-5], 3
+    sc = scenario_from_dict(_arm_tables(
+        controller__proxy="box", model__m2=1.2, sensor__velocity="filtered",
+        sensor__cutoff=cut, sensor__noise_q=std, sensor__seed=seed,
+        simulation__qdot0=[0.5, -0.2]))
+    run = sc.run()
+    res = proxsmc.simulate(sc)
+    T = run.T
+    qm, vm = res["q_meas"], res["qdot_meas"]
+    assert np.array_equal(qm, res["q"] + _encoder_noise(run, std, seed).T)
+    for i in range(2):
+        b, a = signal.butter(2, cut[i], fs=1.0 / T)
+        v0 = run.qdot0[i]
+        want = signal.lfilter(b, a, np.diff(qm[:, i]) / T,
+                              zi=signal.lfiltic(b, a, [v0, v0], [v0, v0]))[0]
+        assert vm[0, i] == v0
+        assert np.max(np.abs(vm[1:, i] - want)) <= 1e-9 * np.max(np.abs(want))
+    c = run.controllers[0]
+    sq = res["qd_dot"] - vm + c.H * (res["qd"] - qm)  # eq. (3) at the measurement
+    assert np.max(np.abs(res["sigma_q"] - sq)) <= 1e-12 * np.max(np.abs(sq))
+    free = ~(res["saturated"] > 0).any(axis=1)
+    assert free.mean() > 0.9
+
+    def torque(Q, V):
+        return np.array([run.model.mass(Q[k]) @ res["a"][k] + run.model.bias(Q[k], V[k])
+                         for k in np.flatnonzero(free)])
+
+    u = res["u"][free]
+    assert np.max(np.abs(torque(qm, vm) - u)) <= 1e-9 * np.max(np.abs(u))
+    assert np.max(np.abs(torque(res["q"], res["qdot"]) - u)) > 1e-6 * np.max(np.abs(u))
+
+
+def test_a_sweep_over_the_encoder_noise_gives_each_run_its_own_estimator_state():
+    """A sweep builds each noise level's run, on threads: every row equals that run's own
+    simulate (the estimators' states are each run's own)."""
+    from proxsmc.batch import sweep
+
+    sc = scenario_from_dict(_arm_tables(
+        simulation__duration=0.2, sensor__velocity="levant", sensor__L=400.0))
+    grid = [0.0, 1e-5, 1e-4, 3e-4]
+    df = sweep(sc, {"sensor.noise_q": ("grid", grid)})
+    for i, s in enumerate(grid):
+        one = proxsmc.simulate(sc.with_values({"sensor.noise_q": s}))
+        assert df["rmse"].iat[i] == one.metrics["rmse"]
+        assert df["tv_u"].iat[i] == one.metrics["tv_u"]
+    assert len(set(df["tv_u"])) == 4
+
+
+def test_a_robot_with_a_sensor_round_trips_verifies_and_exports_its_estimators(tmp_path):
+    """The resolved scenario keeps the sensor; verify says the measured state is not the
+    true one; export-c writes the velocity estimator (one for joints that share a sensor,
+    one per joint otherwise), and joint 2's, compiled, gives its recorded estimate to 1e-12."""
+    import shutil
+
+    from proxsmc.analysis import verify
+    from proxsmc.codegen import CFLAGS, export_c
+
+    sc = scenario_from_dict(_arm_tables(sensor__velocity="filtered", sensor__cutoff=[50.0, 80.0],
+                                        sensor__noise_q=1e-5, simulation__duration=0.2))
+    back = scenario_from_dict(sc.run().to_dict())
+    assert back.run().sensors == sc.run().sensors
+    rep = verify(sc, levels=2)
+    assumptions = rep.to_dict()["assumptions"]
+    assert not assumptions["exact_state"]["holds"]
+    assert "filtered" in assumptions["velocity_measured"]["detail"]
+    shared = scenario_from_dict(_arm_tables(sensor__velocity="levant", sensor__L=300.0))
+    names = {p.name for p in export_c(shared, tmp_path / "shared")}
+    assert {"psmc_velocity.c", "psmc_velocity.h", "psmc.c"} <= names
+    names = {p.name for p in export_c(sc, tmp_path / "own")}
+    assert {"psmc_j1_velocity.c", "psmc_j2_velocity.c"} <= names and "psmc_velocity.c" not in names
+    if shutil.which("cc") is None:
+        return
+    d = tmp_path / "own"
+    exe = d / "j2"
+    subprocess.run(["cc", *CFLAGS, str(d / "psmc_j2_velocity.c"),
+                    str(d / "psmc_j2_velocity_harness.c"), "-lm", "-o", str(exe)], check=True)
+    res = proxsmc.simulate(sc)
+    q, v0 = res["q_meas"][:, 1], float(res["qdot"][0, 1])
+    lines = "\n".join(f"{float(x)!r},{v0 if k == 0 else math.nan!r}" for k, x in enumerate(q))
+    out = subprocess.run([str(exe)], input=lines + "\n", capture_output=True, text=True,
+                         check=True).stdout.split()
+    got = np.array([float(x) for x in out[1:]])
+    want = res["qdot_meas"][:, 1]
+    assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want))
+
+
+def test_the_robot_gym_env_refuses_a_sensor():
+    pytest.importorskip("gymnasium")
+    from proxsmc.interop.gym import JointTrackingEnv
+
+    sc = scenario_from_dict(_arm_tables(sensor__velocity="difference"))
+    with pytest.raises(ParameterError, match=r"\[sensor\] is not available here"):
+        JointTrackingEnv(sc, error_scale=0.1)

@@ -33,7 +33,10 @@ array of ``n`` numbers gives one per joint, a number applies to every joint::
 
 How each joint's law reaches the plant (the model term, the limits, the ball) is
 :mod:`proxsmc.laws.joints`.  ``[disturbance]`` gives a torque per joint [N m];
-``[sensor]``, ``[faults]`` and ``[io]`` are not available for robots yet (refused).
+``[sensor]`` each joint's measurement (its keys per joint, as the scalar plants': noise on
+the position [rad] and the velocity [rad/s], ``velocity = "true" | "difference" |
+"filtered" | "levant"``; one ``seed``, joint ``i`` drawing its own stream ``[seed, i]``);
+``[faults]`` and ``[io]`` are not available for robots yet (refused).
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ from .controllers import CONTROLLERS, Controller, is_builtin
 from .disturbances import DISTURBANCES, Disturbance
 from .laws import controllers as L
 from .laws import joints as LJ
+from .laws import sensors as LS
 from .laws.disturbance import DYNAMIC
 from .laws.disturbance import NONE as D_NONE
 from .params import ParameterError, ScenarioError, build, finite_number, suggest
@@ -57,12 +61,14 @@ from .plants import make_plant
 from .plants.joints import JOINT_PLANTS, JointPlant
 from .references import REFERENCES, Reference
 from .result import SimulationResult
+from .sensors import Sensor
 from .tables import table_of, type_of
 
 __all__ = ["JointRun", "JointResult", "build_joint_run", "JOINT_TABLES", "JOINT_SIM_KEYS",
            "joint_metrics", "execute_many", "sweep_rows"]
 
-JOINT_TABLES = ("plant", "model", "controller", "reference", "simulation", "disturbance")
+JOINT_TABLES = ("plant", "model", "controller", "reference", "simulation", "disturbance",
+                "sensor")
 JOINT_SIM_KEYS = {
     "duration": "simulated time [s], a whole number of sample periods",
     "q0": "initial joint positions [rad] (default: the reference at t = 0)",
@@ -143,6 +149,7 @@ class JointRun:
     substeps: int
     settle_band: float
     N: int
+    sensors: list[Sensor] = field(default_factory=list)  # one per joint; none: exact state
     tables: dict = field(default_factory=dict)
     joints = True  # (a closed-loop Run of a scalar plant has no such attribute)
 
@@ -203,6 +210,22 @@ class JointRun:
             C[i] = c
         return C
 
+    def sensor_arrays(self) -> dict[str, np.ndarray]:
+        """The measurement of :func:`proxsmc.laws.joints.measure_joints`: ``vel`` each
+        joint's velocity mode, ``SP`` its estimator vector, ``SS`` its state, ``NZ``
+        (n, 2, N + 1) the noise on the position and the velocity (a last size of 0: none)."""
+        n, K = self.n, self.N + 1
+        if not self.sensors:
+            return dict(vel=np.full(n, LS.VEL_TRUE, dtype=np.int64),
+                        SP=np.zeros((n, LS.N_SPARAM)), SS=np.zeros((n, LS.N_SSTATE)),
+                        NZ=np.zeros((n, 2, 0)))
+        noise = [s.noise(K, stream=i) for i, s in enumerate(self.sensors)]
+        NZ = (np.zeros((n, 2, 0)) if all(z.shape[1] == 0 for z in noise)
+              else np.stack([z if z.shape[1] else np.zeros((2, K)) for z in noise]))
+        return dict(vel=np.array([s.mode for s in self.sensors], dtype=np.int64),
+                    SP=np.stack([s.to_array(self.T) for s in self.sensors]),
+                    SS=np.zeros((n, LS.N_SSTATE)), NZ=NZ)
+
     def arrays(self) -> dict[str, Any]:
         lo, hi = self.plant.limits
         law = self.law
@@ -210,7 +233,8 @@ class JointRun:
                     C=self.controller_arrays(), S=np.zeros((self.n, L.N_STATE)),
                     R=self.ref_array(), x0=np.concatenate([self.q0, self.qdot0]),
                     ulo=lo, uhi=hi, DP=np.stack([d.to_array() for d in self.disturbances]),
-                    bound_at=int(law.proxy_bound) if self.proxy == "ball" else 0)
+                    bound_at=int(law.proxy_bound) if self.proxy == "ball" else 0,
+                    **self.sensor_arrays())
 
     def loop_args(self, arrays: dict | None = None) -> tuple:
         """The arguments of :func:`proxsmc.laws.joints.joint_loop` for this run (``arrays``:
@@ -221,7 +245,8 @@ class JointRun:
         mt = self.model.jtype if self.model.compiled else LJ.ROBOT_MODEL
         return (jt, mt, self.law.ctype, a["pp"], a["mp"], a["C"], a["S"], a["R"], a["x0"],
                 self.T, self.N, self.substeps, a["ulo"], a["uhi"], self.disturbance_kind,
-                a["DP"], self.through_model, self.proxy == "ball", a["bound_at"], traj)
+                a["DP"], self.through_model, self.proxy == "ball", a["bound_at"],
+                (a["vel"], a["SP"], a["SS"], a["NZ"]), traj)
 
     def execute(self, arrays: dict | None = None) -> tuple[np.ndarray, int]:
         """Run the closed loop: ``(traj, dead)`` (see :func:`proxsmc.laws.joints.joint_loop`);
@@ -275,6 +300,8 @@ class JointRun:
             out["model"] = dict(self.tables["model"])
         if any(d.type_name != "none" for d in self.disturbances):
             out["disturbance"] = _merge([d.to_dict() for d in self.disturbances])
+        if self.sensors:
+            out["sensor"] = _merge([s.to_dict() for s in self.sensors])
         return out
 
 
@@ -283,7 +310,7 @@ def build_joint_run(doc: dict, base_dir: Path | None = None) -> JointRun:
     ``file`` is looked up next to the scenario, in ``base_dir``, first)."""
     for name in doc:
         if name not in JOINT_TABLES:
-            if name in ("sensor", "faults", "io", "input"):
+            if name in ("faults", "io", "input"):
                 raise ScenarioError(f"[{name}] is not available for n-joint robots yet "
                                     f"(robots take: {', '.join(JOINT_TABLES)})")
             raise ScenarioError(f"unknown table [{name}]" + suggest(name, JOINT_TABLES)
@@ -312,6 +339,7 @@ def build_joint_run(doc: dict, base_dir: Path | None = None) -> JointRun:
     dkind = type_of(dist_t, "disturbance", DISTURBANCES, default="none")
     disturbances = [build(DISTURBANCES[dkind], t, "disturbance")
                     for t in _split(dist_t, n, "disturbance")]
+    sensors = _sensors(table_of(doc, "sensor"), n) if "sensor" in doc else []
     sim = table_of(doc, "simulation")
     for key in sim:
         if key not in JOINT_SIM_KEYS:
@@ -333,6 +361,11 @@ def build_joint_run(doc: dict, base_dir: Path | None = None) -> JointRun:
             raise ScenarioError(f"[simulation] {key} must be a finite number, got "
                                 f"{sim[key]!r}")
     T = controllers[0].T
+    for i, s in enumerate(sensors):
+        try:
+            s.check_period(T)
+        except ParameterError as exc:
+            raise ScenarioError(f"[sensor] {exc} (joint {i + 1})") from None
     duration = float(sim["duration"])
     steps = duration / T
     N = int(round(steps))
@@ -349,7 +382,7 @@ def build_joint_run(doc: dict, base_dir: Path | None = None) -> JointRun:
         raise ScenarioError(f"[simulation] settle_band must lie in (0, 1), got {band!r}")
     run = JointRun(plant=plant, model=model, controllers=controllers, references=references,
                    disturbances=disturbances, proxy=proxy, duration=duration, q0=q0,
-                   qdot0=qdot0, substeps=substeps, settle_band=band, N=N,
+                   qdot0=qdot0, substeps=substeps, settle_band=band, N=N, sensors=sensors,
                    tables={k: dict(v) for k, v in doc.items() if isinstance(v, dict)})
     if getattr(controllers[0], "estimator", "model") == "tde":
         run = _with_tde_defaults(run)
@@ -388,6 +421,21 @@ def _controllers(table: dict, plant: JointPlant, model: JointPlant):
             raise ScenarioError(f"[controller] {exc} (joint {i + 1})") from None
         out.append(ctrl)
     return out, proxy
+
+
+def _sensors(table: dict, n: int) -> list[Sensor]:
+    """Each joint's :class:`proxsmc.sensors.Sensor` (its keys per joint; one seed, each
+    joint its own stream of it)."""
+    if isinstance(table.get("seed"), list):
+        raise ScenarioError("[sensor] seed is one number for the robot (joint i draws the "
+                            "stream [seed, i] of it)")
+    out = []
+    for i, t in enumerate(_split(table, n, "sensor")):
+        try:
+            out.append(build(Sensor, t, "sensor"))
+        except ScenarioError as exc:
+            raise ScenarioError(f"{exc} (joint {i + 1})") from None
+    return out
 
 
 def _with_tde_defaults(run: JointRun) -> JointRun:
@@ -455,7 +503,7 @@ def result_of(run: JointRun, traj: np.ndarray, dead: int) -> JointResult:
     for i in range(n):
         for name, unit in (("q", "rad"), ("qdot", "rad/s"), ("qd", "rad"), ("qd_dot", "rad/s"),
                            ("u", "N m"), ("p", "rad"), ("p_dot", "rad/s"), ("e", "rad"),
-                           ("d", "N m"),
+                           ("d", "N m"), ("q_meas", "rad"), ("qdot_meas", "rad/s"),
                            ("a", "rad/s^2" if run.through_model else "N m")):
             units[f"{name}_{i + 1}"] = unit
     for name in ("x", "y", "xd", "yd"):

@@ -178,11 +178,12 @@ class Sensor:
         """Low-frequency lag [s] of the velocity estimate behind q' (0 for ``"true"``)."""
         return self.estimator.lag(T, self.to_array(T))
 
-    def noise(self, n: int) -> np.ndarray:
-        """(2, n) noise samples, or a (2, 0) array when there is no noise."""
+    def noise(self, n: int, stream: int | None = None) -> np.ndarray:
+        """(2, n) noise samples, or a (2, 0) array when there is no noise; ``stream``: an
+        independent stream of the same seed (a robot's joint ``i`` draws stream ``i``)."""
         if self.noise_q == 0.0 and self.noise_qdot == 0.0:
             return np.zeros((2, 0))
-        rng = np.random.default_rng(self.seed)
+        rng = np.random.default_rng(self.seed if stream is None else [self.seed, stream])
         return np.stack([rng.normal(0.0, self.noise_q, n), rng.normal(0.0, self.noise_qdot, n)])
 
     def to_dict(self):

@@ -102,8 +102,14 @@ def _assumptions(sc, results) -> dict[str, dict[str, Any]]:
     put("no_saturation", sat == 0, f"{sat} saturated joint samples in {len(results)} runs"
         if sat else "")
     put("b_not_clamped", True, "")  # (each joint's model is b_hat = 1: never clamped)
-    put("exact_state", True, "")  # (robots have no sensor model yet)
-    put("velocity_measured", True, "")
+    meas = sum(int(np.count_nonzero(~((r["q_meas"] == r["q"]) & (r["qdot_meas"] == r["qdot"]))))
+               for r in results)
+    put("exact_state", meas == 0, f"{meas} joint samples where the measured state differs "
+        "from the true one" if meas else "")
+    vel = sorted({s.velocity for s in run.sensors} - {"true"})
+    put("velocity_measured", not vel, "" if not vel else
+        f"sensor velocity = '{vel[0]}': each joint's law reads an estimate of q' that lags it "
+        f"by about {max(s.lag(run.T) for s in run.sensors):.3g} s")
     inv = sum(int(np.count_nonzero(r["invalid"])) for r in results)
     put("no_faults", inv == 0, f"{inv} joint samples with a refused measurement" if inv else "")
     fin = all(np.all(np.isfinite(r["q"])) for r in results)

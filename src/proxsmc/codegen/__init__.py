@@ -52,10 +52,10 @@ def export_c(scenario_or_controller, out_dir, *, prefix: str = "psmc") -> list[P
     list of Path
         The files written: header, source, harness (for a robot, also the joints'
         ``PREFIX_joint.h`` and ``.c``: :mod:`proxsmc.codegen.robot`); for a scenario whose
-        velocity is
-        estimated (``[sensor] velocity = "filtered"`` or ``"levant"``) also the estimator's
-        ``PREFIX_velocity.h``, ``.c`` and ``_velocity_harness.c``
-        (:mod:`proxsmc.codegen.sensor`).
+        velocity is estimated (``[sensor] velocity = "filtered"`` or ``"levant"``) also the
+        estimator's ``PREFIX_velocity.h``, ``.c`` and ``_velocity_harness.c``
+        (:mod:`proxsmc.codegen.sensor`; a robot's joints share it when their sensors are
+        the same, else joint ``i`` has its own, ``PREFIX_ji_velocity.*``).
     """
     from ..simulate import atomic_write
 
@@ -68,8 +68,20 @@ def export_c(scenario_or_controller, out_dir, *, prefix: str = "psmc") -> list[P
         controller, source = sc.controller, f"scenario {sc.source}"
     if not isinstance(scenario_or_controller, Controller) and sc.joints:
         from .robot import generate_robot_c  # an n-joint robot
+        from .sensor import generate_sensor_c
 
-        files = generate_robot_c(sc.run(), prefix=prefix, source=source)
+        run = sc.run()
+        files = generate_robot_c(run, prefix=prefix, source=source)
+        estimated = [s for s in run.sensors if s.velocity in ("filtered", "levant")]
+        if estimated and all(s == estimated[0] for s in run.sensors):  # one for every joint
+            files.update(generate_sensor_c(estimated[0], run.T, prefix=prefix, q_unit="rad",
+                                           source=f"{source}, every joint"))
+        elif estimated:  # each joint its own estimator
+            for i, s in enumerate(run.sensors):
+                if s in estimated:
+                    files.update(generate_sensor_c(s, run.T, prefix=f"{prefix}_j{i + 1}",
+                                                   q_unit="rad",
+                                                   source=f"{source}, joint {i + 1}"))
     else:
         files = generate_c(controller, prefix=prefix, source=source)
     if not isinstance(scenario_or_controller, Controller) and not sc.joints and \

@@ -315,6 +315,9 @@ class JointTrackingEnv(gymnasium.Env):
                                  "(TrackingEnv takes the others)")
         _episode_settings(self, sc, action, error_scale, effort_weight, q0_spread)
         run = self.run = sc.run()
+        if run.sensors:
+            raise ParameterError("JointTrackingEnv: a robot's [sensor] is not available here "
+                                 "yet (the observation is the true state); simulate takes it")
         n = run.n
         if run.plant.compiled and run.model.compiled:
             self._sample, self._advance = LJ._sample, LJ.advance_joints
@@ -346,7 +349,8 @@ class JointTrackingEnv(gymnasium.Env):
         self._sample(k, k * run.T, self._mt, run.law.ctype, a["mp"], self._C, self._S,
                      a["R"], self._q, self._v, self._cmd, self._u, self._G, self._sig,
                      self._lo, self._hi, run.disturbance_kind, a["DP"], run.through_model,
-                     run.proxy == "ball", a["bound_at"], self._traj)
+                     run.proxy == "ball", a["bound_at"], self._sens, self._qm, self._vm,
+                     self._traj)
         return self._u.copy()
 
     def _obs(self, k):
@@ -371,6 +375,9 @@ class JointTrackingEnv(gymnasium.Env):
         self._cmd, self._u, self._G = np.zeros(n), np.zeros(n), np.zeros(n)
         self._sig = np.full((n, self._N_SIG), np.nan)
         self._W = np.zeros((10, n))
+        a = self._a  # (the exact state: qm, vm are q, q')
+        self._sens = (a["vel"], a["SP"], a["SS"].copy(), a["NZ"])
+        self._qm, self._vm = np.zeros(n), np.zeros(n)
         self._traj[:] = np.nan
         self._k, self._done, self._last = 0, False, None
         self._base = self._control(0) if self.action_mode == "residual" else None

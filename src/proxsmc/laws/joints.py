@@ -28,6 +28,12 @@ with the bound ``Gamma_i = Gamma |d_i| / ||d||``, ``d = xstar - x0``, once
 law on each joint, with the bound of the step set by the joints together: the saturated
 coupling keeps the direction of ``d``.
 
+Each joint's controller, the ball and the model term read the *measured* state
+(:func:`measure_joints`): the position plus its noise and the velocity through the joint's
+own velocity estimator (a sensor's, a backward difference, a filtered one, Levant's
+differentiator: the scalar plants' functions of :mod:`proxsmc.laws.sensors`), so a robot's
+rig with encoders runs the very chain a scalar plant's does.
+
 The loop is one function for the compiled and the interpreted tier (:mod:`proxsmc.pyloop`
 clones it, and there :func:`joint_accel` / :func:`joint_torque` also reach a Python robot:
 a URDF one through Pinocchio).  The plant steps RK4 with ``nsub`` substeps per period on
@@ -43,6 +49,7 @@ import numpy as np
 
 from .._jit import bind, dispatch, jit
 from .controllers import (
+    C_T,
     EPSMC,
     N_SIG,
     PSMC,
@@ -61,15 +68,16 @@ from .controllers import (
 from .disturbance import NONE as D_NONE
 from .disturbance import disturbance_at
 from .plants import MSD
+from .sensors import velocity_measure
 
 ARM2 = 0  # the joint plants' codes (a Python robot, URDF: negative, proxsmc.pyloop)
 ROBOT, ROBOT_MODEL = -1, -2
 
 # the columns recorded per joint and sample: traj[k, J_*, i]
 JOINT_SIGNALS = ("q", "qdot", "qd", "qd_dot", "u", "a", "p", "p_dot", "coupling", "sigma_p",
-                 "sigma_q", "saturated", "invalid", "d")
+                 "sigma_q", "saturated", "invalid", "d", "q_meas", "qdot_meas")
 (J_Q, J_V, J_QD, J_QDD, J_U, J_A, J_P, J_PDOT, J_COUPLING, J_SIGMA_P, J_SIGMA_Q, J_SAT,
- J_INVALID, J_D) = range(len(JOINT_SIGNALS))
+ J_INVALID, J_D, J_QM, J_VM) = range(len(JOINT_SIGNALS))
 N_JSIG = len(JOINT_SIGNALS)
 UNIT_MODEL = np.array([1.0, 0.0, 0.0])  # the mass-spring-damper q'' = u: each joint's model
 
@@ -150,6 +158,26 @@ def advance_joints(jtype, dk, pp, DP, q, v, u, t, h, nsub, W):
         rk4_joints(jtype, dk, pp, DP, q, v, u, t + j * h, h, W)
 
 
+@jit(inline=True)
+def measure_joints(k, T, q, v, sens, qm, vm):
+    """The state each joint's controller reads at sample ``k`` into ``qm``, ``vm``: the
+    position plus its noise, and the velocity of the joint's velocity estimator
+    (:func:`proxsmc.laws.sensors.velocity_measure`, the scalar plants' own) on it and on the
+    velocity channel plus its noise.  ``sens``: ``(vel, SP, SS, NZ)``, each joint's velocity
+    mode (``VEL_*``), estimator vector and state (reset at ``k = 0``), and the noise
+    ``NZ[i, 0 | 1, k]`` (a last size of 0: none, nothing added)."""
+    vel, SP, SS, NZ = sens
+    noisy = NZ.shape[2] > 0
+    for i in range(q.shape[0]):
+        qi = q[i]
+        vi = v[i]
+        if noisy:
+            qi = qi + NZ[i, 0, k]
+            vi = vi + NZ[i, 1, k]
+        qm[i] = qi
+        vm[i] = velocity_measure(k, vel[i], qi, vi, T, SP[i], SS[i])
+
+
 @jit
 def ball_bounds(ctype, bound_at, q, v, R, k, C, S, G):
     """The per-joint bounds ``G`` of the ball proxy at sample ``k`` (see the module): the
@@ -180,22 +208,27 @@ def ball_bounds(ctype, bound_at, q, v, R, k, C, S, G):
 
 @jit(nrt=False)
 def _sample(k, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
-            through_model, ball, bound_at, traj):
-    """Sample ``k`` of :func:`joint_loop`: each joint's law, the model term, the limits, the
-    record (compiled without reference counting: its views of the joints' rows cost
-    nothing)."""
+            through_model, ball, bound_at, sens, qm, vm, traj):
+    """Sample ``k`` of :func:`joint_loop`: the measurement (:func:`measure_joints` into
+    ``qm``, ``vm``), each joint's law on it, the model term at the measured state, the
+    limits, the record (compiled without reference counting: its views of the joints' rows
+    cost nothing)."""
     n = q.shape[0]
+    measure_joints(k, C[0, C_T], q, v, sens, qm, vm)  # (C_T: the joints' sample period)
+    if k == 0:  # each law starts from the first measurement, as the scalar loop's
+        for i in range(n):
+            controller_reset(ctype, qm[i], vm[i], C[i], S[i])
     if ball:
-        ball_bounds(ctype, bound_at, q, v, R, k, C, S, G)
+        ball_bounds(ctype, bound_at, qm, vm, R, k, C, S, G)
     for i in range(n):
         gam = C[i, bound_at]
         if ball:
             C[i, bound_at] = G[i]
-        a[i] = controller_step(ctype, t, q[i], v[i], R[0, i, k], R[1, i, k], R[2, i, k], MSD,
-                               UNIT_MODEL, C[i], S[i], sig[i])
+        a[i] = controller_step(ctype, t, qm[i], vm[i], R[0, i, k], R[1, i, k], R[2, i, k],
+                               MSD, UNIT_MODEL, C[i], S[i], sig[i])
         C[i, bound_at] = gam
     if through_model:
-        joint_torque(mtype, mp, q, v, a, u)
+        joint_torque(mtype, mp, qm, vm, a, u)
     else:
         for i in range(n):
             u[i] = a[i]
@@ -225,22 +258,25 @@ def _sample(k, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, D
         traj[k, J_SAT, i] = max(sat, sig[i, SIG_SAT])
         traj[k, J_INVALID, i] = sig[i, SIG_INVALID]
         traj[k, J_D, i] = 0.0 if dk == D_NONE else disturbance_at(dk, t, DP[i])
+        traj[k, J_QM, i] = qm[i]
+        traj[k, J_VM, i] = vm[i]
 
 
 @jit(nogil=True)
 def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
-               through_model, ball, bound_at, traj):
+               through_model, ball, bound_at, sens, traj):
     """Run ``N`` sample periods of the n-joint closed loop; ``traj[k, J_*, i]`` records
     sample ``k`` (``traj``: (N + 1, N_JSIG, n)).
 
     ``jtype`` / ``mtype``: the plant's and the model's codes; ``ctype``: the law's, ``C``
     (n, N_CPARAM) its parameter vector per joint and ``S`` (n, N_STATE) its state (reset
-    here); ``R`` (3, n, N + 1): ``qd, qd', qd''`` per joint; ``x0``: ``(q_0, q'_0)``;
-    ``ulo, uhi``: the torque limits; ``dk`` (NONE, or DYNAMIC: each joint's kind from its
-    row), ``DP`` (n, N_DPARAM): the disturbance torque per joint; ``through_model``: the
-    law's outputs are accelerations mapped by the model term; ``ball``: one isotropic bound
-    (index ``bound_at`` of ``C``).  Returns the number of samples after which the state was
-    not finite (0: none)."""
+    at the first sample, from the first measurement); ``R`` (3, n, N + 1): ``qd, qd',
+    qd''`` per joint; ``x0``: ``(q_0, q'_0)``; ``ulo, uhi``: the torque limits; ``dk``
+    (NONE, or DYNAMIC: each joint's kind from its row), ``DP`` (n, N_DPARAM): the
+    disturbance torque per joint; ``through_model``: the law's outputs are accelerations
+    mapped by the model term; ``ball``: one isotropic bound (index ``bound_at`` of ``C``);
+    ``sens``: the measurement (:func:`measure_joints`).
+    Returns the number of samples after which the state was not finite (0: none)."""
     n = ulo.shape[0]
     q = x0[:n].copy()
     v = x0[n:].copy()
@@ -248,15 +284,15 @@ def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, d
     u = np.zeros(n)
     G = np.zeros(n)
     W = np.zeros((10, n))
+    qm = np.zeros(n)
+    vm = np.zeros(n)
     sig = np.full((n, N_SIG), math.nan)
-    for i in range(n):
-        controller_reset(ctype, q[i], v[i], C[i], S[i])
     h = T / nsub
     dead = 0
     for k in range(N + 1):
         t = k * T
         _sample(k, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
-                through_model, ball, bound_at, traj)
+                through_model, ball, bound_at, sens, qm, vm, traj)
         if k == N:
             break
         advance_joints(jtype, dk, pp, DP, q, v, u, t, h, nsub, W)
