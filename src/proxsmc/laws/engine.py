@@ -118,6 +118,58 @@ def no_faults() -> np.ndarray:
     return fp
 
 
+# the fault state of a lane (or a robot's joint): the stuck sensor's held values, the valve's
+# output, the last input (rate limit), the bit mask of the faults active at this sample
+FS_STUCK_Q, FS_STUCK_V, FS_UVALVE, FS_UPREV, FS_MASK = range(5)
+N_FSTATE = 5
+
+
+@jit(inline=True)
+def faulty_measurement(fp, T, k, qm, vm, fs, buf_q, buf_v):
+    """Faults of the measurement chain at sample k (mask in ``fs``, state ``FS_*``):
+    quantization -> stuck -> delay (``buf_q``, ``buf_v``: the delay line).  Returns
+    ``(qm, vm)``.  One definition for the lockstep loop, the robots' joints and the rig
+    emulator."""
+    mask = int(fs[FS_MASK])
+    if mask & (1 << F_QUANT) and fp[FP_QUANT_STEP] > 0.0 and math.isfinite(qm):
+        qm = fp[FP_QUANT_STEP] * math.floor(qm / fp[FP_QUANT_STEP] + 0.5)
+    if mask & (1 << F_STUCK):
+        if math.isnan(fs[FS_STUCK_Q]):
+            fs[FS_STUCK_Q] = qm
+            fs[FS_STUCK_V] = vm
+        qm = fs[FS_STUCK_Q]
+        vm = fs[FS_STUCK_V]
+    else:
+        fs[FS_STUCK_Q] = math.nan
+    nbuf = buf_q.shape[0]
+    slot = k % nbuf
+    buf_q[slot] = qm
+    buf_v[slot] = vm
+    if mask & (1 << F_DELAY) and nbuf > 1:
+        old = (k - (nbuf - 1)) % nbuf
+        if k >= nbuf - 1:
+            qm = buf_q[old]
+            vm = buf_v[old]
+        else:
+            qm = buf_q[0]
+            vm = buf_v[0]
+    return qm, vm
+
+
+@jit(inline=True)
+def faulty_actuator(fp, T, k, u, fs):
+    """Rate limit, then the valve's state at t_k. Returns u (what is held)."""
+    mask = int(fs[FS_MASK])
+    if k > 0 and mask & (1 << F_RATE):
+        du = fp[FP_RATE] * T
+        u = min(max(u, fs[FS_UPREV] - du), fs[FS_UPREV] + du)
+    if math.isnan(fs[FS_UVALVE]) or not mask & (1 << F_VALVE):
+        fs[FS_UVALVE] = u
+    fs[FS_UPREV] = u
+    return u
+
+
+
 @jit(inline=True)
 def fault_on(fp, kind, t, T):
     """Sample time t inside the window [start, start + duration) (to 1e-9 T: float sums)."""

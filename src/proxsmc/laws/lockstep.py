@@ -49,23 +49,23 @@ from proxsmc.laws.disturbance import D_A1, D_A2, disturbance_at, sine_phase, sin
 from proxsmc.laws.disturbance import NONE as D_NONE
 from proxsmc.laws.disturbance import SINE as D_SINE
 from proxsmc.laws.engine import (
-    F_DELAY,
     F_LOAD,
-    F_QUANT,
-    F_RATE,
-    F_STUCK,
     F_VALVE,
     FP_DELAY_N,
-    FP_QUANT_STEP,
-    FP_RATE,
     FP_VALVE_TAU,
+    FS_MASK,
+    FS_UPREV,
+    FS_UVALVE,
     MAX_DELAY,
     N_ACC,
     N_BASE,
     N_FKIND,
+    N_FSTATE,
     BlockWork,
     LaneWork,
     fault_on,
+    faulty_actuator,
+    faulty_measurement,
     metrics_add,
     metrics_finish,
     metrics_start,
@@ -112,9 +112,6 @@ EST = EST_ANY if GENERIC else _KEY.est
 # yardstick over both cores, 64-lane ones at 0.47-0.50 (a 256-lane work block is ~0.3 MB)
 LANES = 256
 MIN_BLOCKS = 4  # blocks a parallel call is split into at least (when it has the runs)
-# per-lane fault state
-FS_STUCK_Q, FS_STUCK_V, FS_UVALVE, FS_UPREV, FS_MASK = range(5)
-N_FSTATE = 5
 
 
 @jit(inline=True)
@@ -141,49 +138,6 @@ def _row_length(B):
     the controller loop ran 2.5x slower at B = 512 than at B = 520)."""
     n = (B + 7) // 8
     return 8 * (n if n % 2 == 1 else n + 1)
-
-
-@jit(inline=True)
-def _faulty_measurement(fp, T, k, qm, vm, fs, buf_q, buf_v):
-    """Faults of the measurement chain at sample k (mask in fs): quantization -> stuck ->
-    delay. Returns (qm, vm)."""
-    mask = int(fs[FS_MASK])
-    if mask & (1 << F_QUANT) and fp[FP_QUANT_STEP] > 0.0 and math.isfinite(qm):
-        qm = fp[FP_QUANT_STEP] * math.floor(qm / fp[FP_QUANT_STEP] + 0.5)
-    if mask & (1 << F_STUCK):
-        if math.isnan(fs[FS_STUCK_Q]):
-            fs[FS_STUCK_Q] = qm
-            fs[FS_STUCK_V] = vm
-        qm = fs[FS_STUCK_Q]
-        vm = fs[FS_STUCK_V]
-    else:
-        fs[FS_STUCK_Q] = math.nan
-    nbuf = buf_q.shape[0]
-    slot = k % nbuf
-    buf_q[slot] = qm
-    buf_v[slot] = vm
-    if mask & (1 << F_DELAY) and nbuf > 1:
-        old = (k - (nbuf - 1)) % nbuf
-        if k >= nbuf - 1:
-            qm = buf_q[old]
-            vm = buf_v[old]
-        else:
-            qm = buf_q[0]
-            vm = buf_v[0]
-    return qm, vm
-
-
-@jit(inline=True)
-def _faulty_actuator(fp, T, k, u, fs):
-    """Rate limit, then the valve's state at t_k. Returns u (what is held)."""
-    mask = int(fs[FS_MASK])
-    if k > 0 and mask & (1 << F_RATE):
-        du = fp[FP_RATE] * T
-        u = min(max(u, fs[FS_UPREV] - du), fs[FS_UPREV] + du)
-    if math.isnan(fs[FS_UVALVE]) or not mask & (1 << F_VALVE):
-        fs[FS_UVALVE] = u
-    fs[FS_UPREV] = u
-    return u
 
 
 def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_par, fp, pp_load,
@@ -400,7 +354,7 @@ def _measure_lanes(k, T, vel, has_noise, faults, q, v, noise, fp, FS, BQ, BV, NB
                 if fault_on(fp[fj], kind, t, T):
                     mask |= 1 << kind
             FS[j, FS_MASK] = mask
-            qm, vm = _faulty_measurement(fp[fj], T, k, qm, vm, FS[j], BQ[j, :NB[j]],
+            qm, vm = faulty_measurement(fp[fj], T, k, qm, vm, FS[j], BQ[j, :NB[j]],
                                          BV[j, :NB[j]])
         QM[j] = qm
         if GENERIC:
@@ -431,7 +385,7 @@ def _control_lanes(k, t, T, ctype, mtype, faults, QM, VM, R, CP, MP, S, SIG, UL,
         ul = _lane(UL, j)
         u = min(max(uc, ul[0]), ul[1])
         if FAULTS or (GENERIC and faults):  # (as in _measure_lanes)
-            u = _faulty_actuator(fp[0 if fp.shape[0] == 1 else j], T, k, u, FS[j])
+            u = faulty_actuator(fp[0 if fp.shape[0] == 1 else j], T, k, u, FS[j])
         U[j] = u
 
 

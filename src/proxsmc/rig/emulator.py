@@ -41,7 +41,6 @@ from .._jit import py
 from ..laws import controllers as L
 from ..laws import engine as E
 from ..laws import integrate as I
-from ..laws import lockstep as LS
 from ..laws.disturbance import DYNAMIC
 from ..params import ParameterError
 from .protocol import OPEN_SEQ, command_size, pack, unpack, valid_seq
@@ -53,8 +52,8 @@ SPIN = 3e-4  # s before a tick from which the realtime server polls instead of s
 DRAIN = 64  # lockstep: datagrams already queued that stop() still serves (a command sent just
 # before the stop is applied, not lost to a race between the two threads)
 
-_faulty_measurement = py(LS._faulty_measurement)
-_faulty_actuator = py(LS._faulty_actuator)
+_faulty_measurement = py(E.faulty_measurement)
+_faulty_actuator = py(E.faulty_actuator)
 _fault_on = py(E.fault_on)
 
 
@@ -88,8 +87,8 @@ class PlantEmulator:
         self.q, self.v = float(run.q0), float(run.qdot0)
         self.k = 0
         self.t = 0.0
-        self.fs = np.full(LS.N_FSTATE, math.nan)
-        self.fs[LS.FS_UPREV] = 0.0
+        self.fs = np.full(E.N_FSTATE, math.nan)
+        self.fs[E.FS_UPREV] = 0.0
         nbuf = 1
         if self.faults:
             nbuf = int(np.clip(self.fp[E.FP_DELAY_N], 0, E.MAX_DELAY)) + 1
@@ -121,7 +120,7 @@ class PlantEmulator:
             for kind in range(E.N_FKIND):
                 if _fault_on(self.fp, kind, t, self.T):
                     mask |= 1 << kind
-            self.fs[LS.FS_MASK] = mask
+            self.fs[E.FS_MASK] = mask
             qm, vm = _faulty_measurement(self.fp, self.T, k, qm, vm, self.fs, self.bq, self.bv)
         self._measured = k
         return float(qm), float(vm)
@@ -129,12 +128,12 @@ class PlantEmulator:
     def _params(self):
         pp, tau, u_start = self.pp, 0.0, None
         if self.faults:
-            mask = int(self.fs[LS.FS_MASK])
+            mask = int(self.fs[E.FS_MASK])
             if mask & (1 << E.F_LOAD):
                 pp = self.pp_load
             if mask & (1 << E.F_VALVE):
                 tau = float(self.fp[E.FP_VALVE_TAU])
-                u_start = float(self.fs[LS.FS_UVALVE])
+                u_start = float(self.fs[E.FS_UVALVE])
         return pp, tau, u_start
 
     def step(self, u: float) -> None:
@@ -150,7 +149,7 @@ class PlantEmulator:
                                     self.T, self.nsub, u, u if u_start is None else u_start,
                                     tau, self.dp)
         if self.faults and tau > 0.0:
-            self.fs[LS.FS_UVALVE] = u + (self.fs[LS.FS_UVALVE] - u) * math.exp(-self.T / tau)
+            self.fs[E.FS_UVALVE] = u + (self.fs[E.FS_UVALVE] - u) * math.exp(-self.T / tau)
         if not ok:
             self.failures += 1
         self.k += 1
