@@ -303,7 +303,8 @@ def test_recovery_psmc_without_overshoot_pid_with():
     ({"controller__KP": [2500.0, 2000.0]}, r"ball' takes scalar gains.*KP"),
     ({"controller__type": "smc", "controller__KP": None, "controller__KD": None,
       "controller__Gamma": 20.0}, r"proxy = 'ball' needs a proxy law"),
-    ({"faults__dropout": 0.1}, r"\[faults\] is not available for n-joint robots"),
+    ({"io__port": 9000}, r"\[io\] is not available for n-joint robots"),
+    ({"faults__dropout": 0.1}, r"\[faults\] dropout must be a table"),
     ({"sensor__seed": [1, 2]}, r"\[sensor\] seed is one number"),
     ({"sensor__noise_q": [1e-3, 1e-3, 1e-3]}, r"\[sensor\] noise_q has 3 values"),
     ({"sensor__cutoff": 40.0}, r"cutoff is a parameter of velocity = 'filtered'.*joint 1"),
@@ -507,6 +508,9 @@ def test_verify_of_a_robot_with_model_error_or_a_disturbance():
     {"controller__KP": [2500.0, 1600.0], "controller__proxy": "box",
      "controller__Gamma": [60.0, 30.0]},
     {"sensor__velocity": "difference", "sensor__noise_q": 1e-4},  # fed what the joints read
+    {"controller__proxy": "box", "model__m2": 1.2,  # lost samples: the held state
+     "faults__dropout": {"start": 0.05, "duration": 0.01, "probability": 0.5},
+     "faults__quantization": {"start": 0.0, "step": 1e-4}},
 ])
 def test_the_exported_c_robot_matches_the_python_loop(tmp_path, changes):
     """export-c of a robot: compiled with -Wall -Wextra -Werror -pedantic, fed the logged
@@ -538,8 +542,11 @@ def test_the_exported_c_robot_matches_the_python_loop(tmp_path, changes):
         if name == "coupling" and not np.isfinite(ref).any():
             assert np.isnan(c).all()
             continue
-        span = np.ptp(ref, axis=0) + 1e-300
-        assert np.all(np.abs(c - ref) <= 1e-12 * np.maximum(span, np.abs(ref).max(0))), name
+        assert np.array_equal(np.isnan(c), np.isnan(ref)), name  # (NaN: a lost sample)
+        span = np.nanmax(ref, axis=0) - np.nanmin(ref, axis=0) + 1e-300
+        scale = np.maximum(span, np.nanmax(np.abs(ref), axis=0))
+        ok = np.isfinite(ref)
+        assert np.all((np.abs(c - ref) <= 1e-12 * scale)[ok]), name
 
 
 def test_no_name_of_the_joint_laws_shadows_another_law_in_the_interpreted_namespace():
@@ -823,3 +830,105 @@ def test_the_robot_gym_env_refuses_a_sensor():
     sc = scenario_from_dict(_arm_tables(sensor__velocity="difference"))
     with pytest.raises(ParameterError, match=r"\[sensor\] is not available here"):
         JointTrackingEnv(sc, error_scale=0.1)
+
+
+# -- faults per joint ---------------------------------------------------------------------------
+def _faulty_arm(**changes):
+    return scenario_from_dict(_arm_tables(
+        controller__proxy="box", simulation__duration=0.5,
+        faults__quantization={"start": 0.0, "step": [1e-4, 2e-4]},
+        faults__stuck={"start": 0.1, "duration": 0.05},
+        faults__delay={"start": 0.2, "duration": 0.1, "samples": [3, 5]},
+        faults__dropout={"start": 0.35, "duration": 0.02}, **changes))
+
+
+def test_encoder_faults_follow_their_definitions():
+    """Each joint's measurement under quantization (its own step), a stuck sensor, a delay
+    (its own length) and a dropout, written out here from the recorded true state: bit for
+    bit; during the dropout the measurement is refused and the torque is held (the model
+    term at the last valid measurement, the law's held command)."""
+    sc = _faulty_arm()
+    res = proxsmc.simulate(sc)
+    t, q, qm = res.time, res["q"], res["q_meas"]
+    step, lag = np.array([1e-4, 2e-4]), [3, 5]
+    quant = step * np.floor(q / step + 0.5)
+    eps = 1e-9 * 1e-3
+    free = t < 0.1 - eps
+    assert np.array_equal(qm[free], quant[free])
+    stuck = (t >= 0.1 - eps) & (t < 0.15 - eps)
+    k0 = int(np.flatnonzero(stuck)[0])
+    assert np.array_equal(qm[stuck], np.broadcast_to(quant[k0], qm[stuck].shape))
+    for i in range(2):
+        delayed = np.flatnonzero((t >= 0.2 - eps) & (t < 0.3 - eps))
+        assert np.array_equal(qm[delayed, i], quant[delayed - lag[i], i])
+    drop = (t >= 0.35 - eps) & (t < 0.37 - eps)
+    assert np.isnan(qm[drop]).all() and (res["invalid"][drop] == 1.0).all()
+    kd = int(np.flatnonzero(drop)[0])
+    assert np.array_equal(res["u"][drop], np.broadcast_to(res["u"][kd - 1], res["u"][drop].shape))
+    bits = proxsmc.faults.FAULT_BITS
+    assert (res["faults"][stuck].astype(int) & bits["stuck"]).all()
+    assert (res["faults"][drop].astype(int) & bits["dropout"]).all()
+    after = t > 0.4
+    assert np.all(np.isfinite(res["u"])) and np.max(np.abs(qm[after] - q[after])) <= 2e-4
+
+
+def test_a_torque_rate_limit_per_joint_binds_and_holds():
+    sc = scenario_from_dict(_arm_tables(controller__proxy="box",
+                                        faults__rate_limit={"start": 0.0, "rate": [400.0, 150.0]}))
+    res = proxsmc.simulate(sc)
+    du = np.abs(np.diff(res["u"], axis=0))
+    T = sc.run().T
+    for i, rate in enumerate([400.0, 150.0]):
+        assert np.all(du[:, i] <= rate * T * (1 + 1e-12))
+        assert np.mean(du[:, i] >= rate * T * (1 - 1e-12)) > 0.02  # it binds
+
+
+def test_quantized_encoders_against_the_independent_loop():
+    """The closed loop with each joint's encoder quantized agrees with the Radau oracle loop
+    fed the quantized position (written out here) within 1e-8 of each joint's range."""
+    step = np.array([1e-3, 2e-3])
+    sc = scenario_from_dict(_arm_tables(
+        controller__proxy="ball", model__m2=1.2,
+        faults__quantization={"start": 0.0, "step": step.tolist()}))
+    res = proxsmc.simulate(sc)
+
+    def encoder(k, q, v, qm_prev):
+        return step * np.floor(q / step + 0.5), v
+
+    q_ref, _ = _oracle(sc.run(), encoder)
+    span = np.ptp(q_ref, axis=0)
+    assert np.all(np.abs(res["q"] - q_ref) <= 1e-8 * span)
+    q_plain, _ = _oracle(sc.run())
+    assert np.max(np.abs(res["q"] - q_plain) / span) > 1e-6
+
+
+def test_faults_in_both_tiers_the_resolved_scenario_and_verify():
+    from proxsmc.analysis import verify
+
+    sc = _faulty_arm(faults__rate_limit={"start": 0.0, "rate": 300.0},
+                     faults__spikes={"start": 0.05, "magnitude": [1e-3, 2e-3], "rate": 20.0},
+                     faults__seed=4, sensor__velocity="difference")
+    compiled, interpreted = _loop_args(sc), _loop_args(sc)
+    assert LJ.joint_loop(*compiled) == python_laws()["joint_loop"](*interpreted) == 0
+    assert np.array_equal(compiled[-1].view(np.uint64), interpreted[-1].view(np.uint64))
+    res = proxsmc.simulate(sc)
+    spiked = res["q_meas"] - res["q"]
+    assert (np.abs(spiked) > 5e-4).any(axis=0).all()  # each joint its own spikes
+    assert not np.array_equal(spiked[:, 0] != 0, spiked[:, 1] != 0)
+    back = scenario_from_dict(sc.run().to_dict())
+    assert back.run().faults == sc.run().faults
+    a = verify(sc, levels=2).to_dict()["assumptions"]
+    assert not a["no_faults"]["holds"] and "injected fault" in a["no_faults"]["detail"]
+
+
+@pytest.mark.parametrize("changes,match", [
+    ({"faults__valve": {"start": 0.0, "tau": 0.01}}, r"valve is not available for robots"),
+    ({"faults__load_change": {"start": 0.0, "m2": 2.0}}, r"load_change is not available"),
+    ({"faults__delay": {"start": 0.0, "samples": [1, 2, 3]}}, r"faults.delay\] samples has 3"),
+    ({"faults__stuck": {"start": -1.0}}, r"start must be >= 0.*joint 1"),
+    ({"faults__quantization": {"start": 0.0, "step": [1e-3, 0.0]}}, r"step must be > 0.*joint 2"),
+    ({"faults__drop": {"start": 0.0}}, r"unknown key 'drop'.*did you mean 'dropout'"),
+])
+def test_bad_robot_faults_are_refused_naming_the_key(changes, match):
+    with pytest.raises(ScenarioError, match=match):
+        scenario_from_dict(_arm_tables(**changes))

@@ -271,14 +271,16 @@ class Faults:
             return plant
         return plant.replace(**self.load_change["values"])
 
-    def noise(self, base: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """The measurement noise (2, N+1) with bursts, spikes and dropouts added (seeded)."""
+    def noise(self, base: np.ndarray, t: np.ndarray, stream: int | None = None) -> np.ndarray:
+        """The measurement noise (2, N+1) with bursts, spikes and dropouts added (seeded;
+        ``stream``: an independent stream of the same seed, a robot's joint ``i``'s)."""
         drawn = [self.items[k] for k, c in _KINDS.items() if c.drawn and k in self.items]
         if not drawn:
             return base
         n = len(t)
         out = base.copy() if base.shape[1] == n else np.zeros((2, n))
-        rng = np.random.default_rng([self.seed, 0x5EED])
+        rng = np.random.default_rng([self.seed, 0x5EED] if stream is None
+                                    else [self.seed, 0x5EED, stream])
         for item in drawn:  # in the vector's order: the draws of every earlier version
             item.draw(rng, t, out)
         return out

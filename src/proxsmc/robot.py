@@ -36,7 +36,10 @@ How each joint's law reaches the plant (the model term, the limits, the ball) is
 ``[sensor]`` each joint's measurement (its keys per joint, as the scalar plants': noise on
 the position [rad] and the velocity [rad/s], ``velocity = "true" | "difference" |
 "filtered" | "levant"``; one ``seed``, joint ``i`` drawing its own stream ``[seed, i]``);
-``[faults]`` and ``[io]`` are not available for robots yet (refused).
+``[faults]`` each joint's faults (the scalar plants' kinds but the valve and the load
+change; a sub-table's keys per joint where an array is given; one ``seed``, joint ``i``
+drawing the stream ``[seed, 0x5EED, i]`` of it); ``[io]`` is not available for robots yet
+(refused).
 """
 
 from __future__ import annotations
@@ -51,7 +54,9 @@ import numpy as np
 
 from .controllers import CONTROLLERS, Controller, is_builtin
 from .disturbances import DISTURBANCES, Disturbance
+from .faults import Faults
 from .laws import controllers as L
+from .laws import engine as E
 from .laws import joints as LJ
 from .laws import sensors as LS
 from .laws.disturbance import DYNAMIC
@@ -68,7 +73,8 @@ __all__ = ["JointRun", "JointResult", "build_joint_run", "JOINT_TABLES", "JOINT_
            "joint_metrics", "execute_many", "sweep_rows"]
 
 JOINT_TABLES = ("plant", "model", "controller", "reference", "simulation", "disturbance",
-                "sensor")
+                "sensor", "faults")
+JOINT_FAULTLESS = ("valve", "load_change")  # fault kinds a robot does not take
 JOINT_SIM_KEYS = {
     "duration": "simulated time [s], a whole number of sample periods",
     "q0": "initial joint positions [rad] (default: the reference at t = 0)",
@@ -150,6 +156,7 @@ class JointRun:
     settle_band: float
     N: int
     sensors: list[Sensor] = field(default_factory=list)  # one per joint; none: exact state
+    faults: list[Faults] = field(default_factory=list)  # one per joint; none: no faults
     tables: dict = field(default_factory=dict)
     joints = True  # (a closed-loop Run of a scalar plant has no such attribute)
 
@@ -210,21 +217,28 @@ class JointRun:
             C[i] = c
         return C
 
-    def sensor_arrays(self) -> dict[str, np.ndarray]:
-        """The measurement of :func:`proxsmc.laws.joints.measure_joints`: ``vel`` each
-        joint's velocity mode, ``SP`` its estimator vector, ``SS`` its state, ``NZ``
-        (n, 2, N + 1) the noise on the position and the velocity (a last size of 0: none)."""
+    def measure_arrays(self) -> dict[str, np.ndarray]:
+        """The inputs of each joint's measurement chain
+        (:class:`proxsmc.laws.joints.JointMeasure`): ``vel`` the velocity mode, ``SP`` the
+        estimator's vector, ``NZ`` (n, 2, N + 1) the noise on the position and the velocity,
+        the sensor's and the drawn faults' (a last size of 0: none), ``FP`` the fault
+        vector."""
         n, K = self.n, self.N + 1
-        if not self.sensors:
-            return dict(vel=np.full(n, LS.VEL_TRUE, dtype=np.int64),
-                        SP=np.zeros((n, LS.N_SPARAM)), SS=np.zeros((n, LS.N_SSTATE)),
-                        NZ=np.zeros((n, 2, 0)))
-        noise = [s.noise(K, stream=i) for i, s in enumerate(self.sensors)]
+        t = self.times()
+        noise = []
+        for i in range(n):
+            z = self.sensors[i].noise(K, stream=i) if self.sensors else np.zeros((2, 0))
+            noise.append(self.faults[i].noise(z, t, stream=i) if self.faults else z)
         NZ = (np.zeros((n, 2, 0)) if all(z.shape[1] == 0 for z in noise)
               else np.stack([z if z.shape[1] else np.zeros((2, K)) for z in noise]))
-        return dict(vel=np.array([s.mode for s in self.sensors], dtype=np.int64),
-                    SP=np.stack([s.to_array(self.T) for s in self.sensors]),
-                    SS=np.zeros((n, LS.N_SSTATE)), NZ=NZ)
+        if self.sensors:
+            vel = np.array([s.mode for s in self.sensors], dtype=np.int64)
+            SP = np.stack([s.to_array(self.T) for s in self.sensors])
+        else:
+            vel, SP = np.full(n, LS.VEL_TRUE, dtype=np.int64), np.zeros((n, LS.N_SPARAM))
+        FP = (np.stack([f.vector() for f in self.faults]) if self.faults
+              else np.tile(E.no_faults(), (n, 1)))
+        return dict(vel=vel, SP=SP, NZ=NZ, FP=FP)
 
     def arrays(self) -> dict[str, Any]:
         lo, hi = self.plant.limits
@@ -234,7 +248,7 @@ class JointRun:
                     R=self.ref_array(), x0=np.concatenate([self.q0, self.qdot0]),
                     ulo=lo, uhi=hi, DP=np.stack([d.to_array() for d in self.disturbances]),
                     bound_at=int(law.proxy_bound) if self.proxy == "ball" else 0,
-                    **self.sensor_arrays())
+                    **self.measure_arrays())
 
     def loop_args(self, arrays: dict | None = None) -> tuple:
         """The arguments of :func:`proxsmc.laws.joints.joint_loop` for this run (``arrays``:
@@ -246,7 +260,7 @@ class JointRun:
         return (jt, mt, self.law.ctype, a["pp"], a["mp"], a["C"], a["S"], a["R"], a["x0"],
                 self.T, self.N, self.substeps, a["ulo"], a["uhi"], self.disturbance_kind,
                 a["DP"], self.through_model, self.proxy == "ball", a["bound_at"],
-                (a["vel"], a["SP"], a["SS"], a["NZ"]), traj)
+                LJ.joint_measure(a["vel"], a["SP"], a["NZ"], a["FP"]), traj)
 
     def execute(self, arrays: dict | None = None) -> tuple[np.ndarray, int]:
         """Run the closed loop: ``(traj, dead)`` (see :func:`proxsmc.laws.joints.joint_loop`);
@@ -302,6 +316,10 @@ class JointRun:
             out["disturbance"] = _merge([d.to_dict() for d in self.disturbances])
         if self.sensors:
             out["sensor"] = _merge([s.to_dict() for s in self.sensors])
+        if self.faults:
+            tables = [f.to_dict() for f in self.faults]
+            out["faults"] = {k: v if k == "seed" else _merge([t[k] for t in tables])
+                             for k, v in tables[0].items()}
         return out
 
 
@@ -310,7 +328,7 @@ def build_joint_run(doc: dict, base_dir: Path | None = None) -> JointRun:
     ``file`` is looked up next to the scenario, in ``base_dir``, first)."""
     for name in doc:
         if name not in JOINT_TABLES:
-            if name in ("faults", "io", "input"):
+            if name in ("io", "input"):
                 raise ScenarioError(f"[{name}] is not available for n-joint robots yet "
                                     f"(robots take: {', '.join(JOINT_TABLES)})")
             raise ScenarioError(f"unknown table [{name}]" + suggest(name, JOINT_TABLES)
@@ -340,6 +358,7 @@ def build_joint_run(doc: dict, base_dir: Path | None = None) -> JointRun:
     disturbances = [build(DISTURBANCES[dkind], t, "disturbance")
                     for t in _split(dist_t, n, "disturbance")]
     sensors = _sensors(table_of(doc, "sensor"), n) if "sensor" in doc else []
+    faults = _faults(table_of(doc, "faults"), n) if "faults" in doc else []
     sim = table_of(doc, "simulation")
     for key in sim:
         if key not in JOINT_SIM_KEYS:
@@ -383,6 +402,7 @@ def build_joint_run(doc: dict, base_dir: Path | None = None) -> JointRun:
     run = JointRun(plant=plant, model=model, controllers=controllers, references=references,
                    disturbances=disturbances, proxy=proxy, duration=duration, q0=q0,
                    qdot0=qdot0, substeps=substeps, settle_band=band, N=N, sensors=sensors,
+                   faults=faults,
                    tables={k: dict(v) for k, v in doc.items() if isinstance(v, dict)})
     if getattr(controllers[0], "estimator", "model") == "tde":
         run = _with_tde_defaults(run)
@@ -433,6 +453,31 @@ def _sensors(table: dict, n: int) -> list[Sensor]:
     for i, t in enumerate(_split(table, n, "sensor")):
         try:
             out.append(build(Sensor, t, "sensor"))
+        except ScenarioError as exc:
+            raise ScenarioError(f"{exc} (joint {i + 1})") from None
+    return out
+
+
+def _faults(table: dict, n: int) -> list[Faults]:
+    """Each joint's :class:`proxsmc.faults.Faults`: a sub-table's keys per joint (an array
+    of n values, or one for every joint), one seed."""
+    for key in JOINT_FAULTLESS:
+        if key in table:
+            raise ScenarioError(f"[faults] {key} is not available for robots (it changes a "
+                                "scalar plant's input or parameters); a robot takes the "
+                                "measurement faults and rate_limit")
+    per_joint: list[dict] = [{"seed": table["seed"]} if "seed" in table else {}
+                             for _ in range(n)]
+    for key, value in table.items():
+        if key == "seed":
+            continue
+        parts = _split(value, n, f"faults.{key}") if isinstance(value, dict) else [value] * n
+        for i in range(n):
+            per_joint[i][key] = parts[i]
+    out = []
+    for i, t in enumerate(per_joint):
+        try:
+            out.append(Faults.from_table(t, None))
         except ScenarioError as exc:
             raise ScenarioError(f"{exc} (joint {i + 1})") from None
     return out
@@ -504,6 +549,7 @@ def result_of(run: JointRun, traj: np.ndarray, dead: int) -> JointResult:
         for name, unit in (("q", "rad"), ("qdot", "rad/s"), ("qd", "rad"), ("qd_dot", "rad/s"),
                            ("u", "N m"), ("p", "rad"), ("p_dot", "rad/s"), ("e", "rad"),
                            ("d", "N m"), ("q_meas", "rad"), ("qdot_meas", "rad/s"),
+                           ("faults", "-"),
                            ("a", "rad/s^2" if run.through_model else "N m")):
             units[f"{name}_{i + 1}"] = unit
     for name in ("x", "y", "xd", "yd"):

@@ -111,7 +111,10 @@ def _assumptions(sc, results) -> dict[str, dict[str, Any]]:
         f"sensor velocity = '{vel[0]}': each joint's law reads an estimate of q' that lags it "
         f"by about {max(s.lag(run.T) for s in run.sensors):.3g} s")
     inv = sum(int(np.count_nonzero(r["invalid"])) for r in results)
-    put("no_faults", inv == 0, f"{inv} joint samples with a refused measurement" if inv else "")
+    hit = sum(int(np.count_nonzero(r["faults"])) for r in results)
+    parts = [f"{n_} joint samples {what}" for n_, what in
+             ((hit, "with an injected fault"), (inv, "with a refused measurement")) if n_]
+    put("no_faults", not parts, "; ".join(parts))
     fin = all(np.all(np.isfinite(r["q"])) for r in results)
     put("finite", fin, "" if fin else "a run diverged")
     d0 = results[0].data

@@ -16,7 +16,8 @@ __all__ = ["JointPlan", "PATCHABLE"]
 
 
 PATCHABLE = ("pp", "mp", "C", "x0", "ulo", "uhi", "DP")  # arrays a plan may change
-STATE = ("S", "SS")  # arrays the loop writes: each run its own copy
+STATE = ("S",)  # arrays the loop writes: each run its own copy (the measurement's state is
+# allocated for each run by proxsmc.laws.joints.joint_measure)
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -77,7 +78,7 @@ class JointPlan:
                 out.append(scenario_with(self.scenario, {k: v[i] for k, v in
                                                          values.items()}).run())
                 continue
-            a = {k: (v.copy() if k in PATCHABLE or k in STATE else v)  # (R, NZ: read only)
+            a = {k: (v.copy() if k in PATCHABLE or k in STATE else v)  # (R, NZ, FP: read only)
                  for k, v in self.arrays.items()}
             for key, vals in values.items():
                 for name, idx in self.fast[key]:

@@ -104,7 +104,7 @@ def generate_robot_c(run, *, prefix: str = "psmc", source: str = "a proxsmc robo
             bounds_code = (f"    for (i = 0; i < {prefix}_N; i++) {{\n        bound[i] = "
                            f"r->joint[i].par.{bound_field};\n    }}")
             gap_code = ""
-    torque_code = (f"    {prefix}_model_torque(&r->model, q, qdot, r->a, u);"
+    torque_code = (f"    {prefix}_model_torque(&r->model, r->q_held, r->qdot_held, r->a, u);"
                    if run.through_model else
                    f"    for (i = 0; i < {prefix}_N; i++) {{\n        u[i] = r->a[i];\n    }}")
     values = {

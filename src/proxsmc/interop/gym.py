@@ -315,9 +315,11 @@ class JointTrackingEnv(gymnasium.Env):
                                  "(TrackingEnv takes the others)")
         _episode_settings(self, sc, action, error_scale, effort_weight, q0_spread)
         run = self.run = sc.run()
-        if run.sensors:
-            raise ParameterError("JointTrackingEnv: a robot's [sensor] is not available here "
-                                 "yet (the observation is the true state); simulate takes it")
+        for name, given in (("sensor", run.sensors), ("faults", run.faults)):
+            if given:
+                raise ParameterError(f"JointTrackingEnv: a robot's [{name}] is not available "
+                                     "here yet (the observation is the true state); simulate "
+                                     "takes it")
         n = run.n
         if run.plant.compiled and run.model.compiled:
             self._sample, self._advance = LJ._sample, LJ.advance_joints
@@ -360,6 +362,7 @@ class JointTrackingEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         from ..laws import controllers as L
+        from ..laws import joints as LJ
 
         super().reset(seed=seed)
         run, n = self.run, self.run.n
@@ -376,7 +379,7 @@ class JointTrackingEnv(gymnasium.Env):
         self._sig = np.full((n, self._N_SIG), np.nan)
         self._W = np.zeros((10, n))
         a = self._a  # (the exact state: qm, vm are q, q')
-        self._sens = (a["vel"], a["SP"], a["SS"].copy(), a["NZ"])
+        self._sens = LJ.joint_measure(a["vel"], a["SP"], a["NZ"], a["FP"])
         self._qm, self._vm = np.zeros(n), np.zeros(n)
         self._traj[:] = np.nan
         self._k, self._done, self._last = 0, False, None

@@ -29,10 +29,11 @@ law on each joint, with the bound of the step set by the joints together: the sa
 coupling keeps the direction of ``d``.
 
 Each joint's controller, the ball and the model term read the *measured* state
-(:func:`measure_joints`): the position plus its noise and the velocity through the joint's
-own velocity estimator (a sensor's, a backward difference, a filtered one, Levant's
-differentiator: the scalar plants' functions of :mod:`proxsmc.laws.sensors`), so a robot's
-rig with encoders runs the very chain a scalar plant's does.
+(:func:`measure_joints`): the position plus its noise, through the measurement faults
+(quantization, a stuck sensor, a delay: :func:`proxsmc.laws.engine.faulty_measurement`) and
+the joint's own velocity estimator (a sensor's, a backward difference, a filtered one,
+Levant's differentiator: :mod:`proxsmc.laws.sensors`), the very functions of the scalar
+plants' chain; a torque rate limit acts after the limits.
 
 The loop is one function for the compiled and the interpreted tier (:mod:`proxsmc.pyloop`
 clones it, and there :func:`joint_accel` / :func:`joint_torque` also reach a Python robot:
@@ -44,6 +45,7 @@ Radau at rtol 1e-10 within 1e-8 of each joint's range, ``tests/test_joints.py``)
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -67,17 +69,28 @@ from .controllers import (
 )
 from .disturbance import NONE as D_NONE
 from .disturbance import disturbance_at
+from .engine import (
+    FP_DELAY_N,
+    FS_MASK,
+    FS_UPREV,
+    MAX_DELAY,
+    N_FKIND,
+    N_FSTATE,
+    fault_on,
+    faulty_actuator,
+    faulty_measurement,
+)
 from .plants import MSD
-from .sensors import velocity_measure
+from .sensors import N_SSTATE, velocity_measure
 
 ARM2 = 0  # the joint plants' codes (a Python robot, URDF: negative, proxsmc.pyloop)
 ROBOT, ROBOT_MODEL = -1, -2
 
 # the columns recorded per joint and sample: traj[k, J_*, i]
 JOINT_SIGNALS = ("q", "qdot", "qd", "qd_dot", "u", "a", "p", "p_dot", "coupling", "sigma_p",
-                 "sigma_q", "saturated", "invalid", "d", "q_meas", "qdot_meas")
+                 "sigma_q", "saturated", "invalid", "d", "q_meas", "qdot_meas", "faults")
 (J_Q, J_V, J_QD, J_QDD, J_U, J_A, J_P, J_PDOT, J_COUPLING, J_SIGMA_P, J_SIGMA_Q, J_SAT,
- J_INVALID, J_D, J_QM, J_VM) = range(len(JOINT_SIGNALS))
+ J_INVALID, J_D, J_QM, J_VM, J_FAULTS) = range(len(JOINT_SIGNALS))
 N_JSIG = len(JOINT_SIGNALS)
 UNIT_MODEL = np.array([1.0, 0.0, 0.0])  # the mass-spring-damper q'' = u: each joint's model
 
@@ -158,24 +171,69 @@ def advance_joints(jtype, dk, pp, DP, q, v, u, t, h, nsub, W):
         rk4_joints(jtype, dk, pp, DP, q, v, u, t + j * h, h, W)
 
 
+class JointMeasure(NamedTuple):
+    """Each joint's measurement chain (:func:`measure_joints`): its inputs and its state
+    (numba types a NamedTuple field by field; :func:`joint_measure` allocates the state)."""
+
+    vel: np.ndarray  # (n,) int64: the velocity mode, VEL_* of proxsmc.laws.sensors
+    SP: np.ndarray  # (n, N_SPARAM) the velocity estimator's vector
+    NZ: np.ndarray  # (n, 2, N + 1) the noise on q and q' (the sensor's and the drawn faults'),
+    # or (n, 2, 0): none
+    faults: bool  # any fault window in FP
+    FP: np.ndarray  # (n, N_FPARAM) the fault vector (proxsmc.faults.Faults.vector)
+    SS: np.ndarray  # (n, N_SSTATE) the velocity estimator's state (reset at k = 0)
+    FS: np.ndarray  # (n, N_FSTATE) the faults' state
+    BQ: np.ndarray  # (n, nbuf) the delay line of q
+    BV: np.ndarray  # (n, nbuf) and of q'
+    NB: np.ndarray  # (n,) int64: each joint's delay line length
+    QH: np.ndarray  # (n,) the last valid (finite) measured q: the model term's state
+    VH: np.ndarray  # (n,) and q'
+
+
+def joint_measure(vel, SP, NZ, FP) -> JointMeasure:
+    """A fresh :class:`JointMeasure` for one run: the inputs given, the state allocated."""
+    n = vel.shape[0]
+    faults = bool(np.isfinite(FP[:, 0:2 * N_FKIND:2]).any())
+    NB = (np.clip(FP[:, FP_DELAY_N], 0, MAX_DELAY).astype(np.int64) + 1 if faults
+          else np.ones(n, dtype=np.int64))
+    FS = np.full((n, N_FSTATE), math.nan)
+    FS[:, FS_UPREV] = 0.0
+    nbuf = int(NB.max())
+    return JointMeasure(vel=vel, SP=SP, NZ=NZ, faults=faults, FP=FP,
+                        SS=np.zeros((n, N_SSTATE)), FS=FS, BQ=np.zeros((n, nbuf)),
+                        BV=np.zeros((n, nbuf)), NB=NB, QH=np.full(n, math.nan),
+                        VH=np.full(n, math.nan))
+
+
 @jit(inline=True)
-def measure_joints(k, T, q, v, sens, qm, vm):
-    """The state each joint's controller reads at sample ``k`` into ``qm``, ``vm``: the
-    position plus its noise, and the velocity of the joint's velocity estimator
-    (:func:`proxsmc.laws.sensors.velocity_measure`, the scalar plants' own) on it and on the
-    velocity channel plus its noise.  ``sens``: ``(vel, SP, SS, NZ)``, each joint's velocity
-    mode (``VEL_*``), estimator vector and state (reset at ``k = 0``), and the noise
-    ``NZ[i, 0 | 1, k]`` (a last size of 0: none, nothing added)."""
-    vel, SP, SS, NZ = sens
-    noisy = NZ.shape[2] > 0
+def measure_joints(k, T, q, v, m, qm, vm):
+    """The state each joint's controller reads at sample ``k`` into ``qm``, ``vm``, the
+    scalar plants' chain per joint (``m``: a :class:`JointMeasure`): the true state plus its
+    noise -> quantization -> stuck sensor -> delay (the faults whose window holds ``t_k``:
+    :func:`proxsmc.laws.engine.faulty_measurement`) -> the joint's velocity estimator
+    (:func:`proxsmc.laws.sensors.velocity_measure`).  A finite measurement becomes the
+    joint's held state ``m.QH``, ``m.VH`` (the model term's: a lost sample holds it)."""
+    noisy = m.NZ.shape[2] > 0
+    t = k * T
     for i in range(q.shape[0]):
         qi = q[i]
         vi = v[i]
         if noisy:
-            qi = qi + NZ[i, 0, k]
-            vi = vi + NZ[i, 1, k]
+            qi = qi + m.NZ[i, 0, k]
+            vi = vi + m.NZ[i, 1, k]
+        if m.faults:
+            mask = 0
+            for kind in range(N_FKIND):
+                if fault_on(m.FP[i], kind, t, T):
+                    mask |= 1 << kind
+            m.FS[i, FS_MASK] = mask
+            qi, vi = faulty_measurement(m.FP[i], T, k, qi, vi, m.FS[i], m.BQ[i, :m.NB[i]],
+                                        m.BV[i, :m.NB[i]])
         qm[i] = qi
-        vm[i] = velocity_measure(k, vel[i], qi, vi, T, SP[i], SS[i])
+        vm[i] = velocity_measure(k, m.vel[i], qi, vi, T, m.SP[i], m.SS[i])
+        if math.isfinite(qm[i]) and math.isfinite(vm[i]):
+            m.QH[i] = qm[i]
+            m.VH[i] = vm[i]
 
 
 @jit
@@ -208,13 +266,13 @@ def ball_bounds(ctype, bound_at, q, v, R, k, C, S, G):
 
 @jit(nrt=False)
 def _sample(k, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
-            through_model, ball, bound_at, sens, qm, vm, traj):
+            through_model, ball, bound_at, m, qm, vm, traj):
     """Sample ``k`` of :func:`joint_loop`: the measurement (:func:`measure_joints` into
-    ``qm``, ``vm``), each joint's law on it, the model term at the measured state, the
-    limits, the record (compiled without reference counting: its views of the joints' rows
-    cost nothing)."""
+    ``qm``, ``vm``), each joint's law on it, the model term at the last valid measured
+    state, the limits, the actuator's faults (a rate limit), the record (compiled without
+    reference counting: its views of the joints' rows cost nothing)."""
     n = q.shape[0]
-    measure_joints(k, C[0, C_T], q, v, sens, qm, vm)  # (C_T: the joints' sample period)
+    measure_joints(k, C[0, C_T], q, v, m, qm, vm)  # (C_T: the joints' sample period)
     if k == 0:  # each law starts from the first measurement, as the scalar loop's
         for i in range(n):
             controller_reset(ctype, qm[i], vm[i], C[i], S[i])
@@ -228,7 +286,7 @@ def _sample(k, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, D
                                MSD, UNIT_MODEL, C[i], S[i], sig[i])
         C[i, bound_at] = gam
     if through_model:
-        joint_torque(mtype, mp, qm, vm, a, u)
+        joint_torque(mtype, mp, m.QH, m.VH, a, u)
     else:
         for i in range(n):
             u[i] = a[i]
@@ -236,13 +294,15 @@ def _sample(k, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, D
         sat = 0.0
         ui = u[i]
         if not math.isfinite(ui):
-            ui = 0.5 * (ulo[i] + uhi[i])  # (a non-finite model term: the state diverged)
+            ui = 0.5 * (ulo[i] + uhi[i])  # (no valid measurement yet, or the state diverged)
         if ui > uhi[i]:
             ui = uhi[i]
             sat = 1.0
         elif ui < ulo[i]:
             ui = ulo[i]
             sat = 1.0
+        if m.faults:
+            ui = faulty_actuator(m.FP[i], C[0, C_T], k, ui, m.FS[i])
         u[i] = ui
         traj[k, J_Q, i] = q[i]
         traj[k, J_V, i] = v[i]
@@ -260,11 +320,12 @@ def _sample(k, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, D
         traj[k, J_D, i] = 0.0 if dk == D_NONE else disturbance_at(dk, t, DP[i])
         traj[k, J_QM, i] = qm[i]
         traj[k, J_VM, i] = vm[i]
+        traj[k, J_FAULTS, i] = m.FS[i, FS_MASK] if m.faults else 0.0
 
 
 @jit(nogil=True)
 def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
-               through_model, ball, bound_at, sens, traj):
+               through_model, ball, bound_at, m, traj):
     """Run ``N`` sample periods of the n-joint closed loop; ``traj[k, J_*, i]`` records
     sample ``k`` (``traj``: (N + 1, N_JSIG, n)).
 
@@ -275,7 +336,7 @@ def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, d
     (NONE, or DYNAMIC: each joint's kind from its row), ``DP`` (n, N_DPARAM): the
     disturbance torque per joint; ``through_model``: the law's outputs are accelerations
     mapped by the model term; ``ball``: one isotropic bound (index ``bound_at`` of ``C``);
-    ``sens``: the measurement (:func:`measure_joints`).
+    ``m``: the measurement chain (a :class:`JointMeasure`, :func:`measure_joints`).
     Returns the number of samples after which the state was not finite (0: none)."""
     n = ulo.shape[0]
     q = x0[:n].copy()
@@ -292,7 +353,7 @@ def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, d
     for k in range(N + 1):
         t = k * T
         _sample(k, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
-                through_model, ball, bound_at, sens, qm, vm, traj)
+                through_model, ball, bound_at, m, qm, vm, traj)
         if k == N:
             break
         advance_joints(jtype, dk, pp, DP, q, v, u, t, h, nsub, W)

@@ -11,6 +11,8 @@ void ${P}_init(${P}_robot *r)
     for (i = 0; i < ${P}_N; i++) {
         ${J}_init(&r->joint[i]);
         r->a[i] = NAN;
+        r->q_held[i] = NAN;
+        r->qdot_held[i] = NAN;
         r->saturated[i] = 0.0;
     }
 ${init_joints}
@@ -31,6 +33,12 @@ void ${P}_step(${P}_robot *r, double t, const double *q, const double *qdot, con
 {
     double bound[${P}_N];
     int i;
+    for (i = 0; i < ${P}_N; i++) {
+        if (isfinite(q[i]) && isfinite(qdot[i])) {
+            r->q_held[i] = q[i];
+            r->qdot_held[i] = qdot[i];
+        }
+    }
 ${bounds_code}
     for (i = 0; i < ${P}_N; i++) {
 ${joint_call}

@@ -6,7 +6,8 @@
  *
  * Each joint runs the scalar controller of ${J}.h (the law on the joint's double
  * integrator q_i'' = a_i); ${P}_step maps the commands a to torques through the nominal
- * model (u = M(q) a + C(q, q') q' + g(q) + F_v q')${model_note}, and limits each torque to
+ * model (u = M(q) a + C(q, q') q' + g(q) + F_v q')${model_note}, at the last valid (finite)
+ * measurement of each joint (a lost sample holds it), and limits each torque to
  * [u_min[i], u_max[i]] (proxsmc.laws.joints.joint_loop).
  *
  *     ${P}_robot r;
@@ -37,6 +38,8 @@ typedef struct {
     double u_min[${P}_N];          /* torque limits [N m] */
     double u_max[${P}_N];
     double a[${P}_N];              /* the laws' commands of the last step */
+    double q_held[${P}_N];         /* the last valid measurement: the model term's state */
+    double qdot_held[${P}_N];
     double saturated[${P}_N];      /* 1 where the last torque was limited */
 } ${P}_robot;
 
