@@ -303,7 +303,8 @@ def test_recovery_psmc_without_overshoot_pid_with():
     ({"controller__KP": [2500.0, 2000.0]}, r"ball' takes scalar gains.*KP"),
     ({"controller__type": "smc", "controller__KP": None, "controller__KD": None,
       "controller__Gamma": 20.0}, r"proxy = 'ball' needs a proxy law"),
-    ({"io__port": 9000}, r"\[io\] is not available for n-joint robots"),
+    ({"io__port": 9000}, r"\[io\] unknown key 'port'"),
+    ({"input__path": "u.csv"}, r"does not go with \[input\]"),
     ({"faults__dropout": 0.1}, r"\[faults\] dropout must be a table"),
     ({"sensor__seed": [1, 2]}, r"\[sensor\] seed is one number"),
     ({"sensor__noise_q": [1e-3, 1e-3, 1e-3]}, r"\[sensor\] noise_q has 3 values"),
@@ -352,7 +353,7 @@ def _cli(*args):
     return subprocess.run([exe, *args], capture_output=True, text=True, timeout=300)
 
 
-def test_cli_simulates_a_robot_and_refuses_what_does_not_take_one_yet(tmp_path):
+def test_cli_simulates_exports_and_tunes_a_robot_and_refuses_a_bad_one(tmp_path):
     out = tmp_path / "r"
     p = _cli("simulate", "arm2-recovery", "--out", str(out), "--plot")
     assert p.returncode == 0, p.stderr
@@ -363,10 +364,6 @@ def test_cli_simulates_a_robot_and_refuses_what_does_not_take_one_yet(tmp_path):
     assert p.returncode == 0 and "psmc_joint.c" in p.stdout, p.stderr
     p = _cli("tune", "arm2-tracking", "--suggest")
     assert p.returncode == 0 and "controller.Gamma" in p.stdout, p.stderr
-    for cmd in (["rig", "arm2-tracking"],):
-        p = _cli(*cmd)
-        assert p.returncode == 2, (cmd, p.stderr)
-        assert "Traceback" not in p.stderr and "robot" in p.stderr
     bad = tmp_path / "bad.toml"
     bad.write_text('[plant]\ntype = "arm2"\n[controller]\ntype = "epsmc"\nT = 0.001\n'
                    'KP = [1.0, 2.0, 3.0]\nKD = 1.0\nH = 1.0\nGamma = 1.0\n'
@@ -932,3 +929,105 @@ def test_faults_in_both_tiers_the_resolved_scenario_and_verify():
 def test_bad_robot_faults_are_refused_naming_the_key(changes, match):
     with pytest.raises(ScenarioError, match=match):
         scenario_from_dict(_arm_tables(**changes))
+
+
+# -- a robot against a rig: proxsmc rig / proxsmc run -------------------------------------------
+def _serve(sc, **kw):
+    import threading
+
+    from proxsmc.rig.emulator import RigServer
+
+    srv = RigServer(sc, port=0, **kw)
+    th = threading.Thread(target=srv.serve, daemon=True)
+    th.start()
+    return srv, th
+
+
+def test_a_robot_against_its_emulated_rig_in_lockstep_is_simulate_bit_for_bit():
+    """proxsmc.run against proxsmc rig (UDP, lockstep): every joint's command, measurement
+    and estimate equal simulate's bit for bit, with encoder noise, a filtered velocity, a
+    dropout and a delay; the dropped samples are counted and answered as refused ones.  With
+    a rate limit (the rig's actuator) the measurements still equal simulate's."""
+    sc = scenario_from_dict(_arm_tables(
+        controller__proxy="box", model__m2=1.2, simulation__duration=0.3,
+        sensor__velocity="filtered", sensor__cutoff=50.0, sensor__noise_q=1e-5,
+        faults__dropout={"start": 0.1, "duration": 0.01, "probability": 0.5},
+        faults__delay={"start": 0.15, "duration": 0.05, "samples": 2}))
+    srv, th = _serve(sc)
+    res = proxsmc.run(sc, rig=srv.address, timeout=5.0)
+    th.join(10)
+    sim = proxsmc.simulate(sc)
+    assert res.status == "completed" and res.stats["samples"] == sc.run().N + 1
+    for name in ("u", "a", "q_meas", "qdot_meas", "p"):
+        assert np.array_equal(res[name], sim[name], equal_nan=True), name
+    lost = int(np.isnan(sim["q_meas"]).any(axis=1).sum())
+    assert lost > 0 and res.stats["dropped_nonfinite"] == lost == res.stats["invalid"]
+    assert res["q"].shape == (sc.run().N + 1, 2)
+    limited = sc.with_values({"faults.rate_limit": {"start": 0.0, "rate": 300.0}})
+    srv, th = _serve(limited)
+    res = proxsmc.run(limited, rig=srv.address, timeout=5.0)
+    th.join(10)
+    sim = proxsmc.simulate(limited)
+    assert np.array_equal(res["q_meas"], sim["q_meas"], equal_nan=True)
+    assert np.max(np.abs(np.diff(sim["u"], axis=0))) <= 300.0 * 1e-3 * (1 + 1e-12)
+
+
+def test_a_robot_loses_its_rig_and_sends_the_safe_torques():
+    """A rig that falls silent: after max_timeouts timeouts the loop stops with 'rig lost',
+    having sent the safe torques (0 N m within each joint's limits) for each timeout."""
+    from proxsmc.rig.emulator import RigFaults
+
+    sc = scenario_from_dict(_arm_tables(controller__proxy="box", simulation__duration=0.5))
+    srv, th = _serve(sc, faults=RigFaults(silent_after=0.05), idle=3.0)
+    res = proxsmc.run(sc, rig=srv.address, timeout=0.05, max_timeouts=3)
+    srv.stop()
+    th.join(10)
+    assert res.status == "rig lost" and res.stats["timeouts"] == 3
+    assert res.stats["safe_sent"] >= 3
+    last = [u for seq, u, _ in srv.stats.commands][-3:]
+    assert all(np.array_equal(u, [0.0, 0.0]) for u in last)
+    assert res.stats["samples"] == 50  # samples 0 .. 49 came (t < 0.05 s)
+
+
+def test_a_robot_in_real_time_against_its_rig():
+    sc = scenario_from_dict(_arm_tables(controller__proxy="box", simulation__duration=0.3))
+    srv, th = _serve(sc, realtime=True, privileges=False)
+    res = proxsmc.run(sc, rig=srv.address, realtime=True, privileges=False, timeout=1.0)
+    th.join(10)
+    assert res.status == "completed"
+    assert res.stats["samples"] >= 0.8 * (sc.run().N + 1)
+    got = np.isfinite(res.data["seq"])
+    assert np.all(np.isfinite(res["u"][got])) and np.nanmax(np.abs(res["q_meas"])) < 3.0
+
+
+def test_cli_rig_and_run_of_a_robot_in_processes(tmp_path):
+    import socket
+
+    pd = pytest.importorskip("pandas")
+    sc = scenario_from_dict(_arm_tables(controller__proxy="box", simulation__duration=0.1))
+    path = tmp_path / "arm.toml"
+    path.write_text(sc.to_toml())
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    exe = [str(Path(sys.executable).with_name("proxsmc"))]
+    rig = subprocess.Popen([*exe, "rig", str(path), "--listen", f"127.0.0.1:{port}", "--idle",
+                            "30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = rig.stdout.readline()
+        assert "lockstep on 127.0.0.1" in line, rig.stderr.read()
+        out = subprocess.run([*exe, "run", str(path), "--rig", f"127.0.0.1:{port}", "--out",
+                              str(tmp_path / "run")], capture_output=True, text=True,
+                             timeout=120)
+        assert out.returncode == 0, out.stderr
+        assert rig.wait(timeout=30) == 0
+    finally:
+        if rig.poll() is None:
+            rig.kill()
+            rig.wait()
+    log = pd.read_parquet(tmp_path / "run" / "log.parquet")
+    sim = proxsmc.simulate(sc)
+    for i in (1, 2):
+        assert np.array_equal(log[f"u_{i}"].to_numpy(), sim[f"u_{i}"])
+    doc = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert doc["status"] == "completed" and doc["metrics"]["rmse_1"] == sim.metrics["rmse_1"]

@@ -38,8 +38,8 @@ the position [rad] and the velocity [rad/s], ``velocity = "true" | "difference" 
 "filtered" | "levant"``; one ``seed``, joint ``i`` drawing its own stream ``[seed, i]``);
 ``[faults]`` each joint's faults (the scalar plants' kinds but the valve and the load
 change; a sub-table's keys per joint where an array is given; one ``seed``, joint ``i``
-drawing the stream ``[seed, 0x5EED, i]`` of it); ``[io]`` is not available for robots yet
-(refused).
+drawing the stream ``[seed, 0x5EED, i]`` of it); ``[io]`` the rig's addresses
+(``proxsmc rig`` / ``run``: the protocol's packets carry the n joints).
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ __all__ = ["JointRun", "JointResult", "build_joint_run", "JOINT_TABLES", "JOINT_
            "joint_metrics", "execute_many", "sweep_rows"]
 
 JOINT_TABLES = ("plant", "model", "controller", "reference", "simulation", "disturbance",
-                "sensor", "faults")
+                "sensor", "faults", "io")
 JOINT_FAULTLESS = ("valve", "load_change")  # fault kinds a robot does not take
 JOINT_SIM_KEYS = {
     "duration": "simulated time [s], a whole number of sample periods",
@@ -328,7 +328,7 @@ def build_joint_run(doc: dict, base_dir: Path | None = None) -> JointRun:
     ``file`` is looked up next to the scenario, in ``base_dir``, first)."""
     for name in doc:
         if name not in JOINT_TABLES:
-            if name in ("io", "input"):
+            if name == "input":
                 raise ScenarioError(f"[{name}] is not available for n-joint robots yet "
                                     f"(robots take: {', '.join(JOINT_TABLES)})")
             raise ScenarioError(f"unknown table [{name}]" + suggest(name, JOINT_TABLES)

@@ -99,6 +99,7 @@ class Scenario:
                 raise ScenarioError(str(exc)) from None
             self.plant, self.model = self._run.plant, self._run.model
             self.controller = self._run.controllers[0]
+            self.io = build(IoSettings, table_of(doc, "io"), "io")  # (proxsmc rig / run)
             self.joints = True
             return
         for name in doc:

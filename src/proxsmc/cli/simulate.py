@@ -77,7 +77,7 @@ def output_dir(path: str | None, flag: str = "--out") -> Path | None:
 
 
 # the commands besides simulate that take n-joint robots
-JOINT_COMMANDS = ("compare", "sweep", "verify", "export-c")
+JOINT_COMMANDS = ("compare", "sweep", "verify", "export-c", "rig", "run")
 
 
 def closed_loop_scenario(name, command: str):

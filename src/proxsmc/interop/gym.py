@@ -348,7 +348,7 @@ class JointTrackingEnv(gymnasium.Env):
         """The scenario's controller at sample k (residual mode's baseline, written into the
         trajectory); returns the limited torques."""
         run, a = self.run, self._a
-        self._sample(k, k * run.T, self._mt, run.law.ctype, a["mp"], self._C, self._S,
+        self._sample(k, 0, k * run.T, self._mt, run.law.ctype, a["mp"], self._C, self._S,
                      a["R"], self._q, self._v, self._cmd, self._u, self._G, self._sig,
                      self._lo, self._hi, run.disturbance_kind, a["DP"], run.through_model,
                      run.proxy == "ball", a["bound_at"], self._sens, self._qm, self._vm,

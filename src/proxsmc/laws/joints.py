@@ -206,13 +206,11 @@ def joint_measure(vel, SP, NZ, FP) -> JointMeasure:
 
 
 @jit(inline=True)
-def measure_joints(k, T, q, v, m, qm, vm):
-    """The state each joint's controller reads at sample ``k`` into ``qm``, ``vm``, the
-    scalar plants' chain per joint (``m``: a :class:`JointMeasure`): the true state plus its
-    noise -> quantization -> stuck sensor -> delay (the faults whose window holds ``t_k``:
-    :func:`proxsmc.laws.engine.faulty_measurement`) -> the joint's velocity estimator
-    (:func:`proxsmc.laws.sensors.velocity_measure`).  A finite measurement becomes the
-    joint's held state ``m.QH``, ``m.VH`` (the model term's: a lost sample holds it)."""
+def sense_joints(k, T, q, v, m, qm, vm):
+    """The sensors' side of each joint's measurement at sample ``k`` into ``qm``, ``vm``
+    (``m``: a :class:`JointMeasure`): the true state plus its noise -> quantization -> stuck
+    sensor -> delay (the faults whose window holds ``t_k``:
+    :func:`proxsmc.laws.engine.faulty_measurement`).  What a rig sends (``proxsmc rig``)."""
     noisy = m.NZ.shape[2] > 0
     t = k * T
     for i in range(q.shape[0]):
@@ -230,7 +228,19 @@ def measure_joints(k, T, q, v, m, qm, vm):
             qi, vi = faulty_measurement(m.FP[i], T, k, qi, vi, m.FS[i], m.BQ[i, :m.NB[i]],
                                         m.BV[i, :m.NB[i]])
         qm[i] = qi
-        vm[i] = velocity_measure(k, m.vel[i], qi, vi, T, m.SP[i], m.SS[i])
+        vm[i] = vi
+
+
+@jit(inline=True)
+def measure_joints(k, k0, T, q, v, m, qm, vm):
+    """The state each joint's controller reads at sample ``k`` into ``qm``, ``vm``, the
+    scalar plants' chain per joint: :func:`sense_joints`, then the joint's velocity
+    estimator (:func:`proxsmc.laws.sensors.velocity_measure`, reset at the first sample
+    ``k0``).  A finite measurement becomes the joint's held state ``m.QH``, ``m.VH`` (the
+    model term's: a lost sample holds it)."""
+    sense_joints(k, T, q, v, m, qm, vm)
+    for i in range(q.shape[0]):
+        vm[i] = velocity_measure(k - k0, m.vel[i], qm[i], vm[i], T, m.SP[i], m.SS[i])
         if math.isfinite(qm[i]) and math.isfinite(vm[i]):
             m.QH[i] = qm[i]
             m.VH[i] = vm[i]
@@ -265,15 +275,17 @@ def ball_bounds(ctype, bound_at, q, v, R, k, C, S, G):
 
 
 @jit(nrt=False)
-def _sample(k, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
+def _sample(k, k0, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
             through_model, ball, bound_at, m, qm, vm, traj):
     """Sample ``k`` of :func:`joint_loop`: the measurement (:func:`measure_joints` into
     ``qm``, ``vm``), each joint's law on it, the model term at the last valid measured
     state, the limits, the actuator's faults (a rate limit), the record (compiled without
-    reference counting: its views of the joints' rows cost nothing)."""
+    reference counting: its views of the joints' rows cost nothing).  ``k0``: the first
+    sample of the run (0; a rig's first answered one), where the laws and the velocity
+    estimators start from the measurement."""
     n = q.shape[0]
-    measure_joints(k, C[0, C_T], q, v, m, qm, vm)  # (C_T: the joints' sample period)
-    if k == 0:  # each law starts from the first measurement, as the scalar loop's
+    measure_joints(k, k0, C[0, C_T], q, v, m, qm, vm)  # (C_T: the joints' sample period)
+    if k == k0:  # each law starts from the first measurement, as the scalar loop's
         for i in range(n):
             controller_reset(ctype, qm[i], vm[i], C[i], S[i])
     if ball:
@@ -352,7 +364,7 @@ def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, d
     dead = 0
     for k in range(N + 1):
         t = k * T
-        _sample(k, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
+        _sample(k, 0, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
                 through_model, ball, bound_at, m, qm, vm, traj)
         if k == N:
             break

@@ -8,7 +8,8 @@ the period by the simulator's own integrator (:func:`proxsmc.laws.integrate.hold
 the run's method and substeps; the load change's parameters during its window).  Nothing
 here restates a law: it calls the functions the simulation loop calls.
 
-:class:`RigServer` serves it over UDP:
+An n-joint robot's plant is :class:`JointEmulator` (the joint loop's sensors' side and RK4,
+the same functions).  :class:`RigServer` serves either over UDP:
 
 - lockstep (default): the command of sample k advances the plant by one period and is
   answered by the measurement of sample k+1; no clock, deterministic;
@@ -57,6 +58,10 @@ _faulty_actuator = py(E.faulty_actuator)
 _fault_on = py(E.fault_on)
 
 
+def _finite(u) -> bool:
+    return bool(np.all(np.isfinite(u)))
+
+
 class PlantEmulator:
     """The plant of a prepared run (:class:`proxsmc.simulate.Run`), stepped sample by sample
     exactly as the simulation loop steps it.
@@ -96,6 +101,12 @@ class PlantEmulator:
         self.bv = np.zeros(nbuf)
         self.failures = 0  # integrator substeps that did not converge
         self._measured = -1
+
+    n = 1  # one joint
+
+    def u_safe(self) -> float:
+        """The input held until the first command: the controller's safe output."""
+        return float(self.run.controller.to_array()[L.C_USAFE])
 
     def warm(self) -> None:
         """Compile the integrator before the first packet (the first call of a numba law
@@ -167,6 +178,95 @@ class PlantEmulator:
                                     dt, nsub, u, u, 0.0, self.dp)
         if not ok:
             self.failures += 1
+
+    def next_sample(self) -> None:
+        self.k += 1
+        self.t = self.k * self.T
+
+
+class JointEmulator:
+    """An n-joint robot's plant (a :class:`proxsmc.robot.JointRun`), stepped sample by
+    sample as :func:`proxsmc.laws.joints.joint_loop` steps it: the same interface as
+    :class:`PlantEmulator` with arrays of n.  ``measure()``: each joint's sensor side
+    (:func:`proxsmc.laws.joints.sense_joints`: noise, bursts, spikes, dropouts,
+    quantization, stuck, delay); ``step(u)``: the torques limited, through the rate limit,
+    held over the period by the loop's RK4 (:func:`proxsmc.laws.joints.advance_joints`)."""
+
+    def __init__(self, run):
+        from ..laws import joints as LJ
+
+        a = run.arrays()
+        self.run = run
+        self.n = run.n
+        self.T = run.T
+        self.N = run.N
+        self.nsub = run.substeps
+        self.m = LJ.joint_measure(a["vel"], a["SP"], a["NZ"], a["FP"])
+        self.pp, self.DP, self.dk = a["pp"], a["DP"], run.disturbance_kind
+        self.u_min, self.u_max = a["ulo"], a["uhi"]
+        if run.plant.compiled and all(d.compiled for d in run.disturbances):
+            self.jtype = run.plant.jtype
+            self._sense, self._advance = LJ.sense_joints, LJ.advance_joints
+        else:  # a Python robot (URDF): the same functions, interpreted
+            from ..pyloop import python_laws
+
+            ns = python_laws(robot=run.plant, robot_model=run.model)
+            self.jtype = LJ.ROBOT
+            self._sense, self._advance = ns["sense_joints"], ns["advance_joints"]
+        self.q, self.v = run.q0.copy(), run.qdot0.copy()
+        self.W = np.zeros((10, self.n))
+        self.k = 0
+        self.t = 0.0
+        self.failures = 0  # (RK4 has none: the interface's)
+        self._measured = -1
+
+    def warm(self) -> None:
+        """Compile the sensors' side and the RK4 step on copies before the first packet."""
+        from ..laws import joints as LJ
+
+        a = self.run.arrays()
+        m = LJ.joint_measure(a["vel"], a["SP"], a["NZ"], a["FP"])
+        qm, vm = np.empty(self.n), np.empty(self.n)
+        self._sense(0, self.T, self.q.copy(), self.v.copy(), m, qm, vm)
+        self._advance(self.jtype, self.dk, self.pp, self.DP, self.q.copy(), self.v.copy(),
+                      np.zeros(self.n), 0.0, self.T / self.nsub, 1, np.zeros((10, self.n)))
+        E.faulty_actuator(m.FP[0], self.T, 0, 0.0, m.FS[0])
+
+    @property
+    def actuator_faults(self) -> bool:
+        return bool(np.isfinite(self.m.FP[:, 2 * E.F_RATE]).any())
+
+    def u_safe(self) -> np.ndarray:
+        """The torques held until the first command: 0 within each joint's limits."""
+        return np.minimum(np.maximum(0.0, self.u_min), self.u_max)
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        qm, vm = np.empty(self.n), np.empty(self.n)
+        self._sense(self.k, self.T, self.q, self.v, self.m, qm, vm)
+        self._measured = self.k
+        return qm, vm
+
+    def step(self, u) -> None:
+        """Sample k's torques (limited, then through the rate limit) over one period."""
+        if self._measured != self.k:
+            self.measure()  # the fault mask of sample k
+        u = np.minimum(np.maximum(np.asarray(u, dtype=float), self.u_min), self.u_max)
+        if self.m.faults:
+            for i in range(self.n):
+                u[i] = E.faulty_actuator(self.m.FP[i], self.T, self.k, u[i], self.m.FS[i])
+        self._advance(self.jtype, self.dk, self.pp, self.DP, self.q, self.v, u, self.k * self.T,
+                      self.T / self.nsub, self.nsub, self.W)
+        self.k += 1
+        self.t = self.k * self.T
+
+    def advance(self, t_from: float, dt: float, u) -> None:
+        """Integrate ``dt`` [s] from ``t_from`` under the held torques ``u`` (limited)."""
+        if dt <= 0.0:
+            return
+        u = np.minimum(np.maximum(np.asarray(u, dtype=float), self.u_min), self.u_max)
+        nsub = max(1, int(math.ceil(self.nsub * dt / self.T - 1e-9)))
+        self._advance(self.jtype, self.dk, self.pp, self.DP, self.q, self.v, u, t_from,
+                      dt / nsub, nsub, self.W)
 
     def next_sample(self) -> None:
         self.k += 1
@@ -259,7 +359,8 @@ class RigServer:
         self.run = sc.run()
         if getattr(self.run, "open_loop", False):
             raise ParameterError("proxsmc rig needs a closed-loop scenario (it has [input])")
-        self.emu = PlantEmulator(self.run)
+        joints = getattr(self.run, "joints", False)
+        self.emu = JointEmulator(self.run) if joints else PlantEmulator(self.run)
         self.emu.warm()
         self.realtime = bool(realtime)
         if self.realtime and self.emu.actuator_faults:
@@ -267,7 +368,7 @@ class RigServer:
                                  "(the realtime rig holds each command as it arrives)")
         self.faults = faults if faults is not None else RigFaults()
         self.idle = idle
-        self.n = 1
+        self.n = self.emu.n
         self.stats = RigStats()
         self._rng = np.random.default_rng([self.faults.seed, 0x816])
         self._stop = threading.Event()
@@ -291,7 +392,8 @@ class RigServer:
     # -- sending with faults -------------------------------------------------------------
     def _measurement(self) -> bytes:
         qm, vm = self.emu.measure()
-        return pack((float(self.emu.k), self.emu.k * self.emu.T, qm, vm))
+        return pack((float(self.emu.k), self.emu.k * self.emu.T,
+                     *np.atleast_1d(qm).tolist(), *np.atleast_1d(vm).tolist()))
 
     def _silent(self) -> bool:
         s = self.faults.silent_after
@@ -359,7 +461,7 @@ class RigServer:
             st.foreign += 1
             return None
         st.received += 1
-        return int(vals[0]), vals[1]
+        return int(vals[0]), (vals[1] if self.n == 1 else np.array(vals[1:]))
 
     def stop(self) -> None:
         """Ask ``serve()`` to return (from another thread). In lockstep it first serves the
@@ -430,7 +532,7 @@ class RigServer:
             st.commands.append((seq, u, time.perf_counter()))
             if current is None:
                 current = self._measurement()
-            if seq == emu.k and math.isfinite(u):
+            if seq == emu.k and _finite(u):
                 sent = self._sent_at.pop(seq, None)
                 if sent is not None:
                     st.rtt.append(time.perf_counter() - sent)
@@ -458,7 +560,7 @@ class RigServer:
                     return
                 continue
             self._command(*got)
-        u_held = float(self.run.controller.to_array()[L.C_USAFE])  # until the first command
+        u_held = self.emu.u_safe()  # until the first command
         seq_held = -1
         t0 = time.perf_counter()
         seg_start = 0.0  # time within the period since which u_held applies
@@ -481,7 +583,7 @@ class RigServer:
                 seq, u = cmd
                 arrival = time.perf_counter()
                 st.commands.append((seq, u, arrival))
-                if seq >= seq_held and math.isfinite(u):
+                if seq >= seq_held and _finite(u):
                     sent = self._sent_at.pop(seq, None)
                     if sent is not None:
                         st.rtt.append(arrival - sent)

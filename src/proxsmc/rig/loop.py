@@ -6,6 +6,11 @@ on the controller's side, with the same functions: the velocity measurement
 controller (:meth:`proxsmc.Controller.step`, the compiled law of the simulator), the
 actuator's saturation to the plant's ``[u_min, u_max]``; then it sends the input.  Against
 ``proxsmc rig`` in lockstep it therefore computes the inputs of ``simulate`` bit for bit.
+An n-joint robot's loop (:class:`_JointLoop`) does the controller's side of the joint
+loop's sample (:func:`proxsmc.laws.joints._sample`: each joint's velocity estimator and
+law, the model term at the last valid measurement, the limits) on the n joints of each
+packet, with the same drivers and watchdog; its safe output is 0 N m within each joint's
+limits (a torque law's own ``u_safe``).
 
 Watchdog: when no valid measurement arrives within ``[io] timeout`` the loop sends the
 controller's safe output ``u_safe`` and counts a timeout; after ``max_timeouts``
@@ -50,6 +55,7 @@ from ..laws import engine as E
 from ..laws import sensors as S
 from ..laws.controllers import C_USAFE as _C_USAFE
 from ..laws.controllers import SIG_INVALID, SIGNALS
+from ..laws.disturbance import NONE as D_NONE
 from ..params import ParameterError
 from ..simulate import SimulationResult, atomic_write, metrics_of
 from .protocol import OPEN_SEQ, IoSettings, measurement_size, pack, unpack, valid_seq
@@ -484,11 +490,188 @@ class _Loop:
                          stats=self.stats(status), status=status)
 
 
-def _rig_of(rig, io: IoSettings, listen) -> Rig:
+class _JointLoop(_Loop):
+    """The loop of an n-joint robot (:class:`proxsmc.robot.JointRun`): each measurement
+    goes through the controller's side of :func:`proxsmc.laws.joints.joint_loop`'s sample
+    (:func:`proxsmc.laws.joints._sample` with no noise or fault of its own: each joint's
+    velocity estimator, law, the model term at the last valid measurement, the limits), the
+    very function ``simulate`` runs; the same drivers, counts and watchdog as one joint's.
+    The safe output is 0 N m within each joint's limits (or the law's ``u_safe`` for a torque
+    law)."""
+
+    def __init__(self, run_, io: IoSettings, rig: Rig, out: Path | None, realtime: bool,
+                 say):
+        from ..laws import engine as LE
+        from ..laws import joints as LJ
+        from ..pyloop import python_laws
+
+        self.run = run_
+        self.io = io
+        self.rig = rig
+        self.realtime = realtime
+        self.say = say
+        self.T = run_.T
+        self.N = run_.N
+        self.n = n = run_.n
+        self.msize = measurement_size(n)
+        a = run_.arrays()
+        self.a = a
+        self.C = a["C"].copy()
+        self.S = a["S"].copy()
+        nz = np.zeros((n, 2, 0))
+        self.m = LJ.joint_measure(a["vel"], a["SP"], nz, np.tile(LE.no_faults(), (n, 1)))
+        self.work = [np.zeros(n) for _ in range(5)]  # a, u, G, qm, vm
+        self.sig = np.full((n, len(SIGNALS)), np.nan)
+        lo, hi = a["ulo"], a["uhi"]
+        self.u_lo, self.u_hi = lo, hi
+        torque_law = not run_.through_model
+        self.u_safe = np.array([self.C[i, _C_USAFE] if torque_law
+                                else min(max(0.0, lo[i]), hi[i]) for i in range(n)])
+        compiled = run_.plant.compiled and run_.model.compiled
+        self._fn = (LJ._sample if compiled else
+                    python_laws(robot=run_.plant, robot_model=run_.model)["_sample"])
+        self.mtype = run_.model.jtype if run_.model.compiled else LJ.ROBOT_MODEL
+        self.traj = np.full((self.N + 1, LJ.N_JSIG, n), np.nan)
+        self.k0 = None
+        n1 = self.N + 1
+        self.extra = {name: np.full(n1, np.nan) for name in ("lateness", "compute", "wait")}
+        self.flags = np.zeros(n1, dtype=np.int64)
+        self.got = np.zeros(n1, dtype=bool)
+        self.last = -1
+        self.counts = dict(samples=0, timeouts=0, max_consecutive_timeouts=0, safe_sent=0,
+                           dropped_malformed=0, dropped_nonfinite=0, dropped_duplicate=0,
+                           dropped_out_of_order=0, dropped_stale=0, missing=0,
+                           deadline_misses=0, skipped_periods=0, invalid=0)
+        self.consecutive = 0
+        self.pending_flags = 0
+        self.log = _LogWriter(out / "log.parquet") if out is not None else None
+        self.logged = 0
+        self.order: list[int] = []
+        self.rtline = ""
+
+    def _call(self, k, k0, q, qdot, C, S, m, sig, work, traj):
+        run, a = self.run, self.a
+        self._fn(k, k0, k * self.T, self.mtype, run.law.ctype, a["mp"], C, S, a["R"], q, qdot,
+                 work[0], work[1], work[2], sig, self.u_lo, self.u_hi, D_NONE, a["DP"],
+                 run.through_model, run.proxy == "ball", a["bound_at"], m, work[3], work[4],
+                 traj)
+
+    def warm(self) -> None:
+        """Compile the controller's side on copies before the first packet."""
+        from ..laws import joints as LJ
+
+        q = self.a["R"][0, :, 0].copy()
+        m = LJ.joint_measure(self.m.vel, self.m.SP, self.m.NZ, self.m.FP)
+        self._call(0, 0, q, np.zeros(self.n), self.C.copy(), self.S.copy(), m,
+                   self.sig.copy(), [w.copy() for w in self.work], self.traj.copy())
+
+    def send(self, seq: float, u) -> None:
+        u = np.broadcast_to(np.asarray(u, dtype=float), (self.n,))
+        self.rig.send(pack((float(seq), *u.tolist())))
+
+    def answer(self, vals, lateness: float = math.nan, wait: float = math.nan,
+               due: float = math.inf) -> int:
+        from ..laws import joints as LJ
+
+        t0 = time.perf_counter()
+        n = self.n
+        seq = int(vals[0])
+        q = np.array(vals[2:2 + n], dtype=float)
+        qdot = np.array(vals[2 + n:2 + 2 * n], dtype=float)
+        if not np.isfinite(q).all():  # a dropout: the law refuses those joints' samples
+            self.counts["dropped_nonfinite"] += 1
+        flags = self.pending_flags
+        self.pending_flags = 0
+        first = self.last < 0
+        if not first and seq > self.last + 1:  # samples that never came: refused ones
+            gap = seq - self.last - 1
+            self.counts["missing"] += gap
+            flags |= FLAG_GAP
+            for i in range(n):
+                if self.m.vel[i] != S.VEL_TRUE:
+                    for _ in range(min(gap, 100000)):
+                        S.velocity_update(self.m.vel[i], math.nan, math.nan, self.T,
+                                          self.m.SP[i], self.m.SS[i])
+        if first:
+            self.k0 = seq
+        self._call(seq, self.k0, q, qdot, self.C, self.S, self.m, self.sig, self.work,
+                   self.traj)
+        u = self.work[1]
+        self.send(seq, u)
+        t1 = time.perf_counter()
+        self.consecutive = 0
+        self.last = seq
+        self.counts["samples"] += 1
+        if t1 > due:
+            self.counts["deadline_misses"] += 1
+            flags |= FLAG_MISS
+        if (self.traj[seq, LJ.J_INVALID] != 0.0).any():
+            flags |= FLAG_INVALID
+            self.counts["invalid"] += 1
+        self.extra["lateness"][seq] = lateness
+        self.extra["compute"][seq] = t1 - t0
+        self.extra["wait"][seq] = wait
+        self.flags[seq] = flags
+        self.got[seq] = True
+        self.order.append(seq)
+        if self.log is not None and len(self.order) - self.logged >= CHUNK:
+            self.flush()
+        return seq
+
+    def flush(self) -> None:
+        from ..laws import joints as LJ
+
+        if self.log is None or self.logged == len(self.order):
+            return
+        idx = np.array(self.order[self.logged:], dtype=np.int64)
+        self.logged = len(self.order)
+        tr = self.traj[idx]
+        cols = {"seq": idx, "t": idx * self.T}
+        for name, j in (("q", LJ.J_Q), ("qdot", LJ.J_V), ("u", LJ.J_U), ("qd", LJ.J_QD),
+                        ("q_meas", LJ.J_QM), ("qdot_meas", LJ.J_VM)):
+            for i in range(self.n):
+                cols[f"{name}_{i + 1}"] = tr[:, j, i]
+        cols.update(lateness=self.extra["lateness"][idx], compute=self.extra["compute"][idx],
+                    wait=self.extra["wait"][idx], flags=self.flags[idx])
+        self.log.put(cols)
+
+    def result(self, status: str) -> RigResult:
+        from ..robot import result_of
+
+        res = result_of(self.run, self.traj, 0)
+        data = dict(res.data)
+        data["seq"] = np.arange(self.N + 1, dtype=float)
+        data["seq"][~self.got] = np.nan
+        for name, col in self.extra.items():
+            data[name] = col.copy()
+        data["flags"] = self.flags.astype(float)
+        scenario = self.run.to_dict()
+        scenario["io"] = self.io.to_dict()
+        return JointRigResult(data=data, metrics=res.metrics, scenario=scenario,
+                              units=res.units, stats=self.stats(status), status=status,
+                              n=self.n)
+
+
+@dataclass
+class JointRigResult(RigResult):
+    """A robot's run against a rig: :class:`RigResult` with the joints' flat columns
+    (``q_1 .. q_n``; ``result["q"]`` is (N + 1, n), as :class:`proxsmc.robot.JointResult`)."""
+
+    n: int = 1
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name in self.data:
+            return self.data[name]
+        if f"{name}_1" in self.data:
+            return np.column_stack([self.data[f"{name}_{i + 1}"] for i in range(self.n)])
+        raise KeyError(name)
+
+
+def _rig_of(rig, io: IoSettings, listen, n: int = 1) -> Rig:
     if isinstance(rig, Rig):
         return rig
     if callable(rig):
-        return CallableRig(rig)
+        return CallableRig(rig, n=n)
     if rig is None:
         host, port = io.rig_host, io.rig_port
     elif isinstance(rig, tuple | list) and len(rig) == 2:
@@ -533,7 +716,8 @@ def run(scenario, rig=None, *, duration: float | None = None, realtime: bool = F
         changes["max_timeouts"] = max_timeouts
     if changes:
         io = IoSettings(**{**io.to_dict(), **changes})
-    link = _rig_of(rig, io, listen)
+    joints = getattr(run_, "joints", False)
+    link = _rig_of(rig, io, listen, n=run_.n if joints else 1)
     if isinstance(link, UdpRig):  # what run.json records: the addresses used
         io = IoSettings(**{**io.to_dict(), "rig_host": link.rig[0], "rig_port": link.rig[1],
                            "listen_host": link.listen[0], "listen_port": link.listen[1]})
@@ -545,7 +729,7 @@ def run(scenario, rig=None, *, duration: float | None = None, realtime: bool = F
     loop = None
     status = "interrupted"
     try:
-        loop = _Loop(run_, io, link, outdir, realtime, say)
+        loop = (_JointLoop if joints else _Loop)(run_, io, link, outdir, realtime, say)
         loop.warm()
         if realtime:
             loop.rtline = realtime_setup(ask=privileges)

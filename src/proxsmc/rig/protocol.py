@@ -11,7 +11,8 @@ Simulink's Pack/Unpack blocks and any C target read them directly:
 [s].  The controller opens the exchange with the command ``[-1, NaN..]``; the rig answers
 with measurement 0.  A command whose ``seq`` is below the rig's current sample asks it to
 send that sample's measurement again (a lost packet, a timeout's safe output).
-Today's plants are scalar (``n = 1``); the layout is the same for n joints.
+A scalar plant has ``n = 1``; an n-joint robot sends its n joints (``proxsmc rig`` /
+``proxsmc run`` of a robot scenario).
 """
 
 from __future__ import annotations
