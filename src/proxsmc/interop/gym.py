@@ -292,7 +292,9 @@ class JointTrackingEnv(gymnasium.Env):
     :func:`proxsmc.laws.joints.joint_loop` runs it, plus the action, a Box of n in
     ``[-residual_limit, residual_limit]``, default half each joint's range); the torques are
     limited and held while the robot steps RK4 (the loop's own integrator).  Observation
-    (5 n): ``[qd - q, qd' - q', qd, qd', qd'']``, joint by joint in each block.  Reward:
+    (5 n): ``[qd - q_m, qd' - q'_m, qd, qd', qd'']``, joint by joint in each block
+    (``q_m, q'_m``: each joint's measurement through the scenario's ``[sensor]``, its noise
+    drawn afresh each episode, as :class:`TrackingEnv`'s; ``[faults]`` is refused).  Reward:
     ``-min(||e_{k+1}||^2 / error_scale^2, 1) - effort_weight ||(u_k - u_{k-1}) /
     (u_max - u_min)||^2``; a state that is no longer finite terminates the episode with
     ``-1`` for each step left.  Action 0 in residual mode is the scenario's closed loop,
@@ -315,12 +317,11 @@ class JointTrackingEnv(gymnasium.Env):
                                  "(TrackingEnv takes the others)")
         _episode_settings(self, sc, action, error_scale, effort_weight, q0_spread)
         run = self.run = sc.run()
-        for name, given in (("sensor", run.sensors), ("faults", run.faults)):
-            if given:
-                raise ParameterError(f"JointTrackingEnv: a robot's [{name}] is not available "
-                                     "here yet (the observation is the true state); simulate "
-                                     "takes it")
+        if run.faults:
+            raise ParameterError("scenarios with a [faults] table cannot be run as a Gym "
+                                 "environment (the fault chain is the simulator's)")
         n = run.n
+        self._measure = python_laws()["measure_joints"]  # (input mode; the same function)
         if run.plant.compiled and run.model.compiled:
             self._sample, self._advance = LJ._sample, LJ.advance_joints
         else:  # a Python robot (URDF): the same functions, interpreted
@@ -355,9 +356,19 @@ class JointTrackingEnv(gymnasium.Env):
                      self._traj)
         return self._u.copy()
 
-    def _obs(self, k):
+    def _observe(self, k):
+        """The measurement at t_k into ``_qm``, ``_vm`` (the residual mode's baseline
+        measures it itself) and the observation of it."""
+        from ..laws import joints as LJ
+
+        if self.action_mode == "input":
+            self._measure(k, 0, self.run.T, self._q, self._v, self._sens, self._qm, self._vm)
+            tr = self._traj[k]
+            tr[LJ.J_Q], tr[LJ.J_V] = self._q, self._v
+            tr[LJ.J_QM], tr[LJ.J_VM] = self._qm, self._vm
+            tr[LJ.J_QD], tr[LJ.J_QDD] = self._a["R"][0, :, k], self._a["R"][1, :, k]
         R = self._a["R"][:, :, k]
-        obs = np.concatenate([R[0] - self._q, R[1] - self._v, R[0], R[1], R[2]])
+        obs = np.concatenate([R[0] - self._qm, R[1] - self._vm, R[0], R[1], R[2]])
         return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -378,13 +389,19 @@ class JointTrackingEnv(gymnasium.Env):
         self._cmd, self._u, self._G = np.zeros(n), np.zeros(n), np.zeros(n)
         self._sig = np.full((n, self._N_SIG), np.nan)
         self._W = np.zeros((10, n))
-        a = self._a  # (the exact state: qm, vm are q, q')
+        a = self._a
+        if any(s.noise_q > 0.0 or s.noise_qdot > 0.0 for s in run.sensors):  # each episode
+            seed = int(self.np_random.integers(2**62))  # its own noise, as TrackingEnv's
+            a = dataclasses.replace(run, sensors=[dataclasses.replace(s, seed=seed)
+                                                  for s in run.sensors]).measure_arrays()
         self._sens = LJ.joint_measure(a["vel"], a["SP"], a["NZ"], a["FP"])
         self._qm, self._vm = np.zeros(n), np.zeros(n)
         self._traj[:] = np.nan
         self._k, self._done, self._last = 0, False, None
         self._base = self._control(0) if self.action_mode == "residual" else None
-        return self._obs(0), {"t": 0.0, "q": self._q.copy(), "qdot": self._v.copy()}
+        obs = self._observe(0)
+        return obs, {"t": 0.0, "q": self._q.copy(), "qdot": self._v.copy(),
+                     "q_meas": self._qm.copy(), "qdot_meas": self._vm.copy()}
 
     def step(self, action):
         from ..laws import joints as LJ
@@ -399,10 +416,6 @@ class JointTrackingEnv(gymnasium.Env):
             raise ValueError(f"the action must be {n} finite numbers, got {action!r}")
         u = act if self.action_mode == "input" else self._base + act
         u = np.minimum(np.maximum(u, self._lo), self._hi)
-        if self.action_mode == "input":
-            self._traj[k, LJ.J_Q], self._traj[k, LJ.J_V] = self._q, self._v
-            self._traj[k, LJ.J_QD], self._traj[k, LJ.J_QDD] = self._a["R"][0, :, k], \
-                self._a["R"][1, :, k]
         self._traj[k, LJ.J_U] = u
         self._advance(self._jt, run.disturbance_kind, self._a["pp"], self._a["DP"], self._q,
                       self._v, u, k * run.T, run.T / run.substeps, run.substeps, self._W)
@@ -421,10 +434,10 @@ class JointTrackingEnv(gymnasium.Env):
             reward -= run.N - k
         elif self.action_mode == "residual":
             self._base = self._control(k)
-        else:
-            self._traj[k, LJ.J_Q], self._traj[k, LJ.J_V] = self._q, self._v
-        info = {"t": k * run.T, "q": self._q.copy(), "qdot": self._v.copy(), "u": u.copy()}
-        return self._obs(k), float(reward), terminated, truncated, info
+        obs = self._observe(k) if not terminated else np.zeros(5 * n)
+        info = {"t": k * run.T, "q": self._q.copy(), "qdot": self._v.copy(), "u": u.copy(),
+                "q_meas": self._qm.copy(), "qdot_meas": self._vm.copy()}
+        return obs, float(reward), terminated, truncated, info
 
     def trajectory(self) -> dict[str, np.ndarray]:
         """The episode so far: ``q``, ``qdot``, ``u`` (N + 1, n) and, in residual mode, the
