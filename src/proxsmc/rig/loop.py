@@ -204,18 +204,9 @@ class _Loop:
         self.say = say
         self.T = run_.T
         self.N = run_.N
-        self.n = 1
+        self.setup(run_)
         self.msize = measurement_size(self.n)
-        ctrl = run_.controller.replace()  # a fresh copy: its own state
-        self.ctrl = ctrl
-        self.u_safe = float(ctrl.to_array()[_C_USAFE])
-        self.u_lo, self.u_hi = float(run_.plant.u_min), float(run_.plant.u_max)
-        self.ref = run_.ref_array()
-        self.vel = run_.sensor.mode
-        self.sp = run_.sensor.to_array(self.T)
-        self.ss = np.zeros(S.N_SSTATE)
         n1 = self.N + 1
-        self.traj = np.full((n1, E.N_COL), np.nan)
         self.extra = {name: np.full(n1, np.nan) for name in ("lateness", "compute", "wait")}
         self.flags = np.zeros(n1, dtype=np.int64)
         self.got = np.zeros(n1, dtype=bool)
@@ -230,6 +221,20 @@ class _Loop:
         self.logged = 0  # samples handed to the log
         self.order: list[int] = []  # seqs in the order answered
         self.rtline = ""
+
+    def setup(self, run_) -> None:
+        """The controller's side: a fresh copy of the controller, the velocity estimator,
+        the limits, the safe output, the record."""
+        self.n = 1
+        ctrl = run_.controller.replace()  # a fresh copy: its own state
+        self.ctrl = ctrl
+        self.u_safe = float(ctrl.to_array()[_C_USAFE])
+        self.u_lo, self.u_hi = float(run_.plant.u_min), float(run_.plant.u_max)
+        self.ref = run_.ref_array()
+        self.vel = run_.sensor.mode
+        self.sp = run_.sensor.to_array(self.T)
+        self.ss = np.zeros(S.N_SSTATE)
+        self.traj = np.full((self.N + 1, E.N_COL), np.nan)
 
     def warm(self) -> None:
         """Compile the controller and the velocity estimator before the first packet (on
@@ -499,31 +504,20 @@ class _JointLoop(_Loop):
     The safe output is 0 N m within each joint's limits (or the law's ``u_safe`` for a torque
     law)."""
 
-    def __init__(self, run_, io: IoSettings, rig: Rig, out: Path | None, realtime: bool,
-                 say):
+    def setup(self, run_) -> None:
         from ..laws import engine as LE
         from ..laws import joints as LJ
         from ..pyloop import python_laws
 
-        self.run = run_
-        self.io = io
-        self.rig = rig
-        self.realtime = realtime
-        self.say = say
-        self.T = run_.T
-        self.N = run_.N
         self.n = n = run_.n
-        self.msize = measurement_size(n)
-        a = run_.arrays()
-        self.a = a
+        a = self.a = run_.arrays()
         self.C = a["C"].copy()
         self.S = a["S"].copy()
-        nz = np.zeros((n, 2, 0))
-        self.m = LJ.joint_measure(a["vel"], a["SP"], nz, np.tile(LE.no_faults(), (n, 1)))
+        self.m = LJ.joint_measure(a["vel"], a["SP"], np.zeros((n, 2, 0)),
+                                  np.tile(LE.no_faults(), (n, 1)))  # (the rig's are the rig's)
         self.work = [np.zeros(n) for _ in range(5)]  # a, u, G, qm, vm
         self.sig = np.full((n, len(SIGNALS)), np.nan)
-        lo, hi = a["ulo"], a["uhi"]
-        self.u_lo, self.u_hi = lo, hi
+        lo, hi = self.u_lo, self.u_hi = a["ulo"], a["uhi"]
         torque_law = not run_.through_model
         self.u_safe = np.array([self.C[i, _C_USAFE] if torque_law
                                 else min(max(0.0, lo[i]), hi[i]) for i in range(n)])
@@ -533,21 +527,6 @@ class _JointLoop(_Loop):
         self.mtype = run_.model.jtype if run_.model.compiled else LJ.ROBOT_MODEL
         self.traj = np.full((self.N + 1, LJ.N_JSIG, n), np.nan)
         self.k0 = None
-        n1 = self.N + 1
-        self.extra = {name: np.full(n1, np.nan) for name in ("lateness", "compute", "wait")}
-        self.flags = np.zeros(n1, dtype=np.int64)
-        self.got = np.zeros(n1, dtype=bool)
-        self.last = -1
-        self.counts = dict(samples=0, timeouts=0, max_consecutive_timeouts=0, safe_sent=0,
-                           dropped_malformed=0, dropped_nonfinite=0, dropped_duplicate=0,
-                           dropped_out_of_order=0, dropped_stale=0, missing=0,
-                           deadline_misses=0, skipped_periods=0, invalid=0)
-        self.consecutive = 0
-        self.pending_flags = 0
-        self.log = _LogWriter(out / "log.parquet") if out is not None else None
-        self.logged = 0
-        self.order: list[int] = []
-        self.rtline = ""
 
     def _call(self, k, k0, q, qdot, C, S, m, sig, work, traj):
         run, a = self.run, self.a
