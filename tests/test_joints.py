@@ -200,7 +200,7 @@ def test_compiled_and_interpreted_loops_give_the_same_bits(changes):
     assert np.array_equal(a.view(np.uint64), b.view(np.uint64))
 
 
-@pytest.mark.parametrize("name", ["arm2-tracking", "arm2-recovery"])
+@pytest.mark.parametrize("name", ["arm2-tracking", "arm2-recovery", "arm2-encoders"])
 def test_the_shipped_arm_examples_give_the_same_bits_in_both_tiers(name):
     sc = load_scenario(name)
     compiled, interpreted = _loop_args(sc), _loop_args(sc)
