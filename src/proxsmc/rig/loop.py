@@ -57,6 +57,7 @@ from ..laws.controllers import C_USAFE as _C_USAFE
 from ..laws.controllers import SIG_INVALID, SIGNALS
 from ..laws.disturbance import NONE as D_NONE
 from ..params import ParameterError
+from ..robot import JointResult
 from ..simulate import SimulationResult, atomic_write, metrics_of
 from .protocol import OPEN_SEQ, IoSettings, measurement_size, pack, unpack, valid_seq
 from .transport import CallableRig, Rig, UdpRig
@@ -638,12 +639,7 @@ class JointRigResult(RigResult):
 
     n: int = 1
 
-    def __getitem__(self, name: str) -> np.ndarray:
-        if name in self.data:
-            return self.data[name]
-        if f"{name}_1" in self.data:
-            return np.column_stack([self.data[f"{name}_{i + 1}"] for i in range(self.n)])
-        raise KeyError(name)
+    __getitem__ = JointResult.__getitem__
 
 
 def _rig_of(rig, io: IoSettings, listen, n: int = 1) -> Rig:
