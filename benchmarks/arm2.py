@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numba
 import numpy as np
+from userenv import fresh_bytecode, user_env
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = "arm2-tracking"
@@ -95,7 +96,7 @@ def _timed(cmd: list, env: dict) -> tuple[float, str]:
 
 
 def _env(cache: str | None, engine: str | None) -> dict:
-    env = {k: v for k, v in os.environ.items()
+    env = {k: v for k, v in user_env(os.environ).items()
            if k not in ("PROXSMC_CACHE_DIR", "PROXSMC_ENGINE", "PROXSMC_DISABLE_JIT")}
     if cache is not None:
         env["PROXSMC_CACHE_DIR"] = cache
@@ -113,6 +114,7 @@ def _built(cache: str) -> bool:
 def _pair(cli: list, cache: str, engine: str | None) -> list[tuple]:
     """The empty-cache run and the cached run in ``cache``: ``(cache, engine, wall)`` each."""
     out = []
+    fresh_bytecode(ROOT / "src")  # (a first start compiles proxsmc's sources: userenv)
     for label in ("empty", "cached"):
         wall, err = _timed(cli, _env(cache, engine))
         ran = "compiled" if _built(cache) else "interpreted"
@@ -454,7 +456,9 @@ def report(rows: list, tp: dict, notes: list) -> str:
         "### First start and cached",
         "",
         "Each command a fresh process, wall clock (`time.perf_counter` around the "
-        "subprocess); `PROXSMC_CACHE_DIR` a fresh empty folder for the first of each pair "
+        "subprocess); proxsmc's sources without bytecode before the first of each pair, as a "
+        "fresh clone has them (`benchmarks/userenv.py`); `PROXSMC_CACHE_DIR` a fresh empty "
+        "folder for the first of each pair "
         "(one for the default engine, another for `PROXSMC_ENGINE=compiled`), the same folder "
         "again for the second.  Engine: what the process ran (the joint kernel's marker in "
         "the cache folder; \"compiles the kernel\": the CLI said so).",

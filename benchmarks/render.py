@@ -270,7 +270,9 @@ def _first(fs) -> list[str]:
     rounds = fs.get("rounds", 1)
     L = ["### 7. First start", "",
          "Wall time of each command in a fresh process with its own empty compile cache "
-         "(`PROXSMC_CACHE_DIR` a new folder), then the same command again (cache loaded)"
+         "(`PROXSMC_CACHE_DIR` a new folder) and proxsmc's sources without bytecode, as a "
+         "fresh clone has them (`benchmarks/userenv.py`), then the same command again "
+         "(caches loaded)"
          + (f"; beside it the same for the engine of commit {fs['commit'][:7]}, measured "
             "right after this one, command by command" if "old_first" in fs else "")
          + (f"; {rounds} such rounds, the faster of each (every time below the table)"

@@ -60,6 +60,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
 from render import readme_blocks, render, write_blocks, write_markdown  # noqa: E402
+from userenv import fresh_bytecode, user_env  # noqa: E402
 
 PROFILES = {
     "full": dict(acc_duration=2.0, acc_ns=[4, 5, 6, 8, 9, 10, 12, 16], batch_runs=20000,
@@ -613,11 +614,14 @@ def bench_first_start(p, commit: str) -> dict:
             for name, base in FIRST_COMMANDS.items():
                 for eng, src in engines.items():
                     cache = Path(d) / f"cache-{name}-{eng}-{rnd}"
-                    # as a user meets it: the engine's default tier (PROXSMC_ENGINE unset)
-                    env = {k: v for k, v in os.environ.items() if k != "PROXSMC_ENGINE"}
+                    # as a user meets it: the engine's default tier (PROXSMC_ENGINE unset),
+                    # proxsmc's sources without bytecode before the first start (userenv)
+                    env = {k: v for k, v in user_env(os.environ).items()
+                           if k != "PROXSMC_ENGINE"}
                     env.update(PROXSMC_CACHE_DIR=str(cache), MPLBACKEND="Agg")
                     if src is not None:
                         env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
+                    fresh_bytecode(src if src is not None else ROOT / "src")
                     for out in (first, cached):
                         args = list(base)
                         if args[-1] == "--out":
