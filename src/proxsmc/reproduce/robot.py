@@ -1,13 +1,15 @@
 """Experiment 7 of ``proxsmc reproduce``: PSMC on the two-link arm (Kikuuwe et al. 2010).
 
-Two cases, each a shipped scenario run under several laws (the others with their
+Three cases, each a shipped scenario run under several laws (the others with their
 documented ``arm2`` gains, as ``proxsmc compare`` gives them):
 
 - ``recovery`` (``arm2-recovery``): the arm held 1 rad from its set point on each joint and
   released.  Kikuuwe's safety argument: the proxy returns it slowly (time constant ``1/H``)
   and without overshoot, its coupling bounded, while PID overshoots and saturates;
 - ``payload`` (``arm2-tracking``): a joint-space sine with the model's payload on link 2
-  20 % heavier than the arm's, EPSMC against SMC and PID.
+  20 % heavier than the arm's, EPSMC against SMC and PID;
+- ``encoders`` (``arm2-encoders``): the same on 12-bit encoders (the velocity their
+  filtered difference, 10 lost samples): what the quantization does to each law's torque.
 
 Every number of the section comes from these runs.
 """
@@ -24,7 +26,8 @@ from .records import Experiment, Progress, RunRecord, _gains
 __all__ = ["run_robot", "fig_robot", "robot_section", "robot_summary", "ROBOT_CASES"]
 
 ROBOT_CASES = {"recovery": ("arm2-recovery", ("epsmc", "epsmc-box", "psmc", "smc-bl", "pid")),
-               "payload": ("arm2-tracking", ("epsmc", "smc", "pid"))}
+               "payload": ("arm2-tracking", ("epsmc", "smc", "pid")),
+               "encoders": ("arm2-encoders", ("epsmc", "smc", "pid"))}
 QUICK_S = 1.5
 LABELS = {"epsmc": "EPSMC", "epsmc-box": "EPSMC, box proxy", "psmc": "PSMC (Kikuuwe)",
           "smc": "SMC", "smc-bl": "SMC, boundary layer", "pid": "PID"}
@@ -57,7 +60,8 @@ def run_robot(quick: bool, say: Progress) -> Experiment:
 
 
 def _run_robot(quick: bool, say: Progress) -> Experiment:
-    ex = Experiment("robot", "The two-link arm: recovery from a large error, payload error")
+    ex = Experiment("robot", "The two-link arm: recovery from a large error, payload error, "
+                    "encoders")
     for case, (source, laws) in ROBOT_CASES.items():
         base = load_scenario(source)
         if quick:
@@ -170,6 +174,25 @@ def robot_section(doc, ex: Experiment, png: dict, title: str) -> None:
     doc.h(2, "Tracking with a 20 % payload error")
     doc.table(["law", "RMS e [mrad]", "max ||e|| [mrad]", "max tip error [mm]",
                "torque variation [N m/s]", "peak |u| [N m]", "at a limit [%]"], rows)
+    enc = {r.controller: r for r in ex.records if r.case == "encoders"}
+    if not enc:
+        return
+    rows = [[LABELS.get(name, name), _f(1e3 * r.metrics["rmse"]),
+             _f(1e3 * r.metrics["max_error_norm"]), _f(r.metrics["tv_u"]),
+             _f(r.metrics["u_peak"]), f"{100.0 * r.metrics['saturated_fraction']:.1f}"]
+            for name, r in enc.items()]
+    doc.h(2, "Tracking on 12-bit encoders")
+    doc.p("Scenario `arm2-encoders`: the payload case read through 12-bit encoders "
+          "(2 pi / 4096 rad a count), each joint's velocity the encoder's difference "
+          "through a 50 Hz Butterworth low-pass, 10 samples lost at 2 s (the law holds its "
+          "command, the model term the last valid measurement).")
+    doc.table(["law", "RMS e [mrad]", "max ||e|| [mrad]", "torque variation [N m/s]",
+               "peak |u| [N m]", "at a limit [%]"], rows)
+    ep, pay_ep = enc.get("epsmc"), pay.get("epsmc")
+    if ep and pay_ep:
+        doc.p(f"EPSMC's torque varies by {_f(ep.metrics['tv_u'])} N m/s on the encoders "
+              f"against {_f(pay_ep.metrics['tv_u'])} N m/s with the exact state: the "
+              f"quantization, not the law, moves it.")
 
 
 SUMMARY_HEADERS = ["case", "law", "RMS e [mrad]", "max ||e|| [mrad]", "overshoot [-]",
