@@ -323,42 +323,56 @@ class _Loop:
         u = min(max(uc, self.u_lo), self.u_hi)
         self.send(seq, u)
         t1 = time.perf_counter()
-        self.consecutive = 0
-        self.last = seq
-        self.counts["samples"] += 1
-        if t1 > due:
-            self.counts["deadline_misses"] += 1
-            flags |= FLAG_MISS
+        sig = self.ctrl._sig
         if seq <= self.N:
-            sig = self.ctrl._sig
-            if sig[SIG_INVALID] != 0.0:
-                flags |= FLAG_INVALID
-                self.counts["invalid"] += 1
             row = self.traj[seq]
             row[0:13] = (t, q, qdot, u, r[0, k], r[1, k], r[2, k], r[0, k] - q, math.nan, q, vm,
                          u, 0.0)
             row[E.N_BASE:] = sig
-            self.extra["lateness"][seq] = lateness
-            self.extra["compute"][seq] = t1 - t0
-            self.extra["wait"][seq] = wait
-            self.flags[seq] = flags
-            self.got[seq] = True
-            self.order.append(seq)
-            if self.log is not None and len(self.order) - self.logged >= CHUNK:
-                self.flush()
+        return self.answered(seq, flags, sig[SIG_INVALID] != 0.0, t1 - t0, t1 > due, lateness,
+                             wait)
+
+    def answered(self, seq: int, flags: int, invalid: bool, compute: float, late: bool,
+                 lateness: float, wait: float) -> int:
+        """The bookkeeping of an answered sample (its command sent): the counts, its flags
+        and timings, the log; returns ``seq``."""
+        self.consecutive = 0
+        self.last = seq
+        self.counts["samples"] += 1
+        if late:
+            self.counts["deadline_misses"] += 1
+            flags |= FLAG_MISS
+        if seq > self.N:
+            return seq
+        if invalid:
+            flags |= FLAG_INVALID
+            self.counts["invalid"] += 1
+        self.extra["lateness"][seq] = lateness
+        self.extra["compute"][seq] = compute
+        self.extra["wait"][seq] = wait
+        self.flags[seq] = flags
+        self.got[seq] = True
+        self.order.append(seq)
+        if self.log is not None and len(self.order) - self.logged >= CHUNK:
+            self.flush()
         return seq
 
     def flush(self) -> None:
+        """Hand the samples answered since the last flush to the log."""
         if self.log is None or self.logged == len(self.order):
             return
         idx = np.array(self.order[self.logged:], dtype=np.int64)
         self.logged = len(self.order)
-        tr = self.traj[idx]
-        cols = {"seq": idx, "t": tr[:, 0], "q": tr[:, 1], "qdot": tr[:, 2], "u": tr[:, 3],
-                "qd": tr[:, 4], "q_meas": tr[:, 9], "qdot_meas": tr[:, 10],
+        cols = {"seq": idx, **self.log_signals(idx),
                 "lateness": self.extra["lateness"][idx], "compute": self.extra["compute"][idx],
                 "wait": self.extra["wait"][idx], "flags": self.flags[idx]}
         self.log.put(cols)
+
+    def log_signals(self, idx: np.ndarray) -> dict:
+        """The signal columns of the log at the samples ``idx`` (LOG_COLUMNS)."""
+        tr = self.traj[idx]
+        return {"t": tr[:, 0], "q": tr[:, 1], "qdot": tr[:, 2], "u": tr[:, 3], "qd": tr[:, 4],
+                "q_meas": tr[:, 9], "qdot_meas": tr[:, 10]}
 
     # -- the two drivers -----------------------------------------------------------------
     def wait_valid(self, timeout: float):
@@ -576,44 +590,22 @@ class _JointLoop(_Loop):
             self.k0 = seq
         self._call(seq, self.k0, q, qdot, self.C, self.S, self.m, self.sig, self.work,
                    self.traj)
-        u = self.work[1]
-        self.send(seq, u)
+        self.send(seq, self.work[1])
         t1 = time.perf_counter()
-        self.consecutive = 0
-        self.last = seq
-        self.counts["samples"] += 1
-        if t1 > due:
-            self.counts["deadline_misses"] += 1
-            flags |= FLAG_MISS
-        if (self.traj[seq, LJ.J_INVALID] != 0.0).any():
-            flags |= FLAG_INVALID
-            self.counts["invalid"] += 1
-        self.extra["lateness"][seq] = lateness
-        self.extra["compute"][seq] = t1 - t0
-        self.extra["wait"][seq] = wait
-        self.flags[seq] = flags
-        self.got[seq] = True
-        self.order.append(seq)
-        if self.log is not None and len(self.order) - self.logged >= CHUNK:
-            self.flush()
-        return seq
+        return self.answered(seq, flags, bool((self.traj[seq, LJ.J_INVALID] != 0.0).any()),
+                             t1 - t0, t1 > due, lateness, wait)
 
-    def flush(self) -> None:
+    def log_signals(self, idx: np.ndarray) -> dict:
+        """Per joint ``q_i, qdot_i, u_i, qd_i, q_meas_i, qdot_meas_i`` at the samples ``idx``."""
         from ..laws import joints as LJ
 
-        if self.log is None or self.logged == len(self.order):
-            return
-        idx = np.array(self.order[self.logged:], dtype=np.int64)
-        self.logged = len(self.order)
         tr = self.traj[idx]
-        cols = {"seq": idx, "t": idx * self.T}
+        cols = {"t": idx * self.T}
         for name, j in (("q", LJ.J_Q), ("qdot", LJ.J_V), ("u", LJ.J_U), ("qd", LJ.J_QD),
                         ("q_meas", LJ.J_QM), ("qdot_meas", LJ.J_VM)):
             for i in range(self.n):
                 cols[f"{name}_{i + 1}"] = tr[:, j, i]
-        cols.update(lateness=self.extra["lateness"][idx], compute=self.extra["compute"][idx],
-                    wait=self.extra["wait"][idx], flags=self.flags[idx])
-        self.log.put(cols)
+        return cols
 
     def result(self, status: str) -> RigResult:
         from ..robot import result_of
