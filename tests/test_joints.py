@@ -1059,3 +1059,16 @@ def test_cli_rig_and_run_of_a_robot_in_processes(tmp_path):
         assert np.array_equal(log[f"u_{i}"].to_numpy(), sim[f"u_{i}"])
     doc = json.loads((tmp_path / "run" / "run.json").read_text())
     assert doc["status"] == "completed" and doc["metrics"]["rmse_1"] == sim.metrics["rmse_1"]
+
+
+def test_a_sweep_over_the_plant_and_the_model_of_the_same_link_gives_each_run_its_model():
+    """plant.m2 also sets the model's m2 unless the model sets it: varied with model.m2, in
+    either order, every row is that pair's own simulate (before the fix the first key of
+    the sweep overwrote the model's value when it came second)."""
+    from proxsmc.batch import sweep
+
+    sc = scenario_from_dict(_arm_tables(simulation__duration=0.1))
+    df = sweep(sc, {"model.m2": ("grid", [1.0, 1.2]), "plant.m2": ("grid", [0.8, 1.4])})
+    for i in range(len(df)):
+        pair = {"plant.m2": float(df["plant.m2"].iat[i]), "model.m2": float(df["model.m2"].iat[i])}
+        assert df["rmse"].iat[i] == proxsmc.simulate(sc.with_values(pair)).metrics["rmse"]

@@ -45,6 +45,16 @@ class JointPlan:
                 probed = [scenario_with(scenario, {key: v}).run().arrays() for v in values]
                 spots = self._spots(probed, values)
             self.fast[key] = spots
+        # two keys writing the same entry (plant.m2 also sets the model's m2 unless [model]
+        # does; model.m2 with it): the built run says which wins, so build those runs
+        seen: dict = {}
+        for key, spots in self.fast.items():
+            for spot in spots or ():
+                seen.setdefault(spot, []).append(key)
+        for keys in seen.values():
+            if len(keys) > 1:
+                for key in keys:
+                    self.fast[key] = None
 
     def _spots(self, probed, values):
         base = self.arrays
