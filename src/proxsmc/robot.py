@@ -262,6 +262,23 @@ class JointRun:
                 a["DP"], self.through_model, self.proxy == "ball", a["bound_at"],
                 LJ.joint_measure(a["vel"], a["SP"], a["NZ"], a["FP"]), traj)
 
+    @property
+    def compiled(self) -> bool:
+        """Whether the compiled joint functions can run it (a built-in law, a compiled plant,
+        model and disturbances); else their interpreted clones (:meth:`laws`)."""
+        return (self.plant.compiled and self.model.compiled and is_builtin(self.law)
+                and all(d.compiled for d in self.disturbances))
+
+    def laws(self) -> dict:
+        """The joint loop's functions for this run, by name (``_sample``, ``sense_joints``,
+        ``measure_joints``, ``advance_joints``, ``joint_loop``...): the compiled ones of
+        :mod:`proxsmc.laws.joints`, or their interpreted clones reaching a Python robot."""
+        if self.compiled:
+            return vars(LJ)
+        from .pyloop import python_laws
+
+        return python_laws(robot=self.plant, robot_model=self.model)
+
     def execute(self, arrays: dict | None = None) -> tuple[np.ndarray, int]:
         """Run the closed loop: ``(traj, dead)`` (see :func:`proxsmc.laws.joints.joint_loop`);
         ``arrays``: this run's :meth:`arrays` with entries changed (a sweep's plan)."""
@@ -269,13 +286,8 @@ class JointRun:
 
         args = self.loop_args(arrays)
         traj = args[-1]
-        python = not (self.plant.compiled and self.model.compiled and is_builtin(self.law)
-                      and all(d.compiled for d in self.disturbances))
-        if python:
-            from .pyloop import python_laws
-
-            ns = python_laws(robot=self.plant, robot_model=self.model)
-            dead = ns["joint_loop"](*args)
+        if not self.compiled:
+            dead = self.laws()["joint_loop"](*args)
         else:
             name = f"joints-{self.plant.type_name}"
 

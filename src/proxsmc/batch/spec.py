@@ -135,8 +135,8 @@ class SweepSpec:
         return self._joint_plan
 
     def get_plan(self) -> Plan | None:
-        """How the runs are built from arrays (None for a robot: each run is built from its
-        scenario, which costs well below its simulation)."""
+        """How the runs are built from arrays (None for a robot, whose plan is
+        :meth:`joint_plan`)."""
         if self.joints:
             return None
         if self.plan is None:

@@ -151,6 +151,11 @@ def run(args) -> int:
         raise UserError(f"--format {args.format} needs --out DIR (the folder to write into)")
     scenario = load_scenario(args.scenario)
     out = output_dir(args.out)
+    if sys.stderr.isatty():  # the wait (about a second, more for a robot) on a progress line
+        n = getattr(scenario.run(), "N", None)
+        print(f"proxsmc: simulating {_title(scenario)}"
+              + (f", {n + 1} samples" if n is not None else "") + "...", file=sys.stderr,
+              flush=True)
     result = simulate(scenario)
     warn_about(result)
     written = []

@@ -309,7 +309,6 @@ class JointTrackingEnv(gymnasium.Env):
                  q0_spread: float = 0.0):
         from ..laws import controllers as L
         from ..laws import joints as LJ
-        from ..pyloop import python_laws
 
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         if not sc.joints:
@@ -321,12 +320,9 @@ class JointTrackingEnv(gymnasium.Env):
             raise ParameterError("scenarios with a [faults] table cannot be run as a Gym "
                                  "environment (the fault chain is the simulator's)")
         n = run.n
-        self._measure = python_laws()["measure_joints"]  # (input mode; the same function)
-        if run.plant.compiled and run.model.compiled:
-            self._sample, self._advance = LJ._sample, LJ.advance_joints
-        else:  # a Python robot (URDF): the same functions, interpreted
-            ns = python_laws(robot=run.plant, robot_model=run.model)
-            self._sample, self._advance = ns["_sample"], ns["advance_joints"]
+        ns = run.laws()  # (compiled, or interpreted for a Python robot, law or disturbance)
+        self._sample, self._advance = ns["_sample"], ns["advance_joints"]
+        self._measure = ns["measure_joints"]  # (input mode)
         self._a = run.arrays()
         self._jt = run.plant.jtype if run.plant.compiled else LJ.ROBOT
         self._mt = run.model.jtype if run.model.compiled else LJ.ROBOT_MODEL
@@ -372,7 +368,6 @@ class JointTrackingEnv(gymnasium.Env):
         return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        from ..laws import controllers as L
         from ..laws import joints as LJ
 
         super().reset(seed=seed)
@@ -382,10 +377,7 @@ class JointTrackingEnv(gymnasium.Env):
             self._q += self.q0_spread * self.np_random.uniform(-1.0, 1.0, size=n)
         self._v = run.qdot0.copy()
         self._C = self._a["C"].copy()
-        self._S = np.zeros_like(self._a["S"])
-        for i in range(n):
-            L.controller_reset(run.law.ctype, float(self._q[i]), float(self._v[i]),
-                               self._C[i], self._S[i])
+        self._S = np.zeros_like(self._a["S"])  # (each law starts in _sample, at sample 0)
         self._cmd, self._u, self._G = np.zeros(n), np.zeros(n), np.zeros(n)
         self._sig = np.full((n, self._N_SIG), np.nan)
         self._W = np.zeros((10, n))

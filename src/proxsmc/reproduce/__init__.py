@@ -175,6 +175,7 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None,
     with many_kinds(), (contextlib.nullcontext() if quick else tier.heavy()):
         experiments = run_all(quick=quick, progress=say, tune_trials=tune_trials)
     png = _figures(experiments, out, say)
+    say("[report] report.md, report.html, metrics.csv, verify.json")
     ex = {e.key: e for e in experiments}
     elapsed = time.perf_counter() - t0
     meta["run time"] = (f"{elapsed:.1f} s in all (" + ", ".join(

@@ -204,15 +204,9 @@ class JointEmulator:
         self.m = LJ.joint_measure(a["vel"], a["SP"], a["NZ"], a["FP"])
         self.pp, self.DP, self.dk = a["pp"], a["DP"], run.disturbance_kind
         self.u_min, self.u_max = a["ulo"], a["uhi"]
-        if run.plant.compiled and all(d.compiled for d in run.disturbances):
-            self.jtype = run.plant.jtype
-            self._sense, self._advance = LJ.sense_joints, LJ.advance_joints
-        else:  # a Python robot (URDF): the same functions, interpreted
-            from ..pyloop import python_laws
-
-            ns = python_laws(robot=run.plant, robot_model=run.model)
-            self.jtype = LJ.ROBOT
-            self._sense, self._advance = ns["sense_joints"], ns["advance_joints"]
+        ns = run.laws()  # (compiled, or interpreted for a Python robot or disturbance)
+        self._sense, self._advance = ns["sense_joints"], ns["advance_joints"]
+        self.jtype = run.plant.jtype if run.plant.compiled else LJ.ROBOT
         self.q, self.v = run.q0.copy(), run.qdot0.copy()
         self.W = np.zeros((10, self.n))
         self.k = 0
@@ -224,13 +218,11 @@ class JointEmulator:
         """Compile the sensors' side and the RK4 step on copies before the first packet."""
         from ..laws import joints as LJ
 
-        a = self.run.arrays()
-        m = LJ.joint_measure(a["vel"], a["SP"], a["NZ"], a["FP"])
+        m = LJ.joint_measure(self.m.vel, self.m.SP, self.m.NZ, self.m.FP)
         qm, vm = np.empty(self.n), np.empty(self.n)
         self._sense(0, self.T, self.q.copy(), self.v.copy(), m, qm, vm)
         self._advance(self.jtype, self.dk, self.pp, self.DP, self.q.copy(), self.v.copy(),
                       np.zeros(self.n), 0.0, self.T / self.nsub, 1, np.zeros((10, self.n)))
-        E.faulty_actuator(m.FP[0], self.T, 0, 0.0, m.FS[0])
 
     @property
     def actuator_faults(self) -> bool:
@@ -253,7 +245,7 @@ class JointEmulator:
         u = np.minimum(np.maximum(np.asarray(u, dtype=float), self.u_min), self.u_max)
         if self.m.faults:
             for i in range(self.n):
-                u[i] = E.faulty_actuator(self.m.FP[i], self.T, self.k, u[i], self.m.FS[i])
+                u[i] = _faulty_actuator(self.m.FP[i], self.T, self.k, u[i], self.m.FS[i])
         self._advance(self.jtype, self.dk, self.pp, self.DP, self.q, self.v, u, self.k * self.T,
                       self.T / self.nsub, self.nsub, self.W)
         self.k += 1

@@ -522,7 +522,6 @@ class _JointLoop(_Loop):
     def setup(self, run_) -> None:
         from ..laws import engine as LE
         from ..laws import joints as LJ
-        from ..pyloop import python_laws
 
         self.n = n = run_.n
         a = self.a = run_.arrays()
@@ -536,9 +535,7 @@ class _JointLoop(_Loop):
         torque_law = not run_.through_model
         self.u_safe = np.array([self.C[i, _C_USAFE] if torque_law
                                 else min(max(0.0, lo[i]), hi[i]) for i in range(n)])
-        compiled = run_.plant.compiled and run_.model.compiled
-        self._fn = (LJ._sample if compiled else
-                    python_laws(robot=run_.plant, robot_model=run_.model)["_sample"])
+        self._fn = run_.laws()["_sample"]
         self.mtype = run_.model.jtype if run_.model.compiled else LJ.ROBOT_MODEL
         self.traj = np.full((self.N + 1, LJ.N_JSIG, n), np.nan)
         self.k0 = None
