@@ -108,7 +108,7 @@ def _env(cache: str | None, engine: str | None) -> dict:
 def _built(cache: str) -> bool:
     """Whether a process left the joint kernel's marker in the cache folder (it ran
     compiled: proxsmc.tier)."""
-    return any(Path(cache).glob("numba-*/built/joints-arm2"))
+    return any(Path(cache).glob("numba-*/built/joints-*"))
 
 
 def _pair(cli: list, cache: str, engine: str | None) -> list[tuple]:
@@ -354,7 +354,7 @@ def throughput() -> dict:
     run = load_scenario(SCENARIO).run()
     c = run.controllers[0]
     assert c.m_p == 0.0
-    cached = (Path(_jit.CACHE_DIR) / "built" / "joints-arm2").exists()
+    cached = any((Path(_jit.CACHE_DIR) / "built").glob("joints-*"))
     facts = dict(T=run.T, duration=run.duration, q0=run.q0.tolist(), qdot0=run.qdot0.tolist(),
                  m2=run.plant.m2, m2_model=run.model.m2, KP=c.KP, KD=c.KD, H=c.H,
                  Gamma=c.Gamma, ulo=run.plant.limits[0].tolist(),

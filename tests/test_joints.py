@@ -1072,3 +1072,126 @@ def test_a_sweep_over_the_plant_and_the_model_of_the_same_link_gives_each_run_it
     for i in range(len(df)):
         pair = {"plant.m2": float(df["plant.m2"].iat[i]), "model.m2": float(df["model.m2"].iat[i])}
         assert df["rmse"].iat[i] == proxsmc.simulate(sc.with_values(pair)).metrics["rmse"]
+
+
+# -- the specialized joint kernels and the sweep's lanes ----------------------------------------
+def _same_bits(a, b) -> bool:
+    return np.array_equal(np.asarray(a).view(np.uint64), np.asarray(b).view(np.uint64))
+
+
+@pytest.mark.parametrize("sc", [
+    pytest.param(lambda: load_scenario("arm2-recovery"), id="epsmc-ball"),
+    pytest.param(lambda: load_scenario("arm2-encoders"), id="encoders-faults-filtered"),
+    pytest.param(lambda: scenario_from_dict(_arm_tables(
+        controller__type="pid", controller__proxy=None, controller__KP=400.0,
+        controller__KI=400.0, controller__KD=20.0, controller__H=None,
+        controller__Gamma=None, disturbance__type="sine", disturbance__amplitude=[2.0, -1.0],
+        disturbance__frequency=2.0, sensor__velocity=["true", "difference"],
+        sensor__noise_q=1e-4)), id="pid-torque-disturbed-two-velocities"),
+])
+def test_a_specialized_joint_kernel_gives_the_generic_kernels_bits(sc):
+    """A run's specialized kernel (its key's codes, features and n compiled as constants:
+    proxsmc.laws.specialize.module_for) records the same bits as the generic kernel, which
+    reads them from its arguments; the key says what the run has."""
+    from proxsmc.laws.specialize import module_for
+
+    sc = sc()
+    run = sc.run()
+    key = run.kernel_key()
+    mod = module_for(key)
+    assert mod.SPECIAL and mod.K_N == 2 and mod.K_CTYPE == run.law.ctype
+    assert key.noise == (run.arrays()["NZ"].shape[2] > 0)
+    assert key.ball == (run.proxy == "ball") and key.through_model == run.through_model
+    generic, special = _loop_args(sc), _loop_args(sc)
+    assert LJ.joint_loop(*generic) == mod.joint_loop(*special)
+    assert _same_bits(generic[-1], special[-1])
+    assert np.isfinite(special[-1][:, LJ.J_U]).all()
+
+
+def _sweep_rows_equal_simulate(sc, key, values):
+    from proxsmc.batch import sweep
+
+    df = sweep(sc, {key: ("grid", values)})
+    assert list(df[key]) == values
+    for i, v in enumerate(values):
+        one = proxsmc.simulate(sc.with_values({key: v}))
+        assert set(one.metrics) <= set(df.columns)
+        for k, m in one.metrics.items():
+            got = df[k].iat[i]
+            assert got == m or (math.isnan(m) and math.isnan(got)), (v, k, got, m)
+    return df
+
+
+@pytest.mark.parametrize("mode", ["generic", "specialized", "python"])
+def test_the_sweeps_lanes_give_each_run_the_metrics_of_its_own_simulate(monkeypatch, mode):
+    """proxsmc.laws.joints.joint_lanes (the runs of a sweep reduced to metrics as they go,
+    no record kept) gives each run the metrics of its own simulate, bit for bit: in the
+    generic and the specialized kernel and interpreted; with runs patched by the plan
+    (plant.m2) and runs built from the scenario (a reference's amplitude), and with runs of
+    two kernels in one chunk (the proxy box or ball: two lane groups, the rows in order; not
+    specialized, where it would compile a second kernel)."""
+    from proxsmc import tier
+    from proxsmc.laws import specialize
+
+    if mode == "python":
+        monkeypatch.setattr(tier, "MODE", "python")
+    else:
+        monkeypatch.setattr(specialize, "KERNELS", mode)
+    sc = scenario_from_dict(_arm_tables(simulation__duration=0.3,
+                                        reference__type="sine", reference__value=None,
+                                        reference__amplitude=[0.5, 0.4],
+                                        reference__offset=[0.3, 0.6],
+                                        reference__frequency=0.5, simulation__q0=[0.2, 0.7]))
+    df = _sweep_rows_equal_simulate(sc, "plant.m2", [0.8, 1.1, 1.6])
+    assert len(set(df["rmse"])) == 3 and np.isfinite(df["tip_max_error"]).all()
+    _sweep_rows_equal_simulate(sc, "reference.frequency", [0.3, 0.9])
+    if mode == "specialized":
+        return
+    df = _sweep_rows_equal_simulate(sc, "controller.proxy", ["ball", "box", "ball"])
+    assert df["rmse"].iat[0] == df["rmse"].iat[2] != df["rmse"].iat[1]
+
+
+def test_the_tip_error_is_the_largest_distance_of_the_end_effectors_at_every_sample():
+    """tip_max_error (its bound skips the samples that cannot beat the largest so far) is
+    the maximum over every sample of the distance between the end effector at q and at q_d,
+    computed here from the recorded trajectory with the arm's own forward kinematics."""
+    for sc in (load_scenario("arm2-recovery"),
+               # (torques too weak to hold the arm: it falls, its error grows at every sample)
+               scenario_from_dict(_arm_tables(plant__l1=0.7, plant__lc1=0.3,
+                                              plant__u_min=[-2.0, -1.0],
+                                              plant__u_max=[2.0, 1.0]))):
+        res = proxsmc.simulate(sc)
+        arm = sc.run().plant
+        d = arm.tips(res["q"]) - arm.tips(res["qd"])
+        assert res.metrics["tip_max_error"] == np.max(np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2))
+
+
+def test_the_arms_tip_bound_never_skips_a_distance_above_the_floor():
+    """The arm's tip error (proxsmc.plants.joints.arm2_tip_law) returns the distance itself,
+    the same bits as without its bound, whenever that distance exceeds the floor; it skips
+    (returns less than the floor) only below it.  Random states, and the tightest case of
+    the bound (the links aligned, a small error of q1 alone: the bound exceeds the distance
+    by a relative e^2 / 24 only), the floor just below the distance."""
+    from proxsmc._jit import py
+    from proxsmc.plants.arm2 import arm2_tip
+    from proxsmc.plants.joints import arm2_tip_law
+
+    law = py(arm2_tip_law)
+    pp = proxsmc.plants.Arm2(l1=0.7, lc1=0.3).to_array()
+    rng = np.random.default_rng(7)
+
+    def distance(q, qd):
+        (x, y), (xd, yd) = arm2_tip(q[0], q[1], pp), arm2_tip(qd[0], qd[1], pp)
+        dx, dy = x - xd, y - yd  # (Python's ** 2 may differ from dx * dx by an ulp)
+        return math.sqrt(dx * dx + dy * dy)
+
+    cases = [(rng.uniform(-3, 3, 2), rng.uniform(-3, 3, 2)) for _ in range(200)]
+    cases += [(np.array([0.4 + e, 0.0]), np.array([0.4, 0.0])) for e in (1e-3, 1e-6, -2e-4)]
+    for q, qd in cases:
+        d = distance(q, qd)
+        for floor in (-1.0, 0.0, d * (1 - 1e-12), d * 0.5, d * 2.0):
+            got = law(pp, q, qd, floor)
+            if d > floor:
+                assert got == d, (q, qd, floor)
+            else:
+                assert got <= floor or got == d

@@ -279,29 +279,39 @@ class JointRun:
 
         return python_laws(robot=self.plant, robot_model=self.model)
 
+    def kernel_key(self, arrays: dict | None = None):
+        """The compile-time choices of this run's specialized kernel
+        (:class:`proxsmc.laws.kernel_key.JointKey`; ``arrays``: its :meth:`arrays`)."""
+        from .laws.kernel_key import JointKey
+
+        a = self.arrays() if arrays is None else arrays
+        vel = np.unique(a["vel"])
+        est = np.unique(a["C"][:, L.X_EST])
+        return JointKey(jtype=self.plant.jtype, mtype=self.model.jtype, ctype=self.law.ctype,
+                        est=int(est[0]) if est.size == 1 else L.EST_ANY,
+                        dk=self.disturbance_kind, vel=int(vel[0]) if vel.size == 1 else -1,
+                        noise=a["NZ"].shape[2] > 0,
+                        faults=bool(np.isfinite(a["FP"][:, 0:2 * E.N_FKIND:2]).any()),
+                        through_model=self.through_model, ball=self.proxy == "ball", n=self.n)
+
+    def _runner(self, entry: str, lanes: int, arrays: dict | None = None):
+        """The call of ``entry`` (``joint_loop``, ``joint_lanes``) for ``lanes`` runs like
+        this one (:func:`proxsmc.laws.specialize.joint_runner`: its specialized kernel or the
+        generic one, compiled or interpreted)."""
+        from .laws.specialize import joint_runner
+
+        return joint_runner(self.kernel_key(arrays), entry, lanes, self.N, self.substeps,
+                            f"{self.plant.type_name}/{self.law.type_name}")
+
     def execute(self, arrays: dict | None = None) -> tuple[np.ndarray, int]:
         """Run the closed loop: ``(traj, dead)`` (see :func:`proxsmc.laws.joints.joint_loop`);
         ``arrays``: this run's :meth:`arrays` with entries changed (a sweep's plan)."""
-        from . import tier
-
         args = self.loop_args(arrays)
         traj = args[-1]
         if not self.compiled:
             dead = self.laws()["joint_loop"](*args)
         else:
-            name = f"joints-{self.plant.type_name}"
-
-            def compiled(announce):
-                if not tier.is_built(name):
-                    announce(f"compiling the {self.plant.type_name} joint kernel (first start "
-                             "only)...")
-                return LJ.joint_loop, name
-
-            # (its compile, the generic controller_step with every law, costs as much as the
-            # generic kernel's: that kernel's budget, tier.BUDGET_MANY_S)
-            run = tier.runner(name, "rk4", self.n, self.N, self.substeps, compiled,
-                              many=True, entry="joint_loop")
-            dead = run(*args)
+            dead = self._runner("joint_loop", 1, arrays)(*args)
         return traj, int(dead)
 
     def simulate(self) -> JointResult:
@@ -584,6 +594,7 @@ def execute_many(runs: list, threads: int | None = None) -> list[tuple]:
     if not runs:
         return []
     threads = threads or min(len(runs), os.cpu_count() or 1)
+
     def one(item):
         return item[0].execute(item[1]) if isinstance(item, tuple) else item.execute()
 
@@ -595,13 +606,99 @@ def execute_many(runs: list, threads: int | None = None) -> list[tuple]:
             return [first] + list(pool.map(one, runs[1:]))
 
 
-def sweep_rows(runs: list) -> dict[str, np.ndarray]:
+def _lane_group(item) -> tuple:
+    """What runs must share to be lanes of one :func:`proxsmc.laws.joints.joint_lanes`
+    call: the kernel, the sample grid, the arrays' shapes."""
+    run, a = item
+    shapes = tuple((k, v.shape) for k, v in a.items() if isinstance(v, np.ndarray))
+    return (run.kernel_key(a), run.T, run.N, run.substeps, run.settle_band, a["bound_at"],
+            shapes, run.law.ctype)
+
+
+def _setpoints(run: JointRun) -> np.ndarray:
+    return np.array([math.nan if (v := r.setpoint()) is None else float(v)
+                     for r in run.references])
+
+
+def _shared(arrays: list, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """One array stacked per distinct object (a plan's runs share the base run's read-only
+    arrays: the references, the noise) and each run's index into it."""
+    seen: dict = {}
+    idx = np.empty(len(arrays), dtype=np.int64)
+    for b, a in enumerate(arrays):
+        idx[b] = seen.setdefault(id(a[name]), len(seen))
+    firsts = {}
+    for b, a in enumerate(arrays):
+        firsts.setdefault(idx[b], a[name])
+    return np.stack([firsts[g] for g in range(len(firsts))]), idx
+
+
+def _sweep_lanes(items: list, threads: int) -> list[dict]:
+    """The metrics of runs of one lane group (:func:`_lane_group`), their loops and metrics
+    in :func:`proxsmc.laws.joints.joint_lanes`, the runs split over ``threads`` threads."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from . import tier
+
+    run0 = items[0][0]
+    arrays = [a for _, a in items]
+    B, n = len(items), run0.n
+
+    def stack(name):
+        return np.stack([a[name] for a in arrays])
+
+    RR, ri = _shared(arrays, "R")
+    NZZ, zi = _shared(arrays, "NZ")
+    X0 = stack("x0")
+    SETP = np.stack([_setpoints(r) for r, _ in items])
+    MET = np.empty((B, n, LJ.N_JM))
+    RMET = np.empty((B, LJ.N_JR))
+    DEAD = np.zeros(B, dtype=np.int64)
+    jt = run0.plant.jtype
+    args = (jt, run0.model.jtype, run0.law.ctype, stack("pp"), stack("mp"), stack("C"),
+            np.zeros((B, n, L.N_STATE)), RR, ri, X0, run0.T, run0.N, run0.substeps,
+            stack("ulo"), stack("uhi"), run0.disturbance_kind, stack("DP"),
+            run0.through_model, run0.proxy == "ball", arrays[0]["bound_at"], stack("vel"),
+            stack("SP"), NZZ, zi, stack("FP"), SETP, run0.settle_band, MET, RMET, DEAD)
+    with tier.heavy():
+        fn = run0._runner("joint_lanes", B, arrays[0])
+        fn(0, 0, *args)  # (compiles, or loads, the kernel once: no run)
+        cuts = np.linspace(0, B, min(threads, B) + 1).astype(int)
+        if len(cuts) == 2:
+            fn(0, B, *args)
+        else:
+            with ThreadPoolExecutor(len(cuts) - 1) as pool:
+                list(pool.map(lambda lo_hi: fn(lo_hi[0], lo_hi[1], *args),
+                              zip(cuts[:-1], cuts[1:], strict=True)))
+    return [_metric_dict(run, MET[b], RMET[b], int(DEAD[b]), run.N + 1)
+            for b, (run, _) in enumerate(items)]
+
+
+def sweep_rows(runs: list, threads: int | None = None) -> dict[str, np.ndarray]:
     """The metric columns of a sweep's runs (:func:`joint_metrics`, one row per run; a run
-    as :func:`execute_many` takes it)."""
-    rows = []
-    for item, (traj, dead) in zip(runs, execute_many(runs), strict=True):
-        run, a = item if isinstance(item, tuple) else (item, None)
-        rows.append(joint_metrics(run, traj, dead, arrays=a))
+    as :func:`execute_many` takes it).  Runs of the compiled joint functions go through
+    :func:`proxsmc.laws.joints.joint_lanes` by groups of the same kernel and shapes (no
+    record kept: the same metrics, bit for bit); the others (a URDF robot, a Python law)
+    one by one through :meth:`JointRun.execute`."""
+    import os
+
+    threads = threads or os.cpu_count() or 1
+    items = [r if isinstance(r, tuple) else (r, r.arrays()) for r in runs]
+    rows: list = [None] * len(items)
+    groups: dict = {}
+    single = []
+    for i, (run, a) in enumerate(items):
+        if run.compiled:
+            groups.setdefault(_lane_group((run, a)), []).append(i)
+        else:
+            single.append(i)
+    for idx in groups.values():
+        for i, row in zip(idx, _sweep_lanes([items[i] for i in idx], threads), strict=True):
+            rows[i] = row
+    if single:
+        done = execute_many([items[i] for i in single], threads)
+        for i, (traj, dead) in zip(single, done, strict=True):
+            rows[i] = joint_metrics(items[i][0], traj, dead, arrays=items[i][1])
     return {k: np.array([r[k] for r in rows]) for k in rows[0]} if rows else {}
 
 
@@ -621,9 +718,7 @@ def joint_metrics(run: JointRun, traj: np.ndarray, dead: int, arrays: dict | Non
     sweep's plan changed them (its initial state and plant parameters)."""
     n = run.n
     q0 = run.q0 if arrays is None else arrays["x0"][:n]
-    pp = None if arrays is None else arrays["pp"]
-    sp = np.array([math.nan if (v := r.setpoint()) is None else float(v)
-                   for r in run.references])
+    pp = run.plant.to_array() if arrays is None else arrays["pp"]
     M = np.empty((n, LJ.N_JM))
     Rm = np.empty(LJ.N_JR)
     from . import tier
@@ -632,7 +727,17 @@ def joint_metrics(run: JointRun, traj: np.ndarray, dead: int, arrays: dict | Non
     # compiled once a compiled kernel has run in this process, else interpreted (a first
     # simulate does not wait for a compile: proxsmc.tier)
     sums = py(LJ.joint_metric_sums) if tier.interpreted_ok() else LJ.joint_metric_sums
-    sums(traj, run.T, sp, np.ascontiguousarray(q0), run.settle_band, M, Rm)
+    jt = run.plant.jtype if run.plant.compiled else LJ.ROBOT
+    sums(traj, run.T, _setpoints(run), np.ascontiguousarray(q0), run.settle_band, jt,
+         np.ascontiguousarray(pp, dtype=float), M, Rm)
+    return _metric_dict(run, M, Rm, dead, traj.shape[0])
+
+
+def _metric_dict(run: JointRun, M: np.ndarray, Rm: np.ndarray, dead: int, K: int
+                 ) -> dict[str, float]:
+    """:func:`joint_metrics`'s dictionary from the sums of
+    :func:`proxsmc.laws.joints.joint_metric_sums` (``K`` samples)."""
+    n = run.n
     m: dict[str, float] = {}
     for i in range(n):
         k = f"_{i + 1}"
@@ -642,7 +747,6 @@ def joint_metrics(run: JointRun, traj: np.ndarray, dead: int, arrays: dict | Non
                         ("u_peak", LJ.JM_UPEAK), ("tv_u", LJ.JM_TV),
                         ("peak_coupling", LJ.JM_PEAKC), ("saturated_fraction", LJ.JM_SAT)):
             m[name + k] = float(M[i, j])
-    K = traj.shape[0]
     over, settle = M[:, LJ.JM_OVER], M[:, LJ.JM_SETTLE]
     m["rmse"] = math.sqrt(Rm[LJ.JR_SE] / (K * n))
     m["max_abs_error"] = float(np.max(M[:, LJ.JM_MAXE]))
@@ -654,10 +758,7 @@ def joint_metrics(run: JointRun, traj: np.ndarray, dead: int, arrays: dict | Non
     m["tv_u"] = float(np.sum(M[:, LJ.JM_TV]))
     m["peak_coupling_norm"] = float(Rm[LJ.JR_PEAKCNORM])
     m["saturated_fraction"] = float(Rm[LJ.JR_ANYSAT])
-    Q = traj[:, LJ.J_Q, :]
-    xy = run.plant.tips(Q, pp)
-    if xy is not None:
-        d = xy - run.plant.tips(traj[:, LJ.J_QD, :], pp)
-        m["tip_max_error"] = float(np.max(np.hypot(d[:, 0], d[:, 1])))
+    if run.plant.compiled and run.plant.jtype in LJ.tip_error.cases:
+        m["tip_max_error"] = float(Rm[LJ.JR_TIP])
     m["diverged"] = 1.0 if dead else 0.0
     return m

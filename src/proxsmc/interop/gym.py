@@ -349,7 +349,7 @@ class JointTrackingEnv(gymnasium.Env):
                      a["R"], self._q, self._v, self._cmd, self._u, self._G, self._sig,
                      self._lo, self._hi, run.disturbance_kind, a["DP"], run.through_model,
                      run.proxy == "ball", a["bound_at"], self._sens, self._qm, self._vm,
-                     self._traj)
+                     self._traj[k])
         return self._u.copy()
 
     def _observe(self, k):

@@ -49,10 +49,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import bind, dispatch, jit
-from .controllers import (
+from proxsmc._jit import bind, dispatch, jit, py
+from proxsmc.laws.controllers import (
     C_T,
     EPSMC,
+    EST_ANY,
     N_SIG,
     PSMC,
     SIG_COUPLING,
@@ -64,12 +65,13 @@ from .controllers import (
     SIG_SIGMA_Q,
     controller_reset,
     controller_step,
+    controller_step_inline,
     epsmc_gap,  # noqa: F401  (proxy_gap's cases call them)
     psmc_gap,  # noqa: F401
 )
-from .disturbance import NONE as D_NONE
-from .disturbance import disturbance_at
-from .engine import (
+from proxsmc.laws.disturbance import NONE as D_NONE
+from proxsmc.laws.disturbance import disturbance_at
+from proxsmc.laws.engine import (
     FP_DELAY_N,
     FS_MASK,
     FS_UPREV,
@@ -80,8 +82,9 @@ from .engine import (
     faulty_actuator,
     faulty_measurement,
 )
-from .plants import MSD
-from .sensors import N_SSTATE, velocity_measure
+from proxsmc.laws.kernel_key import key_of
+from proxsmc.laws.plants import MSD
+from proxsmc.laws.sensors import N_SSTATE, velocity_measure
 
 ARM2 = 0  # the joint plants' codes (a Python robot, URDF: negative, proxsmc.pyloop)
 ROBOT, ROBOT_MODEL = -1, -2
@@ -96,49 +99,82 @@ UNIT_MODEL = np.array([1.0, 0.0, 0.0])  # the mass-spring-damper q'' = u: each j
 
 ACCEL_ARGS = "pp, q, v, u, a"  # a joint plant's forward dynamics writes a = M^-1 (u - n)
 TORQUE_ARGS = "pp, q, v, a, u"  # and its model term writes u = M a + n
+TIP_ARGS = "pp, q, qd, floor"  # and its end effector's error in the plane [m] (see tip_error)
 
-joint_accel = dispatch(globals(), "joint_accel", "jtype, " + ACCEL_ARGS, {}, "0",
-                       "Forward dynamics of joint plant ``jtype``: writes ``a``.",
-                       inline="always")
-joint_torque = dispatch(globals(), "joint_torque", "jtype, " + TORQUE_ARGS, {}, "0",
-                        "Model term of joint plant ``jtype``: writes ``u = M(q) a + "
-                        "C q' + g + F_v q'``.", inline="always")
+# the specialization (proxsmc.laws.kernel_key.JointKey): a specialized kernel is this file
+# copied and imported under its key's name (proxsmc.laws.specialize.module_for); its loops
+# read the codes, the features and the number of joints from the constants below, which numba
+# compiles as constants (the dispatches then compile the one case they name, the branches of
+# the features a run lacks fold away, the loops over joints have a constant length).  As
+# itself the module is the generic kernel, which reads them all from its arguments
+_KEY = key_of(__name__)
+SPECIAL = _KEY is not None
+K_JTYPE = _KEY.jtype if SPECIAL else ARM2
+K_MTYPE = _KEY.mtype if SPECIAL else ARM2
+K_CTYPE = _KEY.ctype if SPECIAL else EPSMC
+K_EST = _KEY.est if SPECIAL else EST_ANY
+K_DK = _KEY.dk if SPECIAL else D_NONE
+K_VEL = _KEY.vel if SPECIAL else 0
+K_VEL_ANY = not SPECIAL or K_VEL < 0  # each joint's velocity mode read at run time
+K_NOISE = _KEY.noise if SPECIAL else False
+K_FAULTS = _KEY.faults if SPECIAL else False
+K_THROUGH = _KEY.through_model if SPECIAL else True
+K_BALL = _KEY.ball if SPECIAL else False
+K_N = _KEY.n if SPECIAL else 1
+
+if SPECIAL:  # the template's tables, where the joint plants are registered
+    from proxsmc.laws.joints import joint_accel, joint_torque, proxy_gap, tip_error
+else:
+    joint_accel = dispatch(globals(), "joint_accel", "jtype, " + ACCEL_ARGS, {}, "0",
+                           "Forward dynamics of joint plant ``jtype``: writes ``a``.",
+                           inline="always")
+    joint_torque = dispatch(globals(), "joint_torque", "jtype, " + TORQUE_ARGS, {}, "0",
+                            "Model term of joint plant ``jtype``: writes ``u = M(q) a + "
+                            "C q' + g + F_v q'``.", inline="always")
+    tip_error = dispatch(globals(), "tip_error", "jtype, " + TIP_ARGS, {}, "math.nan",
+                         "The distance [m] between joint plant ``jtype``'s end effector at "
+                         "``q`` and at ``qd`` in the plane, or a value below ``floor`` when "
+                         "a bound shows the distance is below it (NaN: the plant has no end "
+                         "effector).", inline="always")
+    proxy_gap = dispatch(globals(), "proxy_gap", "ctype, q, v, qd, qd_d, qd_dd, c, s", {
+        EPSMC: "epsmc_gap(q, v, qd, qd_d, qd_dd, c, s)",
+        PSMC: "psmc_gap(q, v, qd, qd_d, qd_dd, c, s)",
+    }, "(math.nan, math.nan, math.nan)", "``(x0, xstar, alpha)`` of a proxy law's implicit "
+        "step.", inline="always")
 
 
 def install_joint_plants(plants) -> None:
-    """Build :func:`joint_accel` and :func:`joint_torque` from the compiled joint plants:
-    ``(code, accel, torque)`` each (:mod:`proxsmc.plants.joints`)."""
+    """Build :func:`joint_accel`, :func:`joint_torque` and :func:`tip_error` from the
+    compiled joint plants: ``(code, accel, torque, tip)`` each (``tip`` None: none;
+    :mod:`proxsmc.plants.joints`)."""
     ns = globals()
     joint_accel.set_cases({code: f"{bind(ns, a, 'jaccel', code)}({ACCEL_ARGS})"
-                           for code, a, _ in plants})
+                           for code, a, _, _ in plants})
     joint_torque.set_cases({code: f"{bind(ns, u, 'jtorque', code)}({TORQUE_ARGS})"
-                            for code, _, u in plants})
-
-
-proxy_gap = dispatch(globals(), "proxy_gap", "ctype, q, v, qd, qd_d, qd_dd, c, s", {
-    EPSMC: "epsmc_gap(q, v, qd, qd_d, qd_dd, c, s)",
-    PSMC: "psmc_gap(q, v, qd, qd_d, qd_dd, c, s)",
-}, "(math.nan, math.nan, math.nan)", "``(x0, xstar, alpha)`` of a proxy law's implicit step.",
-    inline="always")
+                            for code, _, u, _ in plants})
+    tip_error.set_cases({code: f"{bind(ns, x, 'jtip', code)}({TIP_ARGS})"
+                         for code, _, _, x in plants if x is not None})
 
 
 @jit(inline=True)
 def _forces(jtype, dk, pp, DP, q, v, u, t, a, tot):
     """The accelerations at ``(q, v)`` under the held torque ``u`` plus the disturbance
     (``dk`` NONE: no disturbance, its table not called)."""
-    if dk == D_NONE:
-        joint_accel(jtype, pp, q, v, u, a)
+    jt = jtype if not SPECIAL else K_JTYPE
+    dkind = dk if not SPECIAL else K_DK
+    if dkind == D_NONE:
+        joint_accel(jt, pp, q, v, u, a)
         return
-    for i in range(q.shape[0]):
-        tot[i] = u[i] + disturbance_at(dk, t, DP[i])
-    joint_accel(jtype, pp, q, v, tot, a)
+    for i in range(q.shape[0] if not SPECIAL else K_N):
+        tot[i] = u[i] + disturbance_at(dkind, t, DP[i])
+    joint_accel(jt, pp, q, v, tot, a)
 
 
 @jit(inline=True)
 def rk4_joints(jtype, dk, pp, DP, q, v, u, t, h, W):
     """One classical RK4 step of length ``h`` on ``(q, v)`` in place (``W``: (10, n) work;
     ``dk``: the disturbance kind, NONE or DYNAMIC, the kind each joint's vector names)."""
-    n = q.shape[0]
+    n = q.shape[0] if not SPECIAL else K_N
     k1v, k2v, k3v, k4v = W[0], W[1], W[2], W[3]
     k2q, k3q, k4q = W[4], W[5], W[6]
     qs, vs, tot = W[7], W[8], W[9]
@@ -163,17 +199,16 @@ def rk4_joints(jtype, dk, pp, DP, q, v, u, t, h, W):
         v[i] = v[i] + h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
 
 
-@jit(nrt=False)
+@jit(inline=True)
 def advance_joints(jtype, dk, pp, DP, q, v, u, t, h, nsub, W):
-    """``nsub`` RK4 steps of length ``h`` from ``t`` (:func:`rk4_joints`; compiled without
-    reference counting, its views of ``W`` cost nothing)."""
+    """``nsub`` RK4 steps of length ``h`` from ``t`` (:func:`rk4_joints`)."""
     for j in range(nsub):
         rk4_joints(jtype, dk, pp, DP, q, v, u, t + j * h, h, W)
 
 
 class JointMeasure(NamedTuple):
     """Each joint's measurement chain (:func:`measure_joints`): its inputs and its state
-    (numba types a NamedTuple field by field; :func:`joint_measure` allocates the state)."""
+    (numba types a NamedTuple field by field; :func:`measure_state` allocates the state)."""
 
     vel: np.ndarray  # (n,) int64: the velocity mode, VEL_* of proxsmc.laws.sensors
     SP: np.ndarray  # (n, N_SPARAM) the velocity estimator's vector
@@ -190,19 +225,36 @@ class JointMeasure(NamedTuple):
     VH: np.ndarray  # (n,) and q'
 
 
-def joint_measure(vel, SP, NZ, FP) -> JointMeasure:
-    """A fresh :class:`JointMeasure` for one run: the inputs given, the state allocated."""
+@jit(inline=True)
+def measure_state(vel, SP, NZ, FP):
+    """A fresh :class:`JointMeasure` for one run: the inputs given, the state allocated
+    (each joint's delay line as long as its delay, ``FP[i, FP_DELAY_N]`` samples, plus one)."""
     n = vel.shape[0]
-    faults = bool(np.isfinite(FP[:, 0:2 * N_FKIND:2]).any())
-    NB = (np.clip(FP[:, FP_DELAY_N], 0, MAX_DELAY).astype(np.int64) + 1 if faults
-          else np.ones(n, dtype=np.int64))
+    faults = False
+    for i in range(n):
+        for kind in range(N_FKIND):
+            if math.isfinite(FP[i, 2 * kind]):
+                faults = True
+    NB = np.ones(n, dtype=np.int64)
+    if faults:
+        for i in range(n):
+            d = FP[i, FP_DELAY_N]
+            NB[i] = 1 + (int(min(d, MAX_DELAY)) if d > 0.0 else 0)
+    nbuf = 1
+    for i in range(n):
+        nbuf = max(nbuf, NB[i])
     FS = np.full((n, N_FSTATE), math.nan)
-    FS[:, FS_UPREV] = 0.0
-    nbuf = int(NB.max())
-    return JointMeasure(vel=vel, SP=SP, NZ=NZ, faults=faults, FP=FP,
-                        SS=np.zeros((n, N_SSTATE)), FS=FS, BQ=np.zeros((n, nbuf)),
-                        BV=np.zeros((n, nbuf)), NB=NB, QH=np.full(n, math.nan),
-                        VH=np.full(n, math.nan))
+    for i in range(n):
+        FS[i, FS_UPREV] = 0.0
+    return JointMeasure(vel, SP, NZ, faults, FP, np.zeros((n, N_SSTATE)), FS,
+                        np.zeros((n, nbuf)), np.zeros((n, nbuf)), NB, np.full(n, math.nan),
+                        np.full(n, math.nan))
+
+
+def joint_measure(vel, SP, NZ, FP) -> JointMeasure:
+    """:func:`measure_state` called from Python (interpreted: what a run's setup, the rig
+    loop and the Gymnasium environment use)."""
+    return py(measure_state)(vel, SP, NZ, FP)
 
 
 @jit(inline=True)
@@ -213,13 +265,13 @@ def sense_joints(k, T, q, v, m, qm, vm):
     :func:`proxsmc.laws.engine.faulty_measurement`).  What a rig sends (``proxsmc rig``)."""
     noisy = m.NZ.shape[2] > 0
     t = k * T
-    for i in range(q.shape[0]):
+    for i in range(q.shape[0] if not SPECIAL else K_N):
         qi = q[i]
         vi = v[i]
-        if noisy:
+        if K_NOISE or (not SPECIAL and noisy):
             qi = qi + m.NZ[i, 0, k]
             vi = vi + m.NZ[i, 1, k]
-        if m.faults:
+        if K_FAULTS or (not SPECIAL and m.faults):
             mask = 0
             for kind in range(N_FKIND):
                 if fault_on(m.FP[i], kind, t, T):
@@ -239,8 +291,9 @@ def measure_joints(k, k0, T, q, v, m, qm, vm):
     ``k0``).  A finite measurement becomes the joint's held state ``m.QH``, ``m.VH`` (the
     model term's: a lost sample holds it)."""
     sense_joints(k, T, q, v, m, qm, vm)
-    for i in range(q.shape[0]):
-        vm[i] = velocity_measure(k - k0, m.vel[i], qm[i], vm[i], T, m.SP[i], m.SS[i])
+    for i in range(q.shape[0] if not SPECIAL else K_N):
+        mode = m.vel[i] if K_VEL_ANY else K_VEL
+        vm[i] = velocity_measure(k - k0, mode, qm[i], vm[i], T, m.SP[i], m.SS[i])
         if math.isfinite(qm[i]) and math.isfinite(vm[i]):
             m.QH[i] = qm[i]
             m.VH[i] = vm[i]
@@ -252,13 +305,14 @@ def ball_bounds(ctype, bound_at, q, v, R, k, C, S, G):
     joints' bound ``C[i, bound_at]`` (all equal: the law's scalar ``Gamma``) where
     ``alpha ||d|| <= Gamma``, else ``Gamma |d_i| / ||d||``.  A non-finite gap (a refused
     measurement, or a proxy not started) leaves every joint its own bound."""
-    n = q.shape[0]
+    n = q.shape[0] if not SPECIAL else K_N
+    ct = ctype if not SPECIAL else K_CTYPE
     gam = C[0, bound_at]
     n2 = 0.0
     alpha = 1.0
     for i in range(n):
         G[i] = gam
-        x0, xstar, alpha = proxy_gap(ctype, q[i], v[i], R[0, i, k], R[1, i, k], R[2, i, k],
+        x0, xstar, alpha = proxy_gap(ct, q[i], v[i], R[0, i, k], R[1, i, k], R[2, i, k],
                                      C[i], S[i])
         d = xstar - x0
         n2 += d * d
@@ -268,37 +322,45 @@ def ball_bounds(ctype, bound_at, q, v, R, k, C, S, G):
     if alpha * norm <= gam:
         return False
     for i in range(n):
-        x0, xstar, _ = proxy_gap(ctype, q[i], v[i], R[0, i, k], R[1, i, k], R[2, i, k],
+        x0, xstar, _ = proxy_gap(ct, q[i], v[i], R[0, i, k], R[1, i, k], R[2, i, k],
                                  C[i], S[i])
         G[i] = gam * (abs(xstar - x0) / norm)
     return True
 
 
-@jit(nrt=False)
+@jit(inline=True)
 def _sample(k, k0, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
-            through_model, ball, bound_at, m, qm, vm, traj):
+            through_model, ball, bound_at, m, qm, vm, rec):
     """Sample ``k`` of :func:`joint_loop`: the measurement (:func:`measure_joints` into
     ``qm``, ``vm``), each joint's law on it, the model term at the last valid measured
-    state, the limits, the actuator's faults (a rate limit), the record (compiled without
-    reference counting: its views of the joints' rows cost nothing).  ``k0``: the first
-    sample of the run (0; a rig's first answered one), where the laws and the velocity
-    estimators start from the measurement."""
-    n = q.shape[0]
+    state, the limits, the actuator's faults (a rate limit), the record ``rec[J_*, i]``
+    (the sample's row of the loop's record; compiled without reference counting: its views
+    of the joints' rows cost nothing).  ``k0``: the first sample of the run (0; a rig's
+    first answered one), where the laws and the velocity estimators start from the
+    measurement."""
+    n = q.shape[0] if not SPECIAL else K_N
+    ct = ctype if not SPECIAL else K_CTYPE
+    dkind = dk if not SPECIAL else K_DK
     measure_joints(k, k0, C[0, C_T], q, v, m, qm, vm)  # (C_T: the joints' sample period)
     if k == k0:  # each law starts from the first measurement, as the scalar loop's
         for i in range(n):
-            controller_reset(ctype, qm[i], vm[i], C[i], S[i])
-    if ball:
-        ball_bounds(ctype, bound_at, qm, vm, R, k, C, S, G)
+            controller_reset(ct, qm[i], vm[i], C[i], S[i])
+    if K_BALL or (not SPECIAL and ball):
+        ball_bounds(ct, bound_at, qm, vm, R, k, C, S, G)
     for i in range(n):
         gam = C[i, bound_at]
-        if ball:
+        if K_BALL or (not SPECIAL and ball):
             C[i, bound_at] = G[i]
-        a[i] = controller_step(ctype, t, qm[i], vm[i], R[0, i, k], R[1, i, k], R[2, i, k],
-                               MSD, UNIT_MODEL, C[i], S[i], sig[i])
+        if SPECIAL:  # the law's case alone, inlined (its estimator a constant)
+            a[i] = controller_step_inline(ct, t, qm[i], vm[i], R[0, i, k], R[1, i, k],
+                                          R[2, i, k], MSD, UNIT_MODEL, C[i], S[i], sig[i],
+                                          K_EST)
+        else:
+            a[i] = controller_step(ct, t, qm[i], vm[i], R[0, i, k], R[1, i, k], R[2, i, k],
+                                   MSD, UNIT_MODEL, C[i], S[i], sig[i])
         C[i, bound_at] = gam
-    if through_model:
-        joint_torque(mtype, mp, m.QH, m.VH, a, u)
+    if (SPECIAL and K_THROUGH) or (not SPECIAL and through_model):
+        joint_torque(mtype if not SPECIAL else K_MTYPE, mp, m.QH, m.VH, a, u)
     else:
         for i in range(n):
             u[i] = a[i]
@@ -313,26 +375,82 @@ def _sample(k, k0, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, d
         elif ui < ulo[i]:
             ui = ulo[i]
             sat = 1.0
-        if m.faults:
+        if K_FAULTS or (not SPECIAL and m.faults):
             ui = faulty_actuator(m.FP[i], C[0, C_T], k, ui, m.FS[i])
         u[i] = ui
-        traj[k, J_Q, i] = q[i]
-        traj[k, J_V, i] = v[i]
-        traj[k, J_QD, i] = R[0, i, k]
-        traj[k, J_QDD, i] = R[1, i, k]
-        traj[k, J_U, i] = ui
-        traj[k, J_A, i] = a[i]
-        traj[k, J_P, i] = sig[i, SIG_P]
-        traj[k, J_PDOT, i] = sig[i, SIG_PDOT]
-        traj[k, J_COUPLING, i] = sig[i, SIG_COUPLING]
-        traj[k, J_SIGMA_P, i] = sig[i, SIG_SIGMA_P]
-        traj[k, J_SIGMA_Q, i] = sig[i, SIG_SIGMA_Q]
-        traj[k, J_SAT, i] = max(sat, sig[i, SIG_SAT])
-        traj[k, J_INVALID, i] = sig[i, SIG_INVALID]
-        traj[k, J_D, i] = 0.0 if dk == D_NONE else disturbance_at(dk, t, DP[i])
-        traj[k, J_QM, i] = qm[i]
-        traj[k, J_VM, i] = vm[i]
-        traj[k, J_FAULTS, i] = m.FS[i, FS_MASK] if m.faults else 0.0
+        rec[J_Q, i] = q[i]
+        rec[J_V, i] = v[i]
+        rec[J_QD, i] = R[0, i, k]
+        rec[J_QDD, i] = R[1, i, k]
+        rec[J_U, i] = ui
+        rec[J_A, i] = a[i]
+        rec[J_P, i] = sig[i, SIG_P]
+        rec[J_PDOT, i] = sig[i, SIG_PDOT]
+        rec[J_COUPLING, i] = sig[i, SIG_COUPLING]
+        rec[J_SIGMA_P, i] = sig[i, SIG_SIGMA_P]
+        rec[J_SIGMA_Q, i] = sig[i, SIG_SIGMA_Q]
+        rec[J_SAT, i] = max(sat, sig[i, SIG_SAT])
+        rec[J_INVALID, i] = sig[i, SIG_INVALID]
+        rec[J_D, i] = 0.0 if dkind == D_NONE else disturbance_at(dkind, t, DP[i])
+        rec[J_QM, i] = qm[i]
+        rec[J_VM, i] = vm[i]
+        rec[J_FAULTS, i] = (m.FS[i, FS_MASK] if K_FAULTS or (not SPECIAL and m.faults)
+                            else 0.0)
+
+
+@jit(inline=True)
+def _finite(q, v, n):
+    ok = True
+    for i in range(n):
+        ok = ok and math.isfinite(q[i]) and math.isfinite(v[i])
+    return ok
+
+
+@jit(nrt=False)
+def _run(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
+         through_model, ball, bound_at, m, rec, ring, setpoint, band, M, Rm, last, q, v, a, u,
+         G, W, qm, vm, sig):
+    """The loop of :func:`joint_loop` (``ring`` False: sample ``k`` recorded into ``rec[k]``)
+    and of a run of :func:`joint_lanes` (``ring`` True: into ``rec[k % 2]``, reduced to its
+    metrics ``M``, ``Rm`` by :func:`joint_metrics_row` as it goes); ``q`` .. ``sig``: its
+    work arrays.  One call per run, compiled without reference counting and with the sample and
+    the plant's step inlined: nothing is passed, counted or allocated per sample."""
+    n = ulo.shape[0] if not SPECIAL else K_N
+    for i in range(n):
+        q[i] = x0[i]
+        v[i] = x0[n + i]
+        a[i] = 0.0
+        u[i] = 0.0
+        G[i] = 0.0
+        for j in range(N_SIG):
+            sig[i, j] = math.nan
+    if ring:
+        joint_metrics_start(M, Rm, last)
+    h = T / nsub
+    dead = 0
+    for k in range(N + 1):
+        t = k * T
+        row = rec[k & 1] if ring else rec[k]
+        _sample(k, 0, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
+                through_model, ball, bound_at, m, qm, vm, row)
+        if ring:
+            joint_metrics_row(k, row, rec[(k + 1) & 1], setpoint, x0, band, jtype, pp, M, Rm,
+                              last)
+        if k == N:
+            break
+        advance_joints(jtype, dk, pp, DP, q, v, u, t, h, nsub, W)
+        if dead == 0 and not _finite(q, v, n):
+            dead = k + 1
+    if ring:
+        joint_metrics_finish(N + 1, T, setpoint, x0, M, Rm, last)
+    return dead
+
+
+@jit(inline=True)
+def _work(n):
+    """:func:`_run`'s work arrays for ``n`` joints: ``q, v, a, u, G, W, qm, vm, sig``."""
+    return (np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n),
+            np.zeros((10, n)), np.zeros(n), np.zeros(n), np.zeros((n, N_SIG)))
 
 
 @jit(nogil=True)
@@ -350,32 +468,37 @@ def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, d
     mapped by the model term; ``ball``: one isotropic bound (index ``bound_at`` of ``C``);
     ``m``: the measurement chain (a :class:`JointMeasure`, :func:`measure_joints`).
     Returns the number of samples after which the state was not finite (0: none)."""
-    n = ulo.shape[0]
-    q = x0[:n].copy()
-    v = x0[n:].copy()
-    a = np.zeros(n)
-    u = np.zeros(n)
-    G = np.zeros(n)
-    W = np.zeros((10, n))
-    qm = np.zeros(n)
-    vm = np.zeros(n)
-    sig = np.full((n, N_SIG), math.nan)
-    h = T / nsub
-    dead = 0
-    for k in range(N + 1):
-        t = k * T
-        _sample(k, 0, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
-                through_model, ball, bound_at, m, qm, vm, traj)
-        if k == N:
-            break
-        advance_joints(jtype, dk, pp, DP, q, v, u, t, h, nsub, W)
-        finite = True
-        for i in range(n):
-            finite = finite and math.isfinite(q[i]) and math.isfinite(v[i])
-        if not finite and dead == 0:
-            dead = k + 1
-    return dead
+    n = ulo.shape[0] if not SPECIAL else K_N
+    q, v, a, u, G, W, qm, vm, sig = _work(n)
+    return _run(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
+                through_model, ball, bound_at, m, traj, False, np.zeros(n), 0.0,
+                np.zeros((n, N_JM)), np.zeros(N_JR), np.zeros(n, dtype=np.int64), q, v, a, u,
+                G, W, qm, vm, sig)
 
+
+@jit(nogil=True)
+def joint_lanes(lo, hi, jtype, mtype, ctype, PP, MP, CC, SS, RR, ri, X0, T, N, nsub, ULO,
+                UHI, dk, DPP, through_model, ball, bound_at, VEL, SPP, NZZ, zi, FPP, SETP,
+                band, MET, RMET, DEAD):
+    """The runs ``lo .. hi-1`` of a sweep, one after the other, reduced to their metrics:
+    run ``b`` is :func:`joint_loop` on its arrays (``PP[b]``, ``MP[b]``, ``CC[b]``,
+    ``SS[b]``, ``RR[ri[b]]``, ``X0[b]``, ``ULO[b]``, ``UHI[b]``, ``DPP[b]``, the
+    measurement chain's ``VEL[b]``, ``SPP[b]``, ``NZZ[zi[b]]``, ``FPP[b]``: the same
+    samples, the same bits), recording each sample into a two-row buffer that
+    :func:`joint_metrics_row` reduces as it goes (``SETP[b]``: each joint's set point, NaN
+    for a moving reference; ``band``: the settling band), so that no run's record is kept.
+    ``MET[b]`` (n, N_JM), ``RMET[b]`` (N_JR), ``DEAD[b]``: as :func:`joint_metric_sums`
+    and :func:`joint_loop` give them.  Releases the GIL: threads run disjoint ranges."""
+    n = ULO.shape[1] if not SPECIAL else K_N
+    q, v, a, u, G, W, qm, vm, sig = _work(n)
+    rec = np.zeros((2, N_JSIG, n))
+    last = np.zeros(n, dtype=np.int64)
+    for b in range(lo, hi):
+        m = measure_state(VEL[b], SPP[b], NZZ[zi[b]], FPP[b])
+        DEAD[b] = _run(jtype, mtype, ctype, PP[b], MP[b], CC[b], SS[b], RR[ri[b]], X0[b], T,
+                       N, nsub, ULO[b], UHI[b], dk, DPP[b], through_model, ball, bound_at, m,
+                       rec, True, SETP[b], band, MET[b], RMET[b], last, q, v, a, u, G, W, qm,
+                       vm, sig)
 
 
 # the metrics of each joint, computed in one pass over a run's record (proxsmc.robot
@@ -383,78 +506,85 @@ def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, d
 (JM_RMSE, JM_MAXE, JM_IAE, JM_OVER, JM_SETTLE, JM_URMS, JM_UPEAK, JM_TV, JM_PEAKC,
  JM_SAT) = range(10)
 N_JM = 10
-JR_SE, JR_MAXNORM, JR_PEAKCNORM, JR_ANYSAT, JR_ANYC = range(5)
+JR_SE, JR_MAXNORM, JR_PEAKCNORM, JR_ANYSAT, JR_TIP = range(5)
 N_JR = 5
 
 
-@jit(nogil=True)
-def joint_metric_sums(traj, T, setpoint, q0, band, M, Rm):
-    """One pass over ``traj`` (N + 1, N_JSIG, n): ``M[i, JM_*]`` per joint (RMS, max and
-    integral of |e|, overshoot past the set point ``setpoint[i]`` as a share of the step
-    (NaN for a moving reference: ``setpoint[i]`` NaN), the settling time into
-    ``band |step|`` (NaN if the run ends outside), RMS, peak and total variation per second
-    of the torque, the peak |coupling| (NaN: none), the share of samples at a limit) and
-    ``Rm[JR_*]`` of the run (sum of e^2 over joints and samples, max ||e||, max ||f_c||
-    (NaN: none), share of samples with any joint at a limit, whether any coupling is
-    finite)."""
-    K = traj.shape[0]
-    n = traj.shape[2]
-    for i in range(n):
+@jit(inline=True)
+def joint_metrics_start(M, Rm, last_out):
+    """Zero the sums of :func:`joint_metrics_row` (``last_out``: each joint's last sample
+    outside the settling band, -1 before any)."""
+    for i in range(M.shape[0]):
         for j in range(N_JM):
             M[i, j] = 0.0
         M[i, JM_PEAKC] = -1.0
+        last_out[i] = -1
     for j in range(N_JR):
         Rm[j] = 0.0
     Rm[JR_PEAKCNORM] = -1.0
-    last_out = np.full(n, -1)
-    for k in range(K):
-        e2 = 0.0
-        c2 = 0.0
-        cfin = False
-        anysat = False
-        for i in range(n):
-            q = traj[k, J_Q, i]
-            e = traj[k, J_QD, i] - q
-            ae = abs(e)
-            M[i, JM_RMSE] += e * e
-            e2 += e * e
-            if ae > M[i, JM_MAXE]:
-                M[i, JM_MAXE] = ae
-            M[i, JM_IAE] += ae
-            u = traj[k, J_U, i]
-            M[i, JM_URMS] += u * u
-            if abs(u) > M[i, JM_UPEAK]:
-                M[i, JM_UPEAK] = abs(u)
-            if k > 0:
-                M[i, JM_TV] += abs(u - traj[k - 1, J_U, i])
-            c = traj[k, J_COUPLING, i]
-            if math.isfinite(c):
-                cfin = True
-                c2 += c * c
-                if abs(c) > M[i, JM_PEAKC]:
-                    M[i, JM_PEAKC] = abs(c)
-            if traj[k, J_SAT, i] > 0.0:
-                M[i, JM_SAT] += 1.0
-                anysat = True
-            sp = setpoint[i]
-            if not math.isnan(sp):
-                step = sp - q0[i]
-                if step != 0.0:
-                    over = (q - sp) if step > 0.0 else (sp - q)
-                    if over / abs(step) > M[i, JM_OVER]:
-                        M[i, JM_OVER] = over / abs(step)
-                    if abs(sp - q) > band * abs(step):
-                        last_out[i] = k
-        Rm[JR_SE] += e2
-        if math.sqrt(e2) > Rm[JR_MAXNORM]:
-            Rm[JR_MAXNORM] = math.sqrt(e2)
-        if cfin:
-            Rm[JR_ANYC] = 1.0
-            if math.sqrt(c2) > Rm[JR_PEAKCNORM]:
-                Rm[JR_PEAKCNORM] = math.sqrt(c2)
-        if anysat:
-            Rm[JR_ANYSAT] += 1.0
+    Rm[JR_TIP] = -1.0
+
+
+@jit(inline=True)
+def joint_metrics_row(k, row, prev, setpoint, q0, band, jtype, pp, M, Rm, last_out):
+    """Add sample ``k`` (its record ``row[J_*, i]``; ``prev``: sample ``k - 1``'s) to the
+    sums of :func:`joint_metric_sums`; the end effector's error from the plant ``jtype``'s
+    :func:`tip_error` (parameters ``pp``; computed where it may exceed the largest so far)."""
+    n = M.shape[0] if not SPECIAL else K_N
+    e2 = 0.0
+    c2 = 0.0
+    cfin = False
+    anysat = False
     for i in range(n):
+        q = row[J_Q, i]
+        e = row[J_QD, i] - q
+        ae = abs(e)
+        M[i, JM_RMSE] += e * e
+        e2 += e * e
+        if ae > M[i, JM_MAXE]:
+            M[i, JM_MAXE] = ae
+        M[i, JM_IAE] += ae
+        u = row[J_U, i]
+        M[i, JM_URMS] += u * u
+        if abs(u) > M[i, JM_UPEAK]:
+            M[i, JM_UPEAK] = abs(u)
+        if k > 0:
+            M[i, JM_TV] += abs(u - prev[J_U, i])
+        c = row[J_COUPLING, i]
+        if math.isfinite(c):
+            cfin = True
+            c2 += c * c
+            if abs(c) > M[i, JM_PEAKC]:
+                M[i, JM_PEAKC] = abs(c)
+        if row[J_SAT, i] > 0.0:
+            M[i, JM_SAT] += 1.0
+            anysat = True
+        sp = setpoint[i]
+        if not math.isnan(sp):
+            step = sp - q0[i]
+            if step != 0.0:
+                over = (q - sp) if step > 0.0 else (sp - q)
+                if over / abs(step) > M[i, JM_OVER]:
+                    M[i, JM_OVER] = over / abs(step)
+                if abs(sp - q) > band * abs(step):
+                    last_out[i] = k
+    Rm[JR_SE] += e2
+    if math.sqrt(e2) > Rm[JR_MAXNORM]:
+        Rm[JR_MAXNORM] = math.sqrt(e2)
+    if cfin and math.sqrt(c2) > Rm[JR_PEAKCNORM]:
+        Rm[JR_PEAKCNORM] = math.sqrt(c2)
+    if anysat:
+        Rm[JR_ANYSAT] += 1.0
+    jt = jtype if not SPECIAL else K_JTYPE
+    d = tip_error(jt, pp, row[J_Q], row[J_QD], Rm[JR_TIP])
+    if d > Rm[JR_TIP]:
+        Rm[JR_TIP] = d
+
+
+@jit(inline=True)
+def joint_metrics_finish(K, T, setpoint, q0, M, Rm, last_out):
+    """The metrics from the sums of ``K`` samples (see :func:`joint_metric_sums`)."""
+    for i in range(M.shape[0]):
         M[i, JM_RMSE] = math.sqrt(M[i, JM_RMSE] / K)
         M[i, JM_IAE] *= T
         M[i, JM_URMS] = math.sqrt(M[i, JM_URMS] / K)
@@ -475,3 +605,25 @@ def joint_metric_sums(traj, T, setpoint, q0, band, M, Rm):
     Rm[JR_ANYSAT] /= K
     if Rm[JR_PEAKCNORM] < 0.0:
         Rm[JR_PEAKCNORM] = math.nan
+    if not Rm[JR_TIP] >= 0.0:  # (no end effector: NaN throughout)
+        Rm[JR_TIP] = math.nan
+
+
+@jit(nogil=True)
+def joint_metric_sums(traj, T, setpoint, q0, band, jtype, pp, M, Rm):
+    """One pass over ``traj`` (N + 1, N_JSIG, n): ``M[i, JM_*]`` per joint (RMS, max and
+    integral of |e|, overshoot past the set point ``setpoint[i]`` as a share of the step
+    (NaN for a moving reference: ``setpoint[i]`` NaN), the settling time into
+    ``band |step|`` (NaN if the run ends outside), RMS, peak and total variation per second
+    of the torque, the peak |coupling| (NaN: none), the share of samples at a limit) and
+    ``Rm[JR_*]`` of the run (sum of e^2 over joints and samples, max ||e||, max ||f_c||
+    (NaN: none), share of samples with any joint at a limit, the largest distance between
+    the end effector at ``q`` and at ``q_d``, plant ``jtype`` with parameters ``pp`` (NaN:
+    the plant has no end effector in the plane))."""
+    K = traj.shape[0]
+    last_out = np.empty(traj.shape[2], dtype=np.int64)
+    joint_metrics_start(M, Rm, last_out)
+    for k in range(K):
+        joint_metrics_row(k, traj[k], traj[k - 1 if k > 0 else 0], setpoint, q0, band, jtype,
+                          pp, M, Rm, last_out)
+    joint_metrics_finish(K, T, setpoint, q0, M, Rm, last_out)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["KernelKey", "KERNEL_KEYS", "key_of"]
+__all__ = ["KernelKey", "JointKey", "KERNEL_KEYS", "key_of"]
 
 KERNEL_KEYS: dict = {}  # kernel module name -> its KernelKey
 
@@ -56,3 +56,34 @@ def key_of(module_name: str):
     imported as itself (the generic kernel, which reads the key from its ``kind`` argument
     at run time)."""
     return KERNEL_KEYS.get(module_name)
+
+
+@dataclass(frozen=True)
+class JointKey:
+    """The compile-time choices of an n-joint kernel (:mod:`proxsmc.laws.joints` specialized:
+    the plant's, the model's and the law's codes, the law's estimator, the disturbance kind,
+    the velocity mode when every joint has the same one (-1: each joint's own, read at run
+    time), whether noise and faults are present, whether the law goes through the model term
+    and the ball proxy, and the number of joints ``n``, a constant there, so that LLVM
+    unrolls the loops over joints).  Only built-in components: a Python robot or law runs
+    interpreted."""
+
+    jtype: int
+    mtype: int
+    ctype: int
+    est: int
+    dk: int
+    vel: int
+    noise: bool
+    faults: bool
+    through_model: bool
+    ball: bool
+    n: int
+
+    def slug(self) -> str:
+        def n(x):
+            return str(x).replace("-", "m")
+
+        return (f"j{n(self.jtype)}_m{n(self.mtype)}_c{n(self.ctype)}_e{n(self.est)}"
+                f"_d{n(self.dk)}_v{n(self.vel)}_n{int(self.noise)}_f{int(self.faults)}"
+                f"_t{int(self.through_model)}_b{int(self.ball)}_n{self.n}")

@@ -33,9 +33,10 @@ from pathlib import Path
 
 from .. import _jit
 from . import lockstep
-from .kernel_key import KERNEL_KEYS, KernelKey
+from .kernel_key import KERNEL_KEYS, JointKey, KernelKey
 
-__all__ = ["KernelKey", "kernel", "module_for", "many_kinds", "SPECIALIZE_LANES"]
+__all__ = ["KernelKey", "JointKey", "kernel", "joint_runner", "module_for", "many_kinds",
+           "SPECIALIZE_LANES"]
 
 SPECIALIZE_LANES = 256
 KERNELS = os.environ.get("PROXSMC_KERNELS", "auto")
@@ -49,12 +50,24 @@ def _folder() -> Path:
     return Path(_jit.CACHE_DIR) / "kernels"
 
 
-def _path(key: KernelKey) -> Path:
-    return _folder() / f"lockstep_{key.slug()}.py"
+def _template(key):
+    """The template module a key specializes: :mod:`proxsmc.laws.lockstep` (a
+    :class:`KernelKey`) or :mod:`proxsmc.laws.joints` (a :class:`JointKey`)."""
+    if isinstance(key, JointKey):
+        from . import joints
+
+        return joints
+    return lockstep
 
 
-def module_for(key: KernelKey):
-    """The specialized module of ``key`` (written to the cache folder on first use)."""
+def _path(key) -> Path:
+    stem = Path(_template(key).__file__).stem
+    return _folder() / f"{stem}_{key.slug()}.py"
+
+
+def module_for(key: KernelKey | JointKey):
+    """The specialized module of ``key`` (its template written to the cache folder on first
+    use)."""
     mod = _MODULES.get(key)
     if mod is not None:
         return mod
@@ -63,7 +76,7 @@ def module_for(key: KernelKey):
         # hashes the laws' sources: a copy there is always of the template of this code)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        shutil.copyfile(lockstep.__file__, tmp)
+        shutil.copyfile(_template(key).__file__, tmp)
         if not path.exists():  # another process may have written it meanwhile: keep that
             os.replace(tmp, path)
         else:
@@ -107,7 +120,7 @@ def _special(key: KernelKey, lanes: int, mode: str | None) -> bool:
     """Whether :func:`kernel` takes the key's specialized kernel: a function of the call
     and of the job around it only, never of what the cache folder holds."""
     mode = mode or KERNELS
-    if key.source:  # a component registered at run time: the generic kernel lacks it
+    if getattr(key, "source", ""):  # a component registered at run time: not in the generic
         return True
     if mode == "auto":
         return lanes >= SPECIALIZE_LANES or not _MANY_KINDS[0]
@@ -144,3 +157,24 @@ def runner(key: KernelKey, method: str, lanes: int, N: int, nsub: int, parallel:
         return (mod.run_blocks if parallel else mod.run_lanes), name
 
     return tier.runner(name, method, lanes, N, nsub, compiled, many=not special)
+
+
+def joint_runner(key: JointKey, entry: str, lanes: int, N: int, nsub: int, label: str):
+    """The call of the n-joint loop ``entry`` (``joint_loop``, ``joint_lanes`` of
+    :mod:`proxsmc.laws.joints`) for ``lanes`` runs of ``key``: the key's specialized kernel or
+    the generic one (by the rule of :func:`kernel`), compiled or interpreted as
+    :mod:`proxsmc.tier` decides (same arguments, same bits).  ``label``: the kernel's name on
+    the compile line (``arm2/epsmc``)."""
+    from .. import tier
+    from . import joints
+
+    special = _special(key, lanes, None)
+    name = f"joints-{key.slug()}" if special else "joints-generic"
+
+    def compiled(announce):
+        if not tier.is_built(name):
+            what = label if special else "generic (every joint plant and law)"
+            announce(f"compiling the {what} joint kernel (first start only)...")
+        return getattr(module_for(key) if special else joints, entry), name
+
+    return tier.runner(name, "rk4", lanes, N, nsub, compiled, many=not special, entry=entry)

@@ -13,6 +13,7 @@ Pinocchio in Python.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -22,6 +23,8 @@ from .._jit import jit
 from ..laws import joints as LJ
 from ..params import Checked, ParameterError, check_fields, param
 from .arm2 import (
+    A_L1,
+    A_L2,
     ARM2_LAYOUT,
     Arm2Parameters,
     arm2_bias,
@@ -129,6 +132,26 @@ def arm2_torque_law(pp, q, v, a, u):
     return 0
 
 
+@jit(inline=True)
+def arm2_tip_law(pp, q, qd, floor):
+    """The distance [m] between the end of link 2 at ``q`` and at ``qd``
+    (:func:`proxsmc.plants.arm2.arm2_tip`), or -1 when it is below ``floor`` by the bound
+    ``l1 |q1 - qd1| + l2 |(q1 + q2) - (qd1 + qd2)|`` (each link's end moves at most its
+    length times the change of its angle; with a margin over the rounding of the
+    distance's own computation, so that the largest distance found is the same bits)."""
+    e1 = q[0] - qd[0]
+    e12 = (q[0] + q[1]) - (qd[0] + qd[1])
+    l1 = abs(pp[A_L1])
+    l2 = abs(pp[A_L2])
+    if (l1 * abs(e1) + l2 * abs(e12)) * (1.0 + 1e-9) + 1e-13 * (l1 + l2) < floor:
+        return -1.0
+    x, y = arm2_tip(q[0], q[1], pp)
+    xd, yd = arm2_tip(qd[0], qd[1], pp)
+    dx = x - xd
+    dy = y - yd
+    return math.sqrt(dx * dx + dy * dy)
+
+
 @jit
 def arm2_tips(Q, pp, out):
     """:func:`proxsmc.plants.arm2.arm2_tip` of every row of ``Q`` into ``out``."""
@@ -206,9 +229,11 @@ JOINT_PLANTS: dict[str, type[JointPlant]] = {}
 _COMPILED: dict[int, tuple] = {}
 
 
-def register_joint_plant(cls: type[JointPlant], accel=None, torque=None):
+def register_joint_plant(cls: type[JointPlant], accel=None, torque=None, tip=None):
     """Add an n-joint plant type (``accel``, ``torque``: its compiled dynamics in the forms
-    of :data:`proxsmc.laws.joints.ACCEL_ARGS` / ``TORQUE_ARGS``, for a compiled plant)."""
+    of :data:`proxsmc.laws.joints.ACCEL_ARGS` / ``TORQUE_ARGS``, for a compiled plant;
+    ``tip``: its end effector in the plane, :data:`proxsmc.laws.joints.TIP_ARGS`, where
+    it has one: the ``tip_max_error`` metric)."""
     if not cls.type_name:
         raise ParameterError(f"{cls.__name__}: no type_name")
     JOINT_PLANTS[cls.type_name] = cls
@@ -216,7 +241,7 @@ def register_joint_plant(cls: type[JointPlant], accel=None, torque=None):
         if accel is None or torque is None or cls.jtype < 0:
             raise ParameterError(f"{cls.__name__}: a compiled joint plant needs a code >= 0 "
                                  "and its compiled accel and torque")
-        _COMPILED[cls.jtype] = (cls.jtype, accel, torque)
+        _COMPILED[cls.jtype] = (cls.jtype, accel, torque, tip)
         LJ.install_joint_plants(list(_COMPILED.values()))
     return cls
 
@@ -226,4 +251,4 @@ def is_joint_type(name) -> bool:
     return isinstance(name, str) and name in JOINT_PLANTS
 
 
-register_joint_plant(Arm2, arm2_accel_law, arm2_torque_law)
+register_joint_plant(Arm2, arm2_accel_law, arm2_torque_law, arm2_tip_law)

@@ -545,7 +545,7 @@ class _JointLoop(_Loop):
         self._fn(k, k0, k * self.T, self.mtype, run.law.ctype, a["mp"], C, S, a["R"], q, qdot,
                  work[0], work[1], work[2], sig, self.u_lo, self.u_hi, D_NONE, a["DP"],
                  run.through_model, run.proxy == "ball", a["bound_at"], m, work[3], work[4],
-                 traj)
+                 traj[k])
 
     def warm(self) -> None:
         """Compile the controller's side on copies before the first packet."""
