@@ -1081,13 +1081,14 @@ def _same_bits(a, b) -> bool:
 
 @pytest.mark.parametrize("sc", [
     pytest.param(lambda: load_scenario("arm2-recovery"), id="epsmc-ball"),
-    pytest.param(lambda: load_scenario("arm2-encoders"), id="encoders-faults-filtered"),
     pytest.param(lambda: scenario_from_dict(_arm_tables(
         controller__type="pid", controller__proxy=None, controller__KP=400.0,
         controller__KI=400.0, controller__KD=20.0, controller__H=None,
         controller__Gamma=None, disturbance__type="sine", disturbance__amplitude=[2.0, -1.0],
         disturbance__frequency=2.0, sensor__velocity=["true", "difference"],
-        sensor__noise_q=1e-4)), id="pid-torque-disturbed-two-velocities"),
+        sensor__noise_q=1e-4, faults__quantization={"start": 0.0, "step": 1.5e-3},
+        faults__dropout={"start": 0.2, "duration": 0.01})),
+        id="pid-torque-disturbed-faults-two-velocities"),
 ])
 def test_a_specialized_joint_kernel_gives_the_generic_kernels_bits(sc):
     """A run's specialized kernel (its key's codes, features and n compiled as constants:

@@ -139,7 +139,9 @@ def test_parallel_kernels_are_cached_on_disk(monkeypatch):
         proxsmc.sweep(sc, vary={"controller.KP": ("uniform", 3e4, 5e4)}, samples=70, seed=0)
         monkeypatch.setattr(specialize, "KERNELS", "specialized")
         proxsmc.sweep(sc, vary={"controller.KP": ("uniform", 3e4, 5e4)}, samples=70, seed=0)
-    used = [lockstep._run_lanes] + [m._run_lanes for m in specialize._MODULES.values()]
+    used = [lockstep._run_lanes] + [  # (and the n-joint kernels' loop, where a test ran one)
+        m._run_lanes if isinstance(k, specialize.KernelKey) else m._run
+        for k, m in specialize._MODULES.items()]
     for fn in used:
         if not fn.signatures:
             continue

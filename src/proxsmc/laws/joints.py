@@ -225,6 +225,10 @@ class JointMeasure(NamedTuple):
     VH: np.ndarray  # (n,) and q'
 
 
+if SPECIAL:  # the template's class: a chain built in Python is the same type as one built here
+    from proxsmc.laws.joints import JointMeasure  # noqa: F811
+
+
 @jit(inline=True)
 def measure_state(vel, SP, NZ, FP):
     """A fresh :class:`JointMeasure` for one run: the inputs given, the state allocated
@@ -408,13 +412,15 @@ def _finite(q, v, n):
 
 @jit(nrt=False)
 def _run(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
-         through_model, ball, bound_at, m, rec, ring, setpoint, band, M, Rm, last, q, v, a, u,
-         G, W, qm, vm, sig):
-    """The loop of :func:`joint_loop` (``ring`` False: sample ``k`` recorded into ``rec[k]``)
-    and of a run of :func:`joint_lanes` (``ring`` True: into ``rec[k % 2]``, reduced to its
-    metrics ``M``, ``Rm`` by :func:`joint_metrics_row` as it goes); ``q`` .. ``sig``: its
-    work arrays.  One call per run, compiled without reference counting and with the sample and
-    the plant's step inlined: nothing is passed, counted or allocated per sample."""
+         through_model, ball, bound_at, m, rec, setpoint, band, M, Rm, last, q, v, a, u, G, W,
+         qm, vm, sig):
+    """The loop of :func:`joint_loop` (``rec`` of N + 1 rows: sample ``k`` recorded into
+    ``rec[k]``; ``M`` empty) and of a run of :func:`joint_lanes` (``rec`` of two rows:
+    sample ``k`` into ``rec[k % 2]``, reduced to its metrics ``M``, ``Rm`` by
+    :func:`joint_metrics_row` as it goes); ``q`` .. ``sig``: its work arrays.  One call per
+    run, compiled without reference counting and with the sample and the plant's step
+    inlined: nothing is passed, counted or allocated per sample.  (The two uses differ in
+    their arrays' sizes only, not in their types: one compile serves both.)"""
     n = ulo.shape[0] if not SPECIAL else K_N
     for i in range(n):
         q[i] = x0[i]
@@ -424,7 +430,9 @@ def _run(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
         G[i] = 0.0
         for j in range(N_SIG):
             sig[i, j] = math.nan
-    if ring:
+    ring = rec.shape[0] <= N
+    metrics = M.shape[0] > 0
+    if metrics:
         joint_metrics_start(M, Rm, last)
     h = T / nsub
     dead = 0
@@ -433,7 +441,7 @@ def _run(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
         row = rec[k & 1] if ring else rec[k]
         _sample(k, 0, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
                 through_model, ball, bound_at, m, qm, vm, row)
-        if ring:
+        if metrics:
             joint_metrics_row(k, row, rec[(k + 1) & 1], setpoint, x0, band, jtype, pp, M, Rm,
                               last)
         if k == N:
@@ -441,7 +449,7 @@ def _run(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
         advance_joints(jtype, dk, pp, DP, q, v, u, t, h, nsub, W)
         if dead == 0 and not _finite(q, v, n):
             dead = k + 1
-    if ring:
+    if metrics:
         joint_metrics_finish(N + 1, T, setpoint, x0, M, Rm, last)
     return dead
 
@@ -471,8 +479,8 @@ def joint_loop(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, d
     n = ulo.shape[0] if not SPECIAL else K_N
     q, v, a, u, G, W, qm, vm, sig = _work(n)
     return _run(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
-                through_model, ball, bound_at, m, traj, False, np.zeros(n), 0.0,
-                np.zeros((n, N_JM)), np.zeros(N_JR), np.zeros(n, dtype=np.int64), q, v, a, u,
+                through_model, ball, bound_at, m, traj, np.zeros(n), 0.0,
+                np.zeros((0, N_JM)), np.zeros(N_JR), np.zeros(n, dtype=np.int64), q, v, a, u,
                 G, W, qm, vm, sig)
 
 
@@ -497,8 +505,8 @@ def joint_lanes(lo, hi, jtype, mtype, ctype, PP, MP, CC, SS, RR, ri, X0, T, N, n
         m = measure_state(VEL[b], SPP[b], NZZ[zi[b]], FPP[b])
         DEAD[b] = _run(jtype, mtype, ctype, PP[b], MP[b], CC[b], SS[b], RR[ri[b]], X0[b], T,
                        N, nsub, ULO[b], UHI[b], dk, DPP[b], through_model, ball, bound_at, m,
-                       rec, True, SETP[b], band, MET[b], RMET[b], last, q, v, a, u, G, W, qm,
-                       vm, sig)
+                       rec, SETP[b], band, MET[b], RMET[b], last, q, v, a, u, G, W, qm, vm,
+                       sig)
 
 
 # the metrics of each joint, computed in one pass over a run's record (proxsmc.robot
