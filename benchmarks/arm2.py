@@ -180,14 +180,14 @@ def _accel(q1, q2, v1, v2, u1, u2, m1, m2, l1, lc1, lc2, i1, i2, fv1, fv2, g):
 
 @numba.njit(inline="always", **NJIT)
 def _box(q, v, P, qd, qd_d, qd_dd, T, kp, kd, hh, gam):
-    """One joint's extended PSMC step, m_p = 0, box proxy: (p, a)."""
+    """One joint's extended PSMC step, m_p = 0, box proxy: (p, a, f_c)."""
     alpha = kp + kd / T
     p0 = (kp * q + kd * P / T + kd * v) / alpha
     pstar = (qd_d + P / T + hh * qd) / (1.0 / T + hh)
     lim = gam / alpha
     p = p0 + min(max(pstar - p0, -lim), lim)
     fc = alpha * (p - p0)
-    return p, fc - hh * v + hh * qd_d + qd_dd
+    return p, fc - hh * v + hh * qd_d + qd_dd, fc
 
 
 @numba.njit(**NJIT)
@@ -195,7 +195,7 @@ def yardstick(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, out):
     """The closed loop of ``B = pp.shape[0]`` lanes, one after the other: plant parameters
     ``pp[b]`` and model ``mp`` in proxsmc's layout (m1 m2 l1 l2 lc1 lc2 I1 I2 fv1 fv2 g),
     ``gains`` (KP, KD, H, Gamma), ``R`` (3, 2, N + 1) the reference, ``x0`` (q1 q2 v1 v2);
-    ``out[b, k]``: q1 q2 v1 v2 u1 u2 p1 p2 at sample k.  No allocation."""
+    ``out[b, k]``: q1 q2 v1 v2 u1 u2 p1 p2 fc1 fc2 at sample k.  No allocation."""
     kp, kd, hh, gam = gains[0], gains[1], gains[2], gains[3]
     hm1, hm2, hl1, hlc1, hlc2 = mp[0], mp[1], mp[2], mp[4], mp[5]
     hi1, hi2, hfv1, hfv2, hg = mp[6], mp[7], mp[8], mp[9], mp[10]
@@ -206,8 +206,10 @@ def yardstick(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, out):
         q1, q2, v1, v2 = x0[0], x0[1], x0[2], x0[3]
         P1, P2 = q1, q2
         for k in range(N + 1):
-            P1, a1 = _box(q1, v1, P1, R[0, 0, k], R[1, 0, k], R[2, 0, k], T, kp, kd, hh, gam)
-            P2, a2 = _box(q2, v2, P2, R[0, 1, k], R[1, 1, k], R[2, 1, k], T, kp, kd, hh, gam)
+            P1, a1, c1 = _box(q1, v1, P1, R[0, 0, k], R[1, 0, k], R[2, 0, k], T, kp, kd, hh,
+                              gam)
+            P2, a2, c2 = _box(q2, v2, P2, R[0, 1, k], R[1, 1, k], R[2, 1, k], T, kp, kd, hh,
+                              gam)
             m11, m12, m22, n1, n2 = _arm(q1, q2, v1, v2, hm1, hm2, hl1, hlc1, hlc2, hi1, hi2,
                                          hfv1, hfv2, hg)
             u1 = min(max(m11 * a1 + m12 * a2 + n1, ulo[0]), uhi[0])
@@ -215,6 +217,7 @@ def yardstick(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, out):
             o = out[b, k]
             o[0], o[1], o[2], o[3] = q1, q2, v1, v2
             o[4], o[5], o[6], o[7] = u1, u2, P1, P2
+            o[8], o[9] = c1, c2
             if k == N:
                 break
             for _ in range(nsub):
@@ -235,66 +238,131 @@ def yardstick(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, out):
                 v2 = v2 + h / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
 
 
+@numba.njit(inline="always", **NJIT)
+def _tip_distance(q1, q2, r1, r2, l1, l2, floor):
+    """The end effector's distance between (q1, q2) and the reference (r1, r2), or -1 where
+    the bound l1 |e1| + l2 |e1 + e2| shows it is below ``floor`` (the bound proxsmc's arm
+    uses, with its margin: the fastest way a hand-written kernel has to the same number)."""
+    e1 = q1 - r1
+    e12 = (q1 + q2) - (r1 + r2)
+    if (l1 * abs(e1) + l2 * abs(e12)) * (1.0 + 1e-9) + 1e-13 * (l1 + l2) < floor:
+        return -1.0
+    dx = (l1 * math.cos(q1) + l2 * math.cos(q1 + q2)) - (l1 * math.cos(r1)
+                                                        + l2 * math.cos(r1 + r2))
+    dy = (l1 * math.sin(q1) + l2 * math.sin(q1 + q2)) - (l1 * math.sin(r1)
+                                                        + l2 * math.sin(r1 + r2))
+    return math.sqrt(dx * dx + dy * dy)
+
+
+# the yardstick sweep's metrics of each run (``met[b, YM_*]``): the 32 numbers proxsmc's sweep
+# gives a robot's run (per joint j at YM_J + 8 j; overshoot and settling time, NaN for the
+# moving reference, and "diverged" are not computed)
+YM_J = ("rmse", "max_abs_error", "iae", "u_rms", "u_peak", "tv_u", "peak_coupling",
+        "saturated_fraction")
+YM_RUN = ("rmse", "max_abs_error", "max_error_norm", "iae", "u_peak", "tv_u",
+          "peak_coupling_norm", "saturated_fraction", "tip_max_error")
+N_YM = 2 * len(YM_J) + len(YM_RUN)
+
+
 @numba.njit(parallel=True, **NJIT)
 def yardstick_sweep(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, met):
     """The yardstick as a sweep: the lanes side by side on every core (``prange``), each
-    recorded into its own buffer and reduced to metrics per joint j (``met[b, 6 j + m]``:
-    RMS error, max |e|, integral |e|, total variation of u per second, max |u|, share of the
-    samples at a torque limit)."""
+    recorded into its own buffer and reduced to the metrics proxsmc's sweep computes
+    (:data:`YM_J` per joint, :data:`YM_RUN` of the run, in ``met[b]``)."""
     B = pp.shape[0]
+    nj = len(YM_J)
     for b in numba.prange(B):
-        out = np.empty((1, N + 1, 8))
+        out = np.empty((1, N + 1, 10))
         yardstick(pp[b:b + 1], mp, gains, R, x0, T, N, nsub, ulo, uhi, out)
+        o = out[0]
+        K = N + 1
+        l1, l2 = pp[b, 2], pp[b, 3]
+        se_all = 0.0
+        maxnorm = 0.0
+        peakc = 0.0
+        anysat = 0.0
+        tip = -1.0
+        for k in range(K):
+            e1 = R[0, 0, k] - o[k, 0]
+            e2 = R[0, 1, k] - o[k, 1]
+            n2 = e1 * e1 + e2 * e2
+            se_all += n2
+            maxnorm = max(maxnorm, math.sqrt(n2))
+            peakc = max(peakc, math.sqrt(o[k, 8] * o[k, 8] + o[k, 9] * o[k, 9]))
+            if (o[k, 4] >= uhi[0] or o[k, 4] <= ulo[0] or o[k, 5] >= uhi[1]
+                    or o[k, 5] <= ulo[1]):
+                anysat += 1.0
+            tip = max(tip, _tip_distance(o[k, 0], o[k, 1], R[0, 0, k], R[0, 1, k], l1, l2,
+                                         tip))
         for j in range(2):
             se = 0.0
             me = 0.0
             ie = 0.0
-            tv = 0.0
+            su = 0.0
             mu = 0.0
+            tv = 0.0
+            mc = 0.0
             sat = 0.0
-            for k in range(N + 1):
-                e = R[0, j, k] - out[0, k, j]
-                u = out[0, k, 4 + j]
+            for k in range(K):
+                e = R[0, j, k] - o[k, j]
+                u = o[k, 4 + j]
                 se += e * e
                 me = max(me, abs(e))
-                ie += abs(e) * T
+                ie += abs(e)
+                su += u * u
                 mu = max(mu, abs(u))
+                mc = max(mc, abs(o[k, 8 + j]))
                 if u >= uhi[j] or u <= ulo[j]:
                     sat += 1.0
                 if k > 0:
-                    tv += abs(u - out[0, k - 1, 4 + j])
-            met[b, 6 * j] = math.sqrt(se / (N + 1))
-            met[b, 6 * j + 1] = me
-            met[b, 6 * j + 2] = ie
-            met[b, 6 * j + 3] = tv / (N * T)
-            met[b, 6 * j + 4] = mu
-            met[b, 6 * j + 5] = sat / (N + 1)
+                    tv += abs(u - o[k - 1, 4 + j])
+            m = met[b, nj * j:nj * (j + 1)]
+            m[0] = math.sqrt(se / K)
+            m[1] = me
+            m[2] = ie * T
+            m[3] = math.sqrt(su / K)
+            m[4] = mu
+            m[5] = tv / ((K - 1) * T)
+            m[6] = mc
+            m[7] = sat / K
+        r = met[b, 2 * nj:]
+        r[0] = math.sqrt(se_all / (K * 2))
+        r[1] = max(met[b, 1], met[b, nj + 1])
+        r[2] = maxnorm
+        r[3] = met[b, 2] + met[b, nj + 2]
+        r[4] = max(met[b, 4], met[b, nj + 4])
+        r[5] = met[b, 5] + met[b, nj + 5]
+        r[6] = peakc
+        r[7] = anysat / K
+        r[8] = tip
 
 
-def sweep_throughput() -> dict:
-    """``proxsmc.sweep`` of B runs (the plant's m2 on a grid; every core: the joint loop on
-    threads; every metric of the robot) against :func:`yardstick_sweep` (every core, six
-    metrics per joint), best of 3 rounds side by side; the RMS errors must agree."""
+def _yard_columns() -> list[str]:
+    return ([f"{m}_{j + 1}" for j in range(2) for m in YM_J] + list(YM_RUN))
+
+
+def _sweep_pair(sc, vary: dict, samples: int) -> dict:
+    """``proxsmc.sweep`` of ``sc`` over ``vary`` (one chunk of B runs) against
+    :func:`yardstick_sweep` on the same masses, best of 3 rounds side by side; every metric
+    the yardstick computes must agree with proxsmc's."""
     import proxsmc
-    from proxsmc.scenario import load_scenario
 
-    sc = load_scenario(SCENARIO)
-    lanes = [lane_args(m) for m in M2]
+    def run_sweep():
+        return proxsmc.sweep(sc, vary, samples=samples, seed=0, chunk_size=B)
+
+    df = run_sweep()  # warm: compiles (or loads) the kernel, starts the threads
+    masses = df["plant.m2"].to_numpy()
+    lanes = [lane_args(m) for m in masses]
     a0 = lanes[0]
     c = sc.run().controllers[0]
     pp = np.stack([la[3] for la in lanes])
     mp, R, x0, T, N, nsub, ulo, uhi = a0[4], a0[7], a0[8], a0[9], a0[10], a0[11], a0[12], a0[13]
     gains = np.array([c.KP, c.KD, c.H, c.Gamma])
-    met = np.zeros((B, 12))
-    vary = {"plant.m2": ("grid", [float(m) for m in M2])}
-
-    def run_sweep():
-        return proxsmc.sweep(sc, vary, chunk_size=B)
-
-    df = run_sweep()  # warm: the plan, the threads
+    met = np.zeros((len(masses), N_YM))
     yardstick_sweep(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, met)  # compiles
-    dev = float(np.max(np.abs(df["rmse_1"].to_numpy() - met[:, 0]) / met[:, 0]))
-    assert dev < 1e-9, f"the sweeps' RMS errors differ by {dev:.3e} (relative)"
+    ours = df[_yard_columns()].to_numpy()
+    dev = float(np.max(np.abs(ours - met) / np.maximum(np.abs(ours), 1e-300)))
+    assert dev < 1e-9, f"the sweeps' metrics differ by {dev:.3e} (relative)"
     rounds = []
     for _ in range(ROUNDS):
         t0 = time.perf_counter()
@@ -305,32 +373,58 @@ def sweep_throughput() -> dict:
         ty = time.perf_counter() - t0
         rounds.append((tp, ty))
     return dict(rounds=rounds, dev=dev, metrics=len([k for k in df.columns
-                                                      if k not in ("run", "plant.m2")]),
-                threads=numba.config.NUMBA_NUM_THREADS)
+                                                      if k not in ("run", "plant.m2")]))
+
+
+def sweep_throughput() -> dict:
+    """``proxsmc.sweep`` of B runs (the plant's m2; every core: the runs as lanes of the
+    compiled sweep kernel on threads; every metric of the robot) against
+    :func:`yardstick_sweep` (every core, the same metrics), on two workloads: a grid of B
+    masses (each validated by building its scenario) and a Monte Carlo draw of B masses from
+    a uniform distribution (its bounds validated)."""
+    from proxsmc.scenario import load_scenario
+
+    sc = load_scenario(SCENARIO)
+    out = {"grid": _sweep_pair(sc, {"plant.m2": ("grid", [float(m) for m in M2])}, 1),
+           "uniform": _sweep_pair(sc, {"plant.m2": ("uniform", float(M2[0]), float(M2[-1]))},
+                                  B)}
+    out["threads"] = numba.config.NUMBA_NUM_THREADS
+    return out
 
 
 def sweep_report(sw: dict) -> str:
-    best_p = min(r[0] for r in sw["rounds"])
-    best_y = min(r[1] for r in sw["rounds"])
     lines = [
         "### Sweep throughput: `proxsmc.sweep` against the yardstick as a sweep",
         "",
-        f"The same B = {B} runs as a sweep (`--vary plant.m2=grid:...`, one chunk): proxsmc "
-        f"builds the runs by its plan (the varied mass written into the base run's arrays), "
-        f"runs the joint loop on {os.cpu_count()} threads and computes the robot's "
-        f"{sw['metrics']} metrics per run; the yardstick runs its lanes with `prange` on "
-        f"{sw['threads']} threads and reduces each to 6 metrics per joint.  Their RMS errors "
-        f"agree to {sw['dev']:.1e} (relative).  Best of {ROUNDS} rounds, side by side.",
+        f"B = {B} runs as one sweep, one chunk: proxsmc builds the runs by its plan (the "
+        f"varied mass written into the base run's arrays) and runs them as lanes of its "
+        f"compiled sweep kernel (`proxsmc.laws.joints.joint_lanes`, specialized for the "
+        f"run's key: the loop and the metrics in one call, no record kept) on "
+        f"{os.cpu_count()} threads, {sw['grid']['metrics']} metrics per run; the yardstick "
+        f"runs its lanes with `prange` on {sw['threads']} threads and reduces each to the "
+        f"same metrics but overshoot and settling time (NaN for this moving reference), the "
+        f"end effector's error with proxsmc's bound.  Two workloads: `grid` (B explicit "
+        f"masses {M2[0]:g}-{M2[-1]:g} kg: proxsmc validates each by building its scenario) "
+        f"and `uniform` (B masses drawn from U({M2[0]:g}, {M2[-1]:g}) kg, seed 0: the "
+        f"bounds validated).  Best of {ROUNDS} rounds, side by side.",
         "",
-        "| Round | proxsmc.sweep [s] | yardstick sweep [s] | proxsmc [runs/s] | "
+        "| Workload | Round | proxsmc.sweep [s] | yardstick sweep [s] | proxsmc [runs/s] | "
         "yardstick [runs/s] |",
-        "|---|---:|---:|---:|---:|",
+        "|---|---|---:|---:|---:|---:|",
     ]
-    for i, (a, b) in enumerate(sw["rounds"]):
-        lines.append(f"| {i + 1} | {a:.3f} | {b:.3f} | {B / a:.1f} | {B / b:.1f} |")
-    lines += [f"| best of {ROUNDS} | {best_p:.3f} | {best_y:.3f} | **{B / best_p:.1f}** | "
-              f"**{B / best_y:.1f}** |", "",
-              f"proxsmc.sweep / yardstick sweep: **{best_y / best_p:.2f}** (target 0.8).", ""]
+    summary = []
+    for name in ("grid", "uniform"):
+        w = sw[name]
+        for i, (a, b) in enumerate(w["rounds"]):
+            lines.append(f"| {name} | {i + 1} | {a:.3f} | {b:.3f} | {B / a:.1f} | "
+                         f"{B / b:.1f} |")
+        bp = min(r[0] for r in w["rounds"])
+        by = min(r[1] for r in w["rounds"])
+        lines.append(f"| {name} | best of {ROUNDS} | {bp:.3f} | {by:.3f} | **{B / bp:.1f}** | "
+                     f"**{B / by:.1f}** |")
+        summary.append(f"`{name}` **{by / bp:.2f}** (metrics agree to {w['dev']:.1e})")
+    lines += ["", "proxsmc.sweep / yardstick sweep: " + ", ".join(summary) + " (target 0.8).",
+              ""]
     return "\n".join(lines)
 
 
@@ -364,10 +458,18 @@ def throughput() -> dict:
     pp = np.stack([la[3] for la in lanes])
     mp, R, x0, T, N, nsub, ulo, uhi = a0[4], a0[7], a0[8], a0[9], a0[10], a0[11], a0[12], a0[13]
     gains = np.array([c.KP, c.KD, c.H, c.Gamma])
-    out = np.full((B, N + 1, 8), math.nan)
+    out = np.full((B, N + 1, 10), math.nan)
+    from proxsmc.laws.specialize import module_for
+
+    special = module_for(run.kernel_key()).joint_loop  # what simulate runs (its key's kernel)
+    generic = [lane_args(m) for m in M2]  # (the generic kernel's own records)
 
     def run_proxsmc():
         for la in lanes:
+            assert special(*la) == 0
+
+    def run_generic():
+        for la in generic:
             assert LJ.joint_loop(*la) == 0
 
     def run_yardstick():
@@ -376,6 +478,11 @@ def throughput() -> dict:
     t0 = time.perf_counter()
     run_proxsmc()  # compiles joint_loop, or loads it from the cache folder
     warm_proxsmc = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    run_generic()
+    warm_generic = time.perf_counter() - t0
+    assert all(np.array_equal(a[-1], b[-1], equal_nan=True) for a, b in zip(lanes, generic,
+                                                                          strict=True))
     t0 = time.perf_counter()
     run_yardstick()
     warm_yard = time.perf_counter() - t0
@@ -402,10 +509,14 @@ def throughput() -> dict:
         t0 = time.perf_counter()
         run_yardstick()
         ty = time.perf_counter() - t0
-        rounds.append((tp, ty))
+        t0 = time.perf_counter()
+        run_generic()
+        tg = time.perf_counter() - t0
+        rounds.append((tp, ty, tg))
     load.append(os.getloadavg()[0])
     return dict(rounds=rounds, N=N, nsub=nsub, dev=float(dev.max()), devp=float(devp.max()),
                 devu=float(devu.max()), same=int(same), warm_proxsmc=warm_proxsmc,
+                warm_generic=warm_generic,
                 warm_yard=warm_yard, sat=float(sat), gam=float(gam), cached=cached,
                 facts=facts, load=load)
 
@@ -434,6 +545,7 @@ def report(rows: list, tp: dict, notes: list) -> str:
 
     best_p = min(r[0] for r in tp["rounds"])
     best_y = min(r[1] for r in tp["rounds"])
+    best_g = min(r[2] for r in tp["rounds"])
     rp, ry = B / best_p, B / best_y
     samples = B * (tp["N"] + 1)
     f = tp["facts"]
@@ -472,30 +584,38 @@ def report(rows: list, tp: dict, notes: list) -> str:
         "### Throughput: `joint_loop` against a hand-written fused kernel",
         "",
         f"B = {B} runs of `{SCENARIO}`, the plant's m2 from {M2[0]:g} to {M2[-1]:g} kg "
-        f"(the model's {f['m2_model']:g}).  proxsmc: `proxsmc.laws.joints.joint_loop` called "
-        f"once per run (a single-run loop; arrays prepared before timing, {N_JSIG} signals "
-        "per joint and sample recorded).  Yardstick: one `@njit` kernel (no fastmath, "
-        "`error_model=\"numpy\"`) of the same closed loop written out, the runs one after "
-        "the other, no allocation, q q' u p per joint and sample recorded.  Both take one RK4 "
+        f"(the model's {f['m2_model']:g}).  proxsmc: the scenario's specialized joint kernel "
+        "(`joint_loop` of `proxsmc.laws.specialize.module_for(run.kernel_key())`, what "
+        "`simulate` runs), called once per run (a single-run loop; arrays prepared before "
+        f"timing, {N_JSIG} signals per joint and sample recorded); beside it the generic "
+        "kernel (`proxsmc.laws.joints.joint_loop`, every plant and law, the codes read at run "
+        "time: what a job of many kinds gets), the same bits (asserted).  Yardstick: one "
+        "`@njit` kernel (no fastmath, `error_model=\"numpy\"`) of the same closed loop written "
+        "out, the runs one after the other, no allocation, q q' u p f_c per joint and sample "
+        "recorded.  All take one RK4 "
         "step per sample period, the fewest that meets proxsmc's contract (position and "
         "velocity within 1e-8 of their range against 64 substeps: 2e-12 and 1.7e-11 here; a "
         "lower-order step would not); the yardstick keeps each lane's state in scalars, it "
         "does not lay lanes side by side in arrays (not tried).  Both called once "
-        f"before timing (proxsmc {tp['warm_proxsmc']:.2f} s, {warm}; yardstick "
+        f"before timing (proxsmc {tp['warm_proxsmc']:.2f} s, {warm}; the generic kernel "
+        f"{tp['warm_generic']:.2f} s; yardstick "
         f"{tp['warm_yard']:.2f} s, compiled), then {ROUNDS} rounds side by side in one "
         f"process, one thread (1-minute load average {tp['load'][0]:.2f} before the rounds, "
         f"{tp['load'][1]:.2f} after; this process counts about 1).",
         "",
-        "| Round | proxsmc [s] | yardstick [s] | proxsmc [runs/s] | yardstick [runs/s] |",
-        "|---|---:|---:|---:|---:|",
+        "| Round | proxsmc [s] | yardstick [s] | generic kernel [s] | proxsmc [runs/s] | "
+        "yardstick [runs/s] |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
-    for i, (a, b) in enumerate(tp["rounds"]):
-        lines.append(f"| {i + 1} | {a:.3f} | {b:.3f} | {B / a:.1f} | {B / b:.1f} |")
+    for i, (a, b, g) in enumerate(tp["rounds"]):
+        lines.append(f"| {i + 1} | {a:.3f} | {b:.3f} | {g:.3f} | {B / a:.1f} | {B / b:.1f} |")
     lines += [
-        f"| best of {ROUNDS} | {best_p:.3f} | {best_y:.3f} | **{rp:.1f}** | **{ry:.1f}** |",
+        f"| best of {ROUNDS} | {best_p:.3f} | {best_y:.3f} | {best_g:.3f} | **{rp:.1f}** | "
+        f"**{ry:.1f}** |",
         "",
         f"proxsmc / yardstick: **{rp / ry:.2f}** (runs/s; per sample and run: proxsmc "
-        f"{best_p / samples * 1e9:.0f} ns, yardstick {best_y / samples * 1e9:.0f} ns).",
+        f"{best_p / samples * 1e9:.0f} ns, yardstick {best_y / samples * 1e9:.0f} ns; the "
+        f"generic kernel {best_g / samples * 1e9:.0f} ns, {best_y / best_g:.2f}).",
         "",
         f"Agreement, every run and sample: max |q - q_proxsmc| = {tp['dev']:.1e} rad "
         f"(asserted <= {TOL:.0e}; {tp['same']} of {B} runs bit for bit), proxy p "

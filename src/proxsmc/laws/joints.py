@@ -199,7 +199,14 @@ def rk4_joints(jtype, dk, pp, DP, q, v, u, t, h, W):
         v[i] = v[i] + h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
 
 
-@jit(inline=True)
+# a specialized kernel inlines the sample and the plant's step into its loop (:func:`_run`,
+# compiled without reference counting); the generic one calls them, compiled once each and
+# shared with their Python callers (the rig loop, the Gymnasium environment, the emulator),
+# which would otherwise compile them a second time
+_INLINE = SPECIAL
+
+
+@jit(inline=_INLINE, nrt=_INLINE)
 def advance_joints(jtype, dk, pp, DP, q, v, u, t, h, nsub, W):
     """``nsub`` RK4 steps of length ``h`` from ``t`` (:func:`rk4_joints`)."""
     for j in range(nsub):
@@ -332,7 +339,7 @@ def ball_bounds(ctype, bound_at, q, v, R, k, C, S, G):
     return True
 
 
-@jit(inline=True)
+@jit(inline=_INLINE, nrt=_INLINE)
 def _sample(k, k0, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
             through_model, ball, bound_at, m, qm, vm, rec):
     """Sample ``k`` of :func:`joint_loop`: the measurement (:func:`measure_joints` into
@@ -418,9 +425,10 @@ def _run(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
     ``rec[k]``; ``M`` empty) and of a run of :func:`joint_lanes` (``rec`` of two rows:
     sample ``k`` into ``rec[k % 2]``, reduced to its metrics ``M``, ``Rm`` by
     :func:`joint_metrics_row` as it goes); ``q`` .. ``sig``: its work arrays.  One call per
-    run, compiled without reference counting and with the sample and the plant's step
-    inlined: nothing is passed, counted or allocated per sample.  (The two uses differ in
-    their arrays' sizes only, not in their types: one compile serves both.)"""
+    run, compiled without reference counting (and in a specialized kernel, with the sample
+    and the plant's step inlined: nothing is passed, counted or allocated per sample).  The
+    two uses differ in their arrays' sizes only, not in their types: one compile serves
+    both."""
     n = ulo.shape[0] if not SPECIAL else K_N
     for i in range(n):
         q[i] = x0[i]
