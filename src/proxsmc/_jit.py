@@ -262,3 +262,26 @@ def bind(namespace: dict, fn, what: str, code) -> str:
 def py(func):
     """The pure-Python function behind a possibly compiled law."""
     return getattr(func, "py_func", func)
+
+
+_PURE: dict = {}
+
+
+def pure(func):
+    """:func:`py` of ``func``, calling the pure-Python functions behind the compiled ones it
+    calls, and so on (a clone over a copy of its module's globals): what an interpreted run
+    calls, so that it compiles nothing (a plant's equations call their helpers)."""
+    import types
+
+    fn = py(func)
+    if not isinstance(fn, types.FunctionType):
+        return func
+    if fn in _PURE:
+        return _PURE[fn]
+    glob = dict(fn.__globals__)
+    clone = types.FunctionType(fn.__code__, glob, fn.__name__, fn.__defaults__, fn.__closure__)
+    _PURE[fn] = clone
+    for name in fn.__code__.co_names:
+        if hasattr(glob.get(name), "py_func"):
+            glob[name] = pure(glob[name])
+    return clone

@@ -12,6 +12,7 @@ from __future__ import annotations
 import builtins
 import types
 
+from ._jit import pure
 from .laws import (
     controllers,
     disturbance,
@@ -42,7 +43,7 @@ def python_laws(plant=None, model=None, dist=None, robot=None, robot_model=None)
         if isinstance(fn, types.FunctionType) and fn.__module__ in {m.__name__ for m in _MODULES}:
             ns[name] = types.FunctionType(fn.__code__, ns, name, fn.__defaults__, fn.__closure__)
     for name in [n for n in ns if n.startswith("_reg_")]:  # the components of other
-        ns[name] = getattr(ns[name], "py_func", ns[name])  # modules (_jit.bind): not cloned
+        ns[name] = pure(ns[name])  # modules (_jit.bind), with what they call
     builtin_fb = ns["plant_fb"]
     builtin_switch = ns["plant_switch"]
     users = {USER_PLANT: plant, USER_MODEL: model}

@@ -722,11 +722,12 @@ def joint_metrics(run: JointRun, traj: np.ndarray, dead: int, arrays: dict | Non
     M = np.empty((n, LJ.N_JM))
     Rm = np.empty(LJ.N_JR)
     from . import tier
-    from ._jit import py
+    from .pyloop import builtin_laws
 
     # compiled once a compiled kernel has run in this process, else interpreted (a first
     # simulate does not wait for a compile: proxsmc.tier)
-    sums = py(LJ.joint_metric_sums) if tier.interpreted_ok() else LJ.joint_metric_sums
+    sums = (builtin_laws()["joint_metric_sums"] if tier.interpreted_ok()
+            else LJ.joint_metric_sums)
     jt = run.plant.jtype if run.plant.compiled else LJ.ROBOT
     sums(traj, run.T, _setpoints(run), np.ascontiguousarray(q0), run.settle_band, jt,
          np.ascontiguousarray(pp, dtype=float), M, Rm)

@@ -19,7 +19,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, pure
 from ..laws import joints as LJ
 from ..params import Checked, ParameterError, check_fields, param
 from .arm2 import (
@@ -217,7 +217,8 @@ class Arm2(Arm2Parameters, JointPlant):
     def tips(self, Q, pp=None):
         Q = np.ascontiguousarray(Q, dtype=float)
         out = np.empty((Q.shape[0], 2))
-        arm2_tips(Q, self.to_array() if pp is None else pp, out)
+        # interpreted (about 2 us a row): a result's end-effector path is not worth a compile
+        pure(arm2_tips)(Q, self.to_array() if pp is None else pp, out)
         return out
 
     def parameters(self) -> Arm2Parameters:
