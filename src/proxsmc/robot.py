@@ -612,7 +612,7 @@ def _lane_group(item) -> tuple:
     run, a = item
     shapes = tuple((k, v.shape) for k, v in a.items() if isinstance(v, np.ndarray))
     return (run.kernel_key(a), run.T, run.N, run.substeps, run.settle_band, a["bound_at"],
-            shapes, run.law.ctype)
+            shapes)
 
 
 def _setpoints(run: JointRun) -> np.ndarray:
@@ -623,14 +623,12 @@ def _setpoints(run: JointRun) -> np.ndarray:
 def _shared(arrays: list, name: str) -> tuple[np.ndarray, np.ndarray]:
     """One array stacked per distinct object (a plan's runs share the base run's read-only
     arrays: the references, the noise) and each run's index into it."""
-    seen: dict = {}
-    idx = np.empty(len(arrays), dtype=np.int64)
-    for b, a in enumerate(arrays):
-        idx[b] = seen.setdefault(id(a[name]), len(seen))
-    firsts = {}
-    for b, a in enumerate(arrays):
-        firsts.setdefault(idx[b], a[name])
-    return np.stack([firsts[g] for g in range(len(firsts))]), idx
+    firsts: dict = {}
+    for a in arrays:
+        firsts.setdefault(id(a[name]), a[name])
+    order = {key: g for g, key in enumerate(firsts)}
+    return (np.stack(list(firsts.values())),
+            np.array([order[id(a[name])] for a in arrays], dtype=np.int64))
 
 
 def _sweep_lanes(items: list, threads: int) -> list[dict]:

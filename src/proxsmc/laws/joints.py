@@ -40,6 +40,14 @@ clones it, and there :func:`joint_accel` / :func:`joint_torque` also reach a Pyt
 a URDF one through Pinocchio).  The plant steps RK4 with ``nsub`` substeps per period on
 the ``2 n`` states (the arm is smooth: the closed loop agrees with one stepped by scipy's
 Radau at rtol 1e-10 within 1e-8 of each joint's range, ``tests/test_joints.py``).
+
+This module is also a template, as :mod:`proxsmc.laws.lockstep` is: a run's specialized
+kernel is this file copied into the cache folder and imported under its key's name
+(:class:`proxsmc.laws.kernel_key.JointKey`, :func:`proxsmc.laws.specialize.joint_runner`),
+whose constants (``SPECIAL``, ``K_*``) the loops read in place of their arguments, so that
+numba compiles the one law, plant and feature set the run has, with ``n`` fixed.  Its entry
+points: :func:`joint_loop` (one run, its whole record) and :func:`joint_lanes` (a sweep's
+runs, each reduced to its metrics as it goes), one loop (:func:`_run`) for both.
 """
 
 from __future__ import annotations
