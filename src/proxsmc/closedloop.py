@@ -192,7 +192,7 @@ def kernel_key(run: Run, noise: np.ndarray):
     return KernelKey(ptype=run.plant.ptype, mtype=run.model.ptype, ctype=run.controller.ctype,
                      dtype=int(run.disturbance.to_array()[0]), method=METHODS[run.integrator],
                      vel=run.sensor.mode, noise=bool(noise.shape[1]),
-                     faults=bool(np.isfinite(fp[0:2 * E.N_FKIND:2]).any()),
+                     faults=E.any_fault(fp),
                      est=int(run.controller.to_array()[X_EST]),
                      source=_sources(law_source_hash(type(run.controller)),
                                      plant_source_hash(type(run.plant)),

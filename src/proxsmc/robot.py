@@ -291,16 +291,16 @@ class JointRun:
                         est=int(est[0]) if est.size == 1 else L.EST_ANY,
                         dk=self.disturbance_kind, vel=int(vel[0]) if vel.size == 1 else -1,
                         noise=a["NZ"].shape[2] > 0,
-                        faults=bool(np.isfinite(a["FP"][:, 0:2 * E.N_FKIND:2]).any()),
+                        faults=E.any_fault(a["FP"]),
                         through_model=self.through_model, ball=self.proxy == "ball", n=self.n)
 
-    def _runner(self, entry: str, lanes: int, arrays: dict | None = None):
+    def _runner(self, entry: str, lanes: int, key):
         """The call of ``entry`` (``joint_loop``, ``joint_lanes``) for ``lanes`` runs like
-        this one (:func:`proxsmc.laws.specialize.joint_runner`: its specialized kernel or the
-        generic one, compiled or interpreted)."""
+        this one, of kernel key ``key`` (:func:`proxsmc.laws.specialize.joint_runner`: its
+        specialized kernel or the generic one, compiled or interpreted)."""
         from .laws.specialize import joint_runner
 
-        return joint_runner(self.kernel_key(arrays), entry, lanes, self.N, self.substeps,
+        return joint_runner(key, entry, lanes, self.N, self.substeps,
                             f"{self.plant.type_name}/{self.law.type_name}")
 
     def execute(self, arrays: dict | None = None) -> tuple[np.ndarray, int]:
@@ -311,7 +311,7 @@ class JointRun:
         if not self.compiled:
             dead = self.laws()["joint_loop"](*args)
         else:
-            dead = self._runner("joint_loop", 1, arrays)(*args)
+            dead = self._runner("joint_loop", 1, self.kernel_key(arrays))(*args)
         return traj, int(dead)
 
     def simulate(self) -> JointResult:
@@ -631,9 +631,10 @@ def _shared(arrays: list, name: str) -> tuple[np.ndarray, np.ndarray]:
             np.array([order[id(a[name])] for a in arrays], dtype=np.int64))
 
 
-def _sweep_lanes(items: list, threads: int) -> list[dict]:
-    """The metrics of runs of one lane group (:func:`_lane_group`), their loops and metrics
-    in :func:`proxsmc.laws.joints.joint_lanes`, the runs split over ``threads`` threads."""
+def _sweep_lanes(items: list, key, threads: int) -> list[dict]:
+    """The metrics of runs of one lane group (:func:`_lane_group`; ``key``: their kernel
+    key), their loops and metrics in :func:`proxsmc.laws.joints.joint_lanes`, the runs split
+    over ``threads`` threads."""
     from concurrent.futures import ThreadPoolExecutor
 
     from . import tier
@@ -659,7 +660,7 @@ def _sweep_lanes(items: list, threads: int) -> list[dict]:
             run0.through_model, run0.proxy == "ball", arrays[0]["bound_at"], stack("vel"),
             stack("SP"), NZZ, zi, stack("FP"), SETP, run0.settle_band, MET, RMET, DEAD)
     with tier.heavy():
-        fn = run0._runner("joint_lanes", B, arrays[0])
+        fn = run0._runner("joint_lanes", B, key)
         fn(0, 0, *args)  # (compiles, or loads, the kernel once: no run)
         cuts = np.linspace(0, B, min(threads, B) + 1).astype(int)
         if len(cuts) == 2:
@@ -690,8 +691,9 @@ def sweep_rows(runs: list, threads: int | None = None) -> dict[str, np.ndarray]:
             groups.setdefault(_lane_group((run, a)), []).append(i)
         else:
             single.append(i)
-    for idx in groups.values():
-        for i, row in zip(idx, _sweep_lanes([items[i] for i in idx], threads), strict=True):
+    for group, idx in groups.items():
+        for i, row in zip(idx, _sweep_lanes([items[i] for i in idx], group[0], threads),
+                          strict=True):
             rows[i] = row
     if single:
         done = execute_many([items[i] for i in single], threads)

@@ -111,6 +111,11 @@ N_FPARAM = FP_DELAY_N + 4
 MAX_DELAY = 10000
 
 
+def any_fault(fp: np.ndarray) -> bool:
+    """Whether a fault vector (or a stack of them, one per row) opens any fault window."""
+    return bool(np.isfinite(fp[..., 0:2 * N_FKIND:2]).any())
+
+
 def no_faults() -> np.ndarray:
     """A fault vector with every window empty."""
     fp = np.zeros(N_FPARAM)

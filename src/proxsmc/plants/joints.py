@@ -152,9 +152,10 @@ def arm2_tip_law(pp, q, qd, floor):
     return math.sqrt(dx * dx + dy * dy)
 
 
-@jit
 def arm2_tips(Q, pp, out):
-    """:func:`proxsmc.plants.arm2.arm2_tip` of every row of ``Q`` into ``out``."""
+    """:func:`proxsmc.plants.arm2.arm2_tip` of every row of ``Q`` into ``out`` (run
+    interpreted, through :func:`proxsmc._jit.pure`: a result's end-effector path is not
+    worth a compile)."""
     for k in range(Q.shape[0]):
         out[k, 0], out[k, 1] = arm2_tip(Q[k, 0], Q[k, 1], pp)
 
@@ -217,7 +218,6 @@ class Arm2(Arm2Parameters, JointPlant):
     def tips(self, Q, pp=None):
         Q = np.ascontiguousarray(Q, dtype=float)
         out = np.empty((Q.shape[0], 2))
-        # interpreted (about 2 us a row): a result's end-effector path is not worth a compile
         pure(arm2_tips)(Q, self.to_array() if pp is None else pp, out)
         return out
 

@@ -84,7 +84,7 @@ class PlantEmulator:
         self.pp = a["pp"]
         self.pp_load = a["pp_load"]
         self.dp = a["dp"]
-        self.faults = bool(np.isfinite(self.fp[0:2 * E.N_FKIND:2]).any())
+        self.faults = E.any_fault(self.fp)
         self.method = I.METHODS[run.integrator]
         self.nsub = run.substeps
         self.ptype = run.plant.ptype
