@@ -306,12 +306,13 @@ class JointRun:
     def execute(self, arrays: dict | None = None) -> tuple[np.ndarray, int]:
         """Run the closed loop: ``(traj, dead)`` (see :func:`proxsmc.laws.joints.joint_loop`);
         ``arrays``: this run's :meth:`arrays` with entries changed (a sweep's plan)."""
-        args = self.loop_args(arrays)
+        a = self.arrays() if arrays is None else arrays
+        args = self.loop_args(a)
         traj = args[-1]
         if not self.compiled:
             dead = self.laws()["joint_loop"](*args)
         else:
-            dead = self._runner("joint_loop", 1, self.kernel_key(arrays))(*args)
+            dead = self._runner("joint_loop", 1, self.kernel_key(a))(*args)
         return traj, int(dead)
 
     def simulate(self) -> JointResult:

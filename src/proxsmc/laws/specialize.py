@@ -177,4 +177,6 @@ def joint_runner(key: JointKey, entry: str, lanes: int, N: int, nsub: int, label
             announce(f"compiling the {what} joint kernel (first start only)...")
         return getattr(module_for(key) if special else joints, entry), name
 
-    return tier.runner(name, "rk4", lanes, N, nsub, compiled, many=not special, entry=entry)
+    # (a joint kernel's compile, specialized or not, costs about what the generic scalar
+    # kernel's does, 20-45 s here: that kernel's interpreted budget, tier.BUDGET_MANY_S)
+    return tier.runner(name, "rk4", lanes, N, nsub, compiled, many=True, entry=entry)
