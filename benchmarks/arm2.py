@@ -9,7 +9,7 @@ Run from the repository root::
    subprocess, twice in a fresh empty ``PROXSMC_CACHE_DIR`` (the default engine, ``auto``)
    and twice in another with ``PROXSMC_ENGINE=compiled`` (the first compiles the joint
    kernel), beside ``python -c "import numpy, numba"`` (the floor of any start).
-2. Throughput of the compiled n-joint loop :func:`proxsmc.laws.joints.joint_loop` against a
+2. Throughput of the compiled n-joint loop :func:`proxsmc.engine.joints.joint_loop` against a
    yardstick written here: one fused numba kernel of the same closed loop written out
    directly (the arm's closed-form ``M``, ``C``, ``g``, friction, ``M^-1`` by the 2x2
    formula; per joint the extended PSMC box step with ``m_p = 0``; the computed-torque model
@@ -107,7 +107,7 @@ def _env(cache: str | None, engine: str | None) -> dict:
 
 def _built(cache: str) -> bool:
     """Whether a process left the joint kernel's marker in the cache folder (it ran
-    compiled: proxsmc.tier)."""
+    compiled: proxsmc.engine.tier)."""
     return any(Path(cache).glob("numba-*/built/joints-*"))
 
 
@@ -398,7 +398,7 @@ def sweep_report(sw: dict) -> str:
         "",
         f"B = {B} runs as one sweep, one chunk: proxsmc builds the runs by its plan (the "
         f"varied mass written into the base run's arrays) and runs them as lanes of its "
-        f"compiled sweep kernel (`proxsmc.laws.joints.joint_lanes`, specialized for the "
+        f"compiled sweep kernel (`proxsmc.engine.joints.joint_lanes`, specialized for the "
         f"run's key: the loop and the metrics in one call, no record kept) on "
         f"{os.cpu_count()} threads, {sw['grid']['metrics']} metrics per run; the yardstick "
         f"runs its lanes with `prange` on {sw['threads']} threads and reduces each to the "
@@ -442,7 +442,7 @@ def lane_args(m2: float) -> list:
 
 def throughput() -> dict:
     from proxsmc import _jit
-    from proxsmc.laws import joints as LJ
+    from proxsmc.engine import joints as LJ
     from proxsmc.scenario import load_scenario
 
     run = load_scenario(SCENARIO).run()
@@ -459,7 +459,7 @@ def throughput() -> dict:
     mp, R, x0, T, N, nsub, ulo, uhi = a0[4], a0[7], a0[8], a0[9], a0[10], a0[11], a0[12], a0[13]
     gains = np.array([c.KP, c.KD, c.H, c.Gamma])
     out = np.full((B, N + 1, 10), math.nan)
-    from proxsmc.laws.specialize import module_for
+    from proxsmc.engine.specialize import module_for
 
     special = module_for(run.kernel_key()).joint_loop  # what simulate runs (its key's kernel)
     generic = [lane_args(m) for m in M2]  # (the generic kernel's own records)
@@ -541,7 +541,7 @@ def _vec(x) -> str:
 
 
 def report(rows: list, tp: dict, notes: list) -> str:
-    from proxsmc.laws.joints import N_JSIG
+    from proxsmc.engine.joints import N_JSIG
 
     best_p = min(r[0] for r in tp["rounds"])
     best_y = min(r[1] for r in tp["rounds"])
@@ -585,10 +585,10 @@ def report(rows: list, tp: dict, notes: list) -> str:
         "",
         f"B = {B} runs of `{SCENARIO}`, the plant's m2 from {M2[0]:g} to {M2[-1]:g} kg "
         f"(the model's {f['m2_model']:g}).  proxsmc: the scenario's specialized joint kernel "
-        "(`joint_loop` of `proxsmc.laws.specialize.module_for(run.kernel_key())`, what "
+        "(`joint_loop` of `proxsmc.engine.specialize.module_for(run.kernel_key())`, what "
         "`simulate` runs), called once per run (a single-run loop; arrays prepared before "
         f"timing, {N_JSIG} signals per joint and sample recorded); beside it the generic "
-        "kernel (`proxsmc.laws.joints.joint_loop`, every plant and law, the codes read at run "
+        "kernel (`proxsmc.engine.joints.joint_loop`, every plant and law, the codes read at run "
         "time: what a job of many kinds gets), the same bits (asserted).  Yardstick: one "
         "`@njit` kernel (no fastmath, `error_model=\"numpy\"`) of the same closed loop written "
         "out, the runs one after the other, no allocation, q q' u p f_c per joint and sample "

@@ -373,7 +373,7 @@ def readme_blocks(res: dict) -> dict[str, str]:
            f"{fs['cached']['reproduce']:.1f} s" if "reproduce" in fs["first"] else "")
     first = ("A small job runs the laws interpreted, a large one compiles them with numba and "
              "caches the kernels on disk (`~/.cache/proxsmc/`, or `$PROXSMC_CACHE_DIR`; "
-             "`proxsmc.tier`): measured in `BENCHMARKS.md` "
+             "`proxsmc.engine.tier`): measured in `BENCHMARKS.md` "
              f"(\"First start\", {m['date'][:10]}), `proxsmc simulate pma-tracking` takes "
              f"{fs['first']['simulate']:.1f} s on an empty cache and "
              f"{fs['cached']['simulate']:.1f} s after, a 100-run `proxsmc sweep` "

@@ -52,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-# the throughput parts measure the compiled kernels (proxsmc.tier would interpret a small
+# the throughput parts measure the compiled kernels (proxsmc.engine.tier would interpret a small
 # call); the first start runs the commands as a user meets them (see bench_first_start)
 os.environ.setdefault("PROXSMC_ENGINE", "compiled")
 HERE = Path(__file__).resolve().parent
@@ -230,7 +230,7 @@ def warm_sweep():
     """A short sweep large enough for the kernels the timed sweeps use (the specialized
     ones: chunks of at least SPECIALIZE_LANES runs), so that no round includes a compile."""
     import proxsmc
-    from proxsmc.laws.specialize import SPECIALIZE_LANES
+    from proxsmc.engine.specialize import SPECIALIZE_LANES
 
     return proxsmc.sweep(batch_scenario(0.05), BATCH_VARY, samples=SPECIALIZE_LANES, seed=99)
 

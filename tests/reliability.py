@@ -140,7 +140,7 @@ class _Plugin:
             "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
             "command": "pytest " + " ".join(self.config.invocation_params.args),
             "profile": PROFILE,
-            "engine": os.environ.get("PROXSMC_ENGINE", "auto"),  # proxsmc.tier's choice
+            "engine": os.environ.get("PROXSMC_ENGINE", "auto"),  # proxsmc.engine.tier's choice
             "max_examples": PROFILES[PROFILE],
             "exitstatus": int(exitstatus),
             "wall_s": round(time.monotonic() - self.start, 1),

@@ -35,9 +35,9 @@ from proxsmc import (
     SMCBoundaryLayer,
     Step,
 )
+from proxsmc.engine import record as E
+from proxsmc.engine.controllers import SIGNALS
 from proxsmc.faults import FAULT_BITS, Faults
-from proxsmc.laws import engine as E
-from proxsmc.laws.controllers import SIGNALS
 from proxsmc.sensors import VELOCITY_ESTIMATORS
 
 PLANT_KINDS = ("pma", "pendulum", "maglev", "msd")

@@ -14,7 +14,7 @@ import pytest
 
 import proxsmc
 from proxsmc.codegen import CFLAGS, compile_harness, export_c, generate_c
-from proxsmc.laws.controllers import SIGNALS
+from proxsmc.engine.controllers import SIGNALS
 
 CC = shutil.which(os.environ.get("CC") or "cc")
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler on PATH")

@@ -20,8 +20,8 @@ from proxsmc.controllers import (
     ModelBased,
     check_estimators,
 )
-from proxsmc.laws import controllers as L
-from proxsmc.laws import engine as E
+from proxsmc.engine import controllers as L
+from proxsmc.engine import record as E
 from proxsmc.params import ParameterError, field_specs
 from proxsmc.sensors import VELOCITY_ESTIMATORS, Sensor
 

@@ -86,7 +86,7 @@ def test_a_runtime_code_gets_the_whole_table_with_the_same_bits():
 CHILD = """
 import json, proxsmc
 from proxsmc.batch.plan import scenario_with
-from proxsmc.laws import controllers, disturbance, integrate, plants
+from proxsmc.engine import controllers, disturbance, integrate, plants
 sc = scenario_with(proxsmc.load_scenario("msd-tracking"), {
     "simulation.duration": 0.01, "simulation.integrator": "rk4"})
 proxsmc.simulate(sc)
@@ -108,7 +108,7 @@ def test_a_specialized_kernel_compiles_only_the_cases_of_its_run(tmp_path):
     import subprocess
     import sys
 
-    from proxsmc.laws import controllers, integrate, plants
+    from proxsmc.engine import controllers, integrate, plants
 
     env = {**os.environ, "PROXSMC_CACHE_DIR": str(tmp_path), "PROXSMC_ENGINE": "compiled",
            "PROXSMC_KERNELS": "specialized"}
@@ -144,8 +144,8 @@ def test_no_private_numba_module_is_imported():
 
 
 def test_specialized_modules_live_in_the_kernels_package():
-    from proxsmc.laws import specialize
-    from proxsmc.laws.plants import PMA
+    from proxsmc.engine import specialize
+    from proxsmc.engine.plants import PMA
 
     key = specialize.KernelKey(PMA, PMA, 0, 0, 1, 0, False, False)
     mod = specialize.module_for(key)

@@ -15,7 +15,6 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import proxsmc
-from proxsmc import tier
 from proxsmc._jit import jit
 from proxsmc.cli import main
 from proxsmc.disturbances import (
@@ -24,7 +23,8 @@ from proxsmc.disturbances import (
     register_disturbance,
     unregister_disturbance,
 )
-from proxsmc.laws.disturbance import D_A0, D_A1
+from proxsmc.engine import tier
+from proxsmc.engine.disturbance import D_A0, D_A1
 from proxsmc.params import param
 
 

@@ -76,7 +76,7 @@ def test_every_subpackage_with_a_public_api_is_listed():
 
     import proxsmc
 
-    private = {"laws", "cli"}  # the compiled engine; the CLI has its own generated page
+    private = {"engine", "cli"}  # the compiled engine; the CLI has its own generated page
     for info in pkgutil.iter_modules(proxsmc.__path__):
         if not info.ispkg or info.name in private:
             continue

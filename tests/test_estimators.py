@@ -33,7 +33,7 @@ from proxsmc import (
     simulate,
 )
 from proxsmc.controllers import EstimatorWarning
-from proxsmc.laws import controllers as L
+from proxsmc.engine import controllers as L
 
 T = 1e-3
 PLANT = PMA.from_preset("reynolds2003", mass=10.0)

@@ -118,7 +118,7 @@ def test_estimated_velocity_sensors_match_simulate(sensor):
 
 
 def test_noisy_positions_reach_the_observation_through_the_estimator():
-    from proxsmc.laws import sensors as S
+    from proxsmc.engine import sensors as S
 
     sc = proxsmc.load_scenario("pma-tracking").with_values(
         {"sensor.noise_q": 2e-6, "sensor.velocity": "levant", "sensor.L": 0.03,

@@ -14,7 +14,7 @@ from oracle import affine_coefficients, piecewise_affine_exact, radau_intervals,
 
 from proxsmc import EPSMC, PMA, MassSpringDamper, Multisine, Sine, SineDisturbance, simulate
 from proxsmc.disturbances import NoDisturbance
-from proxsmc.laws import integrate
+from proxsmc.engine import integrate
 from proxsmc.params import ParameterError
 
 T = 1e-3
@@ -316,7 +316,7 @@ def test_rk4_run_converges_at_fourth_order_with_substeps():
 def test_a_broken_rk4_weight_fails_the_accuracy_check():
     """The exact-flow check above can fail: the same step with one weight off by 1e-4
     (pure-Python clone of the laws) misses the exact flow by far more than 1e-8."""
-    from proxsmc.pyloop import python_laws
+    from proxsmc.engine.pyloop import python_laws
 
     plant = PMA.from_preset("reynolds2003", mass=10.0)
     pp, dp = plant.to_array(), NoDisturbance().to_array()
@@ -512,10 +512,10 @@ def test_a_held_input_exact_step_compiles_no_radau(tmp_path):
     code = """if True:
         import numpy as np
         from proxsmc._jit import jit
-        from proxsmc.laws import integrate as I
-        from proxsmc.laws.disturbance import NONE
-        from proxsmc.laws.integrate import EXACT, NO_JAC, advance
-        from proxsmc.laws.plants import PMA
+        from proxsmc.engine import integrate as I
+        from proxsmc.engine.disturbance import NONE
+        from proxsmc.engine.integrate import EXACT, NO_JAC, advance
+        from proxsmc.engine.plants import PMA
         from proxsmc.plants import PMA as Plant
 
         @jit
@@ -586,7 +586,7 @@ def test_the_compiled_jacobians_compile_once_per_plant_type(name, monkeypatch):
     run; numba.literally called from Python would retype and fail at every call)."""
     from numba.core import event
 
-    from proxsmc import tier
+    from proxsmc.engine import tier
 
     monkeypatch.setattr(tier, "interpreted_ok", lambda: False)
     plant = make_loop(name).plant

@@ -1,4 +1,4 @@
-"""n-joint robots (issue 20): the closed loop of proxsmc.laws.joints against independent
+"""n-joint robots (issue 20): the closed loop of proxsmc.engine.joints against independent
 oracles (a Radau closed loop with the law written out from the paper, the scalar engine on
 each joint's double integrator, Pinocchio's dynamics of the same arm), the bound of the
 ball proxy, the torque limits, both tiers bit for bit, and the refusals."""
@@ -16,11 +16,11 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import proxsmc
-from proxsmc.laws import controllers as L
-from proxsmc.laws import joints as LJ
+from proxsmc.engine import controllers as L
+from proxsmc.engine import joints as LJ
+from proxsmc.engine.pyloop import python_laws
 from proxsmc.params import ParameterError, ScenarioError
 from proxsmc.plants.arm2 import Arm2Parameters, arm2_urdf
-from proxsmc.pyloop import python_laws
 from proxsmc.scenario import load_scenario, scenario_from_dict
 
 
@@ -547,9 +547,9 @@ def test_the_exported_c_robot_matches_the_python_loop(tmp_path, changes):
 
 
 def test_no_name_of_the_joint_laws_shadows_another_law_in_the_interpreted_namespace():
-    """proxsmc.pyloop merges the laws' modules into one namespace: a function of
+    """proxsmc.engine.pyloop merges the laws' modules into one namespace: a function of
     laws.joints named like one of laws.integrate (an `advance`) would replace it there."""
-    from proxsmc import pyloop
+    from proxsmc.engine import pyloop
 
     seen = {}
     for mod in pyloop._MODULES:
@@ -1092,9 +1092,9 @@ def _same_bits(a, b) -> bool:
 ])
 def test_a_specialized_joint_kernel_gives_the_generic_kernels_bits(sc):
     """A run's specialized kernel (its key's codes, features and n compiled as constants:
-    proxsmc.laws.specialize.module_for) records the same bits as the generic kernel, which
+    proxsmc.engine.specialize.module_for) records the same bits as the generic kernel, which
     reads them from its arguments; the key says what the run has."""
-    from proxsmc.laws.specialize import module_for
+    from proxsmc.engine.specialize import module_for
 
     sc = sc()
     run = sc.run()
@@ -1125,14 +1125,13 @@ def _sweep_rows_equal_simulate(sc, key, values):
 
 @pytest.mark.parametrize("mode", ["generic", "specialized", "python"])
 def test_the_sweeps_lanes_give_each_run_the_metrics_of_its_own_simulate(monkeypatch, mode):
-    """proxsmc.laws.joints.joint_lanes (the runs of a sweep reduced to metrics as they go,
+    """proxsmc.engine.joints.joint_lanes (the runs of a sweep reduced to metrics as they go,
     no record kept) gives each run the metrics of its own simulate, bit for bit: in the
     generic and the specialized kernel and interpreted; with runs patched by the plan
     (plant.m2) and runs built from the scenario (a reference's amplitude), and with runs of
     two kernels in one chunk (the proxy box or ball: two lane groups, the rows in order; not
     specialized, where it would compile a second kernel)."""
-    from proxsmc import tier
-    from proxsmc.laws import specialize
+    from proxsmc.engine import specialize, tier
 
     if mode == "python":
         monkeypatch.setattr(tier, "MODE", "python")

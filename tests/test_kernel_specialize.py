@@ -11,8 +11,8 @@ import pytest
 import proxsmc
 from proxsmc.batch.kernel import simulate_runs
 from proxsmc.batch.plan import scenario_with
-from proxsmc.laws import integrate, lockstep
-from proxsmc.laws.specialize import KernelKey, module_for
+from proxsmc.engine import integrate, lockstep
+from proxsmc.engine.specialize import KernelKey, module_for
 from proxsmc.simulate import execute, kernel_key
 
 
@@ -98,8 +98,8 @@ def test_specialized_kernel_equals_the_generic_one_bitwise(name, values):
     one (constants, the vectorized RK4 loop) are one source: the same bits, several lanes
     with different parameters."""
     from proxsmc.batch.kernel import group_rows, row_of
-    from proxsmc.laws import engine as E
-    from proxsmc.laws.specialize import kernel
+    from proxsmc.engine import record as E
+    from proxsmc.engine.specialize import kernel
 
     values = {k: v for k, v in values.items() if v is not None}
     runs = [_run(name, **values, **{"controller.Gamma": g}) for g in (5.0, 20.0, 80.0)]
@@ -128,7 +128,7 @@ def test_parallel_kernels_are_cached_on_disk(monkeypatch):
     import warnings
 
     from proxsmc._jit import DISABLED
-    from proxsmc.laws import lockstep, specialize
+    from proxsmc.engine import lockstep, specialize
 
     if DISABLED:
         pytest.skip("PROXSMC_DISABLE_JIT: nothing is compiled")
@@ -156,7 +156,7 @@ def test_auto_specializes_except_small_calls_of_a_job_of_many_kinds(monkeypatch,
     is the same whatever the cache folder holds.  (Which one is a question of compile time
     only: they give the same bits.)"""
     from proxsmc import _jit
-    from proxsmc.laws import lockstep, specialize
+    from proxsmc.engine import lockstep, specialize
 
     monkeypatch.setattr(specialize, "KERNELS", "auto")
     monkeypatch.setattr(specialize, "_MODULES", {})
@@ -187,9 +187,9 @@ def test_blocks_over_threads_equal_one_call_bit_for_bit(mode, monkeypatch):
     """run_blocks (blocks of lanes on a thread pool) gives each run the bits run_lanes gives
     it in one call of all runs, for blocks of several sizes."""
     from proxsmc.batch.kernel import group_rows, row_of
-    from proxsmc.laws import engine as E
-    from proxsmc.laws import lockstep
-    from proxsmc.laws.specialize import kernel
+    from proxsmc.engine import lockstep
+    from proxsmc.engine import record as E
+    from proxsmc.engine.specialize import kernel
 
     rng = np.random.default_rng(3)
     runs = [_run("pma-tracking", **{"plant.mass": float(m), "controller.KP": float(kp),

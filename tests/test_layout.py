@@ -78,13 +78,13 @@ def circles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_no_import_circle():
     graph = import_graph()
-    assert "proxsmc.laws.lockstep" in graph and graph["proxsmc.simulate"]
+    assert "proxsmc.engine.lockstep" in graph and graph["proxsmc.simulate"]
     assert circles(graph) == []
 
 
 def test_a_circle_is_found():
     """The check itself: a module of the laws importing the scenario layer closes one."""
     graph = import_graph()
-    graph["proxsmc.laws.integrate"].add("proxsmc.scenario")
+    graph["proxsmc.engine.integrate"].add("proxsmc.scenario")
     found = circles(graph)
-    assert found and {"proxsmc.laws.integrate", "proxsmc.scenario"} <= set(found[0])
+    assert found and {"proxsmc.engine.integrate", "proxsmc.scenario"} <= set(found[0])

@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 
 from proxsmc import COLUMNS, PMA, ScenarioError, load_scenario, simulate
 from proxsmc.cli import main
-from proxsmc.laws.openloop import open_loop
+from proxsmc.engine.openloop import open_loop
 
 PMA_TABLE = {"type": "pma", "preset": "reynolds2003", "mass": 10.0}
 
@@ -150,7 +150,7 @@ def test_open_loop_measures_velocity_as_the_closed_loop_sensor_does(tmp_path, se
     (``velocity_series``, tested against its own oracles in test_sensors.py), and a filter
     or Levant's differentiator smooths the noisy difference (it was silently the raw
     difference before)."""
-    from proxsmc.laws import sensors as S
+    from proxsmc.engine import sensors as S
 
     t = np.arange(2001) * 1e-3
     write_input(tmp_path / "u.csv", t, 400.0 + 100.0 * np.sin(2 * np.pi * t))

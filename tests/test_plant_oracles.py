@@ -134,7 +134,7 @@ def test_msd_is_the_textbook_oscillator():
                                    MassSpringDamper()], ids=lambda p: p.type_name)
 def test_compiled_accel_equals_fb(plant):
     """The integrator's q'' (compiled) is the law the oracles checked through fb."""
-    from proxsmc.laws.openloop import accel_samples
+    from proxsmc.engine.openloop import accel_samples
 
     rng = np.random.default_rng(RNG_SEED + 5)
     lo, hi = plant.q_range

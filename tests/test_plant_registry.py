@@ -15,9 +15,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import proxsmc
-from proxsmc import tier
 from proxsmc._jit import jit
 from proxsmc.cli import main
+from proxsmc.engine import tier
 from proxsmc.params import param
 from proxsmc.plants import Plant, register_plant, unregister_plant
 

@@ -88,14 +88,14 @@ from dataclasses import dataclass  # noqa: E402
 import numpy as np  # noqa: E402
 
 import proxsmc  # noqa: E402
-from proxsmc import tier  # noqa: E402
 from proxsmc._jit import jit  # noqa: E402
 from proxsmc.controllers import (  # noqa: E402
     ModelBased,
     register_controller,
     unregister_controller,
 )
-from proxsmc.laws import controllers as LC  # noqa: E402
+from proxsmc.engine import controllers as LC  # noqa: E402
+from proxsmc.engine import tier  # noqa: E402
 from proxsmc.params import param  # noqa: E402
 
 PD_KP = LC.N_HEADER  # the law's gains in the parameter vector (its law area)

@@ -166,7 +166,7 @@ def test_callable_rig_reproduces_simulate():
     assert_complete(res)
     assert np.array_equal(res["u"], sim["u"])
     assert seen[0][0] == -1 and math.isnan(seen[0][1])  # the opening
-    u_safe = float(sc.controller.to_array()[proxsmc.laws.controllers.C_USAFE])
+    u_safe = float(sc.controller.to_array()[proxsmc.engine.controllers.C_USAFE])
     assert seen[-1] == (emu.N, u_safe)  # the safe output at the end
 
 
@@ -230,7 +230,7 @@ def test_delay_above_timeout_sends_safe_output_and_loses_nothing():
 def test_silent_rig_gets_the_safe_output_within_timeout(tmp_path):
     sc = short()
     timeout, max_timeouts = 0.02, 5
-    u_safe = float(sc.controller.to_array()[proxsmc.laws.controllers.C_USAFE])
+    u_safe = float(sc.controller.to_array()[proxsmc.engine.controllers.C_USAFE])
     with serving(sc, faults=RigFaults(silent_after=0.1)) as srv:
         res = proxsmc.run(sc, rig=srv.address, timeout=timeout, max_timeouts=max_timeouts,
                           out=tmp_path)
@@ -335,7 +335,7 @@ def test_ctrl_c_sends_the_safe_output_and_keeps_the_log(tmp_path, monkeypatch):
     monkeypatch.setattr(rigloop, "CHUNK", 20)
     sc = short()
     emu = PlantEmulator(sc.run())
-    u_safe = float(sc.controller.to_array()[proxsmc.laws.controllers.C_USAFE])
+    u_safe = float(sc.controller.to_array()[proxsmc.engine.controllers.C_USAFE])
     seen = []
 
     def rig(seq, u):
@@ -554,7 +554,7 @@ def test_sigint_sends_the_safe_output_and_exits_130(tmp_path):
     # signal is sent; the signal stops it after the first samples anyway
     sc = short(duration=60.0)
     sc_path.write_text(sc.to_toml())
-    u_safe = float(sc.controller.to_array()[proxsmc.laws.controllers.C_USAFE])
+    u_safe = float(sc.controller.to_array()[proxsmc.engine.controllers.C_USAFE])
     with serving(sc, faults=RigFaults(delay=0.002)) as srv:
         h, p = srv.address
         # started with SIGINT ignored, as a background job of a script inherits it (and as this

@@ -53,8 +53,8 @@ from proxsmc import (
     SMCBoundaryLayer,
 )
 from proxsmc.batch.kernel import simulate_runs
+from proxsmc.engine import record as E
 from proxsmc.faults import Faults
-from proxsmc.laws import engine as E
 from proxsmc.simulate import execute, prepare, simulate
 
 pytestmark = pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
@@ -178,7 +178,7 @@ def test_specialized_lockstep_batches_keep_the_guards(data, ctrl_kind, N, B):
     """The same guards through the SPECIALIZED lockstep kernels (compiled per plant, law,
     integrator, noise and faults; what big sweeps use), forced for any batch size: random
     PMA runs under EPSMC or PSMC, T = 1 ms, with and without noise and faults."""
-    from proxsmc.laws import specialize
+    from proxsmc.engine import specialize
 
     batch = [data.draw(cases("pma", ctrl_kind, 1e-3, N, "true")) for _ in range(B)]
     prepared = [(c, _prepared("specialized", c)) for c in batch]

@@ -1,4 +1,4 @@
-"""Velocity from position (``proxsmc.laws.sensors``): each estimator against an independent
+"""Velocity from position (``proxsmc.engine.sensors``): each estimator against an independent
 oracle, its guard at every sample, the strict ``[sensor]`` keys, and the unchanged default
 paths."""
 
@@ -17,7 +17,7 @@ import scipy.signal
 import proxsmc
 from proxsmc import Sensor
 from proxsmc._jit import py
-from proxsmc.laws import sensors as S
+from proxsmc.engine import sensors as S
 from proxsmc.params import ParameterError, ScenarioError
 
 T = 1e-3

@@ -192,8 +192,8 @@ def _callable_pma(pma, switching=False):
                              b_func=lambda q, v, t: pma.fb(q, v, t)[1], u_min=pma.u_min,
                              u_max=pma.u_max, b_min=pma.b_min_default, q_unit="m",
                              u_unit="kPa")
-    from proxsmc.laws.plants import PMA as PMA_TYPE
-    from proxsmc.laws.plants import plant_fb
+    from proxsmc.engine.plants import PMA as PMA_TYPE
+    from proxsmc.engine.plants import plant_fb
 
     pp = pma.to_array()
     return CallablePlant(f_func=lambda q, v, t, m: plant_fb(PMA_TYPE, q, v, t, m, pp)[0],

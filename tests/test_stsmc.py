@@ -26,7 +26,7 @@ import pytest
 
 import proxsmc
 from proxsmc import PMA, STSMC, MassSpringDamper, ParameterError, Sine, simulate
-from proxsmc.laws import controllers as L
+from proxsmc.engine import controllers as L
 
 N_CASES = 2000
 RTOL = 1e-9

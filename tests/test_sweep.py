@@ -486,7 +486,8 @@ def test_batch_kernel_is_cached_on_disk(monkeypatch):
     """Compile once: the batch kernel's compiled code lands in the content-keyed cache
     (compiled for this sweep whatever ran before it in the process: two short runs alone
     would run interpreted)."""
-    from proxsmc import _jit, tier
+    from proxsmc import _jit
+    from proxsmc.engine import tier
 
     if _jit.DISABLED:
         pytest.skip("JIT disabled")

@@ -1,4 +1,4 @@
-"""The engine's two tiers (:mod:`proxsmc.tier`): the laws interpreted and compiled.
+"""The engine's two tiers (:mod:`proxsmc.engine.tier`): the laws interpreted and compiled.
 
 The interpreted tier is only worth having if it is the same engine: every test here runs
 one closed loop both ways and asks for the same bits (the trajectory's 26 columns and the
@@ -26,11 +26,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from safety_cases import cases
 
-from proxsmc import example_names, load_scenario, tier
-from proxsmc.laws import engine as E
-from proxsmc.laws.specialize import kernel
+from proxsmc import example_names, load_scenario
+from proxsmc.engine import record as E
+from proxsmc.engine import tier
+from proxsmc.engine.pyloop import builtin_laws
+from proxsmc.engine.specialize import kernel
 from proxsmc.params import ParameterError
-from proxsmc.pyloop import builtin_laws
 
 S = importlib.import_module("proxsmc.simulate")
 pytestmark = pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
@@ -123,7 +124,7 @@ def test_a_deliberately_different_law_is_caught():
     run = load_scenario("pma-tracking").with_values({"simulation.duration": 0.5}).run()
     key, args = _arguments([run])
     ns = dict(builtin_laws())
-    import proxsmc.pyloop as P
+    import proxsmc.engine.pyloop as P
 
     law = ns["epsmc_law"]
 

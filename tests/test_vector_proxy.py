@@ -1,5 +1,5 @@
 """The implicit proxy step of n joints with one isotropic bound (the "ball" proxy,
-proxsmc.laws.controllers.ball_sgn_solve) against its set-valued definition and a
+proxsmc.engine.controllers.ball_sgn_solve) against its set-valued definition and a
 brute-force minimization, and the per-joint box against the scalar step."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from proxsmc.laws import controllers as L
+from proxsmc.engine import controllers as L
 
 RNG = np.random.default_rng(11)
 CASES = [(RNG.normal(size=n), RNG.normal(size=n) * s, a, b)

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 import proxsmc
-from proxsmc import pyloop
 from proxsmc.analysis import Gains, identity_defect, lyapunov_terms, passivity_balance, verify
 from proxsmc.analysis.certificate import FAIL, NA, PASS
 from proxsmc.analysis.continuous import continuous_closed_loop, pointwise_identity
 from proxsmc.cli import main
+from proxsmc.engine import pyloop
 
 SIM = sys.modules["proxsmc.simulate"]
 THEOREMS = ("theorem1.nonincreasing", "theorem1.identity", "theorem2.passivity")

@@ -141,7 +141,7 @@ CLI_VIOLATIONS = ("escaped_exceptions", "tracebacks", "half_written", "other_sta
 
 
 def _engine_words(doc: dict) -> str:
-    """Which tier ran the loops (proxsmc.tier): a run without PROXSMC_ENGINE=compiled
+    """Which tier ran the loops (proxsmc.engine.tier): a run without PROXSMC_ENGINE=compiled
     interprets its small calls (the same bits: tests/test_tier.py)."""
     if doc.get("engine", "auto") == "compiled":
         return "the compiled engine"

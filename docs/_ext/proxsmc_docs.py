@@ -27,7 +27,7 @@ import math
 from pathlib import Path
 
 # the public modules whose __all__ the API reference covers, in the order of its index;
-# the engine's internals (proxsmc.laws, proxsmc._jit) are not public
+# the engine's internals (proxsmc.engine, proxsmc._jit) are not public
 API_MODULES = (
     "proxsmc",
     "proxsmc.plants",
@@ -38,9 +38,9 @@ API_MODULES = (
     "proxsmc.faults",
     "proxsmc.scenario",
     "proxsmc.simulate",
-    "proxsmc.closedloop",
+    "proxsmc.engine.closedloop",
     "proxsmc.result",
-    "proxsmc.tier",
+    "proxsmc.engine.tier",
     "proxsmc.params",
     "proxsmc.metricinfo",
     "proxsmc.batch",

@@ -15,8 +15,8 @@ from .disturbances import (
     SineDisturbance,
     StepDisturbance,
 )
-from .laws.controllers import SIGNALS
-from .laws.engine import COLUMNS, METRICS
+from .engine.controllers import SIGNALS
+from .engine.record import COLUMNS, METRICS
 from .params import ParameterError, RangeWarning, ScenarioError
 from .plants import PLANTS, PMA, CallablePlant, MagLev, MassSpringDamper, Pendulum, Plant, UserPlant
 from .references import REFERENCES, Constant, MinJerk, Multisine, Reference, Samples, Sine, Step

@@ -12,7 +12,7 @@ every law source file and the numba version (``~/.cache/proxsmc/`` or
 A choice among components (which plant, law, estimator, integrator) is a
 :func:`dispatch`: one Python function written as a table of cases, which numba
 resolves while typing (``numba.extending.overload``): a caller that passes the
-code as a constant (a specialized kernel: :mod:`proxsmc.laws.specialize`) gets
+code as a constant (a specialized kernel: :mod:`proxsmc.engine.specialize`) gets
 the one case it names, compiled alone; a caller with a code known at run time
 only (the generic kernel) gets the whole table, compiled once and called.
 
@@ -38,7 +38,7 @@ def _cache_dir() -> str:
     here = Path(__file__).parent
     # the laws, this file, and the descriptors from which the laws' tables are built
     # (a plant's compiled equations live with its descriptor, in plants/)
-    for p in (sorted((here / "laws").glob("*.py")) + sorted((here / "plants").glob("*.py"))
+    for p in (sorted((here / "engine").glob("*.py")) + sorted((here / "plants").glob("*.py"))
               + [Path(__file__), here / "controllers.py", here / "disturbances.py"]):
         h.update(p.name.encode())
         h.update(p.read_bytes())
@@ -58,7 +58,7 @@ if not DISABLED:
     numba.config.CACHE_DIR = CACHE_DIR
 
 
-KERNELS_PACKAGE = "proxsmc._kernels"  # where proxsmc.laws.specialize imports its kernels
+KERNELS_PACKAGE = "proxsmc._kernels"  # where proxsmc.engine.specialize imports its kernels
 
 
 def jit(func=None, *, parallel: bool = False, inline: bool = False, inner: bool = False,
@@ -102,7 +102,7 @@ def dispatch(namespace: dict, name: str, signature: str, cases: dict, default: s
     ``signature`` names the arguments, the code first (``"ptype, q, v, t, mode, p"``); each
     case is an expression in those names and the module's globals (``namespace``, where the
     function is defined).  The function is ordinary Python (the if-chain over the table: what
-    the interpreted tier and ``PROXSMC_DISABLE_JIT`` run, and what :mod:`proxsmc.pyloop`
+    the interpreted tier and ``PROXSMC_DISABLE_JIT`` run, and what :mod:`proxsmc.engine.pyloop`
     clones).  In compiled code numba resolves each call while typing it
     (``numba.extending.overload``): a code that is a compile-time constant (a literal: a
     specialized kernel passes its key's codes so) gets its own case alone, so nothing else
@@ -141,7 +141,7 @@ def dispatch(namespace: dict, name: str, signature: str, cases: dict, default: s
         and the run-time table is compiled again when next typed (what numba has compiled,
         in this process or on disk, keeps the table it was compiled with: a component
         registered at run time is never reached through a run-time code, see
-        proxsmc.laws.kernel_key)."""
+        proxsmc.engine.kernel_key)."""
         cases.clear()
         cases.update(new_cases)
         state["source"] = source_of()
@@ -250,7 +250,7 @@ def _define(namespace: dict, name: str, source: str):
 def bind(namespace: dict, fn, what: str, code) -> str:
     """The name by which a case of a dispatch defined in ``namespace`` calls the component
     function ``fn``: its own name when ``fn`` is that namespace's (so that
-    :mod:`proxsmc.pyloop` runs its clone), else ``_reg_<what>_<code>``, bound there (a
+    :mod:`proxsmc.engine.pyloop` runs its clone), else ``_reg_<what>_<code>``, bound there (a
     component of another module, registered at run time)."""
     name = getattr(py(fn), "__name__", "")
     if namespace.get(name) is not fn:

@@ -6,7 +6,7 @@ Each controller is a frozen dataclass of validated gains plus its own state.
 qd_ddot)`` returns the input ``u`` (inside the model's limits) and updates
 ``signals`` (``p``, ``p_dot``, ``sigma_p``, ``sigma_q``, ``coupling``, ``u_cmd``,
 ``saturated``, ``b_clamped``, ``f_hat``, ``b_hat``).  The law itself is the
-compiled function in :mod:`proxsmc.laws.controllers`, shared with the
+compiled function in :mod:`proxsmc.engine.controllers`, shared with the
 simulator and the batch engine.
 
 The nominal model (``model``) is a plant object: the controller evaluates
@@ -31,7 +31,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .laws import controllers as L
+from .engine import controllers as L
 from .params import (
     Checked,
     ParameterError,
@@ -65,10 +65,10 @@ class Controller(metaclass=Checked):
     uses_model: ClassVar[bool] = True
     is_proxy: ClassVar[bool] = False
     # the index in c of the coupling's bound of a proxy law whose implicit step
-    # proxsmc.laws.joints.proxy_gap knows (the n-joint "ball" proxy); None: no ball
+    # proxsmc.engine.joints.proxy_gap knows (the n-joint "ball" proxy); None: no ball
     proxy_bound: ClassVar[int | None] = None
     # the compiled law, f(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig) -> u (a proxsmc jit
-    # function; proxsmc.laws.controllers.LAW_ARGS)
+    # function; proxsmc.engine.controllers.LAW_ARGS)
     law: ClassVar[Callable | None] = None
     # what the RBF estimator adapts on: (index of H in c, H is a time constant); None: S_H
     sliding: ClassVar[tuple[int, bool] | None] = None
@@ -128,14 +128,14 @@ class Controller(metaclass=Checked):
         object.__setattr__(self, "_mtype", self.model.ptype)
         object.__setattr__(self, "_pylaws", None)
         if not self.model.compiled:
-            from .pyloop import USER_MODEL, python_laws
+            from .engine.pyloop import USER_MODEL, python_laws
 
             object.__setattr__(self, "_mtype", USER_MODEL)
             object.__setattr__(self, "_pylaws", python_laws(None, self.model))
         elif law_source_hash(type(self)) or _plant_source_hash(type(self.model)):
             # a law or model registered at run time: step() runs the laws interpreted (the
             # compiled step's tables, cached on disk, know proxsmc's own components only)
-            from .pyloop import python_laws
+            from .engine.pyloop import python_laws
 
             object.__setattr__(self, "_pylaws", python_laws())
 
@@ -213,7 +213,7 @@ class Controller(metaclass=Checked):
 
     @property
     def state(self) -> np.ndarray:
-        """A copy of the internal state vector (layout ``proxsmc.laws.controllers.ST_*``: proxy
+        """A copy of the internal state vector (layout ``proxsmc.engine.controllers.ST_*``: proxy
         position, proxy rate, integral, last valid output, super-twisting w, the TDE's last
         valid sample, the held estimate of f + d, the RBF weights; the implicit stsmc keeps its
         predicted next sigma_q in the proxy rate's place and its perturbation estimate p_hat
@@ -233,7 +233,7 @@ class Estimator:
     controller keys it owns, declared with their units on :class:`ModelBased`; refused with
     any other estimator), ``required`` (those it cannot do without), ``defaults`` (what the
     others default to), ``law`` (compiled: ``(f_hat + d_hat, b_hat) = law(ctype, t, q, v, qd,
-    qd', f_model, b_model, c, s, sig)``, :data:`proxsmc.laws.controllers.EST_ARGS`; None for
+    qd', f_model, b_model, c, s, sig)``, :data:`proxsmc.engine.controllers.EST_ARGS`; None for
     the nominal model itself), :meth:`check` (the checks of a controller with it) and
     :meth:`fill` (its entries of the parameter vector).  :data:`ESTIMATORS`,
     :data:`ESTIMATOR_KEYS`, the ``estimator`` key's choices and the compiled table are built
@@ -806,7 +806,7 @@ def unregister_controller(name: str) -> None:
 
 def _install() -> None:
     L.install_laws([(c.ctype, c.law, c.sliding) for c in CONTROLLERS.values()])
-    from . import pyloop
+    from .engine import pyloop
 
     pyloop.forget()  # the interpreted tier's namespace is built again with the new tables
 

@@ -12,7 +12,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .laws import disturbance as L
+from .engine import disturbance as L
 from .params import (
     ParameterError,
     check_fields,
@@ -182,7 +182,7 @@ def disturbance_source_hash(cls: type[Disturbance]) -> str:
 
 def _install() -> None:
     L.install_disturbances([(c.dtype, c.law) for c in DISTURBANCES.values()])
-    from . import pyloop
+    from .engine import pyloop
 
     pyloop.forget()
 

@@ -16,7 +16,7 @@ duration for "until the end") and its own parameters::
     load_change = { start = 5.0, duration = 2.0, mass = 12.0 }
 
 Noise bursts, spikes and dropouts are drawn here, seeded, into the measurement
-noise; the others act in the simulation loop (:mod:`proxsmc.laws.lockstep`, whose
+noise; the others act in the simulation loop (:mod:`proxsmc.engine.lockstep`, whose
 kernels for runs without faults have no fault code).
 The trajectory's ``faults`` column is the bit mask of the faults active at each
 sample (:data:`FAULT_BITS`).
@@ -31,7 +31,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .laws import engine as E
+from .engine import record as E
 from .params import ParameterError, ScenarioError, build, check_fields, param, suggest
 
 __all__ = ["Faults", "FAULT_BITS", "FAULT_KINDS", "fault_names"]
@@ -43,7 +43,7 @@ FAULT_BITS = E.FAULT_BITS
 @dataclass(frozen=True, kw_only=True)
 class _Window:
     """A fault kind's descriptor: its ``[faults]`` key ``name``, its index in the compiled
-    fault vector and bit mask (``index``: the ``F_*`` of :mod:`proxsmc.laws.engine`, where
+    fault vector and bit mask (``index``: the ``F_*`` of :mod:`proxsmc.engine.record`, where
     the loop applies it), its window and parameters (the dataclass fields, with units), the
     parameter the loop reads and its place in the vector (``slot``: (field, ``FP_*``)), and
     for the faults drawn into the measurement noise beforehand, :meth:`draw`."""
@@ -185,11 +185,11 @@ _KINDS: dict[str, type[_Window]] = {c.name: c for c in sorted(
 
 def check_kinds(kinds: dict[str, type[_Window]]) -> None:
     """Refuse fault descriptors whose index is not their name's place in the compiled
-    vector (:data:`proxsmc.laws.engine.FAULT_KINDS`) or whose slot is outside it."""
+    vector (:data:`proxsmc.engine.record.FAULT_KINDS`) or whose slot is outside it."""
     for name, cls in kinds.items():
         if name not in FAULT_KINDS or cls.index != FAULT_KINDS.index(name):
             raise TypeError(f"fault '{name}': index {cls.index} is not its place in "
-                            "proxsmc.laws.engine.FAULT_KINDS")
+                            "proxsmc.engine.record.FAULT_KINDS")
         if cls.slot is not None and not 2 * E.N_FKIND <= cls.slot[1] < E.N_FPARAM:
             raise TypeError(f"fault '{name}': slot {cls.slot} is outside the parameters of "
                             "the fault vector")

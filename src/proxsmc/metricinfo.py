@@ -1,6 +1,6 @@
 """What each metric of :data:`proxsmc.METRICS` means: its unit and its definition.
 
-The metrics are computed in one place (``proxsmc.laws.engine``: ``metrics_add`` and
+The metrics are computed in one place (``proxsmc.engine.record``: ``metrics_add`` and
 ``metrics_finish``, shared by every run path); this table says in words what those functions
 compute, for the documentation and for whoever reads ``metrics.json``.  ``tests/test_docs.py``
 checks that it names every metric and recomputes the metrics from a recorded trajectory as

@@ -25,7 +25,7 @@ A scenario with an ``[input]`` table in place of ``[controller]`` and
     valve = { start = 0.0, tau = 0.005 }
 
 ``proxsmc simulate`` runs it with the closed loop's integrator
-(:mod:`proxsmc.laws.openloop`); the result has the usual columns (the
+(:mod:`proxsmc.engine.openloop`); the result has the usual columns (the
 controller's and the reference's are NaN).
 """
 
@@ -103,9 +103,9 @@ class OpenLoopRun:
 
     def simulate(self):
         """Run it: a :class:`proxsmc.SimulationResult` with the usual columns."""
-        from .closedloop import metrics_of
-        from .laws import openloop as OL
-        from .laws.engine import COLUMNS
+        from .engine import openloop as OL
+        from .engine.closedloop import metrics_of
+        from .engine.record import COLUMNS
         from .result import SimulationResult
 
         n = self.N + 1
@@ -139,10 +139,10 @@ class OpenLoopRun:
 
     def _velocity_measured(self, qm: np.ndarray, vm: np.ndarray) -> np.ndarray:
         """The velocity the ``[sensor]`` reports at each sample: the closed loop's estimator
-        (:func:`proxsmc.laws.sensors.velocity_measure`: true, difference, filtered or
+        (:func:`proxsmc.engine.sensors.velocity_measure`: true, difference, filtered or
         Levant) over the measured positions ``qm``, with the velocity channel ``vm``."""
-        from .laws import sensors as S
-        from .pyloop import builtin_laws
+        from .engine import sensors as S
+        from .engine.pyloop import builtin_laws
 
         measure = builtin_laws()["velocity_measure"]  # a few us a sample: not worth a compile
         sp = self.sensor.to_array(self.T)
@@ -169,13 +169,13 @@ class OpenLoopRun:
 
 
 def python_open_loop(plant, dist=None):
-    """:func:`proxsmc.laws.openloop.open_loop` run as Python, its plant dispatch knowing a
+    """:func:`proxsmc.engine.openloop.open_loop` run as Python, its plant dispatch knowing a
     user ``plant`` (type -1) and its disturbance dispatch the callable ``dist``."""
     import types
 
     from ._jit import py
-    from .laws import openloop as OL
-    from .pyloop import python_laws
+    from .engine import openloop as OL
+    from .engine.pyloop import python_laws
 
     ns = python_laws(plant, None, dist)
     ns.setdefault("math", math)

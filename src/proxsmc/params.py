@@ -257,7 +257,7 @@ def unregister(registry: dict, name: str, what: str, builtin, install) -> None:
 def source_hash(cls, functions=()) -> str:
     """A short hash of the source of the modules that define ``cls`` and ``functions``
     (compiled or not): what the kernels of a component registered at run time are keyed by
-    (:mod:`proxsmc.laws.kernel_key`), so that an edited component compiles afresh."""
+    (:mod:`proxsmc.engine.kernel_key`), so that an edited component compiles afresh."""
     import hashlib
     import inspect
     import sys

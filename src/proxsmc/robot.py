@@ -32,7 +32,7 @@ array of ``n`` numbers gives one per joint, a number applies to every joint::
     q0 = [0.2, -0.3]              # default: the reference at t = 0
 
 How each joint's law reaches the plant (the model term, the limits, the ball) is
-:mod:`proxsmc.laws.joints`.  ``[disturbance]`` gives a torque per joint [N m];
+:mod:`proxsmc.engine.joints`.  ``[disturbance]`` gives a torque per joint [N m];
 ``[sensor]`` each joint's measurement (its keys per joint, as the scalar plants': noise on
 the position [rad] and the velocity [rad/s], ``velocity = "true" | "difference" |
 "filtered" | "levant"``; one ``seed``, joint ``i`` drawing its own stream ``[seed, i]``);
@@ -54,13 +54,13 @@ import numpy as np
 
 from .controllers import CONTROLLERS, Controller, is_builtin
 from .disturbances import DISTURBANCES, Disturbance
+from .engine import controllers as L
+from .engine import joints as LJ
+from .engine import record as E
+from .engine import sensors as LS
+from .engine.disturbance import DYNAMIC
+from .engine.disturbance import NONE as D_NONE
 from .faults import Faults
-from .laws import controllers as L
-from .laws import engine as E
-from .laws import joints as LJ
-from .laws import sensors as LS
-from .laws.disturbance import DYNAMIC
-from .laws.disturbance import NONE as D_NONE
 from .params import ParameterError, ScenarioError, build, finite_number, suggest
 from .plants import make_plant
 from .plants.joints import JOINT_PLANTS, JointPlant
@@ -219,7 +219,7 @@ class JointRun:
 
     def measure_arrays(self) -> dict[str, np.ndarray]:
         """The inputs of each joint's measurement chain
-        (:class:`proxsmc.laws.joints.JointMeasure`): ``vel`` the velocity mode, ``SP`` the
+        (:class:`proxsmc.engine.joints.JointMeasure`): ``vel`` the velocity mode, ``SP`` the
         estimator's vector, ``NZ`` (n, 2, N + 1) the noise on the position and the velocity,
         the sensor's and the drawn faults' (a last size of 0: none), ``FP`` the fault
         vector."""
@@ -251,7 +251,7 @@ class JointRun:
                     **self.measure_arrays())
 
     def loop_args(self, arrays: dict | None = None) -> tuple:
-        """The arguments of :func:`proxsmc.laws.joints.joint_loop` for this run (``arrays``:
+        """The arguments of :func:`proxsmc.engine.joints.joint_loop` for this run (``arrays``:
         its :meth:`arrays`, possibly changed; a fresh record ``traj`` last)."""
         a = self.arrays() if arrays is None else arrays
         traj = np.full((self.N + 1, LJ.N_JSIG, self.n), math.nan)
@@ -272,17 +272,17 @@ class JointRun:
     def laws(self) -> dict:
         """The joint loop's functions for this run, by name (``_sample``, ``sense_joints``,
         ``measure_joints``, ``advance_joints``, ``joint_loop``...): the compiled ones of
-        :mod:`proxsmc.laws.joints`, or their interpreted clones reaching a Python robot."""
+        :mod:`proxsmc.engine.joints`, or their interpreted clones reaching a Python robot."""
         if self.compiled:
             return vars(LJ)
-        from .pyloop import python_laws
+        from .engine.pyloop import python_laws
 
         return python_laws(robot=self.plant, robot_model=self.model)
 
     def kernel_key(self, arrays: dict | None = None):
         """The compile-time choices of this run's specialized kernel
-        (:class:`proxsmc.laws.kernel_key.JointKey`; ``arrays``: its :meth:`arrays`)."""
-        from .laws.kernel_key import JointKey
+        (:class:`proxsmc.engine.kernel_key.JointKey`; ``arrays``: its :meth:`arrays`)."""
+        from .engine.kernel_key import JointKey
 
         a = self.arrays() if arrays is None else arrays
         vel = np.unique(a["vel"])
@@ -296,15 +296,15 @@ class JointRun:
 
     def _runner(self, entry: str, lanes: int, key):
         """The call of ``entry`` (``joint_loop``, ``joint_lanes``) for ``lanes`` runs like
-        this one, of kernel key ``key`` (:func:`proxsmc.laws.specialize.joint_runner`: its
+        this one, of kernel key ``key`` (:func:`proxsmc.engine.specialize.joint_runner`: its
         specialized kernel or the generic one, compiled or interpreted)."""
-        from .laws.specialize import joint_runner
+        from .engine.specialize import joint_runner
 
         return joint_runner(key, entry, lanes, self.N, self.substeps,
                             f"{self.plant.type_name}/{self.law.type_name}")
 
     def execute(self, arrays: dict | None = None) -> tuple[np.ndarray, int]:
-        """Run the closed loop: ``(traj, dead)`` (see :func:`proxsmc.laws.joints.joint_loop`);
+        """Run the closed loop: ``(traj, dead)`` (see :func:`proxsmc.engine.joints.joint_loop`);
         ``arrays``: this run's :meth:`arrays` with entries changed (a sweep's plan)."""
         a = self.arrays() if arrays is None else arrays
         args = self.loop_args(a)
@@ -586,11 +586,11 @@ def execute_many(runs: list, threads: int | None = None) -> list[tuple]:
     """:meth:`JointRun.execute` of many runs (each a JointRun, or ``(run, arrays)``: the run
     with its arrays changed), ``threads`` at a time (default: the CPUs; the compiled loop
     releases the GIL), compiled from the first run (a heavy job:
-    :func:`proxsmc.tier.heavy`): ``[(traj, dead), ...]`` in order."""
+    :func:`proxsmc.engine.tier.heavy`): ``[(traj, dead), ...]`` in order."""
     import os
     from concurrent.futures import ThreadPoolExecutor
 
-    from . import tier
+    from .engine import tier
 
     if not runs:
         return []
@@ -608,7 +608,7 @@ def execute_many(runs: list, threads: int | None = None) -> list[tuple]:
 
 
 def _lane_group(item) -> tuple:
-    """What runs must share to be lanes of one :func:`proxsmc.laws.joints.joint_lanes`
+    """What runs must share to be lanes of one :func:`proxsmc.engine.joints.joint_lanes`
     call: the kernel, the sample grid, the arrays' shapes."""
     run, a = item
     shapes = tuple((k, v.shape) for k, v in a.items() if isinstance(v, np.ndarray))
@@ -634,11 +634,11 @@ def _shared(arrays: list, name: str) -> tuple[np.ndarray, np.ndarray]:
 
 def _sweep_lanes(items: list, key, threads: int) -> list[dict]:
     """The metrics of runs of one lane group (:func:`_lane_group`; ``key``: their kernel
-    key), their loops and metrics in :func:`proxsmc.laws.joints.joint_lanes`, the runs split
+    key), their loops and metrics in :func:`proxsmc.engine.joints.joint_lanes`, the runs split
     over ``threads`` threads."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from . import tier
+    from .engine import tier
 
     run0 = items[0][0]
     arrays = [a for _, a in items]
@@ -677,7 +677,7 @@ def _sweep_lanes(items: list, key, threads: int) -> list[dict]:
 def sweep_rows(runs: list, threads: int | None = None) -> dict[str, np.ndarray]:
     """The metric columns of a sweep's runs (:func:`joint_metrics`, one row per run; a run
     as :func:`execute_many` takes it).  Runs of the compiled joint functions go through
-    :func:`proxsmc.laws.joints.joint_lanes` by groups of the same kernel and shapes (no
+    :func:`proxsmc.engine.joints.joint_lanes` by groups of the same kernel and shapes (no
     record kept: the same metrics, bit for bit); the others (a URDF robot, a Python law)
     one by one through :meth:`JointRun.execute`."""
     import os
@@ -722,11 +722,11 @@ def joint_metrics(run: JointRun, traj: np.ndarray, dead: int, arrays: dict | Non
     pp = run.plant.to_array() if arrays is None else arrays["pp"]
     M = np.empty((n, LJ.N_JM))
     Rm = np.empty(LJ.N_JR)
-    from . import tier
-    from .pyloop import builtin_laws
+    from .engine import tier
+    from .engine.pyloop import builtin_laws
 
     # compiled once a compiled kernel has run in this process, else interpreted (a first
-    # simulate does not wait for a compile: proxsmc.tier)
+    # simulate does not wait for a compile: proxsmc.engine.tier)
     sums = (builtin_laws()["joint_metric_sums"] if tier.interpreted_ok()
             else LJ.joint_metric_sums)
     jt = run.plant.jtype if run.plant.compiled else LJ.ROBOT
@@ -738,7 +738,7 @@ def joint_metrics(run: JointRun, traj: np.ndarray, dead: int, arrays: dict | Non
 def _metric_dict(run: JointRun, M: np.ndarray, Rm: np.ndarray, dead: int, K: int
                  ) -> dict[str, float]:
     """:func:`joint_metrics`'s dictionary from the sums of
-    :func:`proxsmc.laws.joints.joint_metric_sums` (``K`` samples)."""
+    :func:`proxsmc.engine.joints.joint_metric_sums` (``K`` samples)."""
     n = run.n
     m: dict[str, float] = {}
     for i in range(n):

@@ -171,7 +171,7 @@ class Scenario:
             raise ScenarioError(msg) from None
 
     def _prepare(self):
-        from .closedloop import prepare
+        from .engine.closedloop import prepare
 
         sim = self.simulation
         return prepare(self.plant, self.controller, self.reference, duration=sim["duration"],

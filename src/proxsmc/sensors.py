@@ -2,7 +2,7 @@
 
 A velocity estimator turns the measured position into the velocity the controller reads
 (``[sensor] velocity``).  Its descriptor (a :class:`VelocityEstimator` subclass) declares
-its name, its code in the compiled laws (``VEL_*`` of :mod:`proxsmc.laws.sensors`, where
+its name, its code in the compiled laws (``VEL_*`` of :mod:`proxsmc.engine.sensors`, where
 its compiled update is), the sensor keys it owns (declared with their units on
 :class:`Sensor`; refused with another estimator), those it requires, their defaults, its
 parameter vector and its lag.  :data:`VELOCITY_ESTIMATORS`, the choices of
@@ -17,7 +17,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .laws import sensors as S
+from .engine import sensors as S
 from .params import ParameterError, check_fields, param
 
 __all__ = ["Sensor", "VelocityEstimator", "VELOCITY_ESTIMATORS"]
@@ -122,7 +122,7 @@ class Sensor:
     ``"filtered"`` passes that difference through a Butterworth low-pass of ``order`` 1 or
     2 (default 2) with ``cutoff`` [Hz] (Tustin, prewarped);
     ``"levant"`` is Levant's robust exact differentiator with ``L`` [q-unit/s^2] a bound
-    of ``|q''|`` (implicit Euler).  See :mod:`proxsmc.laws.sensors`.  ``cutoff`` and
+    of ``|q''|`` (implicit Euler).  See :mod:`proxsmc.engine.sensors`.  ``cutoff`` and
     ``order`` belong to ``"filtered"`` only, ``L`` to ``"levant"`` only.
     """
 
@@ -161,7 +161,7 @@ class Sensor:
 
     @property
     def mode(self) -> int:
-        """The velocity mode of :mod:`proxsmc.laws.sensors` (``VEL_*``)."""
+        """The velocity mode of :mod:`proxsmc.engine.sensors` (``VEL_*``)."""
         return self.estimator.code
 
     def check_period(self, T: float) -> None:

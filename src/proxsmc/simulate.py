@@ -3,18 +3,19 @@
 At ``t_k = k T`` the controller reads the measurement and the reference and
 computes ``u_k``; the actuator saturates it to ``[u_min, u_max]`` and holds
 it until ``t_{k+1}`` while the plant integrates (the exact step, explicit RK4 or Radau IIA
-by the plant, see :mod:`proxsmc.laws.integrate`).  The result holds every sample
-``k = 0..N``.  One run is the lockstep kernel of :mod:`proxsmc.laws.lockstep` with one lane
-(:mod:`proxsmc.closedloop`).  This module is the entry point over the layers below it: a scenario
-(:mod:`proxsmc.scenario`) is loaded, built, prepared (:mod:`proxsmc.closedloop`), run, and
-returned as a result (:mod:`proxsmc.result`); it also re-exports their names that callers
-have imported from here.
+by the plant, see :mod:`proxsmc.engine.integrate`).  The result holds every sample
+``k = 0..N``.  One run is the lockstep kernel of :mod:`proxsmc.engine.lockstep` with one
+lane (:mod:`proxsmc.engine.closedloop`).  This module is the entry point over the layers
+below it: a scenario (:mod:`proxsmc.scenario`) is loaded, built, prepared
+(:mod:`proxsmc.engine.closedloop`), run, and returned as a result (:mod:`proxsmc.result`);
+it also re-exports their names that callers have imported from here.
 """
 
 from __future__ import annotations
 
 from ._files import atomic_write, jsonable
-from .closedloop import (  # noqa: F401  (re-exported: imported from proxsmc.simulate by callers)
+from .controllers import Controller
+from .engine.closedloop import (  # noqa: F401  (re-exported: imported from proxsmc.simulate by callers)
     MAX_SAMPLES,
     Run,
     exact_allowed,
@@ -24,7 +25,6 @@ from .closedloop import (  # noqa: F401  (re-exported: imported from proxsmc.sim
     prepare,
     result_from,
 )
-from .controllers import Controller
 from .params import ParameterError
 from .plants import Plant
 from .references import Reference

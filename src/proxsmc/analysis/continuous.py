@@ -23,8 +23,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from ..controllers import EPSMC
-from ..laws import controllers as LC
-from ..laws import plants as LP
+from ..engine import controllers as LC
+from ..engine import plants as LP
 from ..params import ParameterError
 
 __all__ = ["ContinuousRun", "continuous_closed_loop"]

@@ -1,7 +1,7 @@
 """Theorems 1 and 2 on an n-joint robot's trajectories (``verify`` of a robot scenario).
 
 With an exact model the model term makes each joint a double integrator driven by its
-law, ``q_i'' = a_i + (M^-1 d)_i`` (:mod:`proxsmc.laws.joints`), so the paper's proof runs
+law, ``q_i'' = a_i + (M^-1 d)_i`` (:mod:`proxsmc.engine.joints`), so the paper's proof runs
 joint by joint and the Lyapunov function of the robot is the sum of the joints'
 
     V = sum_i [ m_p sigma_p,i^2 / 2 + sigma_q,i^2 / 2 + (K_P,i + H K_D,i)(p_i - q_i)^2 / 2 ],
@@ -135,7 +135,7 @@ def continuous_joints(run, t_eval, rtol: float = 1e-8, atol: float = 1e-11,
     joint's massless proxy by law (11), ``p' = -Xw + Y s`` with ``Xw = (K_P (p - q) - K_D q')
     / K_D``, ``Y = Gamma / K_D``, ``s = sat((z + Xw) / Y)`` (box) or the projection of the
     vector ``(z + Xw) / Y`` onto the unit ball (ball: the solution of ``f in Gamma
-    Sgn(sigma_p)`` with the vector Sgn, as :func:`proxsmc.laws.controllers.ball_sgn_solve`),
+    Sgn(sigma_p)`` with the vector Sgn, as :func:`proxsmc.engine.controllers.ball_sgn_solve`),
     ``z = qd' + H (qd - p)``; the commands ``a = Gamma s - H q' + H qd' + qd''`` (eq. 6 on
     each joint's double integrator) through the model term, the torque limits, and the
     robot.  Returns ``(result, V_dot, ok)``: a :class:`proxsmc.robot.JointResult` with the

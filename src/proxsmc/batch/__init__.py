@@ -8,8 +8,8 @@
   through the compiled batch kernel, metrics and optionally trajectories.
 - :func:`summarize` -- quantiles and worst cases of a sweep's table.
 
-Every run goes through the lockstep loop :mod:`proxsmc.laws.lockstep`, specialized per
-kernel key (:mod:`proxsmc.laws.specialize`); ``simulate`` runs the same kernel with one
+Every run goes through the lockstep loop :mod:`proxsmc.engine.lockstep`, specialized per
+kernel key (:mod:`proxsmc.engine.specialize`); ``simulate`` runs the same kernel with one
 lane, so a sweep row equals ``simulate`` of the scenario with that row's values, bit for
 bit.
 """

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..laws.engine import METRICS
+from ..engine.record import METRICS
 
 __all__ = ["plot_histograms", "plot_scatter", "informative_metrics", "MAX_POINTS"]
 

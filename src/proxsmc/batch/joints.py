@@ -17,7 +17,7 @@ __all__ = ["JointPlan", "PATCHABLE"]
 
 PATCHABLE = ("pp", "mp", "C", "x0", "ulo", "uhi", "DP")  # arrays a plan may change
 STATE = ("S",)  # arrays the loop writes: each run its own copy (the measurement's state is
-# allocated for each run by proxsmc.laws.joints.joint_measure)
+# allocated for each run by proxsmc.engine.joints.joint_measure)
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:

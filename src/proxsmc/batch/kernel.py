@@ -1,7 +1,7 @@
 """Many prepared runs through the compiled kernel at once.
 
 A :class:`proxsmc.simulate.Run` is turned into the rows the lockstep kernel
-(:mod:`proxsmc.laws.lockstep`, specialized by :mod:`proxsmc.laws.specialize`) reads, the
+(:mod:`proxsmc.engine.lockstep`, specialized by :mod:`proxsmc.engine.specialize`) reads, the
 same vectors ``Run.arrays()`` gives the scalar path; runs that share the kernel's
 compile-time choices (plant, model, law and disturbance types, integrator, velocity
 measurement, noise, faults) and its loop bounds (T, N, substeps) are stacked and run in
@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..closedloop import Run, kernel_key
-from ..laws import engine as E
-from ..laws.integrate import METHODS, RADAU
-from ..laws.specialize import SPECIALIZE_LANES, many_kinds, runner
+from ..engine import record as E
+from ..engine.closedloop import Run, kernel_key
+from ..engine.integrate import METHODS, RADAU
+from ..engine.specialize import SPECIALIZE_LANES, many_kinds, runner
 from ..params import ParameterError
 
 _METHOD_NAMES = {v: k for k, v in METHODS.items()}
@@ -182,7 +182,7 @@ def run_groups(groups: list[Group], record: bool = False):
     """:func:`run_group` of each group in turn, yielding (group, metrics, trajectories).
     Small groups of two kinds or more share the generic kernel (one compile serves them
     all: a specialized kernel compiles in about 60 % of the generic one's time, BENCHMARKS.md
-    section 7), as within :func:`proxsmc.laws.specialize.many_kinds`."""
+    section 7), as within :func:`proxsmc.engine.specialize.many_kinds`."""
     small = {g.shape[0] for g in groups if g.size < SPECIALIZE_LANES}
     with many_kinds() if len(small) > 1 else contextlib.nullcontext():
         for g in groups:

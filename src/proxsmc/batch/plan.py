@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..closedloop import exact_allowed
-from ..laws.integrate import METHODS
+from ..engine.closedloop import exact_allowed
+from ..engine.integrate import METHODS
 from ..params import ScenarioError, suggest
 from ..scenario import TABLES, Scenario
 from .kernel import VECTORS, ArrayCache, Group, group_rows, row_of

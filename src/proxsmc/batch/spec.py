@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from .. import _jit
-from ..laws import engine as E
+from ..engine import record as E
 from ..params import ParameterError, ScenarioError
 from ..scenario import Scenario, load_scenario, to_toml
 from .distributions import Distribution, parse_distribution
@@ -170,7 +170,7 @@ class SweepSpec:
     # -- trajectories ---------------------------------------------------------------------
     def trajectories(self, runs) -> dict[int, Any]:
         """Recompute the chosen runs with their trajectories: ``{run: SimulationResult}``."""
-        from ..closedloop import result_from
+        from ..engine.closedloop import result_from
 
         runs = [int(r) for r in runs]
         for r in runs:

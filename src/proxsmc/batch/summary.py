@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ..laws.engine import METRICS
+from ..engine.record import METRICS
 
 __all__ = ["summarize", "QUANTILES"]
 

@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
-    from .. import tier
+    from ..engine import tier
 
     tier.on_compile(lambda text: print(f"proxsmc: {text}", file=sys.stderr, flush=True))
     old_format = warnings.formatwarning

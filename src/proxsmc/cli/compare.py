@@ -234,7 +234,7 @@ def run(args) -> int:
     runs = build_runs(scenario, names, gains)  # refusals before the --out folder is made
     out = output_dir(args.out)
     results = {}
-    from ..laws.specialize import many_kinds
+    from ..engine.specialize import many_kinds
 
     with many_kinds():  # a kernel key per law: one generic kernel for them all
         for name, sc in runs.items():

@@ -11,7 +11,7 @@
 - ``PREFIX_harness.c`` -- a small ``main`` that reads ``t,q,qdot,qd,qd_dot,qd_ddot`` lines
   on stdin and prints ``u`` and the signals per line (``--bench N`` times the step).
 
-The C functions restate the laws of :mod:`proxsmc.laws` one for one (the templates in
+The C functions restate the laws of :mod:`proxsmc.engine` one for one (the templates in
 ``templates/`` name the law each mirrors); ``tests/test_codegen.py`` compiles them with
 ``cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic`` and matches the Python controller to
 1e-12 (relative) over logged runs of every controller type with every built-in model.

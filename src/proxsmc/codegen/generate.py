@@ -1,7 +1,7 @@
 """Fill the C templates for one controller and its nominal model.
 
 The templates (``templates/*.c``, ``*.h``) restate the laws of
-:mod:`proxsmc.laws.controllers` and :mod:`proxsmc.laws.plants` in C, one function per
+:mod:`proxsmc.engine.controllers` and :mod:`proxsmc.engine.plants` in C, one function per
 law.  What varies between exports -- the names and values of the parameters, the state and
 the signals -- is read here from the Python side (the parameter-vector layouts, the
 controller's ``to_array()``, the model's ``layout``, ``SIGNALS``), so that the C struct
@@ -16,7 +16,7 @@ from importlib import resources
 from string import Template
 
 from ..controllers import Controller, SMCBoundaryLayer
-from ..laws import controllers as L
+from ..engine import controllers as L
 from ..params import ParameterError, field_specs
 
 __all__ = ["generate_c", "file_names", "PREFIX_RE"]

@@ -3,7 +3,7 @@ term, the ball proxy and the torque limits (``proxsmc export-c`` of a robot scen
 
 The files: ``PREFIX_joint.h`` / ``.c``, the scalar controller of the law on a joint's
 double integrator (:func:`proxsmc.codegen.generate_c` of the joint's controller with its
-unit model); ``PREFIX.h`` / ``.c``, the robot (:data:`proxsmc.laws.joints.joint_loop`'s
+unit model); ``PREFIX.h`` / ``.c``, the robot (:data:`proxsmc.engine.joints.joint_loop`'s
 controller side: one joint controller per joint with its own parameter values, the
 nominal model term of the plant's C template, the ball's bounds, the limits);
 ``PREFIX_harness.c``, a driver reading samples on stdin.  ``tests/test_joints.py`` compiles
@@ -12,7 +12,7 @@ them and matches the Python loop's torques to 1e-12 over logged runs.
 
 from __future__ import annotations
 
-from ..laws import controllers as L
+from ..engine import controllers as L
 from ..params import ParameterError, field_specs
 from .generate import PREFIX_RE, _fill, _param_fields, c_double, generate_c
 

@@ -1,7 +1,7 @@
 """Export a scenario's velocity estimator (``[sensor] velocity``) as dependency-free C99.
 
 :func:`generate_sensor_c` fills ``templates/sensor_velocity.h``, ``sensor_velocity.c`` and
-``sensor_harness.c``: the C restatement of :mod:`proxsmc.laws.sensors` for one sensor and
+``sensor_harness.c``: the C restatement of :mod:`proxsmc.engine.sensors` for one sensor and
 sample period, its parameters written as exact literals from ``Sensor.to_array(T)``.  The
 struct fields are read from the Python layouts (``SP_*``, ``SS_*``), so a layout change
 cannot pass unnoticed.  ``tests/test_sensors.py`` compiles the files and matches the Python
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..laws import sensors as S
+from ..engine import sensors as S
 from ..params import ParameterError
 from ..sensors import Sensor
 from .generate import PREFIX_RE, _field_lines, _fill, c_double

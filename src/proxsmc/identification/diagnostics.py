@@ -155,7 +155,7 @@ def _excitation_warnings(model, est, states) -> list[str]:
 def _modes_visited(plant, states) -> set:
     """Modes of the fitted model's simulated states, counting only samples clearly off the
     switching surface (|s| above 1e-6 of its largest value: not rounding at rest)."""
-    from ..laws.plants import mode_of, plant_switch
+    from ..engine.plants import mode_of, plant_switch
 
     pp = plant.to_array()
     modes = set()

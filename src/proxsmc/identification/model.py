@@ -1,9 +1,9 @@
 """The model being fitted: which plant parameters are free, and its simulation.
 
 Built-in plants simulate through the compiled open-loop kernel
-(:mod:`proxsmc.laws.openloop`, the closed loop's own integrator); a
+(:mod:`proxsmc.engine.openloop`, the closed loop's own integrator); a
 :class:`proxsmc.UserPlant`'s declared parameters through the same code run as
-Python (:mod:`proxsmc.pyloop`).  Nothing restates a plant equation.
+Python (:mod:`proxsmc.engine.pyloop`).  Nothing restates a plant equation.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import dataclasses
 
 import numpy as np
 
-from ..laws import openloop as OL
+from ..engine import openloop as OL
 from ..params import suggest
 from ..plants import Plant, UserPlant
 from .data import Experiment, IdentificationError

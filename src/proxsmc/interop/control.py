@@ -3,11 +3,11 @@
 - :func:`to_nlsys` -- a proxsmc controller as a discrete ``NonlinearIOSystem`` (``dt = T``)
   with the controller's own states, inputs ``q, qdot, qd, qd_dot, qd_ddot`` and output ``u``.
   Its update and output functions call the compiled law
-  :func:`proxsmc.laws.controllers.controller_step`; nothing is restated.
+  :func:`proxsmc.engine.controllers.controller_step`; nothing is restated.
 - :func:`initial_state` -- the state vector after ``reset(q0, qdot0)``.
 - :func:`plant_to_nlsys` -- a proxsmc plant sampled with a zero-order hold: a discrete system
   whose update is one period of proxsmc's own integrator
-  (:func:`proxsmc.laws.integrate.hold_interval`), input ``u``, states and outputs
+  (:func:`proxsmc.engine.integrate.hold_interval`), input ``u``, states and outputs
   ``q, qdot``.  Closing the loop of the two in python-control reproduces
   :func:`proxsmc.simulate`.
 - :func:`from_nlsys` -- a continuous python-control plant with states ``(q, qdot)`` and one
@@ -40,9 +40,9 @@ import numpy as np
 
 from ..controllers import Controller
 from ..disturbances import Disturbance, NoDisturbance
-from ..laws import controllers as L
-from ..laws import integrate as I
-from ..laws.disturbance import DYNAMIC
+from ..engine import controllers as L
+from ..engine import integrate as I
+from ..engine.disturbance import DYNAMIC
 from ..params import ParameterError
 from ..plants import CallablePlant, Plant
 
@@ -50,7 +50,7 @@ __all__ = ["to_nlsys", "initial_state", "plant_to_nlsys", "from_nlsys", "STATE_N
            "CONTROLLER_INPUTS"]
 
 CONTROLLER_INPUTS = ("q", "qdot", "qd", "qd_dot", "qd_ddot")
-# names of the controller state vector's entries (proxsmc.laws.controllers ST_*)
+# names of the controller state vector's entries (proxsmc.engine.controllers ST_*)
 _NAMED = {L.ST_P: "p", L.ST_PDOT: "p_dot", L.ST_A: "integral", L.ST_ULAST: "u_last"}
 STATE_NAMES = tuple(_NAMED.get(i, f"s{i}") for i in range(L.N_STATE))
 
@@ -67,7 +67,7 @@ def _bound_law(controller: Controller):
     m = controller.model.to_array()
     if controller.model.compiled:
         return L.controller_step, controller.model.ptype, c, m
-    from ..pyloop import USER_MODEL, python_laws
+    from ..engine.pyloop import USER_MODEL, python_laws
 
     return python_laws(None, controller.model)["controller_step"], USER_MODEL, c, m
 
@@ -104,7 +104,7 @@ def to_nlsys(controller: Controller, *, name: str | None = None) -> control.Nonl
         start them from :func:`initial_state`), inputs ``q, qdot, qd, qd_dot, qd_ddot``
         (measurement and reference at ``t_k``), output ``u`` (inside the model's input
         limits).  ``x[k+1]`` and ``u[k]`` both come from one call of
-        :func:`proxsmc.laws.controllers.controller_step` on a copy of ``x[k]``.
+        :func:`proxsmc.engine.controllers.controller_step` on a copy of ``x[k]``.
     """
     step, mtype, c, m = _bound_law(controller)
     ctype = controller.ctype
@@ -155,7 +155,7 @@ def plant_to_nlsys(plant: Plant, T: float, *, substeps: int,
     control.NonlinearIOSystem
         Input ``u`` (saturated to the plant's ``[u_min, u_max]`` like the simulator's
         actuator, then held over the period), states and outputs ``q, qdot``.  The update is
-        :func:`proxsmc.laws.integrate.hold` over one period.
+        :func:`proxsmc.engine.integrate.hold` over one period.
     """
     if not isinstance(plant, Plant):
         raise ParameterError(f"plant must be a proxsmc Plant, got {type(plant).__name__}")
@@ -177,7 +177,7 @@ def plant_to_nlsys(plant: Plant, T: float, *, substeps: int,
     if plant.compiled and dist.compiled:
         hold, ptype = I.hold, plant.ptype
     else:
-        from ..pyloop import USER_PLANT, python_laws
+        from ..engine.pyloop import USER_PLANT, python_laws
 
         hold = python_laws(plant, None, dist)["hold"]
         ptype = plant.ptype if plant.compiled else USER_PLANT

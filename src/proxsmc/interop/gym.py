@@ -18,7 +18,7 @@ scenario becomes an environment with ``TrackingEnv(scenario, error_scale=...)``.
 One step is one sample period ``T`` of the scenario: the action sets the input ``u_k``,
 the actuator saturates it to the plant's ``[u_min, u_max]`` and holds it while the plant
 integrates over ``[t_k, t_k+1]`` with the simulator's own integrator
-(:func:`proxsmc.laws.integrate.hold`, with the run's integrator).  The episode is the scenario's
+(:func:`proxsmc.engine.integrate.hold`, with the run's integrator).  The episode is the scenario's
 ``simulation.duration`` (``N = duration / T`` steps, then ``truncated``).
 
 Action (``action=``)
@@ -64,9 +64,9 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from ..laws import integrate as I
-from ..laws import sensors as S
-from ..laws.disturbance import DYNAMIC
+from ..engine import integrate as I
+from ..engine import sensors as S
+from ..engine.disturbance import DYNAMIC
 from ..params import ParameterError
 from ..scenario import Scenario, load_scenario
 
@@ -178,7 +178,7 @@ class TrackingEnv(gymnasium.Env):
     # -- the loop ----------------------------------------------------------------------
     def _measure(self, k):
         """Measurement at t_k: the state plus the sensor's noise, then the simulator's own
-        velocity estimator (:func:`proxsmc.laws.sensors.velocity_measure`)."""
+        velocity estimator (:func:`proxsmc.engine.sensors.velocity_measure`)."""
         q, v = self._q, self._v
         qm, vm = q, v
         if self._noise.shape[1] == self.run.N + 1:
@@ -289,7 +289,7 @@ class JointTrackingEnv(gymnasium.Env):
     One step is one sample period: the action sets the joints' torques ``u_k`` (a Box of n
     within the torque limits, ``action="input"``) or corrects the scenario's own controller
     (``"residual"``: each joint's law through the model term, as
-    :func:`proxsmc.laws.joints.joint_loop` runs it, plus the action, a Box of n in
+    :func:`proxsmc.engine.joints.joint_loop` runs it, plus the action, a Box of n in
     ``[-residual_limit, residual_limit]``, default half each joint's range); the torques are
     limited and held while the robot steps RK4 (the loop's own integrator).  Observation
     (5 n): ``[qd - q_m, qd' - q'_m, qd, qd', qd'']``, joint by joint in each block
@@ -307,8 +307,8 @@ class JointTrackingEnv(gymnasium.Env):
     def __init__(self, scenario, *, error_scale: float, action: str = "input",
                  effort_weight: float = 0.0, residual_limit: float | None = None,
                  q0_spread: float = 0.0):
-        from ..laws import controllers as L
-        from ..laws import joints as LJ
+        from ..engine import controllers as L
+        from ..engine import joints as LJ
 
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         if not sc.joints:
@@ -355,7 +355,7 @@ class JointTrackingEnv(gymnasium.Env):
     def _observe(self, k):
         """The measurement at t_k into ``_qm``, ``_vm`` (the residual mode's baseline
         measures it itself) and the observation of it."""
-        from ..laws import joints as LJ
+        from ..engine import joints as LJ
 
         if self.action_mode == "input":
             self._measure(k, 0, self.run.T, self._q, self._v, self._sens, self._qm, self._vm)
@@ -368,7 +368,7 @@ class JointTrackingEnv(gymnasium.Env):
         return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        from ..laws import joints as LJ
+        from ..engine import joints as LJ
 
         super().reset(seed=seed)
         run, n = self.run, self.run.n
@@ -396,7 +396,7 @@ class JointTrackingEnv(gymnasium.Env):
                      "q_meas": self._qm.copy(), "qdot_meas": self._vm.copy()}
 
     def step(self, action):
-        from ..laws import joints as LJ
+        from ..engine import joints as LJ
 
         if self._k < 0:
             raise RuntimeError("call reset() before step()")
@@ -433,8 +433,8 @@ class JointTrackingEnv(gymnasium.Env):
 
     def trajectory(self) -> dict[str, np.ndarray]:
         """The episode so far: ``q``, ``qdot``, ``u`` (N + 1, n) and, in residual mode, the
-        baseline's signals, named as :data:`proxsmc.laws.joints.JOINT_SIGNALS`."""
-        from ..laws import joints as LJ
+        baseline's signals, named as :data:`proxsmc.engine.joints.JOINT_SIGNALS`."""
+        from ..engine import joints as LJ
 
         m = max(self._k, 0) + 1
         return {name: self._traj[:m, j, :].copy() for j, name in enumerate(LJ.JOINT_SIGNALS)}

@@ -3,7 +3,7 @@
 Every compiled plant is a :class:`Plant` subclass in a module of its own (this package's
 :mod:`~proxsmc.plants.pma`, :mod:`~proxsmc.plants.pendulum`, ...), holding its descriptor
 and its compiled equations; :func:`register_plant` fills the compiled tables of
-:mod:`proxsmc.laws.plants` from the registered classes.
+:mod:`proxsmc.engine.plants` from the registered classes.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .. import tier
 from .._jit import py
-from ..laws import integrate as _I
-from ..laws import plants as L
+from ..engine import integrate as _I
+from ..engine import plants as L
+from ..engine import tier
 from ..params import (
     Checked,
     ParameterError,
@@ -53,7 +53,7 @@ class Plant(metaclass=Checked):
     ptype: ClassVar[int] = L.USER  # its code in the compiled tables (given at registration)
     layout: ClassVar[tuple[str, ...]] = ()  # the parameter vector: field names, in order
     # its compiled equations: fb(<fb_args>) -> (f, b), fb_args some of "q, v, t, mode, p"
-    # (proxsmc.laws.plants.FB_ARGS; p the parameter vector of ``layout``)
+    # (proxsmc.engine.plants.FB_ARGS; p the parameter vector of ``layout``)
     fb_law: ClassVar[Callable | None] = None
     fb_args: ClassVar[str] = "q, v, t, mode, p"
     # the switching function s(q, v, p) whose sign selects the mode (None: no modes)
@@ -135,7 +135,7 @@ class Plant(metaclass=Checked):
     def _jacobians(self, q, v, p=None, u_lim=None):
         """(dq''/dq, dq''/dq') at the input range's ends and middle, in both modes (finite
         ones only: else a singular state, the maglev at q = 0), by forward differences: one
-        compiled call (:func:`proxsmc.laws.integrate.state_jacobians`)."""
+        compiled call (:func:`proxsmc.engine.integrate.state_jacobians`)."""
         p = self.to_array() if p is None else p
         lo, hi = (self.u_min, self.u_max) if u_lim is None else u_lim
         out = np.empty((6, 2))
@@ -144,7 +144,7 @@ class Plant(metaclass=Checked):
         # a few evaluations: not worth numba's start (~0.5 s); a plant registered at run time
         # has no compiled Jacobians cached under its code (jacobians_of)
         if tier.interpreted_ok() or not is_builtin(type(self)):
-            from ..pyloop import builtin_laws
+            from ..engine.pyloop import builtin_laws
 
             builtin_laws()["plant_jacobians"](self.ptype, *args)
         else:
@@ -484,7 +484,7 @@ def plant_source_hash(cls: type[Plant]) -> str:
 def _install() -> None:
     L.install_plants([(c.ptype, c.fb_law, c.fb_args, c.switch_law, c.linear)
                       for c in PLANTS.values()])
-    from .. import pyloop
+    from ..engine import pyloop
 
     pyloop.forget()  # the interpreted tier's namespace is built again with the new tables
 

@@ -5,7 +5,7 @@ A joint plant declares its number of joints ``n``, its parameters (SI; the torqu
 forward dynamics ``q'' = M^-1 (u - n(q, q'))`` and the model term ``u = M a + n`` with
 ``n = C q' + g + F_v q'``.  The built-in arm (:class:`Arm2`, ``type = "arm2"``) has them
 compiled in closed form (:mod:`proxsmc.plants.arm2`), registered in the tables of
-:mod:`proxsmc.laws.joints` under its code, so the compiled closed loop inlines them; a URDF
+:mod:`proxsmc.engine.joints` under its code, so the compiled closed loop inlines them; a URDF
 robot (:class:`proxsmc.plants.urdf.UrdfRobot`, ``type = "urdf"``) computes them with
 Pinocchio in Python.
 """
@@ -20,7 +20,7 @@ from typing import ClassVar
 import numpy as np
 
 from .._jit import jit, pure
-from ..laws import joints as LJ
+from ..engine import joints as LJ
 from ..params import Checked, ParameterError, check_fields, param
 from .arm2 import (
     A_L1,
@@ -232,8 +232,8 @@ _COMPILED: dict[int, tuple] = {}
 
 def register_joint_plant(cls: type[JointPlant], accel=None, torque=None, tip=None):
     """Add an n-joint plant type (``accel``, ``torque``: its compiled dynamics in the forms
-    of :data:`proxsmc.laws.joints.ACCEL_ARGS` / ``TORQUE_ARGS``, for a compiled plant;
-    ``tip``: its end effector in the plane, :data:`proxsmc.laws.joints.TIP_ARGS`, where
+    of :data:`proxsmc.engine.joints.ACCEL_ARGS` / ``TORQUE_ARGS``, for a compiled plant;
+    ``tip``: its end effector in the plane, :data:`proxsmc.engine.joints.TIP_ARGS`, where
     it has one: the ``tip_max_error`` metric)."""
     if not cls.type_name:
         raise ParameterError(f"{cls.__name__}: no type_name")

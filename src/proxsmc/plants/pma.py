@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from .._jit import jit
-from ..laws import plants as L
+from ..engine import plants as L
 from ..params import param
 from .base import Plant
 

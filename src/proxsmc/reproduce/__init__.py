@@ -166,12 +166,12 @@ def reproduce(out="proxsmc-report", quick: bool = False, progress=None,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     meta = _meta(quick)
-    from .. import tier
-    from ..laws.specialize import many_kinds
+    from ..engine import tier
+    from ..engine.specialize import many_kinds
 
     # every law, sensor and estimator: one generic kernel for them all, compiled from the
     # start (the full runs interpreted take over a minute, the compile about 30 s); the
-    # shortened runs of --quick within the interpreter's budget (proxsmc.tier)
+    # shortened runs of --quick within the interpreter's budget (proxsmc.engine.tier)
     with many_kinds(), (contextlib.nullcontext() if quick else tier.heavy()):
         experiments = run_all(quick=quick, progress=say, tune_trials=tune_trials)
     png = _figures(experiments, out, say)

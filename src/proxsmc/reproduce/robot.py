@@ -50,10 +50,10 @@ def _bound(run) -> float:
 
 
 def run_robot(quick: bool, say: Progress) -> Experiment:
-    """The robot's runs, interpreted or compiled by the budget rule of :mod:`proxsmc.tier`
+    """The robot's runs, interpreted or compiled by the budget rule of :mod:`proxsmc.engine.tier`
     (not the report's heavy scope: their joint kernel is none of the report's others, and
     its compile, about 25 s, costs more than the eight runs interpreted)."""
-    from .. import tier
+    from ..engine import tier
 
     with tier.light():
         return _run_robot(quick, say)

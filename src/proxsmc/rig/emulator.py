@@ -4,7 +4,7 @@
 a time: the measurement chain at ``t_k`` (sensor noise with the noise bursts, spikes and
 dropouts of ``[faults]``, then quantization, stuck sensor and delay) and the actuator
 chain (saturation to the plant's limits, rate limit, valve lag), the plant integrated over
-the period by the simulator's own integrator (:func:`proxsmc.laws.integrate.hold`, with
+the period by the simulator's own integrator (:func:`proxsmc.engine.integrate.hold`, with
 the run's method and substeps; the load change's parameters during its window).  Nothing
 here restates a law: it calls the functions the simulation loop calls.
 
@@ -39,10 +39,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._jit import py
-from ..laws import controllers as L
-from ..laws import engine as E
-from ..laws import integrate as I
-from ..laws.disturbance import DYNAMIC
+from ..engine import controllers as L
+from ..engine import integrate as I
+from ..engine import record as E
+from ..engine.disturbance import DYNAMIC
 from ..params import ParameterError
 from .protocol import OPEN_SEQ, command_size, pack, unpack, valid_seq
 
@@ -186,14 +186,14 @@ class PlantEmulator:
 
 class JointEmulator:
     """An n-joint robot's plant (a :class:`proxsmc.robot.JointRun`), stepped sample by
-    sample as :func:`proxsmc.laws.joints.joint_loop` steps it: the same interface as
+    sample as :func:`proxsmc.engine.joints.joint_loop` steps it: the same interface as
     :class:`PlantEmulator` with arrays of n.  ``measure()``: each joint's sensor side
-    (:func:`proxsmc.laws.joints.sense_joints`: noise, bursts, spikes, dropouts,
+    (:func:`proxsmc.engine.joints.sense_joints`: noise, bursts, spikes, dropouts,
     quantization, stuck, delay); ``step(u)``: the torques limited, through the rate limit,
-    held over the period by the loop's RK4 (:func:`proxsmc.laws.joints.advance_joints`)."""
+    held over the period by the loop's RK4 (:func:`proxsmc.engine.joints.advance_joints`)."""
 
     def __init__(self, run):
-        from ..laws import joints as LJ
+        from ..engine import joints as LJ
 
         a = run.arrays()
         self.run = run
@@ -216,7 +216,7 @@ class JointEmulator:
 
     def warm(self) -> None:
         """Compile the sensors' side and the RK4 step on copies before the first packet."""
-        from ..laws import joints as LJ
+        from ..engine import joints as LJ
 
         m = LJ.joint_measure(self.m.vel, self.m.SP, self.m.NZ, self.m.FP)
         qm, vm = np.empty(self.n), np.empty(self.n)

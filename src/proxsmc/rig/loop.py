@@ -2,12 +2,12 @@
 
 For each measurement the loop does what :func:`proxsmc.simulate`'s loop does at ``t_k``
 on the controller's side, with the same functions: the velocity measurement
-(:func:`proxsmc.laws.sensors.velocity_measure`, the scenario's ``[sensor] velocity``), the
+(:func:`proxsmc.engine.sensors.velocity_measure`, the scenario's ``[sensor] velocity``), the
 controller (:meth:`proxsmc.Controller.step`, the compiled law of the simulator), the
 actuator's saturation to the plant's ``[u_min, u_max]``; then it sends the input.  Against
 ``proxsmc rig`` in lockstep it therefore computes the inputs of ``simulate`` bit for bit.
 An n-joint robot's loop (:class:`_JointLoop`) does the controller's side of the joint
-loop's sample (:func:`proxsmc.laws.joints._sample`: each joint's velocity estimator and
+loop's sample (:func:`proxsmc.engine.joints._sample`: each joint's velocity estimator and
 law, the model term at the last valid measurement, the limits) on the n joints of each
 packet, with the same drivers and watchdog; its safe output is 0 N m within each joint's
 limits (a torque law's own ``u_safe``).
@@ -51,11 +51,11 @@ from typing import Any
 
 import numpy as np
 
-from ..laws import engine as E
-from ..laws import sensors as S
-from ..laws.controllers import C_USAFE as _C_USAFE
-from ..laws.controllers import SIG_INVALID, SIGNALS
-from ..laws.disturbance import NONE as D_NONE
+from ..engine import record as E
+from ..engine import sensors as S
+from ..engine.controllers import C_USAFE as _C_USAFE
+from ..engine.controllers import SIG_INVALID, SIGNALS
+from ..engine.disturbance import NONE as D_NONE
 from ..params import ParameterError
 from ..robot import JointResult
 from ..simulate import SimulationResult, atomic_write, metrics_of
@@ -512,16 +512,16 @@ class _Loop:
 
 class _JointLoop(_Loop):
     """The loop of an n-joint robot (:class:`proxsmc.robot.JointRun`): each measurement
-    goes through the controller's side of :func:`proxsmc.laws.joints.joint_loop`'s sample
-    (:func:`proxsmc.laws.joints._sample` with no noise or fault of its own: each joint's
+    goes through the controller's side of :func:`proxsmc.engine.joints.joint_loop`'s sample
+    (:func:`proxsmc.engine.joints._sample` with no noise or fault of its own: each joint's
     velocity estimator, law, the model term at the last valid measurement, the limits), the
     very function ``simulate`` runs; the same drivers, counts and watchdog as one joint's.
     The safe output is 0 N m within each joint's limits (or the law's ``u_safe`` for a torque
     law)."""
 
     def setup(self, run_) -> None:
-        from ..laws import engine as LE
-        from ..laws import joints as LJ
+        from ..engine import joints as LJ
+        from ..engine import record as LE
 
         self.n = n = run_.n
         a = self.a = run_.arrays()
@@ -549,7 +549,7 @@ class _JointLoop(_Loop):
 
     def warm(self) -> None:
         """Compile the controller's side on copies before the first packet."""
-        from ..laws import joints as LJ
+        from ..engine import joints as LJ
 
         q = self.a["R"][0, :, 0].copy()
         m = LJ.joint_measure(self.m.vel, self.m.SP, self.m.NZ, self.m.FP)
@@ -562,7 +562,7 @@ class _JointLoop(_Loop):
 
     def answer(self, vals, lateness: float = math.nan, wait: float = math.nan,
                due: float = math.inf) -> int:
-        from ..laws import joints as LJ
+        from ..engine import joints as LJ
 
         t0 = time.perf_counter()
         n = self.n
@@ -594,7 +594,7 @@ class _JointLoop(_Loop):
 
     def log_signals(self, idx: np.ndarray) -> dict:
         """Per joint ``q_i, qdot_i, u_i, qd_i, q_meas_i, qdot_meas_i`` at the samples ``idx``."""
-        from ..laws import joints as LJ
+        from ..engine import joints as LJ
 
         tr = self.traj[idx]
         cols = {"t": idx * self.T}

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..batch.distributions import parse_distribution
-from ..laws.engine import METRICS
+from ..engine.record import METRICS
 from ..params import ParameterError
 from ..scenario import Scenario
 from .evaluate import Evaluator

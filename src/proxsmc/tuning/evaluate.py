@@ -16,7 +16,7 @@ import numpy as np
 from ..batch import make_spec, run_sweep, simulate_runs
 from ..batch.distributions import parse_distribution
 from ..batch.plan import collect_warnings, scenario_with
-from ..laws.engine import METRICS
+from ..engine.record import METRICS
 from ..params import ParameterError
 
 __all__ = ["Evaluator"]

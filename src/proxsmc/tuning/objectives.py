@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..laws.engine import METRICS
+from ..engine.record import METRICS
 from ..metricinfo import JOINT_METRICS, is_joint_metric
 from ..params import ParameterError, suggest
 

@@ -1,10 +1,10 @@
-/* mirrors proxsmc.laws.controllers.adapt_sliding: the sliding variable of the RBF adaptation */
+/* mirrors proxsmc.engine.controllers.adapt_sliding: the sliding variable of the RBF adaptation */
 static double ${P}_adapt_sliding(double q, double v, double qd, double qd_d, const ${P}_params *c)
 {
 ${adapt_sliding_body}
 }
 
-/* mirrors proxsmc.laws.controllers.tde_estimate: a_hat_{k-1} - b_bar u_{k-1}, low-pass */
+/* mirrors proxsmc.engine.controllers.tde_estimate: a_hat_{k-1} - b_bar u_{k-1}, low-pass */
 static double ${P}_tde_estimate(double t, double v, double fh, double bb,
                                 const ${P}_params *c, ${P}_state *s)
 {
@@ -25,7 +25,7 @@ static double ${P}_tde_estimate(double t, double v, double fh, double bb,
     return f;
 }
 
-/* mirrors proxsmc.laws.controllers.rbf_basis: Gaussian (i, j) of the centre grid */
+/* mirrors proxsmc.engine.controllers.rbf_basis: Gaussian (i, j) of the centre grid */
 static double ${P}_rbf_basis(int i, int j, double q, double v, const ${P}_params *c)
 {
     int nq = (int)c->rbf_nq;
@@ -52,7 +52,7 @@ static double ${P}_rbf_basis(int i, int j, double q, double v, const ${P}_params
     return exp(-0.5 * (dq * dq + dv * dv));
 }
 
-/* mirrors proxsmc.laws.controllers.rbf_estimate: explicit Euler step of W' = -Gamma_w phi sigma,
+/* mirrors proxsmc.engine.controllers.rbf_estimate: explicit Euler step of W' = -Gamma_w phi sigma,
  * projection onto ||W|| <= rbf_w_max, f_hat = [f_model +] W' phi */
 static double ${P}_rbf_estimate(double q, double v, double qd, double qd_d, double fh,
                                 const ${P}_params *c, ${P}_state *s, ${P}_signals *sig)
@@ -90,7 +90,7 @@ static double ${P}_rbf_estimate(double q, double v, double qd, double qd_d, doub
     return c->rbf_prior != 0.0 ? fh + dot : dot;
 }
 
-/* mirrors proxsmc.laws.controllers.estimate: (f_hat + d_hat, b_bar) of the estimator */
+/* mirrors proxsmc.engine.controllers.estimate: (f_hat + d_hat, b_bar) of the estimator */
 static double ${P}_estimate(double t, double q, double v, double qd, double qd_d, double fh,
                             double *bh, const ${P}_params *c, ${P}_state *s,
                             ${P}_signals *sig)

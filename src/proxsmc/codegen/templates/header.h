@@ -25,22 +25,22 @@
 #ifndef ${GUARD}
 #define ${GUARD}
 
-/* controller parameters (proxsmc.laws.controllers parameter vector, by name) */
+/* controller parameters (proxsmc.engine.controllers parameter vector, by name) */
 typedef struct {
 ${param_fields}
 } ${P}_params;
 
-/* nominal model "${mtype}" (proxsmc.laws.plants parameter vector, by name) */
+/* nominal model "${mtype}" (proxsmc.engine.plants parameter vector, by name) */
 typedef struct {
 ${model_fields}
 } ${P}_model;
 
-/* controller state (proxsmc.laws.controllers state vector, by name) */
+/* controller state (proxsmc.engine.controllers state vector, by name) */
 typedef struct {
 ${state_fields}
 } ${P}_state;
 
-/* internal signals of the last step (proxsmc.laws.controllers.SIGNALS, in order) */
+/* internal signals of the last step (proxsmc.engine.controllers.SIGNALS, in order) */
 typedef struct {
 ${signal_fields}
 } ${P}_signals;

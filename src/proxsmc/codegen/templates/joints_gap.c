@@ -1,5 +1,5 @@
-/* mirrors proxsmc.laws.controllers.${law}_gap: the implicit step of the joint's law as
- * alpha (x - x0) in bound Sgn(xstar - x); and proxsmc.laws.joints.ball_bounds: the
+/* mirrors proxsmc.engine.controllers.${law}_gap: the implicit step of the joint's law as
+ * alpha (x - x0) in bound Sgn(xstar - x); and proxsmc.engine.joints.ball_bounds: the
  * bound of each joint's step under one isotropic bound ||f_c|| <= Gamma */
 static void ${P}_gap(const ${J}_controller *c, double q, double v, double qd, double qd_d,
                      double qd_dd, double *x0, double *xstar, double *alpha)

@@ -1,4 +1,4 @@
-/* mirrors proxsmc.laws.plants.msd_fb: q'' = (-k q - c q' + u)/m */
+/* mirrors proxsmc.engine.plants.msd_fb: q'' = (-k q - c q' + u)/m */
 static void ${P}_model_fb(const ${P}_model *mp, double q, double v, double t, int mode,
                           double *f, double *b)
 {
@@ -9,7 +9,7 @@ static void ${P}_model_fb(const ${P}_model *mp, double q, double v, double t, in
     *b = 1.0 / m;
 }
 
-/* mirrors proxsmc.laws.plants.plant_switch: one mode */
+/* mirrors proxsmc.engine.plants.plant_switch: one mode */
 static double ${P}_model_switch(const ${P}_model *mp, double q, double v)
 {
     (void)mp;

@@ -1,4 +1,4 @@
-/* mirrors proxsmc.laws.plants.pendulum_fb: q'' = -(g/l) sin q - c q' + u/(m l^2) */
+/* mirrors proxsmc.engine.plants.pendulum_fb: q'' = -(g/l) sin q - c q' + u/(m l^2) */
 static void ${P}_model_fb(const ${P}_model *mp, double q, double v, double t, int mode,
                           double *f, double *b)
 {
@@ -9,7 +9,7 @@ static void ${P}_model_fb(const ${P}_model *mp, double q, double v, double t, in
     *b = 1.0 / (mp->m * ell * ell);
 }
 
-/* mirrors proxsmc.laws.plants.plant_switch: one mode */
+/* mirrors proxsmc.engine.plants.plant_switch: one mode */
 static double ${P}_model_switch(const ${P}_model *mp, double q, double v)
 {
     (void)mp;

@@ -1,4 +1,4 @@
-/* mirrors proxsmc.laws.plants.pma_fb: eq. (26), f = (F0 - M g - B0 x' - K0 x)/M,
+/* mirrors proxsmc.engine.plants.pma_fb: eq. (26), f = (F0 - M g - B0 x' - K0 x)/M,
  * b = (F1 - B1 x' - K1 x)/M; mode 1 (x' >= 0, inflating) uses B0i, B1i, mode 0 B0d, B1d */
 static void ${P}_model_fb(const ${P}_model *mp, double q, double v, double t, int mode,
                           double *f, double *b)
@@ -17,7 +17,7 @@ static void ${P}_model_fb(const ${P}_model *mp, double q, double v, double t, in
     *b = (mp->F1 - b1 * v - mp->K1 * q) / m;
 }
 
-/* mirrors proxsmc.laws.plants.plant_switch for the PMA: the sign of the velocity */
+/* mirrors proxsmc.engine.plants.plant_switch for the PMA: the sign of the velocity */
 static double ${P}_model_switch(const ${P}_model *mp, double q, double v)
 {
     (void)mp;

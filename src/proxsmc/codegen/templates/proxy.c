@@ -1,4 +1,4 @@
-/* mirrors proxsmc.laws.controllers.implicit_sgn_solve: the unique x of
+/* mirrors proxsmc.engine.controllers.implicit_sgn_solve: the unique x of
  * alpha (x - x0) in bound * Sgn(xstar - x), alpha > 0; *force = alpha (x - x0) */
 static double ${P}_implicit_sgn_solve(double x0, double xstar, double alpha, double bound,
                                       double *force)

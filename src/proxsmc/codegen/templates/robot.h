@@ -8,7 +8,7 @@
  * integrator q_i'' = a_i); ${P}_step maps the commands a to torques through the nominal
  * model (u = M(q) a + C(q, q') q' + g(q) + F_v q')${model_note}, at the last valid (finite)
  * measurement of each joint (a lost sample holds it), and limits each torque to
- * [u_min[i], u_max[i]] (proxsmc.laws.joints.joint_loop).
+ * [u_min[i], u_max[i]] (proxsmc.engine.joints.joint_loop).
  *
  *     ${P}_robot r;
  *     ${P}_init(&r);                     the scenario's parameters

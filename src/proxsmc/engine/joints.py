@@ -2,8 +2,8 @@
 
 The plant is ``M(q) q'' + C(q, q') q' + g(q) + F_v q' = u + d``, ``q`` in R^n, a member of
 the class ``q'' = f + B u + d`` with ``B = M^-1`` (the torque ``d`` per joint).  Each joint
-runs its own copy of a control law of :mod:`proxsmc.laws.controllers`, the very function the
-scalar plants use, through :func:`proxsmc.laws.controllers.controller_step` with the double
+runs its own copy of a control law of :mod:`proxsmc.engine.controllers`, the very function the
+scalar plants use, through :func:`proxsmc.engine.controllers.controller_step` with the double
 integrator ``q_i'' = a_i`` as its model (the mass-spring-damper with ``m = 1``,
 ``c = k = 0``: ``f_hat = 0``, ``b_hat = 1``, so the law's output *is* the joint's
 acceleration command ``a_i``, bit for bit).  A model-based law's commands reach the joints
@@ -21,8 +21,8 @@ limits are then applied to each joint's torque (after the model term: the coupli
 
 ``ball``: one isotropic bound ``||f_c|| <= Gamma`` instead of a bound per joint.  The
 implicit step of each joint is ``alpha (x_i - x0_i) in Gamma_i Sgn(xstar_i - x_i)``
-(:func:`proxsmc.laws.controllers.epsmc_gap`); with one ball it is the vector inclusion of
-:func:`proxsmc.laws.controllers.ball_sgn_solve`, whose solution is each joint's own step
+(:func:`proxsmc.engine.controllers.epsmc_gap`); with one ball it is the vector inclusion of
+:func:`proxsmc.engine.controllers.ball_sgn_solve`, whose solution is each joint's own step
 with the bound ``Gamma_i = Gamma |d_i| / ||d||``, ``d = xstar - x0``, once
 ``alpha ||d|| > Gamma`` (and ``Gamma`` itself below it).  So the ball runs the same scalar
 law on each joint, with the bound of the step set by the joints together: the saturated
@@ -30,20 +30,20 @@ coupling keeps the direction of ``d``.
 
 Each joint's controller, the ball and the model term read the *measured* state
 (:func:`measure_joints`): the position plus its noise, through the measurement faults
-(quantization, a stuck sensor, a delay: :func:`proxsmc.laws.engine.faulty_measurement`) and
+(quantization, a stuck sensor, a delay: :func:`proxsmc.engine.record.faulty_measurement`) and
 the joint's own velocity estimator (a sensor's, a backward difference, a filtered one,
-Levant's differentiator: :mod:`proxsmc.laws.sensors`), the very functions of the scalar
+Levant's differentiator: :mod:`proxsmc.engine.sensors`), the very functions of the scalar
 plants' chain; a torque rate limit acts after the limits.
 
-The loop is one function for the compiled and the interpreted tier (:mod:`proxsmc.pyloop`
+The loop is one function for the compiled and the interpreted tier (:mod:`proxsmc.engine.pyloop`
 clones it, and there :func:`joint_accel` / :func:`joint_torque` also reach a Python robot:
 a URDF one through Pinocchio).  The plant steps RK4 with ``nsub`` substeps per period on
 the ``2 n`` states (the arm is smooth: the closed loop agrees with one stepped by scipy's
 Radau at rtol 1e-10 within 1e-8 of each joint's range, ``tests/test_joints.py``).
 
-This module is also a template, as :mod:`proxsmc.laws.lockstep` is: a run's specialized
+This module is also a template, as :mod:`proxsmc.engine.lockstep` is: a run's specialized
 kernel is this file copied into the cache folder and imported under its key's name
-(:class:`proxsmc.laws.kernel_key.JointKey`, :func:`proxsmc.laws.specialize.joint_runner`),
+(:class:`proxsmc.engine.kernel_key.JointKey`, :func:`proxsmc.engine.specialize.joint_runner`),
 whose constants (``SPECIAL``, ``K_*``) the loops read in place of their arguments, so that
 numba compiles the one law, plant and feature set the run has, with ``n`` fixed.  Its entry
 points: :func:`joint_loop` (one run, its whole record) and :func:`joint_lanes` (a sweep's
@@ -58,7 +58,7 @@ from typing import NamedTuple
 import numpy as np
 
 from proxsmc._jit import bind, dispatch, jit, py
-from proxsmc.laws.controllers import (
+from proxsmc.engine.controllers import (
     C_T,
     EPSMC,
     EST_ANY,
@@ -77,9 +77,11 @@ from proxsmc.laws.controllers import (
     epsmc_gap,  # noqa: F401  (proxy_gap's cases call them)
     psmc_gap,  # noqa: F401
 )
-from proxsmc.laws.disturbance import NONE as D_NONE
-from proxsmc.laws.disturbance import disturbance_at
-from proxsmc.laws.engine import (
+from proxsmc.engine.disturbance import NONE as D_NONE
+from proxsmc.engine.disturbance import disturbance_at
+from proxsmc.engine.kernel_key import key_of
+from proxsmc.engine.plants import MSD
+from proxsmc.engine.record import (
     FP_DELAY_N,
     FS_MASK,
     FS_UPREV,
@@ -90,11 +92,9 @@ from proxsmc.laws.engine import (
     faulty_actuator,
     faulty_measurement,
 )
-from proxsmc.laws.kernel_key import key_of
-from proxsmc.laws.plants import MSD
-from proxsmc.laws.sensors import N_SSTATE, velocity_measure
+from proxsmc.engine.sensors import N_SSTATE, velocity_measure
 
-ARM2 = 0  # the joint plants' codes (a Python robot, URDF: negative, proxsmc.pyloop)
+ARM2 = 0  # the joint plants' codes (a Python robot, URDF: negative, proxsmc.engine.pyloop)
 ROBOT, ROBOT_MODEL = -1, -2
 
 # the columns recorded per joint and sample: traj[k, J_*, i]
@@ -109,8 +109,8 @@ ACCEL_ARGS = "pp, q, v, u, a"  # a joint plant's forward dynamics writes a = M^-
 TORQUE_ARGS = "pp, q, v, a, u"  # and its model term writes u = M a + n
 TIP_ARGS = "pp, q, qd, floor"  # and its end effector's error in the plane [m] (see tip_error)
 
-# the specialization (proxsmc.laws.kernel_key.JointKey): a specialized kernel is this file
-# copied and imported under its key's name (proxsmc.laws.specialize.module_for); its loops
+# the specialization (proxsmc.engine.kernel_key.JointKey): a specialized kernel is this file
+# copied and imported under its key's name (proxsmc.engine.specialize.module_for); its loops
 # read the codes, the features and the number of joints from the constants below, which numba
 # compiles as constants (the dispatches then compile the one case they name, the branches of
 # the features a run lacks fold away, the loops over joints have a constant length).  As
@@ -131,7 +131,7 @@ K_BALL = _KEY.ball if SPECIAL else False
 K_N = _KEY.n if SPECIAL else 1
 
 if SPECIAL:  # the template's tables, where the joint plants are registered
-    from proxsmc.laws.joints import joint_accel, joint_torque, proxy_gap, tip_error
+    from proxsmc.engine.joints import joint_accel, joint_torque, proxy_gap, tip_error
 else:
     joint_accel = dispatch(globals(), "joint_accel", "jtype, " + ACCEL_ARGS, {}, "0",
                            "Forward dynamics of joint plant ``jtype``: writes ``a``.",
@@ -225,7 +225,7 @@ class JointMeasure(NamedTuple):
     """Each joint's measurement chain (:func:`measure_joints`): its inputs and its state
     (numba types a NamedTuple field by field; :func:`measure_state` allocates the state)."""
 
-    vel: np.ndarray  # (n,) int64: the velocity mode, VEL_* of proxsmc.laws.sensors
+    vel: np.ndarray  # (n,) int64: the velocity mode, VEL_* of proxsmc.engine.sensors
     SP: np.ndarray  # (n, N_SPARAM) the velocity estimator's vector
     NZ: np.ndarray  # (n, 2, N + 1) the noise on q and q' (the sensor's and the drawn faults'),
     # or (n, 2, 0): none
@@ -241,7 +241,7 @@ class JointMeasure(NamedTuple):
 
 
 if SPECIAL:  # the template's class: a chain built in Python is the same type as one built here
-    from proxsmc.laws.joints import JointMeasure  # noqa: F811
+    from proxsmc.engine.joints import JointMeasure  # noqa: F811
 
 
 @jit(inline=True)
@@ -281,7 +281,7 @@ def sense_joints(k, T, q, v, m, qm, vm):
     """The sensors' side of each joint's measurement at sample ``k`` into ``qm``, ``vm``
     (``m``: a :class:`JointMeasure`): the true state plus its noise -> quantization -> stuck
     sensor -> delay (the faults whose window holds ``t_k``:
-    :func:`proxsmc.laws.engine.faulty_measurement`).  What a rig sends (``proxsmc rig``)."""
+    :func:`proxsmc.engine.record.faulty_measurement`).  What a rig sends (``proxsmc rig``)."""
     noisy = m.NZ.shape[2] > 0
     t = k * T
     for i in range(q.shape[0] if not SPECIAL else K_N):
@@ -306,7 +306,7 @@ def sense_joints(k, T, q, v, m, qm, vm):
 def measure_joints(k, k0, T, q, v, m, qm, vm):
     """The state each joint's controller reads at sample ``k`` into ``qm``, ``vm``, the
     scalar plants' chain per joint: :func:`sense_joints`, then the joint's velocity
-    estimator (:func:`proxsmc.laws.sensors.velocity_measure`, reset at the first sample
+    estimator (:func:`proxsmc.engine.sensors.velocity_measure`, reset at the first sample
     ``k0``).  A finite measurement becomes the joint's held state ``m.QH``, ``m.VH`` (the
     model term's: a lost sample holds it)."""
     sense_joints(k, T, q, v, m, qm, vm)

@@ -1,6 +1,6 @@
 """The metrics and fault layouts of the closed loop.
 
-The loop every run goes through is :mod:`proxsmc.laws.lockstep` (specialized per kernel
+The loop every run goes through is :mod:`proxsmc.engine.lockstep` (specialized per kernel
 key); the metrics are accumulated in it by the functions here (one definition, used by
 the scalar and batch paths and by :func:`trajectory_metrics` on a recorded run).  The
 previous, generic engine (Radau only, run-time dispatch) is compared against from its git

@@ -1,13 +1,13 @@
 """Kernels specialized per plant, model, law, disturbance, integrator and feature set.
 
-:func:`kernel` returns the lockstep loop of :mod:`proxsmc.laws.lockstep` for one
+:func:`kernel` returns the lockstep loop of :mod:`proxsmc.engine.lockstep` for one
 :class:`KernelKey`, either
 
 - *generic*: the template module itself (``GENERIC = True``), which reads the key from its
   ``kind`` argument and dispatches at run time: one compile serves every run; or
 - *specialized*: the template copied byte for byte into the cache folder (keyed by the
   laws' sources, see :mod:`proxsmc._jit`) and imported under the key's name, from which
-  its constants block reads the key (:mod:`proxsmc.laws.kernel_key`), so numba compiles
+  its constants block reads the key (:mod:`proxsmc.engine.kernel_key`), so numba compiles
   it with the key's values as constants and caches it on disk.  numba prunes its branches
   on them before typing, and the codes it passes on reach the laws' dispatch tables as
   constants (:func:`proxsmc._jit.dispatch`): it compiles only the plant, law, estimator,
@@ -51,8 +51,8 @@ def _folder() -> Path:
 
 
 def _template(key):
-    """The template module a key specializes: :mod:`proxsmc.laws.lockstep` (a
-    :class:`KernelKey`) or :mod:`proxsmc.laws.joints` (a :class:`JointKey`)."""
+    """The template module a key specializes: :mod:`proxsmc.engine.lockstep` (a
+    :class:`KernelKey`) or :mod:`proxsmc.engine.joints` (a :class:`JointKey`)."""
     if isinstance(key, JointKey):
         from . import joints
 
@@ -144,8 +144,8 @@ def _label(key: KernelKey, generic: bool) -> str:
 def runner(key: KernelKey, method: str, lanes: int, N: int, nsub: int, parallel: bool = False):
     """The call for ``lanes`` runs of ``key`` of N samples and ``nsub`` substeps: the
     compiled kernel (:func:`kernel`) or the same laws interpreted, as
-    :mod:`proxsmc.tier` decides (same arguments as ``run_lanes``, same bits)."""
-    from .. import tier
+    :mod:`proxsmc.engine.tier` decides (same arguments as ``run_lanes``, same bits)."""
+    from . import tier
 
     special = _special(key, lanes, None)
     name = key.slug() if special else "generic"
@@ -161,12 +161,11 @@ def runner(key: KernelKey, method: str, lanes: int, N: int, nsub: int, parallel:
 
 def joint_runner(key: JointKey, entry: str, lanes: int, N: int, nsub: int, label: str):
     """The call of the n-joint loop ``entry`` (``joint_loop``, ``joint_lanes`` of
-    :mod:`proxsmc.laws.joints`) for ``lanes`` runs of ``key``: the key's specialized kernel or
+    :mod:`proxsmc.engine.joints`) for ``lanes`` runs of ``key``: the key's specialized kernel or
     the generic one (by the rule of :func:`kernel`), compiled or interpreted as
-    :mod:`proxsmc.tier` decides (same arguments, same bits).  ``label``: the kernel's name on
+    :mod:`proxsmc.engine.tier` decides (same arguments, same bits).  ``label``: the kernel's name on
     the compile line (``arm2/epsmc``)."""
-    from .. import tier
-    from . import joints
+    from . import joints, tier
 
     special = _special(key, lanes, None)
     name = f"joints-{key.slug()}" if special else "joints-generic"

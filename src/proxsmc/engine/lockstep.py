@@ -3,13 +3,13 @@
 This module is a *template*: the constants of its specialization (plant, model, law and
 disturbance types, integrator, velocity measurement, whether sensor noise and faults are
 present) are module globals, which numba compiles as constants, read from the kernel key
-its module name carries (:mod:`proxsmc.laws.kernel_key`).  :mod:`proxsmc.laws.specialize`
+its module name carries (:mod:`proxsmc.engine.kernel_key`).  :mod:`proxsmc.engine.specialize`
 copies this file for one kernel key into the cache folder and imports it under the key's
 name, so each specialization is compiled once
 (lazily, when a run needs it) and cached on disk; the dispatch on the types folds away and
 the fault, noise and valve-lag code of a run without them is compiled out (``if FAULTS:``
 on a constant), not branched around.  The laws themselves are not copied: the loop calls
-the functions of :mod:`proxsmc.laws` (plant, controller, integrator, metrics).
+the functions of :mod:`proxsmc.engine` (plant, controller, integrator, metrics).
 
 Layout: the runs of a call are lanes ``j = 0..B-1``; the plant state is held as structure
 of arrays (``q[j]``, ``v[j]``, the plant parameters as columns ``P[:, j]``), and every
@@ -17,7 +17,7 @@ sample does (A) the measurement, controller, actuator and metrics of each lane, 
 the plant over the sample period.  Without faults, an RK4 run's plant update is the
 innermost loop over lanes, straight-line code with the damping mode selected by
 arithmetic, so LLVM vectorizes it; the rare substeps across a mode switch are redone
-after it, lane by lane, by the switch-locating :func:`proxsmc.laws.integrate.advance`.
+after it, lane by lane, by the switch-locating :func:`proxsmc.engine.integrate.advance`.
 A Radau (stiff) or faulty run integrates lane by lane.  The compiled loop allocates
 nothing (its work arrays come from :func:`workspace`, as a GPU kernel's buffers would) and
 draws no random number (noise is drawn beforehand), and every step is a pure per-lane
@@ -35,7 +35,7 @@ import numba
 import numpy as np
 
 from proxsmc._jit import jit, py
-from proxsmc.laws.controllers import (
+from proxsmc.engine.controllers import (
     EST_ANY,
     N_SIG,
     N_STATE,
@@ -44,11 +44,29 @@ from proxsmc.laws.controllers import (
     controller_step,
     controller_step_inline,
 )
-from proxsmc.laws.disturbance import CONSTANT as D_CONSTANT
-from proxsmc.laws.disturbance import D_A1, D_A2, disturbance_at, sine_phase, sine_value
-from proxsmc.laws.disturbance import NONE as D_NONE
-from proxsmc.laws.disturbance import SINE as D_SINE
-from proxsmc.laws.engine import (
+from proxsmc.engine.disturbance import CONSTANT as D_CONSTANT
+from proxsmc.engine.disturbance import D_A1, D_A2, disturbance_at, sine_phase, sine_value
+from proxsmc.engine.disturbance import NONE as D_NONE
+from proxsmc.engine.disturbance import SINE as D_SINE
+from proxsmc.engine.integrate import (
+    EXACT,
+    NO_JAC,
+    RADAU,
+    RK4,
+    advance,
+    exact_forcing,
+    hold,
+    hold_const,
+    propagate,
+    propagator_matrix,
+    propagator_series,
+    rk4_core,
+    series_ok,
+    sine_at,
+)
+from proxsmc.engine.kernel_key import key_of
+from proxsmc.engine.plants import PMA, mode_of, plant_switch
+from proxsmc.engine.record import (
     F_LOAD,
     F_VALVE,
     FP_DELAY_N,
@@ -70,27 +88,9 @@ from proxsmc.laws.engine import (
     metrics_finish,
     metrics_start,
 )
-from proxsmc.laws.integrate import (
-    EXACT,
-    NO_JAC,
-    RADAU,
-    RK4,
-    advance,
-    exact_forcing,
-    hold,
-    hold_const,
-    propagate,
-    propagator_matrix,
-    propagator_series,
-    rk4_core,
-    series_ok,
-    sine_at,
-)
-from proxsmc.laws.kernel_key import key_of
-from proxsmc.laws.plants import PMA, mode_of, plant_switch
-from proxsmc.laws.sensors import N_SSTATE, VEL_TRUE, velocity_measure
+from proxsmc.engine.sensors import N_SSTATE, VEL_TRUE, velocity_measure
 
-# the specialization: this module's key (proxsmc.laws.kernel_key).  A specialized kernel is
+# the specialization: this module's key (proxsmc.engine.kernel_key).  A specialized kernel is
 # this file copied and imported under its key's name; as itself, the generic kernel, which
 # reads every choice from its ``kind`` argument (the constants below are then unused
 # defaults; EST_ANY: the estimator from the controller's parameters)
@@ -148,7 +148,7 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
     its work arrays are :func:`workspace`'s.
 
     ``kind`` (int64: plant, model, law, disturbance types, integrator, velocity mode, noise,
-    faults; :meth:`proxsmc.laws.specialize.KernelKey.kind`) is read by the generic kernel;
+    faults; :meth:`proxsmc.engine.specialize.KernelKey.kind`) is read by the generic kernel;
     a specialized one has these as constants and ignores it.
 
     ``ref`` (3, N+1 samples), ``noise`` (2, N+1 or 0), ``fp`` and ``pp_load`` have a leading
@@ -163,8 +163,8 @@ def run_lanes(kind, pp, mp, cp, dp, sp, ref, x0, T, N, nsub, noise, ulim, met_pa
 
 def workspace(faults, pp, mp, cp, dp, sp, x0, ulim, met_par, fp):
     """The work arrays of :func:`_run_lanes` for the B runs of ``pp``'s rows, initialized:
-    the generic kernel's :class:`~proxsmc.laws.engine.LaneWork` or a specialized kernel's
-    :class:`~proxsmc.laws.engine.BlockWork` (named fields).  Allocated here, not in the
+    the generic kernel's :class:`~proxsmc.engine.record.LaneWork` or a specialized kernel's
+    :class:`~proxsmc.engine.record.BlockWork` (named fields).  Allocated here, not in the
     compiled loop: numpy's allocation functions compiled for every shape and dtype it asked
     for were about 1.3 s of a first start."""
     B = pp.shape[0]
@@ -430,7 +430,7 @@ def _record_lanes(k, t, dtype, faults, q, v, U, R, QM, VM, SIG, FS, dp, dead, tr
 def _hold_lanes(method, ptype, dtype, faults, pp, pp_load, dp, fp, FS, q, v, U, t, T, nsub,
                 dead, fails):
     """The plant of every live lane over [t, t + T] through the integrator, lane by lane
-    (:func:`proxsmc.laws.integrate.hold`), with the load change's parameters and the valve
+    (:func:`proxsmc.engine.integrate.hold`), with the load change's parameters and the valve
     lag where those faults are active."""
     for j in range(q.shape[0]):
         if dead[j]:
@@ -507,7 +507,7 @@ def _rk4_lanes(ptype_, dtype_, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp
 @jit(inline=True)
 def _exact_lanes(ptype_, dtype_, P, D, alone, q, v, U, t, T, nsub, dead, fails, pp, dp):
     """The plant of every lane over one sample period by nsub exact substeps
-    (:func:`proxsmc.laws.integrate.exact_step`), the lane loop innermost and fused (the
+    (:func:`proxsmc.engine.integrate.exact_step`), the lane loop innermost and fused (the
     coefficients, E = exp(A h) by its series, the particular solution and the step: no call,
     few store streams, so LLVM vectorizes it).  A lane where the series does not reach
     (a stiff plant: the closed form), the step does not apply, or the mode changes within the

@@ -2,7 +2,7 @@
 
 Compiled kernels cannot call arbitrary Python objects.  For user-defined
 plants (and models) this module clones the law functions of
-:mod:`proxsmc.laws` as plain Python functions that share one namespace, in
+:mod:`proxsmc.engine` as plain Python functions that share one namespace, in
 which the plant dispatch also knows the user's plant objects.  Nothing is
 written twice: the clones run the original code objects.
 """
@@ -12,19 +12,19 @@ from __future__ import annotations
 import builtins
 import types
 
-from ._jit import pure
-from .laws import (
+from .._jit import pure
+from . import (
     controllers,
     disturbance,
-    engine,
     integrate,
     joints,
     lockstep,
     plants,
+    record,
     sensors,
 )
 
-_MODULES = (plants, disturbance, sensors, integrate, controllers, engine, lockstep, joints)
+_MODULES = (plants, disturbance, sensors, integrate, controllers, record, lockstep, joints)
 USER_PLANT = plants.USER
 USER_MODEL = plants.USER - 1
 
@@ -33,7 +33,7 @@ def python_laws(plant=None, model=None, dist=None, robot=None, robot_model=None)
     """A namespace of pure-Python law functions in which ``USER_PLANT`` / ``USER_MODEL``
     dispatch to ``plant`` / ``model`` (objects with ``fb(q, v, t)``), a disturbance
     vector of type -1 to the callable ``dist(t)``, and the joint plants ``ROBOT`` /
-    ``ROBOT_MODEL`` of :mod:`proxsmc.laws.joints` to ``robot`` / ``robot_model`` (objects
+    ``ROBOT_MODEL`` of :mod:`proxsmc.engine.joints` to ``robot`` / ``robot_model`` (objects
     with ``accel(q, v, u)`` and ``torque(q, v, a)``: a URDF robot)."""
     ns: dict = {"__builtins__": builtins}
     for mod in _MODULES:
@@ -90,7 +90,7 @@ def python_laws(plant=None, model=None, dist=None, robot=None, robot_model=None)
 
 
 def python_kernel(run, key):
-    """The generic lockstep loop of :mod:`proxsmc.laws.lockstep` as pure Python, for a run
+    """The generic lockstep loop of :mod:`proxsmc.engine.lockstep` as pure Python, for a run
     with user-defined parts (same arguments as the compiled kernel; pass ``kind`` with the
     user types: see :func:`user_kind`)."""
     ns = python_laws(run.plant, run.model, run.disturbance)
@@ -112,7 +112,7 @@ _BUILTIN: dict = {}
 
 def builtin_laws() -> dict:
     """:func:`python_laws` for the built-in plants and disturbances, built once per process
-    (the interpreted tier of :mod:`proxsmc.tier`)."""
+    (the interpreted tier of :mod:`proxsmc.engine.tier`)."""
     if not _BUILTIN:
         _BUILTIN.update(python_laws())
     return _BUILTIN

@@ -133,7 +133,7 @@ def epsmc_gap(q, v, qd, qd_d, qd_dd, c, s):
     returns ``(x0, xstar, alpha)``, ``x`` the proxy position ``p_k`` (``m_p = 0``) or its
     rate ``p'_k`` (``m_p > 0``).  Written once: the scalar law solves it with
     :func:`implicit_sgn_solve`, the n-joint "ball" proxy couples the joints' gaps
-    (:mod:`proxsmc.laws.joints`)."""
+    (:mod:`proxsmc.engine.joints`)."""
     T = c[C_T]
     kp = c[E_KP]
     kd = c[E_KD]

@@ -29,7 +29,7 @@ plant_fb = dispatch(globals(), "plant_fb", "ptype, " + FB_ARGS, {}, "(math.nan, 
 plant_switch = dispatch(globals(), "plant_switch", "ptype, q, v, p", {}, "1.0",
                         "Switching function: its sign (>= 0 -> mode 1) selects the plant's "
                         "mode (1.0 for a plant without modes).", inline="always")
-# a user's Python plant (ptype < 0, proxsmc.pyloop) may switch: its switches are located
+# a user's Python plant (ptype < 0, proxsmc.engine.pyloop) may switch: its switches are located
 plant_has_modes = dispatch(globals(), "plant_has_modes", "ptype", {}, "ptype < 0",
                            "Whether the plant's equations switch on the state (then switches "
                            "are located).", inline="always")

@@ -1,7 +1,7 @@
 """Which engine runs a call: the compiled kernel, or the very same laws interpreted.
 
-Every law of :mod:`proxsmc.laws` is a plain Python function that numba compiles; the
-same functions also run as Python (:mod:`proxsmc.pyloop`, which clones them into one
+Every law of :mod:`proxsmc.engine` is a plain Python function that numba compiles; the
+same functions also run as Python (:mod:`proxsmc.engine.pyloop`, which clones them into one
 namespace).  Compiling a kernel costs seconds (BENCHMARKS.md, "First start": about 8-9 s
 for the PMA + EPSMC kernel on a 2-core machine), interpreting it about 40-300 us per
 sample, so a first ``proxsmc simulate`` of a 10 s run at 1 kHz is over in about a second
@@ -34,7 +34,7 @@ import time
 import warnings
 from pathlib import Path
 
-from . import _jit
+from .. import _jit
 
 __all__ = ["MODE", "BUDGET_S", "choose", "runner", "on_compile", "heavy", "light", "state"]
 
@@ -143,12 +143,12 @@ def _say(text: str) -> None:
 def runner(name: str, method: str, lanes: int, N: int, nsub: int, compiled,
            many: bool = False, entry: str = "run_lanes"):
     """The function to call for one kernel call, with the arguments of
-    :func:`proxsmc.laws.lockstep.run_lanes`.  ``name``: the kernel the call would compile
+    :func:`proxsmc.engine.lockstep.run_lanes`.  ``name``: the kernel the call would compile
     (its marker in the cache folder); ``compiled(announce)`` returns the compiled kernel and
     the name of the one it took, calling ``announce(line)`` first if that one has to be
     compiled (called only when used: getting the kernel compiles it); ``many``: the kernel
     is the generic one, whose compile costs more (:data:`BUDGET_MANY_S`); ``entry``: the
-    loop's name in :func:`proxsmc.pyloop.builtin_laws` (``joint_loop``: the n-joint loop).
+    loop's name in :func:`proxsmc.engine.pyloop.builtin_laws` (``joint_loop``: the n-joint loop).
     The function returns what the loop returns."""
 
     def run_compiled(*args):

@@ -1,6 +1,6 @@
 """Velocity from position: the estimators of the measured velocity, each written once.
 
-The measurement chain of :mod:`proxsmc.laws.lockstep` ends with
+The measurement chain of :mod:`proxsmc.engine.lockstep` ends with
 :func:`velocity_measure`, which turns the measured position ``qm`` (and the velocity
 channel ``vm``) at sample ``k`` into the velocity the controller reads:
 

@@ -1,7 +1,7 @@
 """Open-loop simulation: a plant under a sampled input, each sample held over its period.
 
 The plant equations and the integrator are those of the closed loop
-(:func:`proxsmc.laws.integrate.hold_interval`); nothing is restated here.  Used
+(:func:`proxsmc.engine.integrate.hold_interval`); nothing is restated here.  Used
 by ``proxsmc simulate`` for scenarios with an ``[input]`` table and by the
 output-error fit of :mod:`proxsmc.identification` (one run, or many parameter
 vectors side by side for a finite-difference Jacobian).

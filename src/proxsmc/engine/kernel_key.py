@@ -1,8 +1,8 @@
 """The compile-time choices of a lockstep kernel, and where a kernel module reads them.
 
-A specialized kernel is the template :mod:`proxsmc.laws.lockstep` copied byte for byte into
+A specialized kernel is the template :mod:`proxsmc.engine.lockstep` copied byte for byte into
 the cache folder and imported as ``proxsmc._kernels.<slug>``
-(:func:`proxsmc.laws.specialize.module_for`, which records the module's key in
+(:func:`proxsmc.engine.specialize.module_for`, which records the module's key in
 :data:`KERNEL_KEYS` first); the template's constants block reads them back with
 :func:`key_of` its module name.  Imported as itself, the template gets the generic
 kernel's defaults.  (numba compiles a module's globals as constants: the branches on them
@@ -60,7 +60,7 @@ def key_of(module_name: str):
 
 @dataclass(frozen=True)
 class JointKey:
-    """The compile-time choices of an n-joint kernel (:mod:`proxsmc.laws.joints` specialized:
+    """The compile-time choices of an n-joint kernel (:mod:`proxsmc.engine.joints` specialized:
     the plant's, the model's and the law's codes, the law's estimator, the disturbance kind,
     the velocity mode when every joint has the same one (-1: each joint's own, read at run
     time), whether noise and faults are present, whether the law goes through the model term

@@ -1,8 +1,8 @@
 """A run prepared and executed: the arrays the kernel reads, and one call of it.
 
 :func:`prepare` validates a run's pieces and resolves its defaults (the integrator from the
-plant's stiffness); :func:`execute` runs the lockstep kernel of :mod:`proxsmc.laws.lockstep`
-with one lane, compiled or interpreted (:mod:`proxsmc.tier`).  Below the scenario layer:
+plant's stiffness); :func:`execute` runs the lockstep kernel of :mod:`proxsmc.engine.lockstep`
+with one lane, compiled or interpreted (:mod:`proxsmc.engine.tier`).  Below the scenario layer:
 nothing here reads a scenario file.
 """
 
@@ -14,16 +14,16 @@ from typing import Any
 
 import numpy as np
 
-from .controllers import Controller
-from .disturbances import Disturbance, NoDisturbance
-from .faults import Faults
-from .laws import engine as E
-from .laws.controllers import SIGNALS, X_EST
-from .params import ParameterError, finite_number
-from .plants import Plant
-from .references import Reference
-from .result import SimulationResult
-from .sensors import Sensor
+from ..controllers import Controller
+from ..disturbances import Disturbance, NoDisturbance
+from ..faults import Faults
+from ..params import ParameterError, finite_number
+from ..plants import Plant
+from ..references import Reference
+from ..result import SimulationResult
+from ..sensors import Sensor
+from . import record as E
+from .controllers import SIGNALS, X_EST
 
 __all__ = ["Run", "prepare", "execute", "kernel_key", "metrics_of", "result_from",
            "exact_allowed", "MAX_SAMPLES"]
@@ -161,7 +161,7 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
     if bad is not None:
         import warnings
 
-        from .params import RangeWarning
+        from ..params import RangeWarning
 
         unit = plant.units["q"]
         warnings.warn(f"reference spans [{np.min(qd):.6g}, {np.max(qd):.6g}] {unit}, outside the "
@@ -176,17 +176,17 @@ def prepare(plant: Plant, controller: Controller, reference: Reference, *, durat
 def exact_allowed(disturbance: Disturbance) -> bool:
     """Whether a run allows the exact step: a disturbance whose forced response it has in
     closed form (its descriptor's ``exact``: proxsmc's own kinds; behind a valve lag it steps
-    Radau, see :func:`proxsmc.laws.integrate.radau_by_radius`)."""
+    Radau, see :func:`proxsmc.engine.integrate.radau_by_radius`)."""
     return type(disturbance).exact
 
 
 def kernel_key(run: Run, noise: np.ndarray):
-    """The compile-time choices of ``run``'s kernel (see :mod:`proxsmc.laws.specialize`)."""
-    from .controllers import law_source_hash
-    from .disturbances import disturbance_source_hash
-    from .laws.integrate import METHODS
-    from .laws.specialize import KernelKey
-    from .plants import plant_source_hash
+    """The compile-time choices of ``run``'s kernel (see :mod:`proxsmc.engine.specialize`)."""
+    from ..controllers import law_source_hash
+    from ..disturbances import disturbance_source_hash
+    from ..plants import plant_source_hash
+    from .integrate import METHODS
+    from .specialize import KernelKey
 
     fp = run.faults.vector()
     return KernelKey(ptype=run.plant.ptype, mtype=run.model.ptype, ctype=run.controller.ctype,
@@ -217,7 +217,7 @@ def execute(run: Run, record: bool = True) -> tuple[np.ndarray, np.ndarray]:
     met = np.empty((1, E.N_MET))
     key = kernel_key(run, a["noise"])
     if run.compiled:
-        from .laws.specialize import runner
+        from .specialize import runner
 
         fn = runner(key, run.integrator, lanes=1, N=run.N, nsub=run.substeps)
         kind = key.kind()
