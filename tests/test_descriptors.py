@@ -12,16 +12,11 @@ from scipy import signal
 
 import proxsmc
 from proxsmc import faults as F
-from proxsmc.controllers import (
-    ESTIMATOR_CLASSES,
-    ESTIMATOR_KEYS,
-    ESTIMATORS,
-    Estimator,
-    ModelBased,
-    check_estimators,
-)
+from proxsmc.controllers import ModelBased
+from proxsmc.controllers.base import check_estimators
 from proxsmc.engine import controllers as L
 from proxsmc.engine import record as E
+from proxsmc.estimators import ESTIMATOR_CLASSES, ESTIMATOR_KEYS, ESTIMATORS, Estimator
 from proxsmc.params import ParameterError, field_specs
 from proxsmc.sensors import VELOCITY_ESTIMATORS, Sensor
 
@@ -37,7 +32,7 @@ def test_the_estimator_registries_are_the_descriptors():
     assert set(cases) == {c.code for c in ESTIMATOR_CLASSES.values() if c.law is not None}
     for c in ESTIMATOR_CLASSES.values():
         if c.law is not None:
-            assert cases[c.code].startswith(c.law.py_func.__name__ + "(")
+            assert vars(L)[cases[c.code].split("(")[0]] is c.law  # the name it calls
     for c in ESTIMATOR_CLASSES.values():  # every key with its unit
         for k in c.keys:
             assert field_specs(ModelBased)[k]["unit"], k

@@ -1167,14 +1167,13 @@ def test_the_tip_error_is_the_largest_distance_of_the_end_effectors_at_every_sam
 
 
 def test_the_arms_tip_bound_never_skips_a_distance_above_the_floor():
-    """The arm's tip error (proxsmc.plants.joints.arm2_tip_law) returns the distance itself,
+    """The arm's tip error (proxsmc.plants.arm2.arm2_tip_law) returns the distance itself,
     the same bits as without its bound, whenever that distance exceeds the floor; it skips
     (returns less than the floor) only below it.  Random states, and the tightest case of
     the bound (the links aligned, a small error of q1 alone: the bound exceeds the distance
     by a relative e^2 / 24 only), the floor just below the distance."""
     from proxsmc._jit import py
-    from proxsmc.plants.arm2 import arm2_tip
-    from proxsmc.plants.joints import arm2_tip_law
+    from proxsmc.plants.arm2 import arm2_tip, arm2_tip_law
 
     law = py(arm2_tip_law)
     pp = proxsmc.plants.Arm2(l1=0.7, lc1=0.3).to_array()

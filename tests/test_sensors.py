@@ -19,6 +19,8 @@ from proxsmc import Sensor
 from proxsmc._jit import py
 from proxsmc.engine import sensors as S
 from proxsmc.params import ParameterError, ScenarioError
+from proxsmc.sensors.filtered import butterworth_tustin
+from proxsmc.sensors.levant import LEVANT_LAM0, LEVANT_LAM1, levant_update
 
 T = 1e-3
 
@@ -34,7 +36,7 @@ def _series(sensor: Sensor, q, v0=0.0, T=T):
 def test_filter_coefficients_are_scipy_butterworth(order, cutoff):
     """The closed-form Tustin coefficients equal scipy.signal.butter (zpk + bilinear, with
     prewarping at the cutoff): an independent derivation of the same filter."""
-    b, a = S.butterworth_tustin(order, cutoff, T)
+    b, a = butterworth_tustin(order, cutoff, T)
     bs, as_ = scipy.signal.butter(order, cutoff, fs=1.0 / T)
     np.testing.assert_allclose(b[:order + 1], bs, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(a[:order + 1], as_, rtol=1e-12, atol=1e-15)
@@ -99,8 +101,8 @@ def test_filtered_ramp_and_quadratic_with_the_known_lag(order):
 def _levant_step_oracle(z0, z1, q, h, L):
     """The implicit-Euler step solved by a root finder: find e = z0_new - q with
     e + a |e|^(1/2) sgn(e) + c Sgn(e) - r containing 0."""
-    a = h * S.LEVANT_LAM1 * math.sqrt(L)
-    c = h * h * S.LEVANT_LAM0 * L
+    a = h * LEVANT_LAM1 * math.sqrt(L)
+    c = h * h * LEVANT_LAM0 * L
     r = z0 + h * z1 - q
 
     def F(e):
@@ -112,7 +114,7 @@ def _levant_step_oracle(z0, z1, q, h, L):
         lo, hi = (1e-300, abs(r)) if r > 0 else (-abs(r), -1e-300)
         e = scipy.optimize.brentq(F, lo, hi, xtol=1e-300, rtol=4 * np.finfo(float).eps)
         s = math.copysign(1.0, e)
-    return q + e, z1 - h * S.LEVANT_LAM0 * L * s
+    return q + e, z1 - h * LEVANT_LAM0 * L * s
 
 
 def test_levant_step_matches_a_root_finder():
@@ -124,7 +126,7 @@ def test_levant_step_matches_a_root_finder():
         h = T * rng.integers(1, 4)
         ss = np.zeros(S.N_SSTATE)
         ss[S.SS_Z0], ss[S.SS_Z1] = z0, z1
-        got = py(S.levant_update)(q, h, sp, ss)
+        got = py(levant_update)(q, h, sp, ss)
         w0, w1 = _levant_step_oracle(z0, z1, q, h, 2.0)
         assert ss[S.SS_Z0] == pytest.approx(w0, rel=1e-12, abs=1e-15)
         assert got == pytest.approx(w1, rel=1e-12, abs=1e-15)
@@ -158,7 +160,7 @@ def test_levant_does_not_chatter_where_the_explicit_rule_does():
     v = _series(sensor, q, v0=0.05)
     assert np.all(v[1000:] == v[1000]) and abs(v[1000]) < 1e-12
     z0, z1, zs = 0.02, 0.05, []
-    a1, a0 = S.LEVANT_LAM1 * math.sqrt(L), S.LEVANT_LAM0 * L
+    a1, a0 = LEVANT_LAM1 * math.sqrt(L), LEVANT_LAM0 * L
     for qk in q:
         e = z0 - qk
         z0, z1 = (z0 + T * (-a1 * math.sqrt(abs(e)) * np.sign(e) + z1),
@@ -192,13 +194,13 @@ def test_estimates_are_finite_and_bounded_at_every_sample(sensor):
     valid = np.flatnonzero(np.isfinite(q))
     if sensor.velocity == "filtered":
         d = np.diff(q[valid]) / (np.diff(valid) * T)
-        b, a = S.butterworth_tustin(sensor.order, sensor.cutoff, T)
+        b, a = butterworth_tustin(sensor.order, sensor.cutoff, T)
         imp = scipy.signal.lfilter(b, a, np.r_[1.0, np.zeros(5000)])
         assert np.max(np.abs(v)) <= np.sum(np.abs(imp)) * np.max(np.abs(d)) * (1 + 1e-9)
     else:
         gap = np.diff(valid) * T
         dv = np.abs(np.diff(v[valid]))
-        assert np.all(dv <= gap * S.LEVANT_LAM0 * sensor.L * (1 + 1e-12))
+        assert np.all(dv <= gap * LEVANT_LAM0 * sensor.L * (1 + 1e-12))
         invalid = np.flatnonzero(~np.isfinite(q))
         invalid = invalid[invalid > 0]
         assert np.all(v[invalid] == v[invalid - 1])  # held through a dropout

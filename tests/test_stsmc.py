@@ -26,6 +26,7 @@ import pytest
 
 import proxsmc
 from proxsmc import PMA, STSMC, MassSpringDamper, ParameterError, Sine, simulate
+from proxsmc.controllers.stsmc import sta_implicit_solve
 from proxsmc.engine import controllers as L
 
 N_CASES = 2000
@@ -186,7 +187,7 @@ def test_the_reference_check_rejects_a_late_explicit_law():
 
 def test_implicit_solution_satisfies_the_inclusion():
     rng = np.random.default_rng(5)
-    solve = getattr(L.sta_implicit_solve, "py_func", L.sta_implicit_solve)
+    solve = getattr(sta_implicit_solve, "py_func", sta_implicit_solve)
     for _ in range(5000):
         xi = rng.standard_normal() * 10.0 ** rng.uniform(-8, 1)
         a = 10.0 ** rng.uniform(-5, 0) * (rng.random() > 0.05)
@@ -223,7 +224,7 @@ def law_switching(ctrl):
 def wrong_prediction(T, k1, k2, which):
     """The implicit step with a wrong prediction, written here: 'unperturbed' the form before
     issue 22 (xi = s_k - T w_k: p taken as 0), 'no-increment' xi = s_k (w taken as p)."""
-    solve = getattr(L.sta_implicit_solve, "py_func", L.sta_implicit_solve)
+    solve = getattr(sta_implicit_solve, "py_func", sta_implicit_solve)
     state = {"w": 0.0}
 
     def step(k, s):

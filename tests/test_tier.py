@@ -26,12 +26,16 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from safety_cases import cases
 
+import proxsmc
 from proxsmc import example_names, load_scenario
+from proxsmc._jit import bound_name
 from proxsmc.engine import record as E
 from proxsmc.engine import tier
 from proxsmc.engine.pyloop import builtin_laws
 from proxsmc.engine.specialize import kernel
 from proxsmc.params import ParameterError
+
+EPSMC_LAW = bound_name("law", proxsmc.EPSMC.ctype)  # what the laws' table calls for EPSMC
 
 S = importlib.import_module("proxsmc.simulate")
 pytestmark = pytest.mark.filterwarnings("ignore::proxsmc.RangeWarning")
@@ -126,13 +130,13 @@ def test_a_deliberately_different_law_is_caught():
     ns = dict(builtin_laws())
     import proxsmc.engine.pyloop as P
 
-    law = ns["epsmc_law"]
+    law = ns[EPSMC_LAW]
 
     def off_by_an_ulp(*a):
         return np.nextafter(law(*a), np.inf)
 
     ns2 = P.python_laws()
-    ns2["epsmc_law"] = off_by_an_ulp
+    ns2[EPSMC_LAW] = off_by_an_ulp
     traj = np.empty((1, E.N_COL, run.N + 1))
     met = np.empty((1, E.N_MET))
     ns2["run_lanes"](*args, traj, met)

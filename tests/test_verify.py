@@ -17,11 +17,14 @@ import numpy as np
 import pytest
 
 import proxsmc
+from proxsmc._jit import bound_name
 from proxsmc.analysis import Gains, identity_defect, lyapunov_terms, passivity_balance, verify
 from proxsmc.analysis.certificate import FAIL, NA, PASS
 from proxsmc.analysis.continuous import continuous_closed_loop, pointwise_identity
 from proxsmc.cli import main
 from proxsmc.engine import pyloop
+
+EPSMC_LAW = bound_name("law", proxsmc.EPSMC.ctype)  # what the laws' table calls for EPSMC
 
 SIM = sys.modules["proxsmc.simulate"]
 THEOREMS = ("theorem1.nonincreasing", "theorem1.identity", "theorem2.passivity")
@@ -99,13 +102,13 @@ def test_passivity_margin_non_negative_with_disturbance():
 def _broken_laws(orig):
     def laws(*args, **kwargs):
         ns = orig(*args, **kwargs)
-        law, k = ns["epsmc_law"], ns["SIG_COUPLING"]
+        law, k = ns[EPSMC_LAW], ns["SIG_COUPLING"]
 
         def broken(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig):
             u = law(t, q, v, qd, qd_d, qd_dd, fh, bh, c, s, sig)
             return u - 2.0 * sig[k] / bh  # the coupling enters eq. (6) with the wrong sign
 
-        ns["epsmc_law"] = broken
+        ns[EPSMC_LAW] = broken
         return ns
 
     return laws

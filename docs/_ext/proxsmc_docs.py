@@ -32,6 +32,7 @@ API_MODULES = (
     "proxsmc",
     "proxsmc.plants",
     "proxsmc.controllers",
+    "proxsmc.estimators",
     "proxsmc.references",
     "proxsmc.disturbances",
     "proxsmc.sensors",
@@ -234,7 +235,7 @@ def scenario_page() -> str:
         out.append(_cell((inspect.getdoc(cls) or "").split("\n\n")[0]) + "\n")
         out.append(_table(PARAM_HEADER, param_rows(cls), "14 7 10 12 14 43"))
     out.append(_title("[faults.load_change]", "~"))
-    out.append(_table(PARAM_HEADER, param_rows(F._Window), "14 7 10 12 14 43"))
+    out.append(_table(PARAM_HEADER, param_rows(F.Window), "14 7 10 12 14 43"))
 
     out.append(_title("[input] (open loop)", "-"))
     out.append("Declared in ``proxsmc.openloop.INPUT_KEYS``: an open-loop run plays a "

@@ -33,13 +33,21 @@ DISABLED = os.environ.get("PROXSMC_DISABLE_JIT", "") not in ("", "0")
 JIT_OPTIONS = {"error_model": "numpy"}  # numpy's IEEE semantics (1/0 = inf), no fastmath
 
 
+# the folders of the compiled laws: the engine and one per kind of component
+SOURCE_FOLDERS = ("engine", "plants", "controllers", "estimators", "sensors", "disturbances",
+                  "faults")
+
+
 def _cache_dir() -> str:
     h = hashlib.sha256(numba.__version__.encode())
     here = Path(__file__).parent
-    # the laws, this file, and the descriptors from which the laws' tables are built
-    # (a plant's compiled equations live with its descriptor, in plants/)
-    for p in (sorted((here / "engine").glob("*.py")) + sorted((here / "plants").glob("*.py"))
-              + [Path(__file__), here / "controllers.py", here / "disturbances.py"]):
+    # this file, the engine and every component (a component's compiled laws live with its
+    # descriptor, in the folder of its kind)
+    files = [Path(__file__)]
+    for kind in SOURCE_FOLDERS:
+        folder = here / kind
+        files += sorted(folder.glob("*.py")) if folder.is_dir() else [here / f"{kind}.py"]
+    for p in files:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     root = os.environ.get("PROXSMC_CACHE_DIR") or os.path.join(
@@ -254,9 +262,16 @@ def bind(namespace: dict, fn, what: str, code) -> str:
     component of another module, registered at run time)."""
     name = getattr(py(fn), "__name__", "")
     if namespace.get(name) is not fn:
-        name = f"_reg_{what}_{code}"
+        name = bound_name(what, code)
         namespace[name] = fn
     return name
+
+
+def bound_name(what: str, code) -> str:
+    """The name :func:`bind` gives the component ``code`` of kind ``what`` (``law``, ``est``,
+    ``fb``, ...) of another module in a dispatch's namespace (and so in the interpreted
+    tier's, :mod:`proxsmc.engine.pyloop`)."""
+    return f"_reg_{what}_{code}"
 
 
 def py(func):
@@ -269,19 +284,31 @@ _PURE: dict = {}
 
 def pure(func):
     """:func:`py` of ``func``, calling the pure-Python functions behind the compiled ones it
-    calls, and so on (a clone over a copy of its module's globals): what an interpreted run
-    calls, so that it compiles nothing (a plant's equations call their helpers)."""
+    calls (and the tables, :func:`dispatch`, through which it reaches components), and so on
+    (a clone over a copy of its module's globals): what an interpreted run calls, so that it
+    compiles nothing (a plant's equations call their helpers, the fault chain its kinds)."""
     import types
 
     fn = py(func)
     if not isinstance(fn, types.FunctionType):
         return func
-    if fn in _PURE:
-        return _PURE[fn]
+    key = (fn, fn.__code__)  # a table refilled (set_cases) has new code: cloned afresh
+    if key in _PURE:
+        return _PURE[key]
     glob = dict(fn.__globals__)
     clone = types.FunctionType(fn.__code__, glob, fn.__name__, fn.__defaults__, fn.__closure__)
-    _PURE[fn] = clone
+    _PURE[key] = clone
     for name in fn.__code__.co_names:
-        if hasattr(glob.get(name), "py_func"):
-            glob[name] = pure(glob[name])
+        obj = glob.get(name)
+        if hasattr(obj, "py_func") or _is_table(obj):
+            glob[name] = pure(obj)
     return clone
+
+
+def _is_table(obj) -> bool:
+    """Whether ``obj`` is a :func:`dispatch` (a plain function whose cases call compiled
+    components by name: :func:`pure` clones it too)."""
+    import types
+
+    return (isinstance(obj, types.FunctionType)
+            and obj.__code__.co_filename.startswith("<proxsmc dispatch"))

@@ -183,7 +183,7 @@ class Scenario:
 
     def _check_estimator(self):
         """The TDE condition ``0 < b / b_bar < 2`` of the true plant over the reference's
-        range (an :class:`proxsmc.controllers.EstimatorWarning` where it fails)."""
+        range (an :class:`proxsmc.estimators.EstimatorWarning` where it fails)."""
         ctrl = self.controller
         if getattr(ctrl, "estimator", "model") != "tde":
             return

@@ -12,7 +12,6 @@ them and matches the Python loop's torques to 1e-12 over logged runs.
 
 from __future__ import annotations
 
-from ..engine import controllers as L
 from ..params import ParameterError, field_specs
 from .generate import PREFIX_RE, _fill, _param_fields, c_double, generate_c
 
@@ -21,37 +20,6 @@ __all__ = ["generate_robot_c", "ROBOT_C_MODELS"]
 # joint plant type -> its C template of the model term (proxsmc.plants.joints)
 ROBOT_C_MODELS = {"arm2": "joints_arm2.c"}
 
-_GAPS = {
-    L.EPSMC: """    double T = c->par.T;
-    double kp = c->par.KP;
-    double kd = c->par.KD;
-    double h = c->par.H;
-    double mp = c->par.m_p;
-    double P = c->state.p;
-    double W, a;
-    if (mp == 0.0) {
-        *alpha = kp + kd / T;
-        *x0 = (kp * q + kd * P / T + kd * v) / *alpha;
-        *xstar = (qd_d + P / T + h * qd) / (1.0 / T + h);
-        return;
-    }
-    W = c->state.p_dot;
-    a = mp / T + mp * h + kp * T + kd;
-    *x0 = (mp * W / T - kp * (P - q) + kd * v + mp * qd_dd + mp * h * qd_d) / a;
-    *xstar = (qd_d + h * (qd - P)) / (1.0 + h * T);
-    *alpha = a;""",
-    L.PSMC: """    double T = c->par.T;
-    double kp = c->par.KP;
-    double ki = c->par.KI;
-    double kd = c->par.KD;
-    double h = c->par.H;
-    double P = c->state.p;
-    double a_prev = c->state.a;
-    (void)qd_dd;
-    *alpha = kp + ki * T + kd / T;
-    *x0 = (kp * q + ki * T * q - ki * a_prev + kd * P / T + kd * v) / *alpha;
-    *xstar = (qd + h * qd_d + h * P / T) / (1.0 + h / T);""",
-}
 
 
 def generate_robot_c(run, *, prefix: str = "psmc", source: str = "a proxsmc robot"
@@ -82,8 +50,12 @@ def generate_robot_c(run, *, prefix: str = "psmc", source: str = "a proxsmc robo
     layout = run.model.layout
     m = run.model.to_array()
     lo, hi = run.plant.limits
-    bound_field = {L.E_GAMMA: "Gamma", L.K_F: "F"}.get(law.proxy_bound)
+    # the gain that is the coupling's bound (the ball's radius, each joint's box)
+    bound_field = next((g for g, i in law.gains.items() if i == law.proxy_bound), None)
     ball = run.proxy == "ball"
+    if ball and "gap" not in (law.c_export or {}):
+        raise ParameterError(f"export-c: the ball proxy of '{law.type_name}' has no C form "
+                             "(its descriptor's c_export has no 'gap')")
     if bound_field is None:
         joint_call = (f"        r->a[i] = {joint}_step(&r->joint[i], t, q[i], qdot[i], qd[i], "
                       "qd_dot[i], qd_ddot[i]);")
@@ -98,7 +70,7 @@ def generate_robot_c(run, *, prefix: str = "psmc", source: str = "a proxsmc robo
         if ball:
             bounds_code = f"    {prefix}_ball_bounds(r, q, qdot, qd, qd_dot, qd_ddot, bound);"
             gap_code = _fill("joints_gap.c", {"P": prefix, "J": joint, "law": law.type_name,
-                                              "gap_body": _GAPS[law.ctype],
+                                              "gap_body": law.c_export["gap"],
                                               "bound_field": bound_field})
         else:
             bounds_code = (f"    for (i = 0; i < {prefix}_N; i++) {{\n        bound[i] = "

@@ -31,24 +31,6 @@ def sine_value(s, dp):
     return dp[D_A0] * s + dp[D_A3]
 
 
-@jit(inline=True)
-def constant_d(t, dp):
-    """constant: a0."""
-    return dp[D_A0]
-
-
-@jit(inline=True)
-def sine_d(t, dp):
-    """sine: a0 sin(2 pi a1 t + a2) + a3."""
-    return sine_value(math.sin(sine_phase(t, dp)), dp)
-
-
-@jit(inline=True)
-def step_d(t, dp):
-    """step: a1 before t = a0, a2 from then on."""
-    return dp[D_A2] if t >= dp[D_A0] else dp[D_A1]
-
-
 DIST_ARGS = "t, dp"  # the signature of every disturbance's law
 
 # filled from the registered disturbances by install_disturbances (proxsmc.disturbances)

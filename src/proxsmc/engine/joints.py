@@ -21,7 +21,7 @@ limits are then applied to each joint's torque (after the model term: the coupli
 
 ``ball``: one isotropic bound ``||f_c|| <= Gamma`` instead of a bound per joint.  The
 implicit step of each joint is ``alpha (x_i - x0_i) in Gamma_i Sgn(xstar_i - x_i)``
-(:func:`proxsmc.engine.controllers.epsmc_gap`); with one ball it is the vector inclusion of
+(:func:`proxsmc.controllers.epsmc.epsmc_gap`); with one ball it is the vector inclusion of
 :func:`proxsmc.engine.controllers.ball_sgn_solve`, whose solution is each joint's own step
 with the bound ``Gamma_i = Gamma |d_i| / ||d||``, ``d = xstar - x0``, once
 ``alpha ||d|| > Gamma`` (and ``Gamma`` itself below it).  So the ball runs the same scalar
@@ -63,7 +63,6 @@ from proxsmc.engine.controllers import (
     EPSMC,
     EST_ANY,
     N_SIG,
-    PSMC,
     SIG_COUPLING,
     SIG_INVALID,
     SIG_P,
@@ -74,8 +73,6 @@ from proxsmc.engine.controllers import (
     controller_reset,
     controller_step,
     controller_step_inline,
-    epsmc_gap,  # noqa: F401  (proxy_gap's cases call them)
-    psmc_gap,  # noqa: F401
 )
 from proxsmc.engine.disturbance import NONE as D_NONE
 from proxsmc.engine.disturbance import disturbance_at
@@ -108,6 +105,7 @@ UNIT_MODEL = np.array([1.0, 0.0, 0.0])  # the mass-spring-damper q'' = u: each j
 ACCEL_ARGS = "pp, q, v, u, a"  # a joint plant's forward dynamics writes a = M^-1 (u - n)
 TORQUE_ARGS = "pp, q, v, a, u"  # and its model term writes u = M a + n
 TIP_ARGS = "pp, q, qd, floor"  # and its end effector's error in the plane [m] (see tip_error)
+GAP_ARGS = "q, v, qd, qd_d, qd_dd, c, s"  # a proxy law's implicit step (Controller.gap)
 
 # the specialization (proxsmc.engine.kernel_key.JointKey): a specialized kernel is this file
 # copied and imported under its key's name (proxsmc.engine.specialize.module_for); its loops
@@ -144,11 +142,9 @@ else:
                          "``q`` and at ``qd`` in the plane, or a value below ``floor`` when "
                          "a bound shows the distance is below it (NaN: the plant has no end "
                          "effector).", inline="always")
-    proxy_gap = dispatch(globals(), "proxy_gap", "ctype, q, v, qd, qd_d, qd_dd, c, s", {
-        EPSMC: "epsmc_gap(q, v, qd, qd_d, qd_dd, c, s)",
-        PSMC: "psmc_gap(q, v, qd, qd_d, qd_dd, c, s)",
-    }, "(math.nan, math.nan, math.nan)", "``(x0, xstar, alpha)`` of a proxy law's implicit "
-        "step.", inline="always")
+    proxy_gap = dispatch(globals(), "proxy_gap", "ctype, " + GAP_ARGS, {},
+                         "(math.nan, math.nan, math.nan)", "``(x0, xstar, alpha)`` of a proxy "
+                         "law's implicit step.", inline="always")
 
 
 def install_joint_plants(plants) -> None:
@@ -162,6 +158,13 @@ def install_joint_plants(plants) -> None:
                             for code, _, u, _ in plants})
     tip_error.set_cases({code: f"{bind(ns, x, 'jtip', code)}({TIP_ARGS})"
                          for code, _, _, x in plants if x is not None})
+
+
+def install_proxy_gaps(laws) -> None:
+    """Build :func:`proxy_gap` from the proxy laws: ``(code, gap)`` each (the descriptors'
+    ``gap``, :mod:`proxsmc.controllers`)."""
+    ns = globals()
+    proxy_gap.set_cases({code: f"{bind(ns, g, 'gap', code)}({GAP_ARGS})" for code, g in laws})
 
 
 @jit(inline=True)

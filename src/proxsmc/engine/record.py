@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import bind, dispatch, jit
 from .controllers import (
     SIG_BCLAMP,
     SIG_COUPLING,
@@ -129,47 +129,54 @@ FS_STUCK_Q, FS_STUCK_V, FS_UVALVE, FS_UPREV, FS_MASK = range(5)
 N_FSTATE = 5
 
 
+MEASURE_ARGS = "fp, T, k, mask, qm, vm, fs, buf_q, buf_v"  # a measurement fault's step
+ACTUATE_ARGS = "fp, T, k, mask, u, fs"  # an actuator fault's step
+# filled from the fault kinds' descriptors by install_faults (proxsmc.faults): each step
+# applies its fault when its bit is in ``mask`` (and keeps its state in ``fs`` either way)
+measurement_fault = dispatch(globals(), "measurement_fault", "kind, " + MEASURE_ARGS, {},
+                             "(qm, vm)", "The measurement fault ``kind``'s step: ``(qm, vm)``.",
+                             inline="always")
+actuator_fault = dispatch(globals(), "actuator_fault", "kind, " + ACTUATE_ARGS, {}, "u",
+                          "The actuator fault ``kind``'s step: the input ``u`` it passes on.",
+                          inline="always")
+
+
+def install_faults(kinds) -> None:
+    """Build :func:`measurement_fault` and :func:`actuator_fault` from the fault kinds'
+    descriptors: ``(index, stage, step)`` each (``stage`` "measurement" or "actuator";
+    ``step`` None: none in the loop, a fault drawn into the noise beforehand)."""
+    ns = globals()
+    measure, actuate = {}, {}
+    for index, stage, fn in kinds:
+        if fn is None:
+            continue
+        if stage == "measurement":
+            measure[index] = f"{bind(ns, fn, 'fmeas', index)}({MEASURE_ARGS})"
+        else:
+            actuate[index] = f"{bind(ns, fn, 'fact', index)}({ACTUATE_ARGS})"
+    measurement_fault.set_cases(measure)
+    actuator_fault.set_cases(actuate)
+
+
 @jit(inline=True)
 def faulty_measurement(fp, T, k, qm, vm, fs, buf_q, buf_v):
     """Faults of the measurement chain at sample k (mask in ``fs``, state ``FS_*``):
-    quantization -> stuck -> delay (``buf_q``, ``buf_v``: the delay line).  Returns
-    ``(qm, vm)``.  One definition for the lockstep loop, the robots' joints and the rig
-    emulator."""
+    quantization -> stuck -> delay (``buf_q``, ``buf_v``: the delay line), each its
+    descriptor's step (:mod:`proxsmc.faults`).  Returns ``(qm, vm)``.  One definition for the
+    lockstep loop, the robots' joints and the rig emulator."""
     mask = int(fs[FS_MASK])
-    if mask & (1 << F_QUANT) and fp[FP_QUANT_STEP] > 0.0 and math.isfinite(qm):
-        qm = fp[FP_QUANT_STEP] * math.floor(qm / fp[FP_QUANT_STEP] + 0.5)
-    if mask & (1 << F_STUCK):
-        if math.isnan(fs[FS_STUCK_Q]):
-            fs[FS_STUCK_Q] = qm
-            fs[FS_STUCK_V] = vm
-        qm = fs[FS_STUCK_Q]
-        vm = fs[FS_STUCK_V]
-    else:
-        fs[FS_STUCK_Q] = math.nan
-    nbuf = buf_q.shape[0]
-    slot = k % nbuf
-    buf_q[slot] = qm
-    buf_v[slot] = vm
-    if mask & (1 << F_DELAY) and nbuf > 1:
-        old = (k - (nbuf - 1)) % nbuf
-        if k >= nbuf - 1:
-            qm = buf_q[old]
-            vm = buf_v[old]
-        else:
-            qm = buf_q[0]
-            vm = buf_v[0]
-    return qm, vm
+    qm, vm = measurement_fault(F_QUANT, fp, T, k, mask, qm, vm, fs, buf_q, buf_v)
+    qm, vm = measurement_fault(F_STUCK, fp, T, k, mask, qm, vm, fs, buf_q, buf_v)
+    return measurement_fault(F_DELAY, fp, T, k, mask, qm, vm, fs, buf_q, buf_v)
 
 
 @jit(inline=True)
 def faulty_actuator(fp, T, k, u, fs):
-    """Rate limit, then the valve's state at t_k. Returns u (what is held)."""
+    """Rate limit, then the valve's state at t_k (each its descriptor's step). Returns u
+    (what is held)."""
     mask = int(fs[FS_MASK])
-    if k > 0 and mask & (1 << F_RATE):
-        du = fp[FP_RATE] * T
-        u = min(max(u, fs[FS_UPREV] - du), fs[FS_UPREV] + du)
-    if math.isnan(fs[FS_UVALVE]) or not mask & (1 << F_VALVE):
-        fs[FS_UVALVE] = u
+    u = actuator_fault(F_RATE, fp, T, k, mask, u, fs)
+    u = actuator_fault(F_VALVE, fp, T, k, mask, u, fs)
     fs[FS_UPREV] = u
     return u
 

@@ -131,7 +131,8 @@ def _label(key: KernelKey, generic: bool) -> str:
     """``pma/epsmc`` (and the estimator): the kernel's name on the compile line."""
     if generic:
         return "generic (every plant and law)"
-    from ..controllers import CONTROLLERS, ESTIMATOR_CLASSES, ModelEstimator
+    from ..controllers import CONTROLLERS
+    from ..estimators import ESTIMATOR_CLASSES, ModelEstimator
     from ..plants import PLANTS
 
     plants = {c.ptype: n for n, c in PLANTS.items() if getattr(c, "ptype", None) is not None}

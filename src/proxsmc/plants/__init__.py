@@ -16,6 +16,7 @@ same integrator, not compiled).  A compiled plant of your own is one class passe
 
 from __future__ import annotations
 
+from .arm2 import Arm2
 from .base import (
     INTEGRATORS,
     PLANTS,
@@ -28,7 +29,7 @@ from .base import (
     register_plant,
     unregister_plant,
 )
-from .joints import JOINT_PLANTS, Arm2, JointPlant, is_joint_type
+from .joints import JOINT_PLANTS, JointPlant, is_joint_type
 from .maglev import MagLev
 from .msd import MassSpringDamper
 from .pendulum import Pendulum

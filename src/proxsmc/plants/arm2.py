@@ -1,4 +1,5 @@
-"""The planar two-link arm in a vertical plane: its parameters and compiled dynamics.
+"""The planar two-link arm in a vertical plane: its descriptor (:class:`Arm2`), its parameters and
+its compiled dynamics.
 
 Spong, Hutchinson & Vidyasagar, *Robot Modeling and Control*, section 7.4: joint 1 at the
 origin, ``q1`` the angle of link 1 from the horizontal x axis, ``q2`` the angle of link 2
@@ -27,14 +28,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, pure
+from ..engine import joints as LJ
 from ..params import Checked, check_fields, param
+from .joints import JointPlant, register_joint_plant
 
 __all__ = ["ARM2_LAYOUT", "Arm2Parameters", "arm2_mass", "arm2_coriolis", "arm2_gravity",
-           "arm2_bias", "arm2_forward", "arm2_energy", "arm2_tip", "arm2_urdf"]
+           "arm2_bias", "arm2_forward", "arm2_energy", "arm2_tip", "arm2_urdf", "Arm2"]
 
 ARM2_LAYOUT = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "fv1", "fv2", "g")
 A_M1, A_M2, A_L1, A_L2, A_LC1, A_LC2, A_I1, A_I2, A_FV1, A_FV2, A_G = range(len(ARM2_LAYOUT))
@@ -167,3 +171,116 @@ def arm2_urdf(params: Arm2Parameters, name: str = "arm2") -> str:
     return (f'<?xml version="1.0"?>\n<robot name="{name}">\n  <link name="base"/>\n'
             + joint(1, "base", 0.0) + link(1, P.m1, P.lc1, P.I1)
             + joint(2, "link1", P.l1) + link(2, P.m2, P.lc2, P.I2) + "</robot>\n")
+
+
+@jit(inline=True)
+def arm2_accel_law(pp, q, v, u, a):
+    """:func:`proxsmc.plants.arm2.arm2_forward` on arrays (the joint tables' form)."""
+    a[0], a[1] = arm2_forward(q[0], q[1], v[0], v[1], u[0], u[1], pp)
+    return 0
+
+
+@jit(inline=True)
+def arm2_torque_law(pp, q, v, a, u):
+    """``u = M(q) a + C q' + g + F_v q'`` of the arm (the model term)."""
+    m11, m12, m22 = arm2_mass(q[0], q[1], pp)
+    n1, n2 = arm2_bias(q[0], q[1], v[0], v[1], pp)
+    u[0] = m11 * a[0] + m12 * a[1] + n1
+    u[1] = m12 * a[0] + m22 * a[1] + n2
+    return 0
+
+
+@jit(inline=True)
+def arm2_tip_law(pp, q, qd, floor):
+    """The distance [m] between the end of link 2 at ``q`` and at ``qd``
+    (:func:`proxsmc.plants.arm2.arm2_tip`), or -1 when it is below ``floor`` by the bound
+    ``l1 |q1 - qd1| + l2 |(q1 + q2) - (qd1 + qd2)|`` (each link's end moves at most its
+    length times the change of its angle; with a margin over the rounding of the
+    distance's own computation, so that the largest distance found is the same bits)."""
+    e1 = q[0] - qd[0]
+    e12 = (q[0] + q[1]) - (qd[0] + qd[1])
+    l1 = abs(pp[A_L1])
+    l2 = abs(pp[A_L2])
+    if (l1 * abs(e1) + l2 * abs(e12)) * (1.0 + 1e-9) + 1e-13 * (l1 + l2) < floor:
+        return -1.0
+    x, y = arm2_tip(q[0], q[1], pp)
+    xd, yd = arm2_tip(qd[0], qd[1], pp)
+    dx = x - xd
+    dy = y - yd
+    return math.sqrt(dx * dx + dy * dy)
+
+
+def arm2_tips(Q, pp, out):
+    """:func:`proxsmc.plants.arm2.arm2_tip` of every row of ``Q`` into ``out`` (run
+    interpreted, through :func:`proxsmc._jit.pure`: a result's end-effector path is not
+    worth a compile)."""
+    for k in range(Q.shape[0]):
+        out[k, 0], out[k, 1] = arm2_tip(Q[k, 0], Q[k, 1], pp)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Arm2(Arm2Parameters, JointPlant):
+    """The planar two-link arm in a vertical plane (Spong, Hutchinson & Vidyasagar, section
+    7.4; :mod:`proxsmc.plants.arm2`): ``q1`` from the horizontal, ``q2`` relative to link 1,
+    gravity along -y; torques ``u`` [N m] at the two joints."""
+
+    type_name: ClassVar[str] = "arm2"
+    jtype: ClassVar[int] = LJ.ARM2
+    layout: ClassVar[tuple[str, ...]] = ARM2_LAYOUT
+
+    def __post_init__(self):
+        check_fields(self)
+        self._check_limits()
+
+    @property
+    def n(self) -> int:
+        return 2
+
+    def to_array(self) -> np.ndarray:
+        return Arm2Parameters.to_array(self)
+
+    def _qv(self, q, v):
+        q = np.asarray(q, dtype=float)
+        v = np.asarray(v, dtype=float)
+        return float(q[0]), float(q[1]), float(v[0]), float(v[1])
+
+    def accel(self, q, v, u):
+        q1, q2, v1, v2 = self._qv(q, v)
+        u = np.asarray(u, dtype=float)
+        return np.array(arm2_forward(q1, q2, v1, v2, float(u[0]), float(u[1]),
+                                     self.to_array()))
+
+    def torque(self, q, v, a):
+        out = np.zeros(2)
+        arm2_torque_law(self.to_array(), np.asarray(q, dtype=float),
+                        np.asarray(v, dtype=float), np.asarray(a, dtype=float), out)
+        return out
+
+    def mass(self, q):
+        q = np.asarray(q, dtype=float)
+        m11, m12, m22 = arm2_mass(float(q[0]), float(q[1]), self.to_array())
+        return np.array([[m11, m12], [m12, m22]])
+
+    def bias(self, q, v):
+        q1, q2, v1, v2 = self._qv(q, v)
+        return np.array(arm2_bias(q1, q2, v1, v2, self.to_array()))
+
+    def energy(self, q, v) -> float:
+        q1, q2, v1, v2 = self._qv(q, v)
+        return float(arm2_energy(q1, q2, v1, v2, self.to_array()))
+
+    def tip(self, q):
+        q = np.asarray(q, dtype=float)
+        return arm2_tip(float(q[0]), float(q[1]), self.to_array())
+
+    def tips(self, Q, pp=None):
+        Q = np.ascontiguousarray(Q, dtype=float)
+        out = np.empty((Q.shape[0], 2))
+        pure(arm2_tips)(Q, self.to_array() if pp is None else pp, out)
+        return out
+
+    def parameters(self) -> Arm2Parameters:
+        return Arm2Parameters(**{k: getattr(self, k) for k in ARM2_LAYOUT})
+
+
+register_joint_plant(Arm2, arm2_accel_law, arm2_torque_law, arm2_tip_law)

@@ -6,7 +6,7 @@ its articulated body algorithm (ABA), each plus the viscous friction ``F_v q'`` 
 does not carry.  Pinocchio (``pip install proxsmc[robots]``) runs in Python: a closed loop
 of this robot is the interpreted tier of :mod:`proxsmc.engine.joints`, four ABA calls per RK4
 substep and one RNEA call per sample (about 10-20 us each here), while the built-in arm
-(:class:`proxsmc.plants.joints.Arm2`) runs compiled.  The robots shipped with proxsmc are
+(:class:`proxsmc.plants.arm2.Arm2`) runs compiled.  The robots shipped with proxsmc are
 in ``proxsmc/examples/robots/`` (a ``file`` without a folder names one of them).
 """
 

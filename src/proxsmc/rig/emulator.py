@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._jit import py
+from .._jit import pure
 from ..engine import controllers as L
 from ..engine import integrate as I
 from ..engine import record as E
@@ -53,9 +53,9 @@ SPIN = 3e-4  # s before a tick from which the realtime server polls instead of s
 DRAIN = 64  # lockstep: datagrams already queued that stop() still serves (a command sent just
 # before the stop is applied, not lost to a race between the two threads)
 
-_faulty_measurement = py(E.faulty_measurement)
-_faulty_actuator = py(E.faulty_actuator)
-_fault_on = py(E.fault_on)
+_faulty_measurement = pure(E.faulty_measurement)  # interpreted: compiles nothing
+_faulty_actuator = pure(E.faulty_actuator)
+_fault_on = pure(E.fault_on)
 
 
 def _finite(u) -> bool:

@@ -4,7 +4,7 @@ static double ${P}_adapt_sliding(double q, double v, double qd, double qd_d, con
 ${adapt_sliding_body}
 }
 
-/* mirrors proxsmc.engine.controllers.tde_estimate: a_hat_{k-1} - b_bar u_{k-1}, low-pass */
+/* mirrors proxsmc.estimators.tde.tde_estimate: a_hat_{k-1} - b_bar u_{k-1}, low-pass */
 static double ${P}_tde_estimate(double t, double v, double fh, double bb,
                                 const ${P}_params *c, ${P}_state *s)
 {
@@ -25,7 +25,7 @@ static double ${P}_tde_estimate(double t, double v, double fh, double bb,
     return f;
 }
 
-/* mirrors proxsmc.engine.controllers.rbf_basis: Gaussian (i, j) of the centre grid */
+/* mirrors proxsmc.estimators.rbf.rbf_basis: Gaussian (i, j) of the centre grid */
 static double ${P}_rbf_basis(int i, int j, double q, double v, const ${P}_params *c)
 {
     int nq = (int)c->rbf_nq;
@@ -52,7 +52,7 @@ static double ${P}_rbf_basis(int i, int j, double q, double v, const ${P}_params
     return exp(-0.5 * (dq * dq + dv * dv));
 }
 
-/* mirrors proxsmc.engine.controllers.rbf_estimate: explicit Euler step of W' = -Gamma_w phi sigma,
+/* mirrors proxsmc.estimators.rbf.rbf_estimate: explicit Euler step of W' = -Gamma_w phi sigma,
  * projection onto ||W|| <= rbf_w_max, f_hat = [f_model +] W' phi */
 static double ${P}_rbf_estimate(double q, double v, double qd, double qd_d, double fh,
                                 const ${P}_params *c, ${P}_state *s, ${P}_signals *sig)

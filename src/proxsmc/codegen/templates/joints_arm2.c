@@ -1,4 +1,4 @@
-/* mirrors proxsmc.plants.joints.arm2_torque_law (proxsmc.plants.arm2: arm2_mass, arm2_bias):
+/* mirrors proxsmc.plants.arm2.arm2_torque_law (proxsmc.plants.arm2: arm2_mass, arm2_bias):
  * u = M(q) a + C(q, q') q' + g(q) + F_v q' of the two-link arm */
 static void ${P}_model_torque(const ${P}_robot_model *p, const double *q, const double *v,
                               const double *a, double *u)

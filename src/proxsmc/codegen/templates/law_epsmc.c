@@ -1,4 +1,4 @@
-/* mirrors proxsmc.engine.controllers.epsmc_law: extended model-based PSMC, eq. (2)-(7),
+/* mirrors proxsmc.controllers.epsmc.epsmc_law: extended model-based PSMC, eq. (2)-(7),
  * backward Euler, exact closed form */
 static double ${P}_epsmc_law(double t, double q, double v, double qd, double qd_d,
                              double qd_dd, double fh, double bh, const ${P}_params *c,

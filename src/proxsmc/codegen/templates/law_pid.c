@@ -1,4 +1,4 @@
-/* mirrors proxsmc.engine.controllers.pid_law: discrete PID (direction b_sign), D on measured velocity,
+/* mirrors proxsmc.controllers.pid.pid_law: discrete PID (direction b_sign), D on measured velocity,
  * conditional-integration anti-windup */
 static double ${P}_pid_law(double t, double q, double v, double qd, double qd_d, double qd_dd,
                            const ${P}_params *c, ${P}_state *s, ${P}_signals *sig)

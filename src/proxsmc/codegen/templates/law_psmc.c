@@ -1,4 +1,4 @@
-/* mirrors proxsmc.engine.controllers.psmc_law: Kikuuwe's PSMC, PID coupling, massless proxy,
+/* mirrors proxsmc.controllers.psmc.psmc_law: Kikuuwe's PSMC, PID coupling, massless proxy,
  * backward Euler, closed form */
 static double ${P}_psmc_law(double t, double q, double v, double qd, double qd_d,
                             double qd_dd, double fh, double bh, const ${P}_params *c,

@@ -1,4 +1,4 @@
-/* mirrors proxsmc.engine.controllers.smc_law: model-based SMC; boundary != 0 uses
+/* mirrors proxsmc.controllers.smc.smc_law: model-based SMC; boundary != 0 uses
  * sat(sigma_q / phi) instead of sgn(sigma_q) */
 static double ${P}_smc_law(double t, double q, double v, double qd, double qd_d, double qd_dd,
                            double fh, double bh, const ${P}_params *c, ${P}_state *s,

@@ -1,4 +1,4 @@
-/* mirrors proxsmc.engine.controllers.sta_implicit_solve: the unique y of
+/* mirrors proxsmc.controllers.stsmc.sta_implicit_solve: the unique y of
  * y + a |y|^(1/2) sgn(y) + c Sgn(y) contains xi (a, c >= 0); *g = the selection of Sgn(y) */
 static double ${P}_sta_implicit_solve(double xi, double a, double c, double *g)
 {
@@ -14,7 +14,7 @@ static double ${P}_sta_implicit_solve(double xi, double a, double c, double *g)
     return *g * r * r;
 }
 
-/* mirrors proxsmc.engine.controllers.stsmc_law: super-twisting SMC on sigma_q of eq. (3),
+/* mirrors proxsmc.controllers.stsmc.stsmc_law: super-twisting SMC on sigma_q of eq. (3),
  * implicit (closed form, with the perturbation estimate p_hat = s->a and the predicted next
  * sigma_q = s->p_dot) or explicit, anti-windup of w */
 static double ${P}_stsmc_law(double t, double q, double v, double qd, double qd_d,

@@ -1,4 +1,4 @@
-/* mirrors proxsmc.engine.plants.maglev_fb: q'' = g - (k/m) u / q^2, u = i^2 */
+/* mirrors proxsmc.plants.maglev.maglev_fb: q'' = g - (k/m) u / q^2, u = i^2 */
 static void ${P}_model_fb(const ${P}_model *mp, double q, double v, double t, int mode,
                           double *f, double *b)
 {

@@ -1,4 +1,4 @@
-/* mirrors proxsmc.engine.plants.msd_fb: q'' = (-k q - c q' + u)/m */
+/* mirrors proxsmc.plants.msd.msd_fb: q'' = (-k q - c q' + u)/m */
 static void ${P}_model_fb(const ${P}_model *mp, double q, double v, double t, int mode,
                           double *f, double *b)
 {

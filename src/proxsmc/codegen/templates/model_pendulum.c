@@ -1,4 +1,4 @@
-/* mirrors proxsmc.engine.plants.pendulum_fb: q'' = -(g/l) sin q - c q' + u/(m l^2) */
+/* mirrors proxsmc.plants.pendulum.pendulum_fb: q'' = -(g/l) sin q - c q' + u/(m l^2) */
 static void ${P}_model_fb(const ${P}_model *mp, double q, double v, double t, int mode,
                           double *f, double *b)
 {

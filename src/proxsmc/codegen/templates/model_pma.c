@@ -1,4 +1,4 @@
-/* mirrors proxsmc.engine.plants.pma_fb: eq. (26), f = (F0 - M g - B0 x' - K0 x)/M,
+/* mirrors proxsmc.plants.pma.pma_fb: eq. (26), f = (F0 - M g - B0 x' - K0 x)/M,
  * b = (F1 - B1 x' - K1 x)/M; mode 1 (x' >= 0, inflating) uses B0i, B1i, mode 0 B0d, B1d */
 static void ${P}_model_fb(const ${P}_model *mp, double q, double v, double t, int mode,
                           double *f, double *b)

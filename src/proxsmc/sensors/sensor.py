@@ -1,116 +1,22 @@
-"""The measurement model (:class:`Sensor`) and one descriptor per velocity estimator.
-
-A velocity estimator turns the measured position into the velocity the controller reads
-(``[sensor] velocity``).  Its descriptor (a :class:`VelocityEstimator` subclass) declares
-its name, its code in the compiled laws (``VEL_*`` of :mod:`proxsmc.engine.sensors`, where
-its compiled update is), the sensor keys it owns (declared with their units on
-:class:`Sensor`; refused with another estimator), those it requires, their defaults, its
-parameter vector and its lag.  :data:`VELOCITY_ESTIMATORS`, the choices of
-``[sensor] velocity`` and the ownership checks are built from the descriptors.
-"""
+"""The measurement model :class:`Sensor` and the registry of the velocity estimators."""
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, ClassVar
 
 import numpy as np
 
-from .engine import sensors as S
-from .params import ParameterError, check_fields, param
-
-__all__ = ["Sensor", "VelocityEstimator", "VELOCITY_ESTIMATORS"]
-
-
-class VelocityEstimator:
-    """A velocity estimator's descriptor (see the module docstring)."""
-
-    name: ClassVar[str] = ""
-    code: ClassVar[int] = -1
-    keys: ClassVar[tuple[str, ...]] = ()
-    required: ClassVar[dict[str, str]] = {}  # key -> why it is needed
-    defaults: ClassVar[dict[str, Any]] = {}
-
-    @classmethod
-    def vector(cls, sensor: Sensor, T: float) -> np.ndarray:
-        """The parameter vector ``sp`` at sample period ``T`` [s]."""
-        return np.zeros(S.N_SPARAM)
-
-    @classmethod
-    def lag(cls, T: float, sp: np.ndarray) -> float:
-        """Low-frequency lag [s] of the estimate behind q' (a ramp in velocity)."""
-        return S.estimator_lag(cls.code, T, sp)
-
-    @classmethod
-    def check(cls, sensor: Sensor, T: float) -> None:
-        """Refuse what the estimator cannot do at sample period ``T``."""
-
-    @classmethod
-    def describe(cls, sensor: Sensor) -> str:
-        """Its parameters in words (the C export's header)."""
-        return ""
-
-
-class TrueVelocity(VelocityEstimator):
-    """A velocity sensor: q' itself (plus ``noise_qdot``)."""
-
-    name = "true"
-    code = S.VEL_TRUE
-
-
-class BackwardDifference(VelocityEstimator):
-    """The backward difference of the measured position."""
-
-    name = "difference"
-    code = S.VEL_DIFF
-
-
-class FilteredDifference(VelocityEstimator):
-    """The backward difference through a Butterworth low-pass (Tustin, prewarped)."""
-
-    name = "filtered"
-    code = S.VEL_FILTERED
-    keys = ("cutoff", "order")
-    required = {"cutoff": "the low-pass cutoff [Hz]"}
-    defaults = {"order": 2}
-
-    @classmethod
-    def vector(cls, sensor: Sensor, T: float) -> np.ndarray:
-        return S.sensor_vector(cls.code, T, cutoff=sensor.cutoff, order=sensor.order)
-
-    @classmethod
-    def check(cls, sensor: Sensor, T: float) -> None:
-        if not sensor.cutoff < 0.5 / T:
-            raise ParameterError(f"sensor.cutoff ({sensor.cutoff!r} Hz) must be below the "
-                                 f"Nyquist frequency 1 / (2 T) = {0.5 / T:g} Hz of T = {T!r} s")
-
-    @classmethod
-    def describe(cls, sensor: Sensor) -> str:
-        return f" (order {sensor.order}, cutoff {sensor.cutoff:g} Hz)"
-
-
-class Levant(VelocityEstimator):
-    """Levant's robust exact differentiator, implicit Euler."""
-
-    name = "levant"
-    code = S.VEL_LEVANT
-    keys = ("L",)
-    required = {"L": "a bound of |q''| [q-unit/s^2] (the differentiator's Lipschitz "
-                     "constant)"}
-
-    @classmethod
-    def vector(cls, sensor: Sensor, T: float) -> np.ndarray:
-        return S.sensor_vector(cls.code, T, L=sensor.L)
-
-    @classmethod
-    def describe(cls, sensor: Sensor) -> str:
-        return f" (L = {sensor.L:g})"
-
+from ..engine import sensors as S
+from ..params import ParameterError, check_fields, param
+from .base import BackwardDifference, TrueVelocity, VelocityEstimator
+from .filtered import FilteredDifference
+from .levant import Levant
 
 VELOCITY_ESTIMATORS: dict[str, type[VelocityEstimator]] = {
     c.name: c for c in (TrueVelocity, BackwardDifference, FilteredDifference, Levant)}
 _OWNED = tuple(dict.fromkeys(k for c in VELOCITY_ESTIMATORS.values() for k in c.keys))
+S.install_velocity_estimators([(c.code, c.step) for c in VELOCITY_ESTIMATORS.values()])
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,7 +1,5 @@
-"""Disturbances ``d(t)`` of eq. (1) (an acceleration, q-unit/s^2), one descriptor per kind.
-
-(:class:`Sensor`, the measurement model, lives in :mod:`proxsmc.sensors`; it is imported
-here too, where it was declared before.)"""
+"""The disturbances' base class :class:`Disturbance`, the zero and the Python-callable kinds,
+and the registry of the kinds."""
 
 from __future__ import annotations
 
@@ -12,20 +10,14 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .engine import disturbance as L
-from .params import (
+from ..engine import disturbance as L
+from ..params import (
     ParameterError,
     check_fields,
     check_registrable,
-    param,
     registered_code,
     unregister,
 )
-from .sensors import Sensor  # noqa: F401  (its former home)
-
-__all__ = ["Disturbance", "ConstantDisturbance", "SineDisturbance", "StepDisturbance",
-           "CallableDisturbance", "DISTURBANCES", "make_disturbance",
-           "register_disturbance", "unregister_disturbance"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -72,44 +64,6 @@ class Disturbance:
 @dataclass(frozen=True, kw_only=True)
 class NoDisturbance(Disturbance):
     type_name: ClassVar[str] = "none"
-
-
-@dataclass(frozen=True, kw_only=True)
-class ConstantDisturbance(Disturbance):
-    """``d = value``."""
-
-    type_name: ClassVar[str] = "constant"
-    dtype: ClassVar[int] = L.CONSTANT
-    layout: ClassVar[tuple[str, ...]] = ("value",)
-    law: ClassVar[Any] = L.constant_d
-    value: float = param("q-unit/s^2", "constant acceleration disturbance")
-
-
-@dataclass(frozen=True, kw_only=True)
-class SineDisturbance(Disturbance):
-    """``d = amplitude sin(2 pi frequency t + phase) + offset``."""
-
-    type_name: ClassVar[str] = "sine"
-    dtype: ClassVar[int] = L.SINE
-    layout: ClassVar[tuple[str, ...]] = ("amplitude", "frequency", "phase", "offset")
-    law: ClassVar[Any] = L.sine_d
-    amplitude: float = param("q-unit/s^2", "amplitude")
-    frequency: float = param("Hz", "frequency", lo=0.0)
-    phase: float = param("rad", "phase", 0.0)
-    offset: float = param("q-unit/s^2", "offset", 0.0)
-
-
-@dataclass(frozen=True, kw_only=True)
-class StepDisturbance(Disturbance):
-    """``d = before`` for t < time, ``after`` from then on."""
-
-    type_name: ClassVar[str] = "step"
-    dtype: ClassVar[int] = L.STEP
-    layout: ClassVar[tuple[str, ...]] = ("time", "before", "after")
-    law: ClassVar[Any] = L.step_d
-    time: float = param("s", "switching time", lo=0.0)
-    before: float = param("q-unit/s^2", "value before", 0.0)
-    after: float = param("q-unit/s^2", "value after")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -175,25 +129,21 @@ def disturbance_source_hash(cls: type[Disturbance]) -> str:
     source of the kind's modules: what its kernels are keyed by."""
     if cls.type_name in _BUILTIN or cls.law is None:
         return ""
-    from .params import source_hash
+    from ..params import source_hash
 
     return source_hash(cls, (cls.law,))
 
 
 def _install() -> None:
     L.install_disturbances([(c.dtype, c.law) for c in DISTURBANCES.values()])
-    from .engine import pyloop
+    from ..engine import pyloop
 
     pyloop.forget()
 
 
-for _cls in (NoDisturbance, ConstantDisturbance, SineDisturbance, StepDisturbance):
-    register_disturbance(_cls)
-
-
 def make_disturbance(type_name: str, **values) -> Disturbance:
     if type_name not in DISTURBANCES:
-        from .params import suggest
+        from ..params import suggest
 
         raise ParameterError(f"unknown disturbance type '{type_name}'"
                              + suggest(type_name, DISTURBANCES)
