@@ -23,13 +23,18 @@ network (docs/model-free.md), both with ``b_hat = b_bar`` (:mod:`proxsmc.estimat
 
 from __future__ import annotations
 
-from ..estimators import ESTIMATOR_CLASSES, ESTIMATOR_KEYS, Estimator, EstimatorWarning
+from ..estimators import (  # noqa: F401  (importable here, as before)
+    ESTIMATOR_CLASSES,
+    ESTIMATOR_KEYS,
+    Estimator,
+    EstimatorWarning,
+)
 from .base import (
     CONTROLLERS,
     Controller,
     ModelBased,
-    is_builtin,
-    law_source_hash,
+    is_builtin,  # noqa: F401  (the engine keys a run by these)
+    law_source_hash,  # noqa: F401
     make_controller,
     register_controller,
     unregister_controller,
@@ -40,10 +45,10 @@ from .psmc import PSMC
 from .smc import SMC, SMCBoundaryLayer
 from .stsmc import STSMC
 
+# (the estimators' names, imported here as before, are documented in proxsmc.estimators)
 __all__ = ["Controller", "ModelBased", "EPSMC", "PSMC", "SMC", "SMCBoundaryLayer", "STSMC",
-           "PID", "CONTROLLERS", "make_controller", "EstimatorWarning", "ESTIMATOR_KEYS",
-           "Estimator", "ESTIMATOR_CLASSES", "register_controller", "unregister_controller",
-           "is_builtin", "law_source_hash"]
+           "PID", "CONTROLLERS", "make_controller", "register_controller",
+           "unregister_controller"]
 
 for _cls in (EPSMC, PSMC, SMC, SMCBoundaryLayer, STSMC, PID):
     register_controller(_cls)
