@@ -67,7 +67,7 @@ ESTIMATOR_FIELDS = {
     L.X_PRIOR: ("rbf_prior", "-", "1: f_hat = f_model + W'phi, 0: W'phi"),
     L.X_WIDTH: ("rbf_width", "-", "rbf widths / centre spacing"),
 }
-# the sliding variable of the RBF adaptation, per law (laws.controllers.adapt_sliding)
+# the sliding variable of the RBF adaptation, per law (engine.controllers.adapt_sliding)
 ADAPT_SLIDING_DEFAULT = "    return qd_d - v + c->H * (qd - q);"
 SIGNAL_DOCS = {
     "p": "proxy position [q-unit]", "p_dot": "proxy rate [q-unit/s]",

@@ -1,12 +1,14 @@
-"""Discrete-time control laws, each written once.
+"""What every discrete-time control law shares: the controller step, the layouts, the tables.
 
-A law reads the controller parameter vector ``c``, updates its state vector
-``s`` in place, writes its internal signals into ``sig`` and returns the
-command ``u`` before actuator limits.  :func:`controller_step` is the single
-entry point used by every path (Python ``Controller.step``, the simulation
-loop, the batch engine): it evaluates the nominal model, guards ``b_hat``,
-optionally replaces the model's ``f_hat`` by an estimate (time-delay or RBF network), runs the
-law and applies the output limits.
+A law (a module of :mod:`proxsmc.controllers`, beside its descriptor) reads the controller
+parameter vector ``c``, updates its state vector ``s`` in place, writes its internal signals
+into ``sig`` and returns the command ``u`` before actuator limits.  :func:`controller_step`
+is the single entry point used by every path (Python ``Controller.step``, the simulation
+loop, the batch engine): it evaluates the nominal model, guards ``b_hat``, optionally
+replaces the model's ``f_hat`` by an estimate (:mod:`proxsmc.estimators`: time-delay or RBF
+network), runs the law through the ``controller_law`` table and applies the output limits.
+The proxy's set-valued step in closed form (:func:`implicit_sgn_solve`, the ball's
+:func:`ball_sgn_solve`) is here, shared by the proxy laws.
 
 Parameter vector layout: a common header (``C_*``), the law's gains, the estimator block
 (``X_*``).  State layout: ``ST_*`` (the RBF weights from ``ST_RBF``).
@@ -135,7 +137,7 @@ def _b_bar(c, bh):
 EST_ARGS = "ctype, t, q, v, qd, qd_d, fh, bh, c, s, sig"  # the signature of every estimator
 
 
-# filled from the estimators' descriptors by install_estimators (proxsmc.controllers)
+# filled from the estimators' descriptors by install_estimators (proxsmc.estimators)
 _estimator = dispatch(globals(), "_estimator", "est, " + EST_ARGS, {},
                       "(math.nan, _b_bar(c, bh))", "(f_hat + d_hat, b_hat) of estimator ``est``.")
 

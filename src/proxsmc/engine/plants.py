@@ -36,7 +36,7 @@ plant_has_modes = dispatch(globals(), "plant_has_modes", "ptype", {}, "ptype < 0
 plant_linear = dispatch(globals(), "plant_linear", "ptype", {}, "False",
                         "Whether q'' = f + b u is affine in (q, q') within a mode at a held u "
                         "(the PMA, the mass-spring-damper): then the exact integrator applies "
-                        "(laws.integrate.exact_step).", inline="always")
+                        "(engine.integrate.exact_step).", inline="always")
 
 
 def install_plants(plants) -> None:
