@@ -2,7 +2,7 @@
 
 The plant is ``M(q) q'' + C(q, q') q' + g(q) + F_v q' = u + d``, ``q`` in R^n, a member of
 the class ``q'' = f + B u + d`` with ``B = M^-1`` (the torque ``d`` per joint).  Each joint
-runs its own copy of a control law of :mod:`proxsmc.engine.controllers`, the very function the
+runs its own copy of a control law of :mod:`proxsmc.controllers`, the very function the
 scalar plants use, through :func:`proxsmc.engine.controllers.controller_step` with the double
 integrator ``q_i'' = a_i`` as its model (the mass-spring-damper with ``m = 1``,
 ``c = k = 0``: ``f_hat = 0``, ``b_hat = 1``, so the law's output *is* the joint's

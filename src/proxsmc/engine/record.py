@@ -1,4 +1,5 @@
-"""The metrics and fault layouts of the closed loop.
+"""The closed loop's record: its columns, its metrics, the fault vector's layout and the fault
+chain (each fault kind's step is its descriptor's, :mod:`proxsmc.faults`).
 
 The loop every run goes through is :mod:`proxsmc.engine.lockstep` (specialized per kernel
 key); the metrics are accumulated in it by the functions here (one definition, used by
