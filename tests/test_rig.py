@@ -39,8 +39,11 @@ def short(name="pma-tracking", duration=DURATION, **values):
 
 @contextlib.contextmanager
 def serving(sc, **kw):
-    """A RigServer on a free loopback port in a thread, always stopped and joined."""
-    kw.setdefault("idle", 10.0)
+    """A RigServer on a free loopback port in a thread, always stopped and joined.  Its idle
+    limit (a guard against a test that never connects: the server is stopped at the end in
+    any case) outlasts the controller's warm-up, which compiles the law on an empty cache
+    before the first packet (11 s here: a 10 s limit lost the rig on a cold start)."""
+    kw.setdefault("idle", 120.0)
     srv = RigServer(sc, "127.0.0.1", 0, **kw)
     th = threading.Thread(target=srv.serve, daemon=True)
     th.start()
