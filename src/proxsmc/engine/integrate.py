@@ -155,14 +155,6 @@ def _fbud(ptype, pp, q, v, t, mode, u, d):
     return f + b * u + d
 
 
-@jit
-def radau_step(ptype, pp, q0, v0, t0, h, mode, u, dp):
-    """One Radau IIA substep of length h from (q0, v0), input u held; (q1, v1, converged)."""
-    q1, v1, conv, _ = _radau(ptype, DYNAMIC, pp, q0, v0, t0, h, mode, (u, 0.0, 0.0, 0.0), dp,
-                             NO_JAC)
-    return q1, v1, conv
-
-
 NO_JAC = (0.0, 0.0, -1)
 
 
@@ -344,13 +336,6 @@ def advance(method, ptype, dk, pp, q, v, t, h, u, dp, jac):
 def hold_interval(ptype, pp, q, v, t, T, nsub, u, dp):
     """Integrate one sample period T in nsub equal Radau substeps (zero-order hold on u)."""
     return hold(RADAU, ptype, DYNAMIC, pp, q, v, t, T, nsub, u, u, 0.0, dp)
-
-
-@jit
-def hold_interval_lag(ptype, pp, q, v, t, T, nsub, u_set, u_start, tau, dp):
-    """As hold_interval, the input reaching the plant through a first-order lag of time
-    constant tau (0: none) from ``u_start`` towards the held ``u_set``."""
-    return hold(RADAU, ptype, DYNAMIC, pp, q, v, t, T, nsub, u_set, u_start, tau, dp)
 
 
 @jit

@@ -26,17 +26,16 @@ sample (:data:`FAULT_BITS`).
 
 from __future__ import annotations
 
-from .base import Window
-from .delay import Delay
-from .dropout import Dropout
-from .noise_burst import NoiseBurst
-from .quantization import Quantization
-from .rate_limit import RateLimit
-from .schedule import _KINDS, FAULT_BITS, FAULT_KINDS, Faults, check_kinds, fault_names
-from .spikes import Spikes
-from .stuck import Stuck
-from .valve import Valve
+# the kinds and their checks stay importable here, as before (not API)
+from .base import Window  # noqa: F401
+from .delay import Delay  # noqa: F401
+from .dropout import Dropout  # noqa: F401
+from .noise_burst import NoiseBurst  # noqa: F401
+from .quantization import Quantization  # noqa: F401
+from .rate_limit import RateLimit  # noqa: F401
+from .schedule import _KINDS, FAULT_BITS, FAULT_KINDS, Faults, check_kinds, fault_names  # noqa: F401
+from .spikes import Spikes  # noqa: F401
+from .stuck import Stuck  # noqa: F401
+from .valve import Valve  # noqa: F401
 
 __all__ = ["Faults", "FAULT_BITS", "FAULT_KINDS", "fault_names"]
-_PUBLIC_KINDS = (Window, Delay, Dropout, NoiseBurst, Quantization, RateLimit, Spikes, Stuck,
-                 Valve, _KINDS, check_kinds)  # importable here, as before (not API)
