@@ -225,6 +225,9 @@ def test_a_first_simulate_compiles_nothing_and_a_compile_says_so_once(tmp_path):
     compiled = _cli(cache, *argv, engine="compiled")
     assert compiled.returncode == 0, compiled.stderr
     assert "compiling the msd/epsmc kernel (first start only)..." in compiled.stderr
+    # the integrator choice's compiled helper (seconds on an empty cache) says so too
+    assert "compiling the msd integrator choice's Jacobians (first start only)..." in \
+        compiled.stderr
     again = _cli(cache, *argv, engine="compiled")
     assert again.returncode == 0 and "compiling" not in again.stderr
     assert json.loads(first.stdout) == json.loads(compiled.stdout) == json.loads(again.stdout)

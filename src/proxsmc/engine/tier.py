@@ -140,6 +140,17 @@ def _say(text: str) -> None:
         listener(text)
 
 
+@contextlib.contextmanager
+def compiling(name: str, what: str):
+    """The scope of a call of a small compiled helper (``name``: its marker in the cache
+    folder), which compiles it unless it was built before: the progress line says
+    ``compiling <what> (first start only)...`` first, as for a kernel."""
+    if not is_built(name):
+        _say(f"compiling {what} (first start only)...")
+    yield
+    _mark_built(name)
+
+
 def runner(name: str, method: str, lanes: int, N: int, nsub: int, compiled,
            many: bool = False, entry: str = "run_lanes"):
     """The function to call for one kernel call, with the arguments of

@@ -148,7 +148,9 @@ class Plant(metaclass=Checked):
 
             builtin_laws()["plant_jacobians"](self.ptype, *args)
         else:
-            _I.jacobians_of(self.ptype)(*args)
+            with tier.compiling(f"jacobians-{self.ptype}",
+                                f"the {self.type_name} integrator choice's Jacobians"):
+                _I.jacobians_of(self.ptype)(*args)
         return _finite_pairs(out.tolist())
 
     @property
