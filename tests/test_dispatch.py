@@ -155,3 +155,44 @@ def test_specialized_modules_live_in_the_kernels_package():
 def test_unknown_inline_option_is_refused():
     with pytest.raises(ValueError, match="inline"):
         _jit.jit(lambda x: x, inline="always")
+
+
+_ROWS, _COLS = 3, 4  # (module constants: what a kernel's constants block gives stack_array)
+
+
+@jit(nrt=False)
+def _in_frame(x):
+    a = _jit.stack_array((_ROWS, _COLS))
+    for i in range(_ROWS):
+        for j in range(_COLS):
+            a[i, j] = x[j] * (i + 1) + j
+    total = 0.0
+    for i in range(_ROWS):
+        for j in range(_COLS):
+            total += a[i, j] * (j + 1)
+    return total, a.shape[0], a.shape[1], a.strides[0], a.strides[1], a[2, 3]
+
+
+@jit
+def _sized_at_run_time(n):
+    a = _jit.stack_array((n,))
+    return a.shape[0]
+
+
+@pytest.mark.skipif(DISABLED, reason="compiled code only")
+def test_a_stack_array_is_a_c_order_array_of_its_constant_shape():
+    """proxsmc._jit.stack_array (the specialized joint kernel's work arrays in its frame):
+    the shape and C-order strides asked for, every entry holding what was written (against
+    numpy), in a function compiled without reference counting; a shape known only at run time
+    is refused while typing."""
+    import numba
+    import numpy as np
+
+    x = np.array([0.5, -1.0, 2.0, 3.25])
+    ref = np.array([[x[j] * (i + 1) + j for j in range(4)] for i in range(3)])
+    total, r, c, s0, s1, last = _in_frame(x)
+    assert (r, c, s0, s1) == (3, 4, 32, 8)
+    assert total == float(np.sum(ref * np.arange(1, 5)))
+    assert last == ref[2, 3]
+    with pytest.raises(numba.core.errors.TypingError, match="stack_array"):
+        _sized_at_run_time(3)

@@ -28,6 +28,7 @@ import warnings
 from pathlib import Path
 
 import numba
+import numba.extending
 
 DISABLED = os.environ.get("PROXSMC_DISABLE_JIT", "") not in ("", "0")
 JIT_OPTIONS = {"error_model": "numpy"}  # numpy's IEEE semantics (1/0 = inf), no fastmath
@@ -99,6 +100,58 @@ def jit(func=None, *, parallel: bool = False, inline: bool = False, inner: bool 
 
 
 _INNER: set = set()  # (module, qualname) of the inner loops of the generic kernel
+
+
+@numba.extending.intrinsic(prefer_literal=True)
+def stack_array(typingctx, shape):
+    """An uninitialized float64 array of the constant ``shape`` (a tuple of integer constants:
+    globals, literals) in the stack frame of the compiled function that calls it, C order.
+    Compiled code only (``numba.extending.intrinsic``; its code asks the target context for
+    numba's own array structure, as any intrinsic returning an array does).
+
+    What it is for: the work arrays of a specialized kernel's loop (the state, the RK4
+    stages, the law's signals of a few joints).  An array numba allocates lives on the heap,
+    and LLVM must assume that every store into it may change every other array the loop
+    reads (the parameters, the reference), so it reloads them after each store and keeps
+    nothing in registers; an array in the frame aliases nothing outside it, and with the
+    indices constant (``n`` fixed, the loops over joints unrolled) LLVM keeps its entries in
+    registers.  The same bits (no fastmath): the arithmetic is unchanged.  The array must not
+    outlive the call of the function that allocated it (never return it, never store it):
+    call this from the function that owns the loop, not from one inlined into it whose
+    result would escape, and not in a loop (each call is its own frame slot)."""
+    from llvmlite import ir
+    from numba import types
+
+    dims = tuple(shape) if isinstance(shape, types.BaseTuple) else ()
+    if not dims or not all(isinstance(d, types.IntegerLiteral) and d.literal_value > 0
+                           for d in dims):
+        return None
+    sizes = [d.literal_value for d in dims]
+    aryty = types.Array(types.float64, len(sizes), "C")
+
+    def codegen(context, builder, signature, args):
+        count = 1
+        for d in sizes:
+            count *= d
+        f64 = context.get_data_type(types.float64)
+        intp = context.get_value_type(types.intp)
+        with builder.goto_entry_block():  # (an alloca in the entry block: promotable)
+            slot = builder.alloca(ir.ArrayType(f64, count))
+        strides, step = [], 8
+        for d in reversed(sizes):
+            strides.insert(0, step)
+            step *= d
+        ary = context.make_array(aryty)(context, builder)
+        ary.meminfo = ir.Constant(ary.meminfo.type, None)
+        ary.parent = ir.Constant(ary.parent.type, None)
+        ary.nitems = ir.Constant(intp, count)
+        ary.itemsize = ir.Constant(intp, 8)
+        ary.data = builder.bitcast(slot, f64.as_pointer())
+        ary.shape = ir.Constant(ir.ArrayType(intp, len(sizes)), sizes)
+        ary.strides = ir.Constant(ir.ArrayType(intp, len(sizes)), strides)
+        return ary._getvalue()
+
+    return aryty(shape), codegen
 INLINE = ("never", "constant", "always")
 
 
