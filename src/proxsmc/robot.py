@@ -634,32 +634,70 @@ def _shared(arrays: list, name: str) -> tuple[np.ndarray, np.ndarray]:
 
 def _sweep_lanes(items: list, key, threads: int) -> list[dict]:
     """The metrics of runs of one lane group (:func:`_lane_group`; ``key``: their kernel
-    key), their loops and metrics in :func:`proxsmc.engine.joints.joint_lanes`, the runs split
-    over ``threads`` threads."""
+    key): :func:`lane_columns` of their arrays stacked, one dict per run."""
+    run0 = items[0][0]
+    arrays = [a for _, a in items]
+    A = {name: np.stack([a[name] for a in arrays])
+         for name in ("pp", "mp", "C", "x0", "ulo", "uhi", "DP", "vel", "SP", "FP")}
+    A["R"], A["ri"] = _shared(arrays, "R")
+    A["NZ"], A["zi"] = _shared(arrays, "NZ")
+    A["SETP"] = np.stack([_setpoints(r) for r, _ in items])
+    cols = lane_columns(run0, A, arrays[0]["bound_at"], key, threads)
+    return [{k: float(v[b]) for k, v in cols.items()} for b in range(len(items))]
+
+
+def lane_rows(run: JointRun, A: dict | None, threads: int | None = None
+              ) -> dict[str, np.ndarray] | None:
+    """:func:`sweep_rows` of runs given as lanes of ``run`` (``A``: their arrays stacked, as
+    :meth:`proxsmc.batch.joints.JointPlan.lanes` gives them), without a run object or a
+    dictionary per run; None where they cannot go as one group (``A`` None, a run of the
+    interpreted joint functions, rows of different kernel keys): then :func:`sweep_rows`."""
+    import os
+
+    if A is None or not run.compiled:
+        return None
+    key = lane_key(run, A)
+    if key is None:
+        return None
+    a = run.arrays()
+    return lane_columns(run, {**A, "SETP": np.repeat(_setpoints(run)[None], len(A["pp"]), 0)},
+                        a["bound_at"], key, threads or os.cpu_count() or 1)
+
+
+def lane_key(run: JointRun, A: dict):
+    """The kernel key of lanes like ``run`` whose arrays are stacked in ``A`` (one row per
+    run, as :func:`lane_columns` takes them): :meth:`JointRun.kernel_key` of them all, None
+    where their rows do not share one (an estimator or a velocity mode that differs)."""
+    a = {"vel": A["vel"].ravel(), "C": A["C"].reshape(-1, A["C"].shape[-1]),
+         "NZ": A["NZ"][0], "FP": A["FP"]}  # (the distinct noises share one shape)
+    key = run.kernel_key(a)
+    one = run.kernel_key({**a, "C": a["C"][:1], "vel": a["vel"][:1]})
+    return key if key == one else None
+
+
+def lane_columns(run0: JointRun, A: dict, bound_at: int, key, threads: int
+                 ) -> dict[str, np.ndarray]:
+    """The metric columns (:func:`metric_columns`) of ``B`` runs like ``run0`` (its law,
+    plant and model kinds, sample grid, shapes; kernel key ``key``) whose arrays are stacked
+    in ``A``: ``pp``, ``mp``, ``C``, ``x0``, ``ulo``, ``uhi``, ``DP``, the measurement's
+    ``vel``, ``SP``, ``FP`` one row per run, ``R`` and ``NZ`` one per distinct array with
+    each run's index ``ri``, ``zi``, and ``SETP`` each joint's set point per run.  Their
+    loops and metrics in :func:`proxsmc.engine.joints.joint_lanes`, the runs split over
+    ``threads`` threads (no record kept: the same metrics, bit for bit, as a run's
+    :func:`joint_metrics`)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from .engine import tier
 
-    run0 = items[0][0]
-    arrays = [a for _, a in items]
-    B, n = len(items), run0.n
-
-    def stack(name):
-        return np.stack([a[name] for a in arrays])
-
-    RR, ri = _shared(arrays, "R")
-    NZZ, zi = _shared(arrays, "NZ")
-    X0 = stack("x0")
-    SETP = np.stack([_setpoints(r) for r, _ in items])
+    B, n = A["pp"].shape[0], run0.n
     MET = np.empty((B, n, LJ.N_JM))
     RMET = np.empty((B, LJ.N_JR))
     DEAD = np.zeros(B, dtype=np.int64)
-    jt = run0.plant.jtype
-    args = (jt, run0.model.jtype, run0.law.ctype, stack("pp"), stack("mp"), stack("C"),
-            np.zeros((B, n, L.N_STATE)), RR, ri, X0, run0.T, run0.N, run0.substeps,
-            stack("ulo"), stack("uhi"), run0.disturbance_kind, stack("DP"),
-            run0.through_model, run0.proxy == "ball", arrays[0]["bound_at"], stack("vel"),
-            stack("SP"), NZZ, zi, stack("FP"), SETP, run0.settle_band, MET, RMET, DEAD)
+    args = (run0.plant.jtype, run0.model.jtype, run0.law.ctype, A["pp"], A["mp"], A["C"],
+            np.zeros((B, n, L.N_STATE)), A["R"], A["ri"], A["x0"], run0.T, run0.N,
+            run0.substeps, A["ulo"], A["uhi"], run0.disturbance_kind, A["DP"],
+            run0.through_model, run0.proxy == "ball", bound_at, A["vel"], A["SP"], A["NZ"],
+            A["zi"], A["FP"], A["SETP"], run0.settle_band, MET, RMET, DEAD)
     with tier.heavy():
         fn = run0._runner("joint_lanes", B, key)
         fn(0, 0, *args)  # (compiles, or loads, the kernel once: no run)
@@ -670,8 +708,7 @@ def _sweep_lanes(items: list, key, threads: int) -> list[dict]:
             with ThreadPoolExecutor(len(cuts) - 1) as pool:
                 list(pool.map(lambda lo_hi: fn(lo_hi[0], lo_hi[1], *args),
                               zip(cuts[:-1], cuts[1:], strict=True)))
-    return [_metric_dict(run, MET[b], RMET[b], int(DEAD[b]), run.N + 1)
-            for b, (run, _) in enumerate(items)]
+    return metric_columns(run0, MET, RMET, DEAD, run0.N + 1)
 
 
 def sweep_rows(runs: list, threads: int | None = None) -> dict[str, np.ndarray]:
@@ -735,12 +772,15 @@ def joint_metrics(run: JointRun, traj: np.ndarray, dead: int, arrays: dict | Non
     return _metric_dict(run, M, Rm, dead, traj.shape[0])
 
 
-def _metric_dict(run: JointRun, M: np.ndarray, Rm: np.ndarray, dead: int, K: int
-                 ) -> dict[str, float]:
-    """:func:`joint_metrics`'s dictionary from the sums of
-    :func:`proxsmc.engine.joints.joint_metric_sums` (``K`` samples)."""
+def metric_columns(run: JointRun, M: np.ndarray, Rm: np.ndarray, dead: np.ndarray, K: int
+                   ) -> dict[str, np.ndarray]:
+    """:func:`joint_metrics` of ``B`` runs like ``run`` as columns, from the sums of
+    :func:`proxsmc.engine.joints.joint_metric_sums` (``M`` (B, n, N_JM), ``Rm`` (B, N_JR),
+    ``dead`` (B,); ``K`` samples).  The sums over joints add the joints in order (the same
+    bits for one run and for many)."""
     n = run.n
-    m: dict[str, float] = {}
+    B = M.shape[0]
+    m: dict[str, np.ndarray] = {}
     for i in range(n):
         k = f"_{i + 1}"
         for name, j in (("rmse", LJ.JM_RMSE), ("max_abs_error", LJ.JM_MAXE),
@@ -748,19 +788,36 @@ def _metric_dict(run: JointRun, M: np.ndarray, Rm: np.ndarray, dead: int, K: int
                         ("settling_time", LJ.JM_SETTLE), ("u_rms", LJ.JM_URMS),
                         ("u_peak", LJ.JM_UPEAK), ("tv_u", LJ.JM_TV),
                         ("peak_coupling", LJ.JM_PEAKC), ("saturated_fraction", LJ.JM_SAT)):
-            m[name + k] = float(M[i, j])
-    over, settle = M[:, LJ.JM_OVER], M[:, LJ.JM_SETTLE]
-    m["rmse"] = math.sqrt(Rm[LJ.JR_SE] / (K * n))
-    m["max_abs_error"] = float(np.max(M[:, LJ.JM_MAXE]))
-    m["max_error_norm"] = float(Rm[LJ.JR_MAXNORM])
-    m["iae"] = float(np.sum(M[:, LJ.JM_IAE]))
-    m["overshoot"] = float(np.nanmax(over)) if np.isfinite(over).any() else math.nan
-    m["settling_time"] = float(np.max(settle)) if np.isfinite(settle).all() else math.nan
-    m["u_peak"] = float(np.max(M[:, LJ.JM_UPEAK]))
-    m["tv_u"] = float(np.sum(M[:, LJ.JM_TV]))
-    m["peak_coupling_norm"] = float(Rm[LJ.JR_PEAKCNORM])
-    m["saturated_fraction"] = float(Rm[LJ.JR_ANYSAT])
+            m[name + k] = M[:, i, j].copy()
+
+    def total(j):
+        out = M[:, 0, j].copy()
+        for i in range(1, n):
+            out += M[:, i, j]
+        return out
+
+    over, settle = M[:, :, LJ.JM_OVER], M[:, :, LJ.JM_SETTLE]
+    some = np.isfinite(over).any(axis=1)
+    m["rmse"] = np.sqrt(Rm[:, LJ.JR_SE] / (K * n))
+    m["max_abs_error"] = np.max(M[:, :, LJ.JM_MAXE], axis=1)
+    m["max_error_norm"] = Rm[:, LJ.JR_MAXNORM].copy()
+    m["iae"] = total(LJ.JM_IAE)
+    m["overshoot"] = np.full(B, math.nan)
+    m["overshoot"][some] = np.nanmax(over[some], axis=1)
+    m["settling_time"] = np.where(np.isfinite(settle).all(axis=1), np.max(settle, axis=1),
+                                  math.nan)
+    m["u_peak"] = np.max(M[:, :, LJ.JM_UPEAK], axis=1)
+    m["tv_u"] = total(LJ.JM_TV)
+    m["peak_coupling_norm"] = Rm[:, LJ.JR_PEAKCNORM].copy()
+    m["saturated_fraction"] = Rm[:, LJ.JR_ANYSAT].copy()
     if run.plant.compiled and run.plant.jtype in LJ.tip_error.cases:
-        m["tip_max_error"] = float(Rm[LJ.JR_TIP])
-    m["diverged"] = 1.0 if dead else 0.0
+        m["tip_max_error"] = Rm[:, LJ.JR_TIP].copy()
+    m["diverged"] = np.where(np.asarray(dead) != 0, 1.0, 0.0)
     return m
+
+
+def _metric_dict(run: JointRun, M: np.ndarray, Rm: np.ndarray, dead: int, K: int
+                 ) -> dict[str, float]:
+    """:func:`metric_columns` of one run, as a dictionary."""
+    cols = metric_columns(run, M[None], Rm[None], np.array([dead]), K)
+    return {k: float(v[0]) for k, v in cols.items()}

@@ -79,6 +79,24 @@ class JointPlan:
                 spots.append((name, int(idx)))
         return spots or None
 
+    def lanes(self, values: dict[str, np.ndarray], n: int) -> dict | None:
+        """The chunk's ``n`` runs as lanes of the base run: its arrays stacked, one row per
+        run, with the varied values written in (the arrays
+        :func:`proxsmc.robot.lane_columns` takes; the reference and the noise shared), or
+        None where a varied key builds its runs (:meth:`runs`)."""
+        if not (n and values and all(self.fast.get(k) for k in values)):
+            return None
+        a = self.arrays
+        A = {name: np.repeat(a[name][None], n, axis=0)
+             for name in ("pp", "mp", "C", "x0", "ulo", "uhi", "DP", "vel", "SP", "FP")}
+        for key, vals in values.items():
+            col = np.asarray(vals, dtype=float)
+            for name, idx in self.fast[key]:
+                A[name].reshape(n, -1)[:, idx] = col
+        A["R"], A["NZ"] = a["R"][None], a["NZ"][None]
+        A["ri"] = A["zi"] = np.zeros(n, dtype=np.int64)
+        return A
+
     def runs(self, values: dict[str, np.ndarray], n: int) -> list:
         """The chunk's runs, each a ``(run, arrays)`` (patched) or a JointRun (built)."""
         out = []

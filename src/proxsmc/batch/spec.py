@@ -285,18 +285,22 @@ def run_chunk(spec: SweepSpec, start: int, stop: int, tally: WarningTally | None
     values = spec.values(start, stop)
     n = stop - start
     if spec.joints:
-        from ..robot import sweep_rows
+        from ..robot import lane_rows, sweep_rows
 
         own = tally is None
         tally = WarningTally() if own else tally
-        with collect_warnings() as caught:
-            runs = spec.joint_plan().runs(values, n)
-        tally.add(start, caught)
+        plan = spec.joint_plan()
+        rows = lane_rows(plan.base, plan.lanes(values, n))
+        if rows is None:  # (a key that builds its runs, or a run the lanes cannot take)
+            with collect_warnings() as caught:
+                runs = plan.runs(values, n)
+            tally.add(start, caught)
+            rows = sweep_rows(runs)
         if own:
             tally.emit(n)
         cols = {"run": np.arange(start, stop, dtype=np.int64), **{k: values[k]
                                                                   for k in spec.keys}}
-        return pd.DataFrame({**cols, **sweep_rows(runs)})
+        return pd.DataFrame({**cols, **rows})
     met = np.empty((n, E.N_MET))
     own = tally is None
     tally = WarningTally() if own else tally
