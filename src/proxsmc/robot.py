@@ -659,9 +659,8 @@ def lane_rows(run: JointRun, A: dict | None, threads: int | None = None
     key = lane_key(run, A)
     if key is None:
         return None
-    a = run.arrays()
     return lane_columns(run, {**A, "SETP": np.repeat(_setpoints(run)[None], len(A["pp"]), 0)},
-                        a["bound_at"], key, threads or os.cpu_count() or 1)
+                        A["bound_at"], key, threads or os.cpu_count() or 1)
 
 
 def lane_key(run: JointRun, A: dict):

@@ -32,9 +32,10 @@ class JointPlan:
     run from the scenario.  Found by probing each key at up to three values: every entry
     that moves must equal the value at each probe, and nothing else may move."""
 
-    def __init__(self, scenario, probes: dict[str, list]):
+    def __init__(self, scenario, probes: dict[str, list], build=None):
         self.scenario = scenario
-        self.base = scenario.run()
+        build = build or (lambda values: scenario_with(scenario, values))  # (SweepSpec's:
+        self.base = scenario.run()  # the validation's builds kept)
         self.arrays = self.base.arrays()
         self.fast: dict[str, list] = {}
         for key, values in probes.items():
@@ -42,7 +43,7 @@ class JointPlan:
                       and not isinstance(v, bool)][:3]
             spots = None
             if len(values) >= 2:
-                probed = [scenario_with(scenario, {key: v}).run().arrays() for v in values]
+                probed = [build({key: v}).run().arrays() for v in values]
                 spots = self._spots(probed, values)
             self.fast[key] = spots
         # two keys writing the same entry (plant.m2 also sets the model's m2 unless [model]
@@ -93,7 +94,7 @@ class JointPlan:
             col = np.asarray(vals, dtype=float)
             for name, idx in self.fast[key]:
                 A[name].reshape(n, -1)[:, idx] = col
-        A["R"], A["NZ"] = a["R"][None], a["NZ"][None]
+        A["R"], A["NZ"], A["bound_at"] = a["R"][None], a["NZ"][None], a["bound_at"]
         A["ri"] = A["zi"] = np.zeros(n, dtype=np.int64)
         return A
 

@@ -35,6 +35,7 @@ RADAU_COST = 40  # one Radau substep (Newton iterations, switch search) in RK4 s
 MIN_CHUNK, MAX_CHUNK = 16, 4096
 CHUNK_BYTES = 256 * 2**20  # bound on the per-run large arrays held for one chunk
 MAX_CORNERS = 64
+KEEP_BUILT = 8  # scenarios a spec keeps built (SweepSpec.scenario_at)
 # a robot's chunk: seconds of work, the compiled loop's cost per joint and substep and the
 # cost of building a run and its metrics (measured on arm2-tracking, 2-core machine)
 JOINT_CHUNK_S, JOINT_SUBSTEP_S, JOINT_RUN_S = 1.0, 2e-7, 3e-3
@@ -50,6 +51,7 @@ class SweepSpec:
     seed: int
     chunk_size: int = 0
     plan: Plan | None = field(default=None, repr=False)
+    _built: dict = field(default_factory=dict, repr=False, compare=False)
 
     # -- the list of runs ---------------------------------------------------------------
     @property
@@ -124,6 +126,18 @@ class SweepSpec:
         self.chunk_size = st["chunk_size"]
         self.plan = None
         self._joint_plan = None
+        self._built = {}
+
+    def scenario_at(self, values: dict) -> Scenario:
+        """:func:`scenario_with` of the sweep's scenario, the first few combinations kept
+        (the validation's builds at the bounds serve the plan's probes at the same values)."""
+        key = tuple((k, type(v).__name__, v) for k, v in values.items())
+        sc = self._built.get(key)
+        if sc is None:
+            sc = scenario_with(self.scenario, values)
+            if len(self._built) < KEEP_BUILT:
+                self._built[key] = sc
+        return sc
 
     def joint_plan(self):
         """A robot sweep's :class:`proxsmc.batch.joints.JointPlan` (built once)."""
@@ -131,7 +145,7 @@ class SweepSpec:
             from .joints import JointPlan
 
             with collect_warnings():
-                self._joint_plan = JointPlan(self.scenario, self._probes())
+                self._joint_plan = JointPlan(self.scenario, self._probes(), self.scenario_at)
         return self._joint_plan
 
     def get_plan(self) -> Plan | None:
@@ -255,7 +269,7 @@ def _validate(spec: SweepSpec) -> None:
         combos = [first] + [{**first, k: x} for k in keys for x in ext[k][1:]]
     for combo in combos:
         try:
-            scenario_with(spec.scenario, combo)
+            spec.scenario_at(combo)
         except ScenarioError as exc:
             at = ", ".join(f"{k}={v!r}" for k, v in combo.items())
             raise ScenarioError(f"vary: the scenario is invalid at {at}: {exc}") from None
