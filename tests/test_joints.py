@@ -1151,6 +1151,33 @@ def test_the_sweeps_lanes_give_each_run_the_metrics_of_its_own_simulate(monkeypa
     assert df["rmse"].iat[0] == df["rmse"].iat[2] != df["rmse"].iat[1]
 
 
+def test_a_plans_lanes_are_its_runs_arrays_stacked_and_refuse_what_they_cannot_run():
+    """proxsmc.batch.joints.JointPlan.lanes (a chunk's runs as the base run's arrays stacked,
+    the varied values written as a column) holds, row by row, the arrays of the runs
+    JointPlan.runs makes; a key that builds its runs gives no lanes, and rows whose kernel
+    keys differ (an estimator per row) are refused by robot.lane_key, so that the sweep takes
+    its run-by-run path (robot.lane_rows: None)."""
+    from proxsmc.batch.joints import JointPlan
+    from proxsmc.robot import lane_key, lane_rows
+
+    sc = scenario_from_dict(_arm_tables(simulation__duration=0.05))
+    plan = JointPlan(sc, {"plant.m2": [0.7, 1.7, 1.1], "reference.value": [0.1, 0.2, 0.3]})
+    values = {"plant.m2": np.array([0.8, 1.3, 1.6])}
+    A = plan.lanes(values, 3)
+    runs = plan.runs(values, 3)
+    for name in ("pp", "mp", "C", "x0", "ulo", "uhi", "DP", "vel", "SP", "FP"):
+        for b, (_, a) in enumerate(runs):
+            assert np.array_equal(A[name][b], a[name], equal_nan=True), name
+    assert np.array_equal(A["R"][A["ri"][2]], runs[2][1]["R"])
+    assert A["pp"][:, 1].tolist() == [0.8, 1.3, 1.6]
+    assert plan.lanes({"reference.value": np.array([0.1, 0.2])}, 2) is None
+    key = lane_key(plan.base, A)
+    assert key == plan.base.kernel_key(runs[0][1])
+    mixed = {**A, "C": A["C"].copy()}
+    mixed["C"][1, :, L.X_EST] = L.EST_TDE
+    assert lane_key(plan.base, mixed) is None and lane_rows(plan.base, mixed) is None
+
+
 def test_the_tip_error_is_the_largest_distance_of_the_end_effectors_at_every_sample():
     """tip_max_error (its bound skips the samples that cannot beat the largest so far) is
     the maximum over every sample of the distance between the end effector at q and at q_d,
