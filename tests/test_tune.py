@@ -440,7 +440,9 @@ def test_pick(short):
 
 def test_cli_ctrl_c_then_same_command_resumes(short_file, tmp_path):
     """The real thing: SIGINT to a running `proxsmc tune` -> exit 130 with a message; the
-    same command then finishes the study, keeping the finished trials."""
+    same command then finishes the study, keeping the finished trials.  (More trials than
+    the machine could finish before the signal lands, however fast or loaded it is.)"""
+    MANY = 100_000
     import subprocess
     import sys
     import time
@@ -448,7 +450,7 @@ def test_cli_ctrl_c_then_same_command_resumes(short_file, tmp_path):
     out = tmp_path / "o"
     cmd = [sys.executable, "-c", "import sys; from proxsmc.cli import main; sys.exit(main())",
            "tune", str(short_file), "--vary",
-           "plant.mass=uniform:10:11", "--samples", "2", "--trials", "400", "--out", str(out),
+           "plant.mass=uniform:10:11", "--samples", "2", "--trials", str(MANY), "--out", str(out),
            "--no-figure"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     p = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
@@ -458,7 +460,7 @@ def test_cli_ctrl_c_then_same_command_resumes(short_file, tmp_path):
         before.append(line)
         if line.startswith("tune: ") or not line:
             break
-    assert line.startswith("tune: 1/400"), "".join(before)
+    assert line.startswith(f"tune: 1/{MANY}"), "".join(before)
     time.sleep(0.5)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
@@ -469,8 +471,8 @@ def test_cli_ctrl_c_then_same_command_resumes(short_file, tmp_path):
 
     study = optuna.load_study(study_name="proxsmc-tune", storage=f"sqlite:///{out / 'study.db'}")
     done = [t for t in study.trials if t.state.name == "COMPLETE"]
-    assert 1 <= len(done) < 400
-    cmd[cmd.index("400")] = str(len(done) + 2)
+    assert 1 <= len(done) < MANY
+    cmd[cmd.index(str(MANY))] = str(len(done) + 2)
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr
     assert f"{len(done) + 2} trials" in r.stdout and "2 new" in r.stdout, r.stdout + r.stderr
