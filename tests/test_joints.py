@@ -1151,6 +1151,34 @@ def test_the_sweeps_lanes_give_each_run_the_metrics_of_its_own_simulate(monkeypa
     assert df["rmse"].iat[0] == df["rmse"].iat[2] != df["rmse"].iat[1]
 
 
+@pytest.mark.parametrize("mode", ["generic", "python"])
+def test_a_sweep_as_lanes_with_noise_faults_and_a_disturbance_gives_each_runs_metrics(
+        monkeypatch, mode):
+    """The lanes of a patched key (plant.m2) share the base run's noise, fault windows and
+    disturbance, as the runs of the plan do: each run's metrics are its own simulate's, bit
+    for bit, with encoder noise and Levant's differentiator, a dropout and a sine torque."""
+    from proxsmc.engine import specialize, tier
+
+    if mode == "python":
+        monkeypatch.setattr(tier, "MODE", "python")
+    else:
+        monkeypatch.setattr(specialize, "KERNELS", mode)
+    sc = scenario_from_dict(_arm_tables(
+        simulation__duration=0.2, sensor__velocity="levant", sensor__L=[300.0, 500.0],
+        sensor__noise_q=1e-4, sensor__noise_qdot=1e-3, sensor__seed=3,
+        faults__dropout={"start": 0.05, "duration": 0.02},
+        disturbance__type="sine", disturbance__amplitude=[2.0, -1.0],
+        disturbance__frequency=2.0))
+    from proxsmc import robot
+
+    real, took = robot.lane_rows, []
+    monkeypatch.setattr(robot, "lane_rows", lambda *a, **k: took.append(real(*a, **k))
+                        or took[-1])
+    df = _sweep_rows_equal_simulate(sc, "plant.m2", [0.8, 1.4])
+    assert took and all(t is not None for t in took)  # (the lanes ran it)
+    assert df["rmse"].iat[0] != df["rmse"].iat[1]
+
+
 def test_a_plans_lanes_are_its_runs_arrays_stacked_and_refuse_what_they_cannot_run():
     """proxsmc.batch.joints.JointPlan.lanes (a chunk's runs as the base run's arrays stacked,
     the varied values written as a column) holds, row by row, the arrays of the runs
