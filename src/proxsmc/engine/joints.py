@@ -438,8 +438,9 @@ def _run(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
     :func:`joint_metrics_row` as it goes); ``q`` .. ``sig``: its work arrays.  One call per
     run, compiled without reference counting (and in a specialized kernel, with the sample
     and the plant's step inlined: nothing is passed, counted or allocated per sample; its
-    work arrays and a sweep's two-row record in its own frame, :func:`proxsmc._jit.stack_array`,
-    in place of the arguments: a quarter faster a sample on the arm, the same bits).  The
+    work arrays and the sample's record row in its own frame, :func:`proxsmc._jit.stack_array`,
+    in place of the arguments, the row copied into ``rec`` where the record is kept: 352 ->
+    270 ns a sample of the arm's sweep, the same bits).  The
     two uses differ in their arrays' sizes only, not in their types: one compile serves
     both."""
     n = ulo.shape[0] if not SPECIAL else K_N
@@ -457,10 +458,11 @@ def _run(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
         for j in range(N_SIG):
             sig[i, j] = math.nan
     ring = rec.shape[0] <= N
-    if SPECIAL:  # a sweep's two-row record, in the frame too (always: a phi between it and
-        two = stack_array((2, N_JSIG, K_N))  # rec would let LLVM assume nothing)
-    else:
-        two = rec
+    if SPECIAL:  # the sample's row and the last torques in the frame too (in registers:
+        # the record's row is copied into rec where it is kept; a phi between a frame array
+        # and rec would let LLVM assume nothing of either)
+        one = stack_array((N_JSIG, K_N))
+        uprev = stack_array((K_N,))
     metrics = M.shape[0] > 0
     if metrics:
         joint_metrics_start(M, Rm, last)
@@ -468,12 +470,22 @@ def _run(jtype, mtype, ctype, pp, mp, C, S, R, x0, T, N, nsub, ulo, uhi, dk, DP,
     dead = 0
     for k in range(N + 1):
         t = k * T
-        row = two[k & 1] if ring else rec[k]
+        if SPECIAL:
+            row = one
+        else:
+            row = rec[k & 1] if ring else rec[k]
+            uprev = rec[(k + 1) & 1, J_U] if ring else rec[k - 1 if k > 0 else 0, J_U]
         _sample(k, 0, t, mtype, ctype, mp, C, S, R, q, v, a, u, G, sig, ulo, uhi, dk, DP,
                 through_model, ball, bound_at, m, qm, vm, row)
+        if SPECIAL and not ring:
+            for j in range(N_JSIG):
+                for i in range(K_N):
+                    rec[k, j, i] = one[j, i]
         if metrics:
-            joint_metrics_row(k, row, two[(k + 1) & 1], setpoint, x0, band, jtype, pp, M, Rm,
-                              last)
+            joint_metrics_row(k, row, uprev, setpoint, x0, band, jtype, pp, M, Rm, last)
+        if SPECIAL:
+            for i in range(K_N):
+                uprev[i] = one[J_U, i]
         if k == N:
             break
         advance_joints(jtype, dk, pp, DP, q, v, u, t, h, nsub, W)
@@ -564,8 +576,8 @@ def joint_metrics_start(M, Rm, last_out):
 
 
 @jit(inline=True)
-def joint_metrics_row(k, row, prev, setpoint, q0, band, jtype, pp, M, Rm, last_out):
-    """Add sample ``k`` (its record ``row[J_*, i]``; ``prev``: sample ``k - 1``'s) to the
+def joint_metrics_row(k, row, uprev, setpoint, q0, band, jtype, pp, M, Rm, last_out):
+    """Add sample ``k`` (its record ``row[J_*, i]``; ``uprev``: sample ``k - 1``'s torques) to the
     sums of :func:`joint_metric_sums`; the end effector's error from the plant ``jtype``'s
     :func:`tip_error` (parameters ``pp``; computed where it may exceed the largest so far)."""
     n = M.shape[0] if not SPECIAL else K_N
@@ -587,7 +599,7 @@ def joint_metrics_row(k, row, prev, setpoint, q0, band, jtype, pp, M, Rm, last_o
         if abs(u) > M[i, JM_UPEAK]:
             M[i, JM_UPEAK] = abs(u)
         if k > 0:
-            M[i, JM_TV] += abs(u - prev[J_U, i])
+            M[i, JM_TV] += abs(u - uprev[i])
         c = row[J_COUPLING, i]
         if math.isfinite(c):
             cfin = True
@@ -662,6 +674,6 @@ def joint_metric_sums(traj, T, setpoint, q0, band, jtype, pp, M, Rm):
     last_out = np.empty(traj.shape[2], dtype=np.int64)
     joint_metrics_start(M, Rm, last_out)
     for k in range(K):
-        joint_metrics_row(k, traj[k], traj[k - 1 if k > 0 else 0], setpoint, q0, band, jtype,
-                          pp, M, Rm, last_out)
+        joint_metrics_row(k, traj[k], traj[k - 1 if k > 0 else 0, J_U], setpoint, q0, band,
+                          jtype, pp, M, Rm, last_out)
     joint_metrics_finish(K, T, setpoint, q0, M, Rm, last_out)
