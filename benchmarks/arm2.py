@@ -46,6 +46,8 @@ from userenv import fresh_bytecode, user_env
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = "arm2-tracking"
 B = 64  # lanes (runs) of the throughput benchmark
+B_LARGE = 1024  # runs of the larger Monte Carlo sweep (what a study runs: the call's fixed
+# costs, validation and plan, spread over its runs)
 M2 = np.linspace(0.7, 1.7, B)  # the plant's m2 per lane [kg] (the model keeps 1.2)
 ROUNDS = 3
 TOL = 1e-9  # rad
@@ -341,21 +343,21 @@ def _yard_columns() -> list[str]:
     return ([f"{m}_{j + 1}" for j in range(2) for m in YM_J] + list(YM_RUN))
 
 
-def _sweep_pair(sc, vary: dict, samples: int) -> dict:
-    """``proxsmc.sweep`` of ``sc`` over ``vary`` (one chunk of B runs) against
+def _sweep_pair(sc, vary: dict, samples: int, size: int = B) -> dict:
+    """``proxsmc.sweep`` of ``sc`` over ``vary`` (one chunk of its ``size`` runs) against
     :func:`yardstick_sweep` on the same masses, best of 3 rounds side by side; every metric
     the yardstick computes must agree with proxsmc's."""
     import proxsmc
 
     def run_sweep():
-        return proxsmc.sweep(sc, vary, samples=samples, seed=0, chunk_size=B)
+        return proxsmc.sweep(sc, vary, samples=samples, seed=0, chunk_size=size)
 
     df = run_sweep()  # warm: compiles (or loads) the kernel, starts the threads
     masses = df["plant.m2"].to_numpy()
-    lanes = [lane_args(m) for m in masses]
-    a0 = lanes[0]
+    a0 = lane_args(masses[0])
     c = sc.run().controllers[0]
-    pp = np.stack([la[3] for la in lanes])
+    pp = np.stack([sc.with_values({"plant.m2": float(m)}).run().plant.to_array()
+                   for m in masses])  # (each lane's plant vector, built by its scenario)
     mp, R, x0, T, N, nsub, ulo, uhi = a0[4], a0[7], a0[8], a0[9], a0[10], a0[11], a0[12], a0[13]
     gains = np.array([c.KP, c.KD, c.H, c.Gamma])
     met = np.zeros((len(masses), N_YM))
@@ -372,8 +374,8 @@ def _sweep_pair(sc, vary: dict, samples: int) -> dict:
         yardstick_sweep(pp, mp, gains, R, x0, T, N, nsub, ulo, uhi, met)
         ty = time.perf_counter() - t0
         rounds.append((tp, ty))
-    return dict(rounds=rounds, dev=dev, metrics=len([k for k in df.columns
-                                                      if k not in ("run", "plant.m2")]))
+    return dict(rounds=rounds, dev=dev, size=len(masses),
+                metrics=len([k for k in df.columns if k not in ("run", "plant.m2")]))
 
 
 def sweep_throughput() -> dict:
@@ -385,9 +387,10 @@ def sweep_throughput() -> dict:
     from proxsmc.scenario import load_scenario
 
     sc = load_scenario(SCENARIO)
+    drawn = {"plant.m2": ("uniform", float(M2[0]), float(M2[-1]))}
     out = {"grid": _sweep_pair(sc, {"plant.m2": ("grid", [float(m) for m in M2])}, 1),
-           "uniform": _sweep_pair(sc, {"plant.m2": ("uniform", float(M2[0]), float(M2[-1]))},
-                                  B)}
+           "uniform": _sweep_pair(sc, drawn, B),
+           f"uniform-{B_LARGE}": _sweep_pair(sc, drawn, B_LARGE, B_LARGE)}
     out["threads"] = numba.config.NUMBA_NUM_THREADS
     return out
 
@@ -406,22 +409,25 @@ def sweep_report(sw: dict) -> str:
         f"end effector's error with proxsmc's bound.  Two workloads: `grid` (B explicit "
         f"masses {M2[0]:g}-{M2[-1]:g} kg: proxsmc validates each by building its scenario) "
         f"and `uniform` (B masses drawn from U({M2[0]:g}, {M2[-1]:g}) kg, seed 0: the "
-        f"bounds validated).  Best of {ROUNDS} rounds, side by side.",
+        f"bounds validated); `uniform-{B_LARGE}`, the same draw of {B_LARGE} runs in one "
+        f"chunk (a study's size: what a call costs besides its loops, its validation and "
+        f"plan, spread over more runs).  Best of {ROUNDS} rounds, side by side.",
         "",
         "| Workload | Round | proxsmc.sweep [s] | yardstick sweep [s] | proxsmc [runs/s] | "
         "yardstick [runs/s] |",
         "|---|---|---:|---:|---:|---:|",
     ]
     summary = []
-    for name in ("grid", "uniform"):
+    for name in ("grid", "uniform", f"uniform-{B_LARGE}"):
         w = sw[name]
+        n = w["size"]
         for i, (a, b) in enumerate(w["rounds"]):
-            lines.append(f"| {name} | {i + 1} | {a:.3f} | {b:.3f} | {B / a:.1f} | "
-                         f"{B / b:.1f} |")
+            lines.append(f"| {name} | {i + 1} | {a:.3f} | {b:.3f} | {n / a:.1f} | "
+                         f"{n / b:.1f} |")
         bp = min(r[0] for r in w["rounds"])
         by = min(r[1] for r in w["rounds"])
-        lines.append(f"| {name} | best of {ROUNDS} | {bp:.3f} | {by:.3f} | **{B / bp:.1f}** | "
-                     f"**{B / by:.1f}** |")
+        lines.append(f"| {name} | best of {ROUNDS} | {bp:.3f} | {by:.3f} | **{n / bp:.1f}** | "
+                     f"**{n / by:.1f}** |")
         summary.append(f"`{name}` **{by / bp:.2f}** (metrics agree to {w['dev']:.1e})")
     lines += ["", "proxsmc.sweep / yardstick sweep: " + ", ".join(summary) + " (target 0.8).",
               ""]
