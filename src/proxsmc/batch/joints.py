@@ -30,12 +30,15 @@ class JointPlan:
     parameter vector) is written into a copy of the base run's arrays; any other key (a
     reference's amplitude, the period, a TDE default derived from the model) builds its
     run from the scenario.  Found by probing each key at up to three values: every entry
-    that moves must equal the value at each probe, and nothing else may move."""
+    that moves must equal the value at each probe, and nothing else may move.  ``build``:
+    how a probe's scenario is built from its values (default :func:`scenario_with`; a
+    sweep's :meth:`proxsmc.batch.spec.SweepSpec.scenario_at`, which keeps the scenarios its
+    validation built)."""
 
     def __init__(self, scenario, probes: dict[str, list], build=None):
         self.scenario = scenario
-        build = build or (lambda values: scenario_with(scenario, values))  # (SweepSpec's:
-        self.base = scenario.run()  # the validation's builds kept)
+        build = build or (lambda values: scenario_with(scenario, values))
+        self.base = scenario.run()
         self.arrays = self.base.arrays()
         self.fast: dict[str, list] = {}
         for key, values in probes.items():
