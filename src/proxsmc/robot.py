@@ -632,13 +632,17 @@ def _shared(arrays: list, name: str) -> tuple[np.ndarray, np.ndarray]:
             np.array([order[id(a[name])] for a in arrays], dtype=np.int64))
 
 
+# the arrays lane_columns takes one row per run (the reference and the noise: one per
+# distinct array, indexed)
+LANE_ROWS = ("pp", "mp", "C", "x0", "ulo", "uhi", "DP", "vel", "SP", "FP")
+
+
 def _sweep_lanes(items: list, key, threads: int) -> list[dict]:
     """The metrics of runs of one lane group (:func:`_lane_group`; ``key``: their kernel
     key): :func:`lane_columns` of their arrays stacked, one dict per run."""
     run0 = items[0][0]
     arrays = [a for _, a in items]
-    A = {name: np.stack([a[name] for a in arrays])
-         for name in ("pp", "mp", "C", "x0", "ulo", "uhi", "DP", "vel", "SP", "FP")}
+    A = {name: np.stack([a[name] for a in arrays]) for name in LANE_ROWS}
     A["R"], A["ri"] = _shared(arrays, "R")
     A["NZ"], A["zi"] = _shared(arrays, "NZ")
     A["SETP"] = np.stack([_setpoints(r) for r, _ in items])

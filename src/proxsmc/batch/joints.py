@@ -88,11 +88,12 @@ class JointPlan:
         run, with the varied values written in (the arrays
         :func:`proxsmc.robot.lane_columns` takes; the reference and the noise shared), or
         None where a varied key builds its runs (:meth:`runs`)."""
+        from ..robot import LANE_ROWS
+
         if not (n and values and all(self.fast.get(k) for k in values)):
             return None
         a = self.arrays
-        A = {name: np.repeat(a[name][None], n, axis=0)
-             for name in ("pp", "mp", "C", "x0", "ulo", "uhi", "DP", "vel", "SP", "FP")}
+        A = {name: np.repeat(a[name][None], n, axis=0) for name in LANE_ROWS}
         for key, vals in values.items():
             col = np.asarray(vals, dtype=float)
             for name, idx in self.fast[key]:
